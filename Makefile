@@ -1,0 +1,33 @@
+# The two commands of the README: `make report` and `make test`. Both set up
+# everything first: the virtual environment, the project, a libLLVM for Dr.Jit.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: report test test-all setup references clean
+
+report: setup
+	$(BIN)/harness run
+
+test: setup
+	$(BIN)/python -m pytest -m "not slow"
+
+test-all: setup
+	$(BIN)/python -m pytest
+
+references: setup
+	$(BIN)/harness reference
+
+setup: $(STAMP)
+	@$(BIN)/python -m harness.llvm --ensure
+	@$(BIN)/python tests/browser_setup.py --ensure
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+clean:
+	rm -rf $(VENV) reports/2* reports/latest

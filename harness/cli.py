@@ -1,0 +1,142 @@
+"""Command line: the only place that prints verdicts and chooses exit codes.
+
+Exit codes: 0 every scene passes; 1 a scene fails its gate; 2 bad input (a
+scene file, a plugin, an option) or a missing or stale reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import signal
+import sys
+import tempfile
+from pathlib import Path
+
+from harness.errors import HarnessError
+
+EXIT_PASS, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
+
+DEFAULT_REPORTS_DIR = Path("reports")
+
+
+def _scenes_option(parser: argparse.ArgumentParser) -> None:
+    from harness.run import DEFAULT_SCENES_DIR
+
+    parser.add_argument("names", nargs="*", metavar="NAME", help="scene names (default: all)")
+    parser.add_argument("--scenes", type=Path, default=DEFAULT_SCENES_DIR, metavar="DIR",
+                        help="folder of <name>/scene.toml (default: the shipped reference_scenes/)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="harness", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="compare the custom renderer with the stored references")
+    _scenes_option(p)
+    p.add_argument("--intersector", default=None, metavar="NAME|MODULE:FUNCTION",
+                   help="registered intersector (see `harness intersectors`) or a plugin function")
+    p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR",
+                   help="where run folders go (default: reports/)")
+
+    p = sub.add_parser("reference", help="render and store Mitsuba references")
+    _scenes_option(p)
+    p.add_argument("--variant", default=None, help="Mitsuba variant (default: llvm_ad_rgb, else scalar_rgb)")
+
+    p = sub.add_parser("export", help="write a scene as Mitsuba 3 XML")
+    p.add_argument("name", metavar="NAME")
+    p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
+    p.add_argument("-o", "--output", type=Path, default=None, help="file to write (default: stdout)")
+
+    sub.add_parser("intersectors", help="list the registered intersectors")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `harness run | head` ends quietly
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except HarnessError as e:  # every HarnessError is bad input or a reference problem
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_INPUT
+
+
+def cmd_run(args) -> int:
+    from harness.custom.intersect import DEFAULT_INTERSECTOR
+    from harness.custom.plugin import resolve_intersector
+    from harness.report.html import write_report
+    from harness.run import ERROR, FAIL, load_scenes, new_run_dir, point_latest, run_scene, scene_paths
+
+    scenes = load_scenes(scene_paths(args.scenes, args.names))
+    intersector = resolve_intersector(args.intersector or DEFAULT_INTERSECTOR)
+    run_dir = new_run_dir(args.reports)
+    results = [run_scene(scene, intersector, run_dir / scene.name) for scene in scenes]
+    for result in results:
+        print(result.summary_line())
+    refresh = f"harness reference --scenes {shlex.quote(str(args.scenes))}"
+    command = "harness " + " ".join(shlex.quote(a) for a in (sys.argv[1:] or ["run"]))
+    index = write_report(run_dir, results, intersector=intersector.name, command=command,
+                         refresh_command=refresh)
+    point_latest(args.reports, run_dir)
+    print(f"report: {index}")
+    if any(r.status == ERROR for r in results):
+        return EXIT_INPUT
+    return EXIT_FAIL if any(r.status == FAIL for r in results) else EXIT_PASS
+
+
+def cmd_reference(args) -> int:
+    from harness.reference.mitsuba_env import choose_variant
+    from harness.reference.render import render_reference
+    from harness.run import load_scenes, scene_paths
+    from harness.store import reference_path, write_render
+
+    scenes = load_scenes(scene_paths(args.scenes, args.names))
+    choice = choose_variant(args.variant)
+    if choice.note:
+        print(choice.note)
+    for scene in scenes:
+        render, provenance = render_reference(scene, choice.variant)
+        path = reference_path(scene)
+        write_render(path, render, provenance)
+        print(f"{scene.name}: wrote {path} (Mitsuba {provenance['mitsuba_version']} {choice.variant}, "
+              f"{provenance['integrator']})")
+    return EXIT_PASS
+
+
+def cmd_export(args) -> int:
+    from harness.reference.scene_spec import scene_spec, to_xml
+    from harness.run import DEFAULT_SCENES_DIR, load_scenes, scene_paths
+
+    (scene,) = load_scenes(scene_paths(args.scenes or DEFAULT_SCENES_DIR, [args.name]))
+    xml = to_xml(scene_spec(scene))
+    if args.output is None:
+        sys.stdout.write(xml)
+        return EXIT_PASS
+    output = args.output
+    output.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=output.parent, prefix=f".{output.name}.")
+    with os.fdopen(fd, "w") as f:
+        f.write(xml)
+    os.replace(tmp, output)
+    print(f"{scene.name}: wrote {output}")
+    return EXIT_PASS
+
+
+def cmd_intersectors(args) -> int:
+    from harness.custom.intersect import DEFAULT_INTERSECTOR, INTERSECTORS
+
+    width = max(len(n) for n in INTERSECTORS)
+    for name, intersector in INTERSECTORS.items():
+        mark = " (default)" if name == DEFAULT_INTERSECTOR else ""
+        print(f"{name:<{width}}  {intersector.summary}{mark}")
+    print("plugins: --intersector MODULE:FUNCTION, "
+          "intersect(origins, directions, centers, radii, tmin, tmax) -> (t, index)")
+    return EXIT_PASS
+
+
+COMMANDS = {"run": cmd_run, "reference": cmd_reference, "export": cmd_export, "intersectors": cmd_intersectors}
+
+if __name__ == "__main__":
+    sys.exit(main())

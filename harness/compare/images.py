@@ -1,0 +1,53 @@
+"""Pixel-by-pixel comparison of two linear RGB images.
+
+A pixel is over tolerance when any channel has
+``|custom - ref| > pixel_abs_tol + pixel_rel_tol |ref|``, or is not finite.
+Pixels whose rays disagree on hit or miss are counted apart
+(``hit_mismatch_pixels``; the hit stage judges them) and not again here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+RELATIVE_EPSILON = 1e-2
+"""Floor of the denominator of the relative error, so black pixels do not explode it."""
+
+
+@dataclass(frozen=True)
+class ImageComparison:
+    abs_err: np.ndarray
+    """(H, W) largest absolute channel error."""
+    over_tolerance: np.ndarray
+    """(H, W) bool."""
+    metrics: dict[str, float]
+
+
+def compare_images(custom: np.ndarray, reference: np.ndarray, *, hit_disagree: np.ndarray,
+                   abs_tol: float, rel_tol: float) -> ImageComparison:
+    """``custom``/``reference`` (H, W, 3); ``hit_disagree`` (H, W) bool."""
+    if custom.shape != reference.shape:
+        raise ValueError(f"image shapes differ: {custom.shape} vs {reference.shape}")
+    c = np.asarray(custom, dtype=np.float64)
+    r = np.asarray(reference, dtype=np.float64)
+    diff = np.abs(c - r)
+    finite = np.isfinite(c).all(axis=2)
+    within = (diff <= abs_tol + rel_tol * np.abs(r)).all(axis=2)
+    over = ~(within & finite) & ~hit_disagree
+    rel = diff / np.maximum(np.abs(r), RELATIVE_EPSILON)
+    with np.errstate(invalid="ignore"):
+        abs_err = diff.max(axis=2)
+    metrics = {
+        "pixels": int(finite.size),
+        "abs_err_max": float(diff.max()),
+        "abs_err_mean": float(diff.mean()),
+        "rel_err_max": float(rel.max()),
+        "rmse": float(np.sqrt(np.mean((c - r) ** 2))),
+        "nonfinite_pixels": int((~finite).sum()),
+        "pixels_over_tol": int(over.sum()),
+        "pixel_fail_fraction": float(over.sum() / finite.size),
+        "hit_mismatch_pixels": int(hit_disagree.sum()),
+    }
+    return ImageComparison(abs_err, over, metrics)

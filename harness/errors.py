@@ -1,0 +1,42 @@
+"""Exceptions of the harness. Library code raises these; only :mod:`harness.cli`
+turns them into one-line messages and exit codes (see the README's table)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class HarnessError(Exception):
+    """Base class: a problem the user can fix, reported in one line."""
+
+
+class InputError(HarnessError):
+    """Bad input: a scene file, a plugin, a command-line value (exit code 2)."""
+
+
+class SceneError(InputError):
+    """A scene file is invalid. The message names the file and the key."""
+
+    def __init__(self, path: str | Path, key: str, reason: str):
+        self.path, self.key, self.reason = str(path), key, reason
+        super().__init__(f"{self.path}: {key}: {reason}")
+
+
+class PluginError(InputError):
+    """A plugin intersector cannot be loaded or broke its contract."""
+
+
+class ReferenceStoreError(InputError):
+    """A stored reference is missing, unreadable or stale."""
+
+    def __init__(self, path: str | Path, reason: str, fix: str):
+        self.path, self.reason, self.fix = str(path), reason, fix
+        super().__init__(f"{self.path}: {reason}; {fix}")
+
+
+class MissingReference(ReferenceStoreError):
+    """No stored reference for a scene."""
+
+
+class StaleReference(ReferenceStoreError):
+    """The stored reference was rendered from a different scene content."""

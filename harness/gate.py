@@ -1,0 +1,131 @@
+"""Thresholds and verdicts.
+
+Every threshold is data: a default here with the reason beside it, which a
+scene overrides in its ``[gate]`` table. Two kinds:
+
+* a *tolerance* parameterises a comparison (how close is "equal");
+* a *limit* bounds one metric that :mod:`harness.compare` computes; a scene
+  passes when every metric is within its limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Threshold:
+    key: str
+    default: float
+    reason: str
+    stage: str = ""
+    metric: str = ""
+    """For a limit, the metric it bounds; empty for a tolerance."""
+
+
+THRESHOLDS: tuple[Threshold, ...] = (
+    Threshold(
+        "ambiguity_band", 1e-5,
+        "float32 ray and sphere inputs are uncertain by a few ulps of |o - c|; a ray within "
+        "1e-5 |o - c| (about 84 float32 ulps) of a silhouette, or where two spheres' roots "
+        "agree to 1e-5, may go either way until the exact oracle judges it",
+        stage="hits"),
+    Threshold(
+        "hit_mismatch_max", 0,
+        "away from a silhouette both sides must agree on whether a ray hits",
+        stage="hits", metric="hit_mismatch"),
+    Threshold(
+        "index_mismatch_max", 0,
+        "away from where two spheres meet both sides must hit the same sphere",
+        stage="hits", metric="index_mismatch"),
+    Threshold(
+        "ambiguous_fraction_max", 1e-3,
+        "rays inside the ambiguity band that disagree are few (a thin curve in the image); "
+        "more than 0.1 % of the pixels means a systematic silhouette error",
+        stage="hits", metric="ambiguous_fraction"),
+    Threshold(
+        "t_rel_err_p99_max", 1e-5,
+        "float32 formulations agree with Mitsuba to a few ulps (1e-7..1e-6) on most rays; the "
+        "textbook quadratic at 1000 radii is off by about 5e-5 on all of them",
+        stage="hits", metric="t_rel_err_p99"),
+    Threshold(
+        "t_rel_err_max", 1e-3,
+        "grazing rays are ill-conditioned (a radius-100 ground seen at a low angle: 1e-5 in "
+        "float32 on both sides), so the worst ray gets a loose bound that still catches a "
+        "wrong root",
+        stage="hits", metric="t_rel_err_max"),
+    Threshold(
+        "normal_err_max_rad", 1e-3,
+        "normals follow from the hit point; a float32 hit point at 1000 units is good to about "
+        "1e-4 of the radius, so 1e-3 rad leaves a margin of ten",
+        stage="hits", metric="normal_err_max_rad"),
+    Threshold(
+        "pixel_abs_tol", 1e-4,
+        "Mitsuba's pixel-centre render matches an independent float64 shader to about 2e-7; "
+        "1e-4 allows float32 hit points",
+        stage="pixels"),
+    Threshold(
+        "pixel_rel_tol", 1e-3,
+        "relative part of the per-pixel tolerance, for bright pixels",
+        stage="pixels"),
+    Threshold(
+        "pixel_fail_fraction_max", 1e-3,
+        "pixels whose shadow ray grazes an occluder depend on each side's shadow-ray offset; "
+        "they form thin curves, well under 0.1 % of the image",
+        stage="pixels", metric="pixel_fail_fraction"),
+)
+
+BY_KEY: dict[str, Threshold] = {t.key: t for t in THRESHOLDS}
+DEFAULTS: dict[str, float] = {t.key: t.default for t in THRESHOLDS}
+LIMITS: tuple[Threshold, ...] = tuple(t for t in THRESHOLDS if t.metric)
+
+
+@dataclass(frozen=True)
+class Check:
+    """One metric against its limit."""
+
+    stage: str
+    metric: str
+    value: float
+    limit: float
+    key: str
+
+    @property
+    def passed(self) -> bool:
+        return math.isfinite(self.value) and self.value <= self.limit
+
+    @property
+    def severity(self) -> float:
+        """value / limit: > 1 fails; used to pick the worst check to show."""
+        if not math.isfinite(self.value):
+            return math.inf
+        if self.limit == 0:
+            return math.inf if self.value > 0 else 0.0
+        return self.value / self.limit
+
+
+@dataclass(frozen=True)
+class Verdict:
+    checks: tuple[Check, ...] = field(default_factory=tuple)
+
+    @property
+    def passed(self) -> bool:
+        return all(c.passed for c in self.checks)
+
+    @property
+    def failed_stages(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(c.stage for c in self.checks if not c.passed))
+
+    @property
+    def worst(self) -> Check | None:
+        return max(self.checks, key=lambda c: c.severity, default=None)
+
+
+def evaluate(metrics: dict[str, float], thresholds: dict[str, float]) -> Verdict:
+    """Check every metric that has a limit. A metric that was not computed (the
+    scene does not need its stage) is simply absent."""
+    return Verdict(tuple(
+        Check(t.stage, t.metric, float(metrics[t.metric]), float(thresholds[t.key]), t.key)
+        for t in LIMITS if t.metric in metrics
+    ))

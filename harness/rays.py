@@ -1,0 +1,71 @@
+"""Camera model: a scene's camera -> one float32 ray per pixel centre.
+
+The lecture's perspective camera: the ray of pixel (row, col) starts at the eye
+and its direction ``d`` runs from the eye to the pixel's centre on the image
+plane, ``near_clip`` in front of the eye. ``d`` is not normalized, so the image
+plane is at ``t_param = 1`` and primary rays search ``[1, inf)``: what lies
+between the eye and the image plane is not seen. Mitsuba's ``perspective``
+sensor with the same ``near_clip`` starts its rays on that plane, so both sides
+mean the same thing (``tests/test_rays.py`` checks the directions against it).
+
+Frame: ``forward = normalize(look_at - eye)``, ``right = normalize(forward x
+up)``, ``up' = right x forward``. Pixel (0, 0) is top-left; columns run along
+``right``, rows against ``up'``. ``fov`` is the full angle along ``fov_axis``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness.scene import Camera
+
+PRIMARY_T_MIN = 1.0
+"""Primary rays start at the image plane (``t_param = 1``)."""
+
+
+@dataclass(frozen=True)
+class Rays:
+    """``origins`` and ``directions``: float32 (N, 3), world space, row-major pixels."""
+
+    origins: np.ndarray
+    directions: np.ndarray
+    t_min: float
+    t_max: float
+
+    def __len__(self) -> int:
+        return len(self.origins)
+
+
+def camera_frame(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(forward, right, up) unit vectors of the camera, float64."""
+    eye, look_at, up = (np.asarray(v, dtype=np.float64) for v in (camera.eye, camera.look_at, camera.up))
+    forward = look_at - eye
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    return forward, right, np.cross(right, forward)
+
+
+def image_plane_half_extent(camera: Camera) -> tuple[float, float]:
+    """Half width and half height of the image plane at distance ``near_clip``."""
+    half = camera.near_clip * np.tan(np.radians(camera.fov) / 2)
+    aspect = camera.width / camera.height
+    if camera.fov_axis == "x":
+        return half, half / aspect
+    return half * aspect, half
+
+
+def primary_rays(camera: Camera) -> Rays:
+    """One ray through each pixel centre, computed in float64 and rounded to float32."""
+    forward, right, up = camera_frame(camera)
+    half_w, half_h = image_plane_half_extent(camera)
+    cols = (np.arange(camera.width) + 0.5) / camera.width
+    rows = (np.arange(camera.height) + 0.5) / camera.height
+    u = (2 * cols - 1) * half_w
+    v = (1 - 2 * rows) * half_h
+    vv, uu = np.meshgrid(v, u, indexing="ij")
+    directions = (camera.near_clip * forward + uu[..., None] * right + vv[..., None] * up).reshape(-1, 3)
+    origins = np.broadcast_to(np.asarray(camera.eye, dtype=np.float64), directions.shape)
+    return Rays(origins.astype(np.float32), directions.astype(np.float32), PRIMARY_T_MIN, np.inf)

@@ -1,0 +1,118 @@
+"""Mitsuba 3 ground truth for a scene: the pixel-centre image from ``mi.render``,
+and per-ray hits from ``scene.ray_intersect`` on the harness's own rays.
+
+Mitsuba assumes unit-length directions and has no ``tmin`` (its rays cover
+``[0, maxt]``), so each ray is handed over as origin ``o + tmin d`` with
+direction ``d / |d|``, and Mitsuba's distance is converted back:
+``t_param = tmin + t_dist / |d|``. Which sphere was hit comes from shape
+identity (``si.shape == shape``) and the shape's id, not from the
+``shape_index`` AOV, which in JIT variants is a registry id.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from harness import __version__
+from harness.rays import Rays, primary_rays
+from harness.records import MISS, Hits, Render, Surface
+from harness.reference.mitsuba_env import load_mitsuba
+from harness.reference.scene_spec import scene_spec, sphere_index_of, to_mitsuba_dict
+from harness.scene import Scene
+
+SPP = 1
+SEED = 0
+
+
+def load_scene_in_mitsuba(scene: Scene, variant: str, light_indices: list[int] | None = None):
+    mi = load_mitsuba(variant)
+    return mi, mi.load_dict(to_mitsuba_dict(scene_spec(scene, light_indices), mi))
+
+
+def _render(mi, mi_scene, scene: Scene) -> np.ndarray:
+    image = mi.render(mi_scene, spp=SPP, seed=SEED)
+    return np.array(image, dtype=np.float64).reshape(scene.camera.height, scene.camera.width, 3)
+
+
+def render_image(scene: Scene, variant: str) -> np.ndarray:
+    """(height, width, 3) float32 linear RGB, one sample at each pixel centre.
+
+    Mitsuba's ``direct`` integrator chooses one emitter at random per sample, so
+    with one sample a scene with several lights would be noisy. Light is
+    additive: each point light is rendered alone (then the choice is
+    deterministic) and the images are summed, in float64.
+    """
+    if not scene.has_diffuse or len(scene.lights) <= 1:
+        mi, mi_scene = load_scene_in_mitsuba(scene, variant)
+        return _render(mi, mi_scene, scene).astype(np.float32)
+    total = np.zeros((scene.camera.height, scene.camera.width, 3))
+    for k in range(len(scene.lights)):
+        mi, mi_scene = load_scene_in_mitsuba(scene, variant, [k])
+        total += _render(mi, mi_scene, scene)
+    return total.astype(np.float32)
+
+
+def trace_hits(mi, mi_scene, rays: Rays) -> tuple[Hits, Surface]:
+    """Closest hits of ``rays`` in Mitsuba, converted to the harness's conventions."""
+    d64 = rays.directions.astype(np.float64)
+    length = np.linalg.norm(d64, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = (d64 / length[:, None]).astype(np.float32)
+    start = (rays.origins + rays.t_min * d64).astype(np.float32)
+    shapes = mi_scene.shapes()
+    shape_index = [sphere_index_of(s.id()) for s in shapes]
+    if mi.variant().startswith("scalar"):
+        t_dist, index, p, n = _trace_scalar(mi, mi_scene, start, unit, shapes, shape_index)
+    else:
+        t_dist, index, p, n = _trace_vectorized(mi, mi_scene, start, unit, shapes, shape_index)
+    hit = index != MISS
+    t_param = np.where(hit, rays.t_min + t_dist / length, np.inf)
+    p = np.where(hit[:, None], p, 0.0)
+    n = np.where(hit[:, None], n, 0.0)
+    return Hits(t_param, index), Surface(p, n)
+
+
+def _trace_vectorized(mi, mi_scene, start, unit, shapes, shape_index):
+    ray = mi.Ray3f(mi.Point3f(*start.T), mi.Vector3f(*unit.T))
+    si = mi_scene.ray_intersect(ray)
+    valid = np.array(si.is_valid(), dtype=bool)
+    index = np.full(len(start), MISS, dtype=np.int32)
+    for shape, k in zip(shapes, shape_index):
+        index[np.array(si.shape == mi.ShapePtr(shape), dtype=bool) & valid] = k
+    t_dist = np.array(si.t, dtype=np.float64)
+    p = np.array(si.p, dtype=np.float64).T
+    n = np.array(si.n, dtype=np.float64).T
+    return t_dist, index, p, n
+
+
+def _trace_scalar(mi, mi_scene, start, unit, shapes, shape_index):
+    count = len(start)
+    t_dist = np.full(count, np.inf)
+    index = np.full(count, MISS, dtype=np.int32)
+    p = np.zeros((count, 3))
+    n = np.zeros((count, 3))
+    by_id = {s.id(): k for s, k in zip(shapes, shape_index)}
+    for i in range(count):
+        si = mi_scene.ray_intersect(mi.Ray3f(mi.Point3f(start[i]), mi.Vector3f(unit[i])))
+        if si.is_valid():
+            t_dist[i], index[i] = si.t, by_id[si.shape.id()]
+            p[i], n[i] = si.p, si.n
+    return t_dist, index, p, n
+
+
+def render_reference(scene: Scene, variant: str) -> tuple[Render, dict[str, str]]:
+    """The reference for ``scene`` and its provenance (for the EXR header)."""
+    mi, mi_scene = load_scene_in_mitsuba(scene, variant)
+    rays = primary_rays(scene.camera)
+    hits, surface = trace_hits(mi, mi_scene, rays)
+    image = render_image(scene, variant)
+    provenance = {
+        "mitsuba_version": mi.__version__,
+        "variant": variant,
+        "integrator": scene_spec(scene)["integrator"]["type"],
+        "spp": str(SPP),
+        "seed": str(SEED),
+        "scene_hash": scene.content_hash,
+        "harness_version": __version__,
+    }
+    return Render(hits, surface, image), provenance

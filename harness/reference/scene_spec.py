@@ -1,0 +1,172 @@
+"""Scene -> Mitsuba scene description, written once and serialized twice: as the
+dict that ``mi.load_dict`` takes, and as the XML that ``mi.load_file`` takes
+(Mitsuba 3.9 has no dict-to-XML writer).
+
+Mapping, and why:
+
+* camera: ``perspective`` with the same ``fov``/``fov_axis`` and
+  ``near_clip``, so Mitsuba's rays also start on the image plane;
+* noise-free pixel centres: ``box`` filter, ``stratified`` sampler with one
+  sample and no jitter;
+* ``diffuse`` -> ``twosided`` ``diffuse`` (Mitsuba's diffuse is one-sided; the
+  custom shader is two-sided);
+* ``flat`` -> an ``area`` emitter with the colour as radiance on a black BSDF
+  (Mitsuba has no unlit material; the scene validation keeps flat and diffuse
+  materials apart, since the emitter would light diffuse spheres);
+* integrator: ``direct`` when something is diffuse, else ``path`` with
+  ``max_depth = 1`` (emission only): the smallest one that renders the scene.
+  ``direct`` picks one emitter at random per sample, so with several point
+  lights :mod:`harness.reference.render` renders each light alone and sums.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+from harness.scene import Scene
+
+SPHERE_ID = "sphere_{:03d}"
+
+
+@dataclass(frozen=True)
+class RGBValue:
+    value: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class LookAt:
+    origin: tuple[float, float, float]
+    target: tuple[float, float, float]
+    up: tuple[float, float, float]
+
+
+def sphere_index_of(shape_id: str) -> int:
+    return int(shape_id.rsplit("_", 1)[1])
+
+
+def far_clip(scene: Scene) -> float:
+    """Beyond the farthest sphere, with a margin; Mitsuba's default is 1e4."""
+    eye = scene.camera.eye
+    farthest = max(math.dist(eye, s.center) + s.radius for s in scene.spheres)
+    return max(1e4, 10 * farthest)
+
+
+def integrator_spec(scene: Scene) -> dict:
+    if scene.has_diffuse:
+        return {"type": "direct"}
+    return {"type": "path", "max_depth": 1}
+
+
+def scene_spec(scene: Scene, light_indices: list[int] | None = None) -> dict:
+    """The Mitsuba description of ``scene``, with all its lights or only those listed."""
+    cam = scene.camera
+    spec: dict = {
+        "type": "scene",
+        "integrator": integrator_spec(scene),
+        "sensor": {
+            "type": "perspective",
+            "fov": cam.fov,
+            "fov_axis": cam.fov_axis,
+            "near_clip": cam.near_clip,
+            "far_clip": far_clip(scene),
+            "to_world": LookAt(cam.eye, cam.look_at, cam.up),
+            "sampler": {"type": "stratified", "sample_count": 1, "jitter": False},
+            "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height,
+                     "pixel_format": "rgb", "component_format": "float32",
+                     "rfilter": {"type": "box"}},
+        },
+    }
+    for k, sphere in enumerate(scene.spheres):
+        material = scene.materials[sphere.material]
+        shape: dict = {"type": "sphere", "center": sphere.center, "radius": sphere.radius}
+        if material.type == "diffuse":
+            shape["bsdf"] = {"type": "twosided",
+                             "bsdf": {"type": "diffuse", "reflectance": RGBValue(material.color)}}
+        else:
+            shape["bsdf"] = {"type": "diffuse", "reflectance": RGBValue((0.0, 0.0, 0.0))}
+            shape["emitter"] = {"type": "area", "radiance": RGBValue(material.color)}
+        spec[SPHERE_ID.format(k)] = shape
+    for k, light in enumerate(scene.lights):
+        if light_indices is not None and k not in light_indices:
+            continue
+        spec[f"light_{k:03d}"] = {"type": "point", "position": light.position,
+                                  "intensity": RGBValue(light.intensity)}
+    return spec
+
+
+def to_mitsuba_dict(spec: dict, mi) -> dict:
+    """The spec as ``mi.load_dict`` input (needs a variant set)."""
+
+    def convert(value):
+        if isinstance(value, dict):
+            return {k: convert(v) for k, v in value.items()}
+        if isinstance(value, RGBValue):
+            return {"type": "rgb", "value": list(value.value)}
+        if isinstance(value, LookAt):
+            return mi.ScalarTransform4f().look_at(origin=value.origin, target=value.target, up=value.up)
+        if isinstance(value, tuple):
+            return list(value)
+        return value
+
+    return convert(spec)
+
+
+def _fmt(x) -> str:
+    return repr(float(x))
+
+
+def _triple(v) -> str:
+    return ", ".join(_fmt(x) for x in v)
+
+
+def to_xml(spec: dict) -> str:
+    """The spec as a Mitsuba 3 XML scene file."""
+    root = ET.Element("scene", version="3.0.0")
+    for key, value in spec.items():
+        if key != "type":
+            _add(root, key, value, top_level=True)
+    ET.indent(root)
+    return ET.tostring(root, encoding="unicode") + "\n"
+
+
+_PLUGIN_TAGS = {"integrator", "sensor", "sampler", "film", "rfilter", "bsdf", "emitter", "shape"}
+
+
+def _plugin_tag(key: str, value: dict) -> str:
+    if key in _PLUGIN_TAGS:
+        return key
+    if value["type"] == "sphere":
+        return "shape"
+    return "emitter"
+
+
+def _add(parent: ET.Element, key: str, value, top_level: bool = False) -> None:
+    if isinstance(value, dict):
+        tag = _plugin_tag(key, value)
+        attrs = {"type": value["type"]}
+        if top_level and tag in ("shape", "emitter"):
+            attrs["id"] = key
+        elem = ET.SubElement(parent, tag, attrs)
+        for k, v in value.items():
+            if k != "type":
+                _add(elem, k, v)
+    elif isinstance(value, RGBValue):
+        ET.SubElement(parent, "rgb", name=key, value=_triple(value.value))
+    elif isinstance(value, LookAt):
+        transform = ET.SubElement(parent, "transform", name=key)
+        ET.SubElement(transform, "lookat", origin=_triple(value.origin),
+                      target=_triple(value.target), up=_triple(value.up))
+    elif isinstance(value, bool):
+        ET.SubElement(parent, "boolean", name=key, value=str(value).lower())
+    elif isinstance(value, int):
+        ET.SubElement(parent, "integer", name=key, value=str(value))
+    elif isinstance(value, float):
+        ET.SubElement(parent, "float", name=key, value=_fmt(value))
+    elif isinstance(value, str):
+        ET.SubElement(parent, "string", name=key, value=value)
+    elif isinstance(value, tuple) and len(value) == 3:
+        ET.SubElement(parent, "point", name=key, x=_fmt(value[0]), y=_fmt(value[1]), z=_fmt(value[2]))
+    else:
+        raise TypeError(f"no XML form for {key}={value!r}")

@@ -1,0 +1,135 @@
+"""The report of a run: ``results.json`` (one record per scene) and the HTML
+pages that Jinja2 renders from those same records (autoescape on).
+
+Self-contained: every path is relative, nothing is fetched, it opens from
+``file://``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from importlib import resources
+from pathlib import Path
+
+import jinja2
+
+from harness import __version__
+from harness.compare.hits import CLASSES
+from harness.gate import BY_KEY
+from harness.report.figures import write_class_map, write_heatmap, write_srgb_png
+from harness.run import ERROR, FAIL, PASS, SceneResult
+
+_ORDER = {ERROR: 0, FAIL: 1, PASS: 2}
+
+
+def _env() -> jinja2.Environment:
+    env = jinja2.Environment(
+        loader=jinja2.PackageLoader("harness.report", "templates"),
+        autoescape=jinja2.select_autoescape(["html", "j2"]),
+        undefined=jinja2.StrictUndefined,
+    )
+    env.filters["num"] = format_number
+    return env
+
+
+def format_number(value) -> str:
+    if isinstance(value, bool) or value is None:
+        return str(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value) or math.isinf(value):
+            return str(value)
+        return f"{value:.3g}"
+    return str(value)
+
+
+def _json_safe(value):
+    """JSON has no NaN or infinity: write them as strings, never drop them."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def scene_record(result: SceneResult) -> dict:
+    files = {} if result.status == ERROR else {
+        "page": f"{result.name}/index.html",
+        "custom_png": "custom.png", "reference_png": "reference.png",
+        "abs_err_png": "abs_err.png", "hit_classes_png": "hit_classes.png",
+        "t_rel_err_png": "t_rel_err.png",
+        "custom_exr": "custom.exr", "reference_exr": "reference.exr",
+    }
+    return {
+        "name": result.name,
+        "description": result.description,
+        "status": result.status,
+        "error": result.error,
+        "fix": result.fix,
+        "failed_stages": list(result.verdict.failed_stages),
+        "checks": [
+            {"stage": c.stage, "metric": c.metric, "value": c.value, "limit": c.limit,
+             "key": c.key, "passed": c.passed, "reason": BY_KEY[c.key].reason}
+            for c in result.verdict.checks
+        ],
+        "metrics": result.metrics,
+        "thresholds": result.thresholds,
+        "provenance": result.provenance,
+        "seconds": result.seconds,
+        "files": files,
+    }
+
+
+def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str, command: str,
+                 refresh_command: str) -> Path:
+    """Write figures, ``results.json`` and the pages; return the index page."""
+    results = sorted(results, key=lambda r: (_ORDER[r.status], r.name))
+    records = [scene_record(r) for r in results]
+    counts = {s: sum(r.status == s for r in results) for s in (FAIL, ERROR, PASS)}
+    verdict = PASS if counts[FAIL] == counts[ERROR] == 0 else (ERROR if counts[ERROR] else FAIL)
+    summary = {
+        "harness_version": __version__,
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "command": command,
+        "intersector": intersector,
+        "verdict": verdict,
+        "counts": counts,
+        "refresh_command": refresh_command,
+        "scenes": records,
+    }
+    (run_dir / "results.json").write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n")
+
+    static = resources.files("harness.report") / "static"
+    shutil.copyfile(static / "style.css", run_dir / "style.css")
+    env = _env()
+    for result, record in zip(results, records):
+        if result.status == ERROR:
+            continue
+        scene_dir = run_dir / result.name
+        scene_dir.mkdir(parents=True, exist_ok=True)
+        _write_figures(scene_dir, result)
+        page = env.get_template("scene.html.j2").render(
+            run=summary, scene=record, classes=CLASSES, class_counts=_class_counts(result))
+        (scene_dir / "index.html").write_text(page)
+    index = run_dir / "index.html"
+    index.write_text(env.get_template("index.html.j2").render(run=summary))
+    return index
+
+
+def _class_counts(result: SceneResult) -> dict[str, int]:
+    ray_class = result.maps["ray_class"]
+    return {CLASSES[c]: int((ray_class == c).sum()) for c in CLASSES}
+
+
+def _write_figures(scene_dir: Path, result: SceneResult) -> None:
+    write_srgb_png(scene_dir / "custom.png", result.maps["custom"])
+    write_srgb_png(scene_dir / "reference.png", result.maps["reference"])
+    write_heatmap(scene_dir / "abs_err.png", result.maps["abs_err"], "|custom - Mitsuba| (max over RGB)")
+    write_heatmap(scene_dir / "t_rel_err.png", result.maps["t_rel_err"], "relative t error (same sphere)")
+    write_class_map(scene_dir / "hit_classes.png", result.maps["ray_class"])

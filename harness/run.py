@@ -1,0 +1,137 @@
+"""The main job: for each scene, custom render vs stored Mitsuba reference on the
+same rays, hit and pixel comparison, verdict; then the report.
+
+Nothing here prints or exits: :mod:`harness.cli` does.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from harness import gate
+from harness.compare.hits import CUSTOM_ONLY, REFERENCE_ONLY, compare_hits
+from harness.compare.images import compare_images
+from harness.custom.intersect import Intersector
+from harness.custom.render import render_custom
+from harness.errors import InputError, ReferenceStoreError
+from harness.rays import primary_rays
+from harness.scene import Scene, load_scene
+from harness.store import load_reference, reference_path, write_render
+
+SCENE_FILE = "scene.toml"
+DEFAULT_SCENES_DIR = Path(__file__).resolve().parent.parent / "reference_scenes"
+
+PASS, FAIL, ERROR = "pass", "fail", "error"
+
+
+def scene_paths(scenes_dir: Path, names: list[str] | None = None) -> list[Path]:
+    """``scene.toml`` of the named scenes (default: all) in ``scenes_dir``, sorted."""
+    scenes_dir = Path(scenes_dir)
+    if not scenes_dir.is_dir():
+        raise InputError(f"{scenes_dir}: --scenes: no such folder")
+    available = sorted(p.parent.name for p in scenes_dir.glob(f"*/{SCENE_FILE}"))
+    if not names:
+        if not available:
+            raise InputError(f"{scenes_dir}: --scenes: no */{SCENE_FILE} in this folder")
+        return [scenes_dir / n / SCENE_FILE for n in available]
+    unknown = [n for n in names if n not in available]
+    if unknown:
+        raise InputError(f"{scenes_dir}: no scene named {', '.join(map(repr, unknown))} "
+                         f"(available: {', '.join(available) or 'none'})")
+    return [scenes_dir / n / SCENE_FILE for n in dict.fromkeys(names)]
+
+
+def load_scenes(paths: list[Path]) -> list[Scene]:
+    """Every scene, validated before anything is run or written."""
+    return [load_scene(p) for p in paths]
+
+
+@dataclass
+class SceneResult:
+    name: str
+    description: str
+    status: str
+    verdict: gate.Verdict = field(default_factory=gate.Verdict)
+    metrics: dict[str, dict[str, float]] = field(default_factory=dict)
+    provenance: dict[str, str] = field(default_factory=dict)
+    error: str = ""
+    fix: str = ""
+    seconds: float = 0.0
+    thresholds: dict[str, float] = field(default_factory=dict)
+    maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    """Per-pixel arrays for the report (images, error and class maps)."""
+
+    def summary_line(self) -> str:
+        if self.status == ERROR:
+            return f"{self.name}: ERROR {self.error}"
+        worst = self.verdict.worst
+        if worst is None:
+            return f"{self.name}: {self.status.upper()}"
+        op = "<=" if worst.passed else ">"
+        return (f"{self.name}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
+                f"{worst.value:.3g} {op} {worst.limit:.3g})")
+
+
+def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneResult:
+    """Compare ``intersector`` with the stored reference of ``scene``; write the
+    custom render and a copy of the reference into ``out_dir``."""
+    start = time.perf_counter()
+    try:
+        reference, provenance = load_reference(scene)
+    except ReferenceStoreError as e:
+        return SceneResult(scene.name, scene.description, ERROR, error=str(e), fix=e.fix,
+                           thresholds=scene.gate)
+    rays = primary_rays(scene.camera)
+    custom = render_custom(scene, intersector, rays)
+    hits = compare_hits(scene, rays, custom, reference)
+    shape = (scene.camera.height, scene.camera.width)
+    ray_class = hits.ray_class.reshape(shape)
+    disagree = np.isin(ray_class, (CUSTOM_ONLY, REFERENCE_ONLY))
+    pixels = compare_images(custom.radiance, reference.radiance, hit_disagree=disagree,
+                            abs_tol=scene.gate["pixel_abs_tol"], rel_tol=scene.gate["pixel_rel_tol"])
+    metrics = {"hits": hits.metrics, "pixels": pixels.metrics}
+    verdict = gate.evaluate({**hits.metrics, **pixels.metrics}, scene.gate)
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_render(out_dir / "custom.exr", custom, {"intersector": intersector.name})
+    shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
+    return SceneResult(
+        scene.name, scene.description, PASS if verdict.passed else FAIL, verdict, metrics, provenance,
+        seconds=time.perf_counter() - start, thresholds=scene.gate,
+        maps={"custom": custom.radiance, "reference": reference.radiance, "abs_err": pixels.abs_err,
+              "over_tolerance": pixels.over_tolerance, "ray_class": ray_class,
+              "t_rel_err": hits.t_rel_err.reshape(shape)},
+    )
+
+
+def new_run_dir(reports_dir: Path) -> Path:
+    """``reports/<UTC time>-<pid>``: two runs at once never share a folder."""
+    reports_dir.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    base = f"{stamp}-{os.getpid()}"
+    for k in range(1000):
+        path = reports_dir / (base if k == 0 else f"{base}-{k}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+    raise RuntimeError(f"cannot create a run folder in {reports_dir}")
+
+
+def point_latest(reports_dir: Path, run_dir: Path) -> Path:
+    """Make ``reports/latest`` a relative symlink to ``run_dir``, atomically."""
+    latest = reports_dir / "latest"
+    tmp = reports_dir / f".latest-{os.getpid()}"
+    tmp.unlink(missing_ok=True)
+    os.symlink(run_dir.name, tmp)
+    os.replace(tmp, latest)
+    return latest
+
+

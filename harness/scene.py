@@ -1,0 +1,308 @@
+"""Scene files: ``reference_scenes/<name>/scene.toml`` -> frozen :class:`Scene`.
+
+The schema is documented in the README. Validation is strict: a missing or
+unknown key, a wrong type, a non-finite number or an inconsistent scene raises
+:class:`~harness.errors.SceneError`, whose one-line message names the file and
+the key (``sphere[1].radius``, ``material.red.albedo``, ``camera.fov``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from harness import gate
+from harness.errors import SceneError
+
+Vec3 = tuple[float, float, float]
+RGB = tuple[float, float, float]
+
+MAX_PIXELS = 4096 * 4096
+"""Memory guard: every pixel holds a ray and several float64 hit layers."""
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Perspective pinhole camera. ``fov`` is the full angle in degrees along
+    ``fov_axis``; the image plane lies ``near_clip`` in front of the eye and
+    primary rays see only what lies beyond it (``t_param >= 1``)."""
+
+    eye: Vec3
+    look_at: Vec3
+    up: Vec3
+    fov: float
+    fov_axis: str
+    width: int
+    height: int
+    near_clip: float = 1.0
+
+
+@dataclass(frozen=True)
+class Material:
+    """``flat``: constant ``color`` (radiance), seen from outside the sphere.
+    ``diffuse``: Lambertian ``albedo``, lit from both sides."""
+
+    name: str
+    type: str
+    color: RGB
+
+
+@dataclass(frozen=True)
+class Sphere:
+    center: Vec3
+    radius: float
+    material: str
+
+
+@dataclass(frozen=True)
+class PointLight:
+    """Isotropic point light; ``intensity`` in W/sr per RGB channel."""
+
+    position: Vec3
+    intensity: RGB
+    type: str = "point"
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    path: Path
+    description: str
+    camera: Camera
+    spheres: tuple[Sphere, ...]
+    materials: dict[str, Material]
+    lights: tuple[PointLight, ...]
+    gate: dict[str, float]
+    """Every threshold of :data:`harness.gate.THRESHOLDS`, scene overrides applied."""
+
+    def material_of(self, sphere_index: int) -> Material:
+        return self.materials[self.spheres[sphere_index].material]
+
+    @property
+    def has_diffuse(self) -> bool:
+        return any(self.material_of(i).type == "diffuse" for i in range(len(self.spheres)))
+
+    @property
+    def content_hash(self) -> str:
+        """SHA-256 of what the reference depends on: camera, spheres, the
+        materials they use and lights, as canonical JSON. Editing the
+        description, the gate or comments does not make a reference stale."""
+        used = sorted({s.material for s in self.spheres})
+        content = {
+            "camera": asdict(self.camera),
+            "spheres": [asdict(s) for s in self.spheres],
+            "materials": {n: asdict(self.materials[n]) for n in used},
+            "lights": [asdict(light) for light in self.lights],
+        }
+        blob = json.dumps(content, sort_keys=True, separators=(",", ":")).encode()
+        return hashlib.sha256(blob).hexdigest()
+
+
+MATERIAL_KEYS = {"flat": "color", "diffuse": "albedo"}
+
+
+class _Reader:
+    """Typed access to one TOML table; every error names file and key."""
+
+    def __init__(self, path: Path, table: Any, prefix: str):
+        self.path, self.prefix = path, prefix
+        if not isinstance(table, dict):
+            raise SceneError(path, prefix, f"must be a table, got {_type_name(table)}")
+        self.table = table
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def fail(self, name: str, reason: str) -> SceneError:
+        return SceneError(self.path, self.key(name), reason)
+
+    def check_keys(self, required: set[str], optional: set[str] = frozenset()) -> None:
+        for name in sorted(required - self.table.keys()):
+            raise self.fail(name, "missing required key")
+        for name in sorted(self.table.keys() - required - optional):
+            allowed = ", ".join(sorted(required | optional))
+            raise self.fail(name, f"unknown key (allowed: {allowed})")
+
+    def raw(self, name: str, default: Any = None) -> Any:
+        return self.table.get(name, default)
+
+    def number(self, name: str, default: float | None = None) -> float:
+        value = self.table.get(name, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(name, f"must be a number, got {_type_name(value)}")
+        if not math.isfinite(value):
+            raise self.fail(name, f"must be finite, got {value}")
+        return float(value)
+
+    def integer(self, name: str) -> int:
+        value = self.table.get(name)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(name, f"must be an integer, got {_type_name(value)}")
+        return value
+
+    def string(self, name: str, default: str | None = None) -> str:
+        value = self.table.get(name, default)
+        if not isinstance(value, str):
+            raise self.fail(name, f"must be a string, got {_type_name(value)}")
+        return value
+
+    def vec3(self, name: str) -> Vec3:
+        value = self.table.get(name)
+        if (not isinstance(value, list) or len(value) != 3
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
+            raise self.fail(name, f"must be a list of 3 numbers, got {_describe(value)}")
+        if not all(math.isfinite(v) for v in value):
+            raise self.fail(name, f"must be finite, got {value}")
+        return (float(value[0]), float(value[1]), float(value[2]))
+
+    def rgb(self, name: str) -> RGB:
+        """A colour: one number (grey) or three."""
+        if isinstance(self.table.get(name), list):
+            value = self.vec3(name)
+        else:
+            v = self.number(name)
+            value = (v, v, v)
+        if min(value) < 0:
+            raise self.fail(name, f"must be >= 0, got {list(value)}")
+        return value
+
+
+def _type_name(value: Any) -> str:
+    return {bool: "a boolean", str: "a string", list: "a list", dict: "a table",
+            int: "an integer", float: "a number", type(None): "nothing"}.get(type(value), type(value).__name__)
+
+
+def _describe(value: Any) -> str:
+    return f"a list of {len(value)}" if isinstance(value, list) else _type_name(value)
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a ``scene.toml``; the scene's name is its folder's name."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise SceneError(path, "(file)", "no such file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(path, "(syntax)", f"invalid TOML: {e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise SceneError(path, "(file)", f"cannot read: {e}") from None
+    return parse_scene(data, path)
+
+
+def parse_scene(data: dict, path: Path) -> Scene:
+    top = _Reader(path, data, "")
+    top.check_keys({"description", "camera", "sphere", "material"}, {"light", "gate"})
+    description = top.string("description")
+
+    camera = _parse_camera(_Reader(path, data["camera"], "camera"))
+
+    if not isinstance(data["material"], dict) or not data["material"]:
+        raise top.fail("material", "must be a table of named materials ([material.NAME])")
+    materials = {name: _parse_material(_Reader(path, table, f"material.{name}"), name)
+                 for name, table in data["material"].items()}
+
+    spheres = tuple(_parse_sphere(_Reader(path, t, f"sphere[{i}]"), materials)
+                    for i, t in enumerate(_array_of_tables(top, "sphere", required=True)))
+    lights = tuple(_parse_light(_Reader(path, t, f"light[{i}]"))
+                   for i, t in enumerate(_array_of_tables(top, "light")))
+
+    gate_reader = _Reader(path, data.get("gate", {}), "gate")
+    gate_reader.check_keys(set(), set(gate.DEFAULTS))
+    thresholds = dict(gate.DEFAULTS)
+    for key in gate_reader.table:
+        value = gate_reader.number(key)
+        if value < 0:
+            raise gate_reader.fail(key, f"must be >= 0, got {value}")
+        thresholds[key] = value
+
+    scene = Scene(path.parent.name, path, description, camera, spheres, materials, lights, thresholds)
+    _check_consistency(scene)
+    return scene
+
+
+def _array_of_tables(top: _Reader, name: str, required: bool = False) -> list:
+    value = top.raw(name, [])
+    if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):
+        raise top.fail(name, f"must be an array of tables ([[{name}]])")
+    if required and not value:
+        raise top.fail(name, "needs at least one entry")
+    return value
+
+
+def _parse_camera(r: _Reader) -> Camera:
+    r.check_keys({"eye", "look_at", "up", "fov", "width", "height"}, {"fov_axis", "near_clip", "type"})
+    if r.string("type", "perspective") != "perspective":
+        raise r.fail("type", f"unknown camera type {r.raw('type')!r} (allowed: perspective)")
+    eye, look_at, up = r.vec3("eye"), r.vec3("look_at"), r.vec3("up")
+    fov = r.number("fov")
+    if not 0 < fov < 180:
+        raise r.fail("fov", f"must be in (0, 180) degrees, got {fov}")
+    fov_axis = r.string("fov_axis", "x")
+    if fov_axis not in ("x", "y"):
+        raise r.fail("fov_axis", f"must be 'x' or 'y', got {fov_axis!r}")
+    width, height = r.integer("width"), r.integer("height")
+    for name, value in (("width", width), ("height", height)):
+        if value <= 0:
+            raise r.fail(name, f"must be > 0, got {value}")
+    if width * height > MAX_PIXELS:
+        raise r.fail("width", f"{width} x {height} pixels exceeds the limit of {MAX_PIXELS}")
+    near_clip = r.number("near_clip", 1.0)
+    if near_clip <= 0:
+        raise r.fail("near_clip", f"must be > 0, got {near_clip}")
+    forward = [b - a for a, b in zip(eye, look_at)]
+    if math.hypot(*forward) == 0:
+        raise r.fail("look_at", "must differ from eye")
+    cross = (up[1] * forward[2] - up[2] * forward[1],
+             up[2] * forward[0] - up[0] * forward[2],
+             up[0] * forward[1] - up[1] * forward[0])
+    if math.hypot(*cross) <= 1e-9 * math.hypot(*up) * math.hypot(*forward):
+        raise r.fail("up", "must not be parallel to the view direction (look_at - eye)")
+    return Camera(eye, look_at, up, fov, fov_axis, width, height, near_clip)
+
+
+def _parse_material(r: _Reader, name: str) -> Material:
+    kind = r.raw("type")
+    if kind not in MATERIAL_KEYS:
+        raise r.fail("type", f"unknown material type {kind!r} (allowed: {', '.join(MATERIAL_KEYS)})")
+    colour_key = MATERIAL_KEYS[kind]
+    r.check_keys({"type", colour_key})
+    colour = r.rgb(colour_key)
+    if kind == "diffuse" and max(colour) > 1:
+        raise r.fail(colour_key, f"an albedo must be <= 1, got {list(colour)}")
+    return Material(name, kind, colour)
+
+
+def _parse_sphere(r: _Reader, materials: dict[str, Material]) -> Sphere:
+    r.check_keys({"center", "radius", "material"})
+    center, radius, material = r.vec3("center"), r.number("radius"), r.string("material")
+    if radius <= 0:
+        raise r.fail("radius", f"must be > 0, got {radius}")
+    if material not in materials:
+        raise r.fail("material", f"unknown material {material!r} (defined: {', '.join(sorted(materials))})")
+    return Sphere(center, radius, material)
+
+
+def _parse_light(r: _Reader) -> PointLight:
+    kind = r.raw("type")
+    if kind != "point":
+        raise r.fail("type", f"unknown light type {kind!r} (allowed: point)")
+    r.check_keys({"type", "position", "intensity"})
+    return PointLight(r.vec3("position"), r.rgb("intensity"))
+
+
+def _check_consistency(scene: Scene) -> None:
+    """Refuse scenes that the two sides would render differently by design."""
+    used = [scene.material_of(i) for i in range(len(scene.spheres))]
+    flat = next((m for m in used if m.type == "flat"), None)
+    if flat is not None and scene.has_diffuse:
+        raise SceneError(
+            scene.path, f"material.{flat.name}",
+            "a flat material cannot share a scene with diffuse ones: Mitsuba models flat colour "
+            "as an area emitter, which would light the diffuse spheres")
