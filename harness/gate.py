@@ -26,10 +26,11 @@ class Threshold:
 
 THRESHOLDS: tuple[Threshold, ...] = (
     Threshold(
-        "ambiguity_band", 1e-5,
-        "float32 ray and sphere inputs are uncertain by a few ulps of |o - c|; a ray within "
-        "1e-5 |o - c| (about 84 float32 ulps) of a silhouette, or where two spheres' roots "
-        "agree to 1e-5, may go either way until the exact oracle judges it",
+        "ambiguity_band", 2.0**-20,
+        "float32 inputs put a ray-sphere test's answer in doubt within a few ulps of |o - c| "
+        "(Mitsuba and the RTG form: about 2); a ray within 2^-20 |o - c| (8 float32 ulps) of a "
+        "silhouette, or where two spheres' roots agree to 2^-20, may go either way until the "
+        "exact oracle judges it. The textbook form at 1000 radii misses by up to 50 ulps",
         stage="hits"),
     Threshold(
         "hit_mismatch_max", 0,
