@@ -1,0 +1,81 @@
+"""Shared fixtures. Tests that draw random numbers take the ``rng`` fixture,
+whose seed is printed in the failure report."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
+
+SHIPPED_SCENES = sorted(p.parent.name for p in DEFAULT_SCENES_DIR.glob(f"*/{SCENE_FILE}"))
+SEED = int(os.environ.get("HARNESS_TEST_SEED", "20261213"))
+
+
+@pytest.fixture
+def rng(request) -> np.random.Generator:
+    request.node.user_properties.append(("seed", SEED))
+    return np.random.default_rng(SEED)
+
+
+def pytest_runtest_makereport(item, call):
+    if call.excinfo is not None:
+        props = dict(item.user_properties)
+        extra = ", ".join(f"{k}={v}" for k, v in props.items())
+        if extra:
+            item.add_report_section(call.when, "harness", f"reproduce with: {extra} (HARNESS_TEST_SEED)")
+
+
+@pytest.fixture
+def scenes_copy(tmp_path) -> Path:
+    """A writable copy of the shipped scenes and their references."""
+    dest = tmp_path / "scenes"
+    shutil.copytree(DEFAULT_SCENES_DIR, dest)
+    return dest
+
+
+def write_scene(folder: Path, text: str) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / SCENE_FILE
+    path.write_text(text)
+    return path
+
+
+MINIMAL_SCENE = """
+description = "test scene"
+
+[camera]
+eye = [0.0, 0.0, 5.0]
+look_at = [0.0, 0.0, 0.0]
+up = [0.0, 1.0, 0.0]
+fov = 40.0
+fov_axis = "x"
+width = 16
+height = 12
+
+[[sphere]]
+center = [0.0, 0.0, 0.0]
+radius = 1.0
+material = "red"
+
+[material.red]
+type = "diffuse"
+albedo = [0.8, 0.2, 0.2]
+
+[[light]]
+type = "point"
+position = [2.0, 3.0, 4.0]
+intensity = 10.0
+"""
+
+
+@pytest.fixture(scope="session")
+def mitsuba_variant() -> str:
+    """The variant the harness would choose here (llvm_ad_rgb, else scalar_rgb)."""
+    from harness.reference.mitsuba_env import choose_variant
+
+    return choose_variant().variant

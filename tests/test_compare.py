@@ -1,0 +1,88 @@
+"""Hit and image comparison, and the gate, on small synthetic cases."""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+
+from harness import gate
+from harness.compare.hits import AGREE_HIT, AGREE_MISS, AMBIGUOUS, CUSTOM_ONLY, REFERENCE_ONLY, WRONG_SPHERE, compare_hits
+from harness.compare.images import compare_images
+from harness.rays import Rays
+from harness.records import Hits, Render, Surface
+from harness.scene import parse_scene
+from tests.conftest import MINIMAL_SCENE
+
+
+def _scene(tmp_path, spheres):
+    data = tomllib.loads(MINIMAL_SCENE)
+    data["sphere"] = [{"center": c, "radius": r, "material": "red"} for c, r in spheres]
+    data["camera"].update(width=len(spheres) and 1, height=1)
+    return parse_scene(data, tmp_path / "c" / "scene.toml")
+
+
+def _render(t, index):
+    t, index = np.asarray(t, float), np.asarray(index, np.int32)
+    n = np.tile([0.0, 0.0, 1.0], (len(t), 1))
+    return Render(Hits(t, index), Surface(np.zeros((len(t), 3)), n), np.zeros((1, len(t), 3), np.float32))
+
+
+def test_hit_classes(tmp_path):
+    scene = _scene(tmp_path, [([0.0, 0.0, 0.0], 1.0), ([0.0, 0.0, -3.0], 1.0)])
+    origins = np.float32([[0, 0, 5]] * 6)
+    directions = np.float32([
+        [0, 0, -1],          # centre: both hit sphere 0
+        [0, 5, -1],          # clear miss
+        [0, 0, -1],          # custom hits, Mitsuba misses: a real error
+        [0, 0, -1],          # wrong sphere
+        [0, 24 ** -0.5, -1],  # tangent to sphere 0 up to float32 rounding: within the band
+        [0, 0.3, -1],
+    ])
+    rays = Rays(origins, directions, 0.0, np.inf)
+    custom = _render([4, np.inf, 4, 4, 5, 4.2], [0, -1, 0, 0, 0, 0])
+    reference = _render([4, np.inf, np.inf, 7, np.inf, 4.2], [0, -1, -1, 1, -1, 0])
+    result = compare_hits(scene, rays, custom, reference)
+    assert result.ray_class.tolist() == [AGREE_HIT, AGREE_MISS, CUSTOM_ONLY, WRONG_SPHERE, AMBIGUOUS, AGREE_HIT]
+    m = result.metrics
+    assert (m["hit_mismatch"], m["index_mismatch"], m["ambiguous"]) == (1, 1, 1)
+    assert m["t_rel_err_max"] == 0.0
+
+
+def test_reference_only_and_t_error(tmp_path):
+    scene = _scene(tmp_path, [([0.0, 0.0, 0.0], 1.0)])
+    rays = Rays(np.float32([[0, 0, 5]] * 2), np.float32([[0, 0, -1]] * 2), 0.0, np.inf)
+    result = compare_hits(scene, rays, _render([np.inf, 4.004], [-1, 0]), _render([4, 4], [0, 0]))
+    assert result.ray_class.tolist() == [REFERENCE_ONLY, AGREE_HIT]
+    assert np.isclose(result.metrics["t_rel_err_max"], 1e-3)
+
+
+def test_image_metrics_and_nonfinite():
+    ref = np.zeros((2, 2, 3))
+    custom = ref.copy()
+    custom[0, 0] = [1e-5, 0, 0]      # within tolerance
+    custom[0, 1] = [0.5, 0, 0]       # over
+    custom[1, 0] = [np.nan, 0, 0]    # non-finite: over, never averaged away
+    custom[1, 1] = [0.5, 0, 0]       # over, but a hit/miss pixel: counted apart
+    disagree = np.array([[False, False], [False, True]])
+    result = compare_images(custom, ref, hit_disagree=disagree, abs_tol=1e-4, rel_tol=1e-3)
+    assert result.over_tolerance.tolist() == [[False, True], [True, False]]
+    m = result.metrics
+    assert m["pixels_over_tol"] == 2 and m["nonfinite_pixels"] == 1 and m["hit_mismatch_pixels"] == 1
+    assert np.isnan(m["abs_err_max"])
+
+
+def test_gate_verdict_and_worst():
+    thresholds = dict(gate.DEFAULTS)
+    ok = gate.evaluate({"hit_mismatch": 0, "t_rel_err_p99": 1e-7}, thresholds)
+    assert ok.passed and ok.failed_stages == ()
+    bad = gate.evaluate({"hit_mismatch": 3, "t_rel_err_p99": 2e-5, "pixel_fail_fraction": float("nan")}, thresholds)
+    assert not bad.passed
+    assert set(bad.failed_stages) == {"hits", "pixels"}
+    assert bad.worst.severity == float("inf")
+
+
+def test_every_threshold_has_a_reason():
+    for t in gate.THRESHOLDS:
+        assert len(t.reason) > 30, t.key
+        assert t.stage in ("hits", "pixels"), t.key

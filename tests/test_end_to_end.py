@@ -1,0 +1,125 @@
+"""`harness run` and friends on the shipped scenes, in-process through the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from harness.cli import main
+from harness.store import REFERENCE_NAME, read_render
+from tests.conftest import MINIMAL_SCENE, SHIPPED_SCENES, write_scene
+
+FAR = "far_sphere"
+
+
+def run(capsys, *args):
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def verdicts(out: str) -> dict[str, str]:
+    return {line.split(":")[0]: line.split()[1] for line in out.splitlines() if not line.startswith("report:")}
+
+
+def test_default_passes_every_shipped_scene(tmp_path, capsys):
+    code, out, _ = run(capsys, "run", "--reports", str(tmp_path))
+    assert code == 0, out
+    assert verdicts(out) == {name: "PASS" for name in SHIPPED_SCENES}
+    results = json.loads((tmp_path / "latest" / "results.json").read_text())
+    assert results["verdict"] == "pass" and results["intersector"] == "rtg-f32"
+    run_dir = (tmp_path / "latest").resolve()
+    assert out.splitlines()[-1] == f"report: {tmp_path / run_dir.name / 'index.html'}"
+    for name in SHIPPED_SCENES:
+        page = tmp_path / "latest" / name
+        for f in ("index.html", "custom.png", "reference.png", "abs_err.png", "hit_classes.png",
+                  "custom.exr", "reference.exr"):
+            assert (page / f).is_file(), f"{name}/{f}"
+
+
+@pytest.mark.parametrize("intersector", ["naive-f32", "stable-f32"])
+def test_textbook_discriminant_fails_only_the_far_sphere(tmp_path, capsys, intersector):
+    code, out, _ = run(capsys, "run", "--intersector", intersector, "--reports", str(tmp_path))
+    assert code == 1, out
+    expected = {name: "FAIL" if name == FAR else "PASS" for name in SHIPPED_SCENES}
+    assert verdicts(out) == expected, out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("intersector", ["naive-f64", "stable-f64", "rtg-f64"])
+def test_float64_passes_everything(tmp_path, capsys, intersector):
+    code, out, _ = run(capsys, "run", "--intersector", intersector, "--reports", str(tmp_path))
+    assert code == 0, out
+
+
+def test_far_root_plugin_fails_and_names_scenes(tmp_path, capsys):
+    code, out, _ = run(capsys, "run", "--intersector", "tests.plugins.faulty:far_root", "--reports", str(tmp_path))
+    assert code == 1
+    failing = {n for n, v in verdicts(out).items() if v == "FAIL"}
+    assert failing == set(SHIPPED_SCENES), out
+    assert "t_rel_err" in out or "hit_mismatch" in out
+
+
+def test_nan_t_counts_as_failure(tmp_path, capsys):
+    code, out, _ = run(capsys, "run", "single_flat_sphere", "--intersector", "tests.plugins.faulty:nan_t",
+                       "--reports", str(tmp_path))
+    assert code == 1, out
+    record = json.loads((tmp_path / "latest" / "results.json").read_text())["scenes"][0]
+    assert record["metrics"]["hits"]["nonfinite_t"] > 0
+    assert record["metrics"]["hits"]["t_rel_err_max"] == "nan"
+
+
+def test_bad_scene_exits_2_and_writes_nothing(tmp_path, capsys):
+    scenes = tmp_path / "scenes"
+    write_scene(scenes / "bad", MINIMAL_SCENE.replace("radius = 1.0", "radius = -2.0"))
+    reports = tmp_path / "reports"
+    code, out, err = run(capsys, "run", "--scenes", str(scenes), "--reports", str(reports))
+    assert code == 2
+    assert err.strip() == f"error: {scenes / 'bad' / 'scene.toml'}: sphere[0].radius: must be > 0, got -2.0"
+    assert not reports.exists()
+    code, _, err = run(capsys, "reference", "--scenes", str(scenes))
+    assert code == 2 and "sphere[0].radius" in err
+    assert not (scenes / "bad" / REFERENCE_NAME).exists()
+
+
+@pytest.mark.parametrize("spec,message", [
+    ("tests.plugins.nope:f", "cannot import"),
+    ("tests.plugins.faulty:wrong_shape", "shape"),
+    ("nonsense", "unknown intersector"),
+])
+def test_bad_plugin_exits_2(tmp_path, capsys, spec, message):
+    code, _, err = run(capsys, "run", "single_flat_sphere", "--intersector", spec, "--reports", str(tmp_path))
+    assert code == 2 and message in err and err.count("\n") == 1
+
+
+def test_unknown_scene_name_exits_2(tmp_path, capsys):
+    code, _, err = run(capsys, "run", "no_such_scene", "--reports", str(tmp_path))
+    assert code == 2 and "no scene named 'no_such_scene'" in err
+
+
+def test_missing_and_stale_references_exit_2(scenes_copy, tmp_path, capsys):
+    (scenes_copy / FAR / REFERENCE_NAME).unlink()
+    scene_file = scenes_copy / "single_flat_sphere" / "scene.toml"
+    scene_file.write_text(scene_file.read_text().replace("radius = 1.0", "radius = 1.1"))
+    code, out, _ = run(capsys, "run", "--scenes", str(scenes_copy), "--reports", str(tmp_path))
+    assert code == 2
+    lines = {line.split(":")[0]: line for line in out.splitlines()}
+    assert "no stored reference" in lines[FAR] and f"harness reference {FAR}" in lines[FAR]
+    assert "stale" in lines["single_flat_sphere"] and "harness reference single_flat_sphere" in lines["single_flat_sphere"]
+
+    code, out, _ = run(capsys, "reference", "single_flat_sphere", FAR, "--scenes", str(scenes_copy))
+    assert code == 0, out
+    _, provenance = read_render(scenes_copy / FAR / REFERENCE_NAME)
+    assert provenance["mitsuba_version"] and provenance["scene_hash"]
+    code, out, _ = run(capsys, "run", "--scenes", str(scenes_copy), "--reports", str(tmp_path))
+    assert code == 0, out
+
+
+def test_console_script_lists_intersectors():
+    script = Path(sys.executable).parent / "harness"
+    out = subprocess.run([str(script), "intersectors"], capture_output=True, text=True, check=True).stdout
+    assert "rtg-f32" in out and "(default)" in out and "naive-f64" in out

@@ -1,0 +1,56 @@
+"""The Mitsuba side: the stored references are what Mitsuba renders now, and the
+exported XML is the same scene as the dict."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harness.cli import main
+from harness.reference.render import SEED, SPP, load_scene_in_mitsuba, render_reference
+from harness.reference.scene_spec import scene_spec, to_xml
+from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
+from harness.scene import load_scene
+from harness.store import load_reference
+from tests.conftest import SHIPPED_SCENES
+
+# `make test` re-renders a sample; `make test-all` every shipped scene.
+SAMPLE = {"far_sphere", "diffuse_shadows_ground"}
+SCENE_PARAMS = [pytest.param(n, marks=() if n in SAMPLE else pytest.mark.slow) for n in SHIPPED_SCENES]
+
+
+@pytest.mark.parametrize("name", SCENE_PARAMS)
+def test_stored_reference_is_reproduced(name, mitsuba_variant):
+    scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
+    stored, provenance = load_reference(scene)
+    if provenance["variant"] != mitsuba_variant:
+        pytest.skip(f"{name}: stored with {provenance['variant']}, this machine runs {mitsuba_variant}")
+    fresh, _ = render_reference(scene, mitsuba_variant)
+    np.testing.assert_array_equal(fresh.hits.index, stored.hits.index, err_msg=name)
+    np.testing.assert_allclose(fresh.hits.t_param, stored.hits.t_param, rtol=1e-6, err_msg=name)
+    np.testing.assert_allclose(fresh.radiance, stored.radiance, atol=1e-6, err_msg=name)
+
+
+@pytest.mark.parametrize("name", ["far_sphere", "diffuse_shadows_ground", "single_flat_sphere"])
+def test_exported_xml_renders_like_the_dict(name, tmp_path, mitsuba_variant, capsys):
+    scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
+    xml_path = tmp_path / f"{name}.xml"
+    assert main(["export", name, "-o", str(xml_path)]) == 0
+    assert xml_path.read_text() == to_xml(scene_spec(scene))
+    mi, from_dict = load_scene_in_mitsuba(scene, mitsuba_variant)
+    from_xml = mi.load_file(str(xml_path))
+    a = np.array(mi.render(from_dict, spp=SPP, seed=SEED))
+    b = np.array(mi.render(from_xml, spp=SPP, seed=SEED))
+    # Same scene, same samples: only float rounding of the look-at transform
+    # (the XML parser and ScalarTransform4f round it differently) may differ;
+    # a different scene or light choice would differ by a whole light's share.
+    np.testing.assert_allclose(a, b, atol=1e-5)
+    assert [s.id() for s in from_xml.shapes()] == [s.id() for s in from_dict.shapes()]
+    if len(scene.lights) <= 1:  # one sample is exact only with at most one light
+        np.testing.assert_allclose(b, load_reference(scene)[0].radiance, atol=1e-6)
+
+
+def test_export_to_stdout(capsys):
+    assert main(["export", "single_flat_sphere"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("<scene") and 'type="area"' in out and 'type="box"' in out

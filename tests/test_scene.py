@@ -1,0 +1,102 @@
+"""Scene files: the shipped ones load; every kind of invalid input is refused
+with one line that names the file and the key."""
+
+from __future__ import annotations
+
+import pytest
+
+from harness.errors import SceneError
+from harness.gate import DEFAULTS
+from harness.scene import load_scene
+from tests.conftest import MINIMAL_SCENE, SHIPPED_SCENES, write_scene
+from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
+
+
+@pytest.mark.parametrize("name", SHIPPED_SCENES)
+def test_shipped_scene_loads(name):
+    scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
+    assert scene.name == name
+    assert scene.description
+    assert set(scene.gate) == set(DEFAULTS)
+
+
+def test_at_least_five_shipped_scenes():
+    assert len(SHIPPED_SCENES) >= 5
+
+
+def test_minimal_scene_values(tmp_path):
+    scene = load_scene(write_scene(tmp_path / "mini", MINIMAL_SCENE))
+    assert scene.camera.width == 16 and scene.camera.fov_axis == "x" and scene.camera.near_clip == 1.0
+    assert scene.spheres[0].radius == 1.0
+    assert scene.materials["red"].color == (0.8, 0.2, 0.2)
+    assert scene.lights[0].intensity == (10.0, 10.0, 10.0)
+
+
+def test_gate_override(tmp_path):
+    scene = load_scene(write_scene(tmp_path / "g", MINIMAL_SCENE + "\n[gate]\nt_rel_err_max = 0.5\n"))
+    assert scene.gate["t_rel_err_max"] == 0.5
+    assert scene.gate["pixel_abs_tol"] == DEFAULTS["pixel_abs_tol"]
+
+
+def test_content_hash_ignores_description_and_gate(tmp_path):
+    a = load_scene(write_scene(tmp_path / "a", MINIMAL_SCENE))
+    b = load_scene(write_scene(tmp_path / "b", MINIMAL_SCENE.replace("test scene", "other")
+                               + "\n[gate]\nt_rel_err_max = 0.5\n"))
+    c = load_scene(write_scene(tmp_path / "c", MINIMAL_SCENE.replace("radius = 1.0", "radius = 1.5")))
+    assert a.content_hash == b.content_hash != c.content_hash
+
+
+# (what to change in MINIMAL_SCENE, the key the error must name, a word of the reason)
+BAD_SCENES = {
+    "syntax": (("fov = 40.0", "fov = = 40"), "(syntax)", "invalid TOML"),
+    "missing camera key": (("fov = 40.0\n", ""), "camera.fov", "missing"),
+    "missing top-level": (('description = "test scene"', ""), "description", "missing"),
+    "unknown key": (("fov = 40.0", "fov = 40.0\nzoom = 2"), "camera.zoom", "unknown key"),
+    "unknown top-level": (('description = "test scene"', 'description = "x"\nfoo = 1'), "foo", "unknown key"),
+    "wrong type": (("width = 16", 'width = "16"'), "camera.width", "integer"),
+    "float width": (("width = 16", "width = 16.5"), "camera.width", "integer"),
+    "bool number": (("fov = 40.0", "fov = true"), "camera.fov", "number"),
+    "short vector": (("eye = [0.0, 0.0, 5.0]", "eye = [0.0, 5.0]"), "camera.eye", "3 numbers"),
+    "nan": (("radius = 1.0", "radius = nan"), "sphere[0].radius", "finite"),
+    "inf": (("eye = [0.0, 0.0, 5.0]", "eye = [0.0, 0.0, inf]"), "camera.eye", "finite"),
+    "radius zero": (("radius = 1.0", "radius = 0.0"), "sphere[0].radius", "> 0"),
+    "radius negative": (("radius = 1.0", "radius = -1.0"), "sphere[0].radius", "> 0"),
+    "unknown material": (('material = "red"', 'material = "blue"'), "sphere[0].material", "unknown material"),
+    "unknown material type": (('type = "diffuse"', 'type = "glossy"'), "material.red.type", "unknown material type"),
+    "unknown light type": (('type = "point"', 'type = "spot"'), "light[0].type", "unknown light type"),
+    "fov zero": (("fov = 40.0", "fov = 0.0"), "camera.fov", "(0, 180)"),
+    "fov 180": (("fov = 40.0", "fov = 180.0"), "camera.fov", "(0, 180)"),
+    "fov axis": (('fov_axis = "x"', 'fov_axis = "z"'), "camera.fov_axis", "'x' or 'y'"),
+    "zero width": (("width = 16", "width = 0"), "camera.width", "> 0"),
+    "huge image": (("width = 16", "width = 100000000"), "camera.width", "exceeds"),
+    "up parallel": (("up = [0.0, 1.0, 0.0]", "up = [0.0, 0.0, 2.0]"), "camera.up", "parallel"),
+    "eye is look_at": (("eye = [0.0, 0.0, 5.0]", "eye = [0.0, 0.0, 0.0]"), "camera.look_at", "differ"),
+    "albedo above one": (("albedo = [0.8, 0.2, 0.2]", "albedo = [1.8, 0.2, 0.2]"), "material.red.albedo", "<= 1"),
+    "negative intensity": (("intensity = 10.0", "intensity = -1.0"), "light[0].intensity", ">= 0"),
+    "unknown gate key": (("intensity = 10.0", "intensity = 10.0\n[gate]\nfoo = 1"), "gate.foo", "unknown key"),
+    "negative gate": (("intensity = 10.0", "intensity = 10.0\n[gate]\nt_rel_err_max = -1"), "gate.t_rel_err_max", ">= 0"),
+    "flat with diffuse": (('[material.red]\ntype = "diffuse"\nalbedo = [0.8, 0.2, 0.2]',
+                           '[material.red]\ntype = "diffuse"\nalbedo = [0.8, 0.2, 0.2]\n'
+                           '[material.glow]\ntype = "flat"\ncolor = 1.0\n'
+                           '[[sphere]]\ncenter = [2.0, 0.0, 0.0]\nradius = 0.5\nmaterial = "glow"'),
+                          "material.glow", "area emitter"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENES))
+def test_bad_scene_is_refused_naming_file_and_key(tmp_path, case):
+    (old, new), key, reason = BAD_SCENES[case]
+    assert old in MINIMAL_SCENE, f"test case {case!r} does not apply"
+    path = write_scene(tmp_path / "bad", MINIMAL_SCENE.replace(old, new, 1))
+    with pytest.raises(SceneError) as info:
+        load_scene(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}: {key}: "), message
+    assert reason in message, message
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(SceneError, match="no such file"):
+        load_scene(tmp_path / "nope" / SCENE_FILE)
+

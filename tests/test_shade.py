@@ -1,0 +1,103 @@
+"""The custom shader against closed-form radiance."""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from harness.custom.intersect import INTERSECTORS
+from harness.custom.render import render_custom
+from harness.custom.shade import shade, surface_at
+from harness.rays import Rays
+from harness.records import Hits
+from harness.scene import parse_scene
+from tests.conftest import MINIMAL_SCENE
+
+
+def _scene(tmp_path, mutate=None):
+    data = tomllib.loads(MINIMAL_SCENE)
+    if mutate:
+        mutate(data)
+    return parse_scene(data, tmp_path / "s" / "scene.toml")
+
+
+class CountingIntersector:
+    """Wraps an intersector and counts the rays it is given."""
+
+    def __init__(self, name="rtg-f64"):
+        self.inner, self.rays, self.name = INTERSECTORS[name], 0, name
+
+    def __call__(self, origins, *args):
+        self.rays += len(origins)
+        return self.inner(origins, *args)
+
+
+def _one_ray(scene, o, d, intersector):
+    rays = Rays(np.float32([o]), np.float32([d]), 0.0, np.inf)
+    centers = np.float32([s.center for s in scene.spheres])
+    radii = np.float32([s.radius for s in scene.spheres])
+    hits = Hits(*intersector(rays.origins, rays.directions, centers, radii, 0.0, np.inf))
+    return shade(scene, rays, hits, surface_at(scene, rays, hits), intersector)[0]
+
+
+def test_diffuse_closed_form(tmp_path):
+    # Ray hits the unit sphere at p = (0, 0, 1) with n = (0, 0, 1); light at (2, 3, 4).
+    scene = _scene(tmp_path)
+    radiance = _one_ray(scene, (0, 0, 5), (0, 0, -1), INTERSECTORS["rtg-f64"])
+    to_light = np.array([2.0, 3.0, 4.0]) - [0, 0, 1]
+    d2 = to_light @ to_light
+    expected = np.array([0.8, 0.2, 0.2]) / np.pi * 10.0 * (to_light[2] / np.sqrt(d2)) / d2
+    np.testing.assert_allclose(radiance, expected, rtol=1e-6)
+
+
+def test_light_behind_surface_is_dark(tmp_path):
+    scene = _scene(tmp_path, lambda d: d["light"][0].update(position=[0.0, 0.0, -5.0]))
+    assert _one_ray(scene, (0, 0, 5), (0, 0, -1), INTERSECTORS["rtg-f64"]).tolist() == [0, 0, 0]
+
+
+def test_hard_shadow(tmp_path):
+    def add_blocker(data):
+        data["sphere"].append({"center": [1.0, 1.5, 2.5], "radius": 0.3, "material": "red"})
+    scene = _scene(tmp_path, add_blocker)  # on the segment from (0,0,1) to the light (2,3,4)
+    assert _one_ray(scene, (0, 0, 5), (0, 0, -1), INTERSECTORS["rtg-f64"]).tolist() == [0, 0, 0]
+
+
+def test_no_shadow_acne_on_lit_sphere(tmp_path):
+    scene = _scene(tmp_path)
+    render = render_custom(scene, INTERSECTORS["rtg-f32"])
+    image = render.radiance
+    lit = image.max(axis=2) > 0
+    # Every pixel whose normal faces the light must be lit: no self-shadowing speckle.
+    n = render.surface.n_world.reshape(image.shape)
+    p = render.surface.p_world.reshape(image.shape)
+    facing = (np.einsum("hwc,hwc->hw", n, np.array([2.0, 3.0, 4.0]) - p) > 1e-3) & render.hits.hit.reshape(lit.shape)
+    assert np.array_equal(lit, facing)
+
+
+def test_two_sided_diffuse(tmp_path):
+    # From inside the sphere, looking at its back with the light inside too.
+    scene = _scene(tmp_path, lambda d: d["light"][0].update(position=[0.0, 0.0, 0.0]))
+    radiance = _one_ray(scene, (0, 0, 0.5), (0, 0, -1), INTERSECTORS["rtg-f64"])
+    expected = np.array([0.8, 0.2, 0.2]) / np.pi * 10.0 * 1.0 / 1.0
+    np.testing.assert_allclose(radiance, expected, rtol=1e-6)
+
+
+def _flat(data):
+    data["material"]["red"] = {"type": "flat", "color": [0.3, 0.6, 0.9]}
+
+
+def test_flat_is_its_colour_from_outside_black_from_inside(tmp_path):
+    scene = _scene(tmp_path, _flat)
+    np.testing.assert_allclose(_one_ray(scene, (0, 0, 5), (0, 0, -1), INTERSECTORS["rtg-f64"]), [0.3, 0.6, 0.9])
+    assert _one_ray(scene, (0, 0, 0.5), (0, 0, -1), INTERSECTORS["rtg-f64"]).tolist() == [0, 0, 0]
+
+
+@pytest.mark.parametrize("mutate,shadow_rays", [(_flat, False), (lambda d: d.pop("light"), False), (None, True)])
+def test_shadow_rays_only_when_needed(tmp_path, mutate, shadow_rays):
+    scene = _scene(tmp_path, mutate)
+    counter = CountingIntersector()
+    render_custom(scene, counter)
+    primary = scene.camera.width * scene.camera.height
+    assert (counter.rays > primary) == shadow_rays

@@ -1,0 +1,69 @@
+"""The EXR store: round trip, provenance, atomic writes, clear errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import OpenEXR
+import pytest
+
+from harness.errors import MissingReference, ReferenceStoreError, StaleReference
+from harness.records import Hits, Render, Surface
+from harness.scene import load_scene
+from harness.store import PROVENANCE_KEYS, load_reference, read_render, reference_path, write_render
+from tests.conftest import MINIMAL_SCENE, write_scene
+
+
+def _render(rng, h=12, w=16):
+    n = h * w
+    index = rng.integers(-1, 3, n).astype(np.int32)
+    t = np.where(index >= 0, rng.uniform(1, 10, n), np.inf)
+    return Render(Hits(t, index), Surface(rng.normal(size=(n, 3)), rng.normal(size=(n, 3))),
+                  rng.uniform(0, 2, (h, w, 3)).astype(np.float32))
+
+
+def _provenance(scene):
+    return {k: "x" for k in PROVENANCE_KEYS} | {"scene_hash": scene.content_hash}
+
+
+def test_round_trip(tmp_path, rng):
+    render = _render(rng)
+    write_render(tmp_path / "r.exr", render, {"variant": "llvm_ad_rgb"})
+    back, provenance = read_render(tmp_path / "r.exr")
+    assert provenance == {"variant": "llvm_ad_rgb"}
+    np.testing.assert_array_equal(back.radiance, render.radiance)
+    np.testing.assert_array_equal(back.hits.index, render.hits.index)
+    np.testing.assert_array_equal(back.hits.t_param, render.hits.t_param.astype(np.float32))
+    np.testing.assert_array_equal(back.surface.n_world, render.surface.n_world.astype(np.float32))
+    assert list(tmp_path.iterdir()) == [tmp_path / "r.exr"], "no temporary file left behind"
+
+
+def test_load_reference_checks(tmp_path, rng):
+    scene = load_scene(write_scene(tmp_path / "mini", MINIMAL_SCENE))
+    with pytest.raises(MissingReference, match="harness reference mini"):
+        load_reference(scene)
+    write_render(reference_path(scene), _render(rng), _provenance(scene))
+    load_reference(scene)
+
+    changed = load_scene(write_scene(tmp_path / "mini", MINIMAL_SCENE.replace("radius = 1.0", "radius = 2.0")))
+    with pytest.raises(StaleReference, match="stale.*harness reference mini"):
+        load_reference(changed)
+
+    write_render(reference_path(scene), _render(rng, h=6), _provenance(scene))
+    with pytest.raises(StaleReference, match="resolution 16x6"):
+        load_reference(scene)
+
+    write_render(reference_path(scene), _render(rng), {"variant": "x"})
+    with pytest.raises(ReferenceStoreError, match="lacks provenance"):
+        load_reference(scene)
+
+
+def test_missing_layers_and_corruption(tmp_path):
+    path = tmp_path / "partial.exr"
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with OpenEXR.File(header, {"RGB": np.zeros((4, 4, 3), np.float32)}) as f:
+        f.write(str(path))
+    with pytest.raises(ReferenceStoreError, match="missing layers hit.t"):
+        read_render(path)
+    path.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(ReferenceStoreError, match="unreadable EXR"):
+        read_render(path)
