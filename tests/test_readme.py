@@ -1,0 +1,32 @@
+"""The README stays true: its plugin example runs, its gate table lists every
+threshold with its default, its quick start is the two commands."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from harness.cli import main
+from harness.gate import THRESHOLDS
+
+README = (Path(__file__).parent.parent / "README.md").read_text()
+
+
+def test_quick_start_is_two_commands():
+    block = README.split("## Quick start", 1)[1].split("```sh", 1)[1].split("```", 1)[0]
+    assert block.split() == ["make", "report", "make", "test"]
+
+
+def test_gate_table_matches_defaults():
+    for t in THRESHOLDS:
+        row = re.search(rf"^\| `{t.key}` \| `([^`]+)` \|", README, re.M)
+        assert row, f"README gate table lacks {t.key}"
+        assert eval(row.group(1).replace("^", "**")) == t.default, t.key
+
+
+def test_plugin_example_passes_the_shipped_scenes(tmp_path, monkeypatch, capsys):
+    code = README.split("A short example, `my_tracer.py`:", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    (tmp_path / "my_tracer.py").write_text(code)
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--intersector", "my_tracer:intersect", "--reports", str(tmp_path / "r")]) == 0, \
+        capsys.readouterr().out
