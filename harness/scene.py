@@ -88,6 +88,11 @@ class Scene:
         return any(self.material_of(i).type == "diffuse" for i in range(len(self.spheres)))
 
     @property
+    def needs_surface(self) -> bool:
+        """Whether shading needs hit points and normals: only to light diffuse spheres."""
+        return self.has_diffuse and bool(self.lights)
+
+    @property
     def content_hash(self) -> str:
         """SHA-256 of what the reference depends on: camera, spheres, the
         materials they use and lights, as canonical JSON. Editing the

@@ -2,7 +2,8 @@
 
 Layers (all FLOAT): ``R G B`` (linear radiance), ``hit.t`` (``t_param``, inf on
 a miss), ``hit.index`` (sphere index, -1 on a miss), ``hit.N.X/Y/Z`` (outward
-unit normal) and ``hit.P.X/Y/Z`` (hit point, world space). Provenance is kept as
+unit normal) and ``hit.P.X/Y/Z`` (hit point, world space); a custom render
+whose scene needs no normals has no ``hit.N``/``hit.P``. Provenance is kept as
 string attributes ``harness.<key>`` in the header: Mitsuba version, variant,
 integrator, spp, seed, the scene's content hash and the harness version.
 """
@@ -46,9 +47,10 @@ def write_render(path: str | Path, render: Render, provenance: dict[str, str] | 
     channels = {name: plane(render.radiance[..., k]) for k, name in enumerate("RGB")}
     channels["hit.t"] = plane(render.hits.t_param)
     channels["hit.index"] = plane(render.hits.index)
-    for k, axis in enumerate(_XYZ):
-        channels[f"hit.N.{axis}"] = plane(render.surface.n_world[:, k])
-        channels[f"hit.P.{axis}"] = plane(render.surface.p_world[:, k])
+    if render.surface is not None:
+        for k, axis in enumerate(_XYZ):
+            channels[f"hit.N.{axis}"] = plane(render.surface.n_world[:, k])
+            channels[f"hit.P.{axis}"] = plane(render.surface.p_world[:, k])
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     header.update({_PREFIX + k: str(v) for k, v in (provenance or {}).items()})
 

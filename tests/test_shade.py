@@ -95,9 +95,10 @@ def test_flat_is_its_colour_from_outside_black_from_inside(tmp_path):
 
 
 @pytest.mark.parametrize("mutate,shadow_rays", [(_flat, False), (lambda d: d.pop("light"), False), (None, True)])
-def test_shadow_rays_only_when_needed(tmp_path, mutate, shadow_rays):
+def test_normals_and_shadow_rays_only_when_needed(tmp_path, mutate, shadow_rays):
     scene = _scene(tmp_path, mutate)
     counter = CountingIntersector()
-    render_custom(scene, counter)
+    render = render_custom(scene, counter)
     primary = scene.camera.width * scene.camera.height
     assert (counter.rays > primary) == shadow_rays
+    assert (render.surface is not None) == shadow_rays

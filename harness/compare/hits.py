@@ -108,9 +108,10 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render) ->
     t_rel_err = np.zeros(len(rays))
     with np.errstate(invalid="ignore", divide="ignore"):
         t_rel_err[same] = np.abs(t_c[same] - t_r[same]) / np.abs(t_r[same])
-    n_c, n_r = custom.surface.n_world[same], reference.surface.n_world[same]
     normal_err = np.zeros(len(rays))
-    normal_err[same] = np.arctan2(np.linalg.norm(np.cross(n_c, n_r), axis=1), np.einsum("ij,ij->i", n_c, n_r))
+    if custom.surface is not None and reference.surface is not None:
+        n_c, n_r = custom.surface.n_world[same], reference.surface.n_world[same]
+        normal_err[same] = np.arctan2(np.linalg.norm(np.cross(n_c, n_r), axis=1), np.einsum("ij,ij->i", n_c, n_r))
 
     errs = t_rel_err[same]
     count = len(rays)
@@ -126,8 +127,9 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render) ->
         "t_rel_err_max": _reduce(np.max, errs),
         "t_rel_err_p99": _reduce(lambda e: np.percentile(e, 99), errs),
         "t_rel_err_mean": _reduce(np.mean, errs),
-        "normal_err_max_rad": _reduce(np.max, normal_err[same]),
     }
+    if custom.surface is not None:
+        metrics["normal_err_max_rad"] = _reduce(np.max, normal_err[same])
     return HitComparison(ray_class, t_rel_err, normal_err, metrics)
 
 

@@ -54,8 +54,9 @@ def surface_at(scene: Scene, rays: Rays, hits: Hits) -> Surface:
     return Surface(p_world, n_world)
 
 
-def shade(scene: Scene, rays: Rays, hits: Hits, surface: Surface, intersect: IntersectFn) -> np.ndarray:
-    """Radiance (N, 3) float64 along each ray."""
+def shade(scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, intersect: IntersectFn) -> np.ndarray:
+    """Radiance (N, 3) float64 along each ray; ``surface`` is needed only when
+    :attr:`Scene.needs_surface`."""
     radiance = np.zeros((len(rays), 3))
     centers, radii = sphere_arrays(scene)
     kinds = np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"])
