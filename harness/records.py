@@ -45,7 +45,8 @@ class Render:
     """One side's answer for a scene: per-ray hits and surface, and the image.
 
     ``surface`` is None where the scene's shading needs no hit points or
-    normals (the custom renderer without lights). Per-ray arrays are flat, in image row-major order (pixel (0, 0) top-left);
+    normals (the custom renderer without lights). Per-ray arrays are flat, in
+    image row-major order (pixel (0, 0) top-left);
     ``radiance`` is (height, width, 3) linear RGB.
     """
 

@@ -7,7 +7,15 @@ import tomllib
 import numpy as np
 
 from harness import gate
-from harness.compare.hits import AGREE_HIT, AGREE_MISS, AMBIGUOUS, CUSTOM_ONLY, REFERENCE_ONLY, WRONG_SPHERE, compare_hits
+from harness.compare.hits import (
+    AGREE_HIT,
+    AGREE_MISS,
+    AMBIGUOUS,
+    CUSTOM_ONLY,
+    REFERENCE_ONLY,
+    WRONG_SPHERE,
+    compare_hits,
+)
 from harness.compare.images import compare_images
 from harness.rays import Rays
 from harness.records import Hits, Render, Surface

@@ -109,7 +109,8 @@ def test_missing_and_stale_references_exit_2(scenes_copy, tmp_path, capsys):
     assert code == 2
     lines = {line.split(":")[0]: line for line in out.splitlines()}
     assert "no stored reference" in lines[FAR] and f"harness reference {FAR}" in lines[FAR]
-    assert "stale" in lines["single_flat_sphere"] and "harness reference single_flat_sphere" in lines["single_flat_sphere"]
+    flat = lines["single_flat_sphere"]
+    assert "stale" in flat and "harness reference single_flat_sphere" in flat
 
     code, out, _ = run(capsys, "reference", "single_flat_sphere", FAR, "--scenes", str(scenes_copy))
     assert code == 0, out

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 import pytest
 
@@ -9,8 +11,6 @@ from harness.rays import PRIMARY_T_MIN, primary_rays
 from harness.reference.render import load_scene_in_mitsuba
 from harness.scene import parse_scene
 from tests.conftest import MINIMAL_SCENE
-
-import tomllib
 
 
 def _scene(tmp_path, **camera):

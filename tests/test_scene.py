@@ -7,9 +7,9 @@ import pytest
 
 from harness.errors import SceneError
 from harness.gate import DEFAULTS
+from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.scene import load_scene
 from tests.conftest import MINIMAL_SCENE, SHIPPED_SCENES, write_scene
-from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
 
 
 @pytest.mark.parametrize("name", SHIPPED_SCENES)
@@ -74,7 +74,8 @@ BAD_SCENES = {
     "albedo above one": (("albedo = [0.8, 0.2, 0.2]", "albedo = [1.8, 0.2, 0.2]"), "material.red.albedo", "<= 1"),
     "negative intensity": (("intensity = 10.0", "intensity = -1.0"), "light[0].intensity", ">= 0"),
     "unknown gate key": (("intensity = 10.0", "intensity = 10.0\n[gate]\nfoo = 1"), "gate.foo", "unknown key"),
-    "negative gate": (("intensity = 10.0", "intensity = 10.0\n[gate]\nt_rel_err_max = -1"), "gate.t_rel_err_max", ">= 0"),
+    "negative gate": (("intensity = 10.0", "intensity = 10.0\n[gate]\nt_rel_err_max = -1"),
+                      "gate.t_rel_err_max", ">= 0"),
     "flat with diffuse": (('[material.red]\ntype = "diffuse"\nalbedo = [0.8, 0.2, 0.2]',
                            '[material.red]\ntype = "diffuse"\nalbedo = [0.8, 0.2, 0.2]\n'
                            '[material.glow]\ntype = "flat"\ncolor = 1.0\n'

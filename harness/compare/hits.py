@@ -59,7 +59,8 @@ def _near_root64(o, d, center, radius, t_min) -> np.ndarray:
     return ray_intersect(o, d, center, radius, t_min, np.inf, formulation=FORMULATIONS["rtg"], dtype=np.float64)
 
 
-def _ambiguous(scene: Scene, rays: Rays, custom: Render, reference: Render, rows: np.ndarray, band: float) -> np.ndarray:
+def _ambiguous(scene: Scene, rays: Rays, custom: Render, reference: Render,
+               rows: np.ndarray, band: float) -> np.ndarray:
     """For disagreeing rays ``rows``: is each within the ambiguity band?"""
     centers, radii = sphere_arrays(scene)
     o = rays.origins[rows].astype(np.float64)

@@ -3,9 +3,8 @@ the hit-class map with its legend."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import warnings
+from pathlib import Path
 
 with warnings.catch_warnings():
     # colour-science warns at import that SciPy is absent; the sRGB encoding used here does not need it.
