@@ -1,0 +1,1 @@
+"""Stiff and extreme ray-sphere test cases: seeded generators (``families``)."""
