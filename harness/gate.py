@@ -26,20 +26,17 @@ class Threshold:
 
 THRESHOLDS: tuple[Threshold, ...] = (
     Threshold(
-        "ambiguity_band", 2.0**-20,
-        "float32 inputs put a ray-sphere test's answer in doubt within a few ulps of |o - c| "
-        "(Mitsuba and the RTG form: about 2); a ray within 2^-20 |o - c| (8 float32 ulps) of a "
-        "silhouette, or where two spheres' roots agree to 2^-20, may go either way until the "
-        "exact oracle judges it. The textbook form at 1000 radii misses by up to 50 ulps",
+        "ambiguity_band_ulps", 8,
+        "float inputs put a ray-sphere answer in doubt within a few ulps of the coordinates "
+        "(Mitsuba and the RTG form: about 2); a disagreement within 8 ulps of (|o - c| + |o|) of "
+        "a silhouette, of a surface through the origin, or of another sphere's root is "
+        "ambiguous, not an error (see harness/compare/classify.py)",
         stage="hits"),
     Threshold(
-        "hit_mismatch_max", 0,
-        "away from a silhouette both sides must agree on whether a ray hits",
-        stage="hits", metric="hit_mismatch"),
-    Threshold(
-        "index_mismatch_max", 0,
-        "away from where two spheres meet both sides must hit the same sphere",
-        stage="hits", metric="index_mismatch"),
+        "custom_wrong_max", 0,
+        "outside the band the exact oracle's answer (hit or miss, which sphere, which root) "
+        "is the only right one",
+        stage="hits", metric="custom_wrong"),
     Threshold(
         "ambiguous_fraction_max", 1e-3,
         "rays inside the ambiguity band that disagree are few (a thin curve in the image); "
@@ -47,14 +44,13 @@ THRESHOLDS: tuple[Threshold, ...] = (
         stage="hits", metric="ambiguous_fraction"),
     Threshold(
         "t_rel_err_p99_max", 1e-5,
-        "float32 formulations agree with Mitsuba to a few ulps (1e-7..1e-6) on most rays; the "
-        "textbook quadratic at 1000 radii is off by about 5e-5 on all of them",
+        "float32 formulations are within a few ulps (1e-7..1e-6) of the exact root on most "
+        "rays; the textbook quadratic at 1000 radii is off by about 5e-5 on all of them",
         stage="hits", metric="t_rel_err_p99"),
     Threshold(
         "t_rel_err_max", 1e-3,
         "grazing rays are ill-conditioned (a radius-100 ground seen at a low angle: 1e-5 in "
-        "float32 on both sides), so the worst ray gets a loose bound that still catches a "
-        "wrong root",
+        "float32), so the worst ray against the exact root gets a loose bound",
         stage="hits", metric="t_rel_err_max"),
     Threshold(
         "normal_err_max_rad", 1e-3,

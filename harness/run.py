@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from harness import gate
-from harness.compare.hits import CUSTOM_ONLY, REFERENCE_ONLY, compare_hits
+from harness.compare.hits import compare_hits
 from harness.compare.images import compare_images
 from harness.custom.intersect import Intersector
 from harness.custom.render import render_custom
@@ -28,6 +28,13 @@ SCENE_FILE = "scene.toml"
 DEFAULT_SCENES_DIR = Path(__file__).resolve().parent.parent / "reference_scenes"
 
 PASS, FAIL, ERROR = "pass", "fail", "error"
+
+
+def format_number(value: float) -> str:
+    """Counts as integers, everything else to three significant digits."""
+    if isinstance(value, float) and value.is_integer() and abs(value) < 1e15:
+        return str(int(value))
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
 
 
 def scene_paths(scenes_dir: Path, names: list[str] | None = None) -> list[Path]:
@@ -75,7 +82,7 @@ class SceneResult:
             return f"{self.name}: {self.status.upper()}"
         op = "<=" if worst.passed else ">"
         return (f"{self.name}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
-                f"{worst.value:.3g} {op} {worst.limit:.3g})")
+                f"{format_number(worst.value)} {op} {format_number(worst.limit)})")
 
 
 def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneResult:
@@ -92,7 +99,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneRes
     hits = compare_hits(scene, rays, custom, reference)
     shape = (scene.camera.height, scene.camera.width)
     ray_class = hits.ray_class.reshape(shape)
-    disagree = np.isin(ray_class, (CUSTOM_ONLY, REFERENCE_ONLY))
+    disagree = (custom.hits.index != reference.hits.index).reshape(shape)
     pixels = compare_images(custom.radiance, reference.radiance, hit_disagree=disagree,
                             abs_tol=scene.gate["pixel_abs_tol"], rel_tol=scene.gate["pixel_rel_tol"])
     metrics = {"hits": hits.metrics, "pixels": pixels.metrics}

@@ -11,9 +11,9 @@ from harness.compare.hits import (
     AGREE_HIT,
     AGREE_MISS,
     AMBIGUOUS,
-    CUSTOM_ONLY,
-    REFERENCE_ONLY,
-    WRONG_SPHERE,
+    BOTH_WRONG,
+    CUSTOM_WRONG,
+    REFERENCE_WRONG,
     compare_hits,
 )
 from harness.compare.images import compare_images
@@ -36,33 +36,29 @@ def _render(t, index):
     return Render(Hits(t, index), Surface(np.zeros((len(t), 3)), n), np.zeros((1, len(t), 3), np.float32))
 
 
-def test_hit_classes(tmp_path):
+def test_three_way_arbitration(tmp_path):
     scene = _scene(tmp_path, [([0.0, 0.0, 0.0], 1.0), ([0.0, 0.0, -3.0], 1.0)])
-    origins = np.float32([[0, 0, 5]] * 6)
-    directions = np.float32([
-        [0, 0, -1],          # centre: both hit sphere 0
-        [0, 5, -1],          # clear miss
-        [0, 0, -1],          # custom hits, Mitsuba misses: a real error
-        [0, 0, -1],          # wrong sphere
-        [0, 24 ** -0.5, -1],  # tangent to sphere 0 up to float32 rounding: within the band
-        [0, 0.3, -1],
-    ])
+    origins = np.float32([[0, 0, 5]] * 6 + [[-5, 1, 0]])
+    directions = np.float32([[0, 0, -1]] * 4 + [[0, 5, -1], [0, 0, -1], [1, 0, 0]])
     rays = Rays(origins, directions, 0.0, np.inf)
-    custom = _render([4, np.inf, 4, 4, 5, 4.2], [0, -1, 0, 0, 0, 0])
-    reference = _render([4, np.inf, np.inf, 7, np.inf, 4.2], [0, -1, -1, 1, -1, 0])
+    # exact answers: sphere 0 at t = 4 for the first four and the sixth; a miss; tangent at t = 5
+    custom = _render([4, 4, np.inf, np.inf, np.inf, 7, np.inf], [0, 0, -1, -1, -1, 1, -1])
+    reference = _render([4, np.inf, 4, np.inf, np.inf, 7, 5], [0, -1, 0, -1, -1, 1, 0])
     result = compare_hits(scene, rays, custom, reference)
-    assert result.ray_class.tolist() == [AGREE_HIT, AGREE_MISS, CUSTOM_ONLY, WRONG_SPHERE, AMBIGUOUS, AGREE_HIT]
+    assert result.ray_class.tolist() == [AGREE_HIT, REFERENCE_WRONG, CUSTOM_WRONG, BOTH_WRONG, AGREE_MISS,
+                                         BOTH_WRONG, AMBIGUOUS]
     m = result.metrics
-    assert (m["hit_mismatch"], m["index_mismatch"], m["ambiguous"]) == (1, 1, 1)
-    assert m["t_rel_err_max"] == 0.0
+    assert (m["custom_wrong"], m["reference_wrong"], m["both_wrong"], m["ambiguous"]) == (3, 3, 2, 1)
+    assert m["custom false miss"] == 2 and m["custom wrong sphere"] == 1
 
 
-def test_reference_only_and_t_error(tmp_path):
+def test_t_error_is_measured_against_the_exact_root(tmp_path):
     scene = _scene(tmp_path, [([0.0, 0.0, 0.0], 1.0)])
     rays = Rays(np.float32([[0, 0, 5]] * 2), np.float32([[0, 0, -1]] * 2), 0.0, np.inf)
-    result = compare_hits(scene, rays, _render([np.inf, 4.004], [-1, 0]), _render([4, 4], [0, 0]))
-    assert result.ray_class.tolist() == [REFERENCE_ONLY, AGREE_HIT]
+    custom = _render([4.004, 4], [0, 0])
+    result = compare_hits(scene, rays, custom, _render([4.004, 4.004], [0, 0]))
     assert np.isclose(result.metrics["t_rel_err_max"], 1e-3)
+    assert result.metrics["t_rel_err_vs_reference_max"] > 0
 
 
 def test_image_metrics_and_nonfinite():
@@ -82,9 +78,9 @@ def test_image_metrics_and_nonfinite():
 
 def test_gate_verdict_and_worst():
     thresholds = dict(gate.DEFAULTS)
-    ok = gate.evaluate({"hit_mismatch": 0, "t_rel_err_p99": 1e-7}, thresholds)
+    ok = gate.evaluate({"custom_wrong": 0, "t_rel_err_p99": 1e-7}, thresholds)
     assert ok.passed and ok.failed_stages == ()
-    bad = gate.evaluate({"hit_mismatch": 3, "t_rel_err_p99": 2e-5, "pixel_fail_fraction": float("nan")}, thresholds)
+    bad = gate.evaluate({"custom_wrong": 3, "t_rel_err_p99": 2e-5, "pixel_fail_fraction": float("nan")}, thresholds)
     assert not bad.passed
     assert set(bad.failed_stages) == {"hits", "pixels"}
     assert bad.worst.severity == float("inf")

@@ -61,7 +61,9 @@ def test_far_root_plugin_fails_and_names_scenes(tmp_path, capsys):
     assert code == 1
     failing = {n for n, v in verdicts(out).items() if v == "FAIL"}
     assert failing == set(SHIPPED_SCENES), out
-    assert "t_rel_err" in out or "hit_mismatch" in out
+    assert all("hits custom_wrong" in line for line in out.splitlines()[:-1]), out
+    record = json.loads((tmp_path / "latest" / "results.json").read_text())["scenes"][0]
+    assert record["metrics"]["hits"]["custom wrong root"] > 0
 
 
 def test_nan_t_counts_as_failure(tmp_path, capsys):

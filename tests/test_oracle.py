@@ -177,6 +177,7 @@ def test_exactly_on_surface_and_tangent():
     assert res.fallback_rays == 1, "a double root cannot be certified in double-word arithmetic"
 
 
+@pytest.mark.filterwarnings("ignore:overflow")
 def test_rational_fallback_alone_matches_mpmath(rng, monkeypatch):
     """With the double-word filter disabled every ray takes the exact path."""
     import harness.oracle.exact as exact

@@ -1,16 +1,12 @@
-"""Hit-by-hit comparison of two renders on the same rays.
+"""Hit-by-hit comparison of the custom renderer and Mitsuba on the same rays,
+with the exact oracle as judge (three-way arbitration).
 
-Each ray gets one class (:data:`CLASSES`). A disagreement is *ambiguous*, not
-an error, when the ray is so close to a silhouette, to where two spheres' roots
-meet, or to the image plane that float32 inputs can tip it either way. The
-test is made in float64 on the float32 inputs, with ``band = ambiguity_band``:
-
-* silhouette: ``| |f - (f.d / d.d) d| - r | <= band |f|`` with ``f = o - c``
-  (the distance of the centre from the ray's line against the radius);
-* two spheres: ``|t_a - t_b| <= band max(t_a, t_b)`` for their near roots;
-* image plane: a root within ``band |f| / |d|`` of ``tmin``.
-
-The exact oracle (a later stage) will replace this float64 judgement.
+Each side is classified against the oracle (:mod:`harness.compare.classify`);
+then each ray gets one class of :data:`CLASSES`. Where the two sides disagree
+the oracle decides who is wrong: ``custom wrong``, ``reference wrong`` (Mitsuba
+is wrong, which never fails a scene), ``both wrong``, or ``ambiguous`` (within
+the band, where float inputs can tip the answer either way). The custom side is
+also judged where both agree: agreeing on a wrong answer is still wrong.
 """
 
 from __future__ import annotations
@@ -19,21 +15,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.custom.intersect import FORMULATIONS, ray_intersect
+from harness.compare.classify import AMBIGUOUS as LABEL_AMBIGUOUS
+from harness.compare.classify import Classification, classify
 from harness.custom.shade import sphere_arrays
+from harness.oracle import OracleResult, exact_intersect
 from harness.rays import Rays
 from harness.records import Render
 from harness.scene import Scene
 
-AGREE_MISS, AGREE_HIT, CUSTOM_ONLY, REFERENCE_ONLY, WRONG_SPHERE, AMBIGUOUS = range(6)
+AGREE_MISS, AGREE_HIT, CUSTOM_WRONG, REFERENCE_WRONG, BOTH_WRONG, AMBIGUOUS = range(6)
 CLASSES = {
     AGREE_MISS: "both miss",
     AGREE_HIT: "same sphere",
-    CUSTOM_ONLY: "only custom hits",
-    REFERENCE_ONLY: "only Mitsuba hits",
-    WRONG_SPHERE: "different sphere",
+    CUSTOM_WRONG: "custom wrong",
+    REFERENCE_WRONG: "Mitsuba wrong",
+    BOTH_WRONG: "both wrong",
     AMBIGUOUS: "ambiguous (within the band)",
 }
+REFERENCE_PRECISION = "f32"
+"""Mitsuba's llvm and scalar variants return float32 ``t``."""
 
 
 @dataclass(frozen=True)
@@ -41,99 +41,91 @@ class HitComparison:
     ray_class: np.ndarray
     """(N,) one of the class codes above."""
     t_rel_err: np.ndarray
-    """(N,) |t_custom - t_ref| / t_ref where both hit the same sphere, else 0."""
-    normal_err_rad: np.ndarray
+    """(N,) |t_custom - t_exact| / t_exact where the custom side hits the exact sphere, else 0."""
+    custom: Classification
+    reference: Classification
+    oracle: OracleResult
     metrics: dict[str, float]
 
 
-def _line_distance_gap(o, d, center, radius) -> np.ndarray:
-    """| distance(centre, ray line) - r | / |o - c|, float64."""
-    f = o - center
-    along = np.einsum("ij,ij->i", f, d) / np.einsum("ij,ij->i", d, d)
-    closest = f - along[:, None] * d
-    f_len = np.linalg.norm(f, axis=1)
-    return np.abs(np.linalg.norm(closest, axis=1) - radius) / f_len
+def precision_of(t: np.ndarray) -> str:
+    return "f32" if np.asarray(t).dtype == np.float32 else "f64"
 
 
-def _near_root64(o, d, center, radius, t_min) -> np.ndarray:
-    return ray_intersect(o, d, center, radius, t_min, np.inf, formulation=FORMULATIONS["rtg"], dtype=np.float64)
-
-
-def _ambiguous(scene: Scene, rays: Rays, custom: Render, reference: Render,
-               rows: np.ndarray, band: float) -> np.ndarray:
-    """For disagreeing rays ``rows``: is each within the ambiguity band?"""
-    centers, radii = sphere_arrays(scene)
-    o = rays.origins[rows].astype(np.float64)
-    d = rays.directions[rows].astype(np.float64)
-    result = np.zeros(len(rows), dtype=bool)
-    d_len = np.linalg.norm(d, axis=1)
-    for side in (custom, reference):
-        idx = side.hits.index[rows]
-        for k in np.unique(idx[idx >= 0]):
-            sel = idx == k
-            c, r = centers[k].astype(np.float64), float(radii[k])
-            result[sel] |= _line_distance_gap(o[sel], d[sel], c, r) <= band
-            f_len = np.linalg.norm(o[sel] - c, axis=1)
-            t_near = _near_root64(o[sel], d[sel], c, r, rays.t_min)
-            result[sel] |= np.abs(t_near - rays.t_min) * d_len[sel] <= band * f_len
-    both = (custom.hits.index[rows] >= 0) & (reference.hits.index[rows] >= 0)
-    if both.any():
-        sub = np.flatnonzero(both)
-        t_a = np.empty(len(sub))
-        t_b = np.empty(len(sub))
-        for out, side in ((t_a, custom), (t_b, reference)):
-            idx = side.hits.index[rows][sub]
-            for k in np.unique(idx):
-                sel = idx == k
-                out[sel] = _near_root64(o[sub][sel], d[sub][sel], centers[k].astype(np.float64),
-                                        float(radii[k]), rays.t_min)
-        result[sub] |= np.abs(t_a - t_b) <= band * np.maximum(t_a, t_b)
-    return result
+def arbitrate(custom: Classification, reference: Classification, same_answer: np.ndarray,
+              reference_hit: np.ndarray) -> np.ndarray:
+    """One class per ray from the two sides' verdicts against the oracle."""
+    c_wrong, r_wrong = custom.wrong, reference.wrong
+    ray_class = np.where(reference_hit, AGREE_HIT, AGREE_MISS).astype(np.int8)
+    either_ambiguous = (custom.label == LABEL_AMBIGUOUS) | (reference.label == LABEL_AMBIGUOUS)
+    ray_class[~same_answer | either_ambiguous] = AMBIGUOUS
+    ray_class[same_answer & ~either_ambiguous & ~c_wrong & ~r_wrong] = np.where(
+        reference_hit, AGREE_HIT, AGREE_MISS)[same_answer & ~either_ambiguous & ~c_wrong & ~r_wrong]
+    ray_class[c_wrong & ~r_wrong] = CUSTOM_WRONG
+    ray_class[~c_wrong & r_wrong] = REFERENCE_WRONG
+    ray_class[c_wrong & r_wrong] = BOTH_WRONG
+    return ray_class
 
 
 def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render) -> HitComparison:
-    band = scene.gate["ambiguity_band"]
-    hit_c, hit_r = custom.hits.hit, reference.hits.hit
-    ray_class = np.full(len(rays), AGREE_MISS, dtype=np.int8)
-    same = hit_c & hit_r & (custom.hits.index == reference.hits.index)
-    ray_class[same] = AGREE_HIT
-    ray_class[hit_c & ~hit_r] = CUSTOM_ONLY
-    ray_class[~hit_c & hit_r] = REFERENCE_ONLY
-    ray_class[hit_c & hit_r & ~same] = WRONG_SPHERE
-    disagree = np.flatnonzero(ray_class >= CUSTOM_ONLY)
-    if disagree.size:
-        ray_class[disagree[_ambiguous(scene, rays, custom, reference, disagree, band)]] = AMBIGUOUS
+    band_ulps = scene.gate["ambiguity_band_ulps"]
+    centers, radii = sphere_arrays(scene)
+    args = (rays.origins, rays.directions, centers, radii, rays.t_min)
+    oracle = exact_intersect(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max,
+                             precision=REFERENCE_PRECISION)
+    custom_precision = precision_of(custom.hits.t_param)
+    judged_custom = classify(custom.hits.t_param, custom.hits.index, oracle, *args,
+                             precision=custom_precision, band_ulps=band_ulps)
+    judged_reference = classify(reference.hits.t_param.astype(np.float32), reference.hits.index, oracle, *args,
+                                precision=REFERENCE_PRECISION, band_ulps=band_ulps)
+    same_answer = custom.hits.index == reference.hits.index
+    ray_class = arbitrate(judged_custom, judged_reference, same_answer, reference.hits.hit)
 
     t_c = np.asarray(custom.hits.t_param, dtype=np.float64)
     t_r = np.asarray(reference.hits.t_param, dtype=np.float64)
+    exact_sphere = custom.hits.hit & (custom.hits.index == oracle.index)
     t_rel_err = np.zeros(len(rays))
     with np.errstate(invalid="ignore", divide="ignore"):
-        t_rel_err[same] = np.abs(t_c[same] - t_r[same]) / np.abs(t_r[same])
-    normal_err = np.zeros(len(rays))
-    if custom.surface is not None and reference.surface is not None:
-        n_c, n_r = custom.surface.n_world[same], reference.surface.n_world[same]
-        normal_err[same] = np.arctan2(np.linalg.norm(np.cross(n_c, n_r), axis=1), np.einsum("ij,ij->i", n_c, n_r))
+        t_rel_err[exact_sphere] = np.abs(t_c[exact_sphere] - oracle.t_float64[exact_sphere]) / np.abs(
+            oracle.t_float64[exact_sphere])
+        both_same = same_answer & custom.hits.hit
+        vs_reference = np.abs(t_c[both_same] - t_r[both_same]) / np.abs(t_r[both_same])
 
-    errs = t_rel_err[same]
     count = len(rays)
+    errs = t_rel_err[exact_sphere]
     metrics = {
         "rays": count,
-        "hits_reference": int(hit_r.sum()),
-        "hits_custom": int(hit_c.sum()),
-        "hit_mismatch": int(np.isin(ray_class, (CUSTOM_ONLY, REFERENCE_ONLY)).sum()),
-        "index_mismatch": int((ray_class == WRONG_SPHERE).sum()),
+        "hits_exact": int((oracle.index >= 0).sum()),
+        "hits_custom": int(custom.hits.hit.sum()),
+        "hits_reference": int(reference.hits.hit.sum()),
+        "custom_wrong": int(judged_custom.wrong.sum()),
+        "reference_wrong": int(judged_reference.wrong.sum()),
+        "both_wrong": int((ray_class == BOTH_WRONG).sum()),
         "ambiguous": int((ray_class == AMBIGUOUS).sum()),
         "ambiguous_fraction": float((ray_class == AMBIGUOUS).sum() / count),
-        "nonfinite_t": int((hit_c & ~np.isfinite(t_c)).sum()),
+        "oracle_fallback_rays": oracle.fallback_rays,
+        "nonfinite_t": int((custom.hits.hit & ~np.isfinite(t_c)).sum()),
         "t_rel_err_max": _reduce(np.max, errs),
         "t_rel_err_p99": _reduce(lambda e: np.percentile(e, 99), errs),
         "t_rel_err_mean": _reduce(np.mean, errs),
+        "t_ulp_err_max": _reduce(np.max, judged_custom.ulp_error[exact_sphere]),
+        "t_ulp_err_median": _reduce(np.median, judged_custom.ulp_error[exact_sphere]),
+        "reference_t_ulp_err_max": _reduce(np.nanmax, judged_reference.ulp_error),
+        "t_rel_err_vs_reference_max": _reduce(np.max, vs_reference),
     }
-    if custom.surface is not None:
-        metrics["normal_err_max_rad"] = _reduce(np.max, normal_err[same])
-    return HitComparison(ray_class, t_rel_err, normal_err, metrics)
+    metrics.update({f"custom {k}": v for k, v in judged_custom.counts().items() if k != "correct"})
+    metrics.update({f"Mitsuba {k}": v for k, v in judged_reference.counts().items() if k != "correct"})
+    if custom.surface is not None and reference.surface is not None:
+        n_c, n_r = custom.surface.n_world[both_same], reference.surface.n_world[both_same]
+        angle = np.arctan2(np.linalg.norm(np.cross(n_c, n_r), axis=1), np.einsum("ij,ij->i", n_c, n_r))
+        metrics["normal_err_max_rad"] = _reduce(np.max, angle)
+    return HitComparison(ray_class, t_rel_err, judged_custom, judged_reference, oracle, metrics)
 
 
 def _reduce(fn, values: np.ndarray) -> float:
     """A statistic that lets NaN through (a NaN must fail the gate), 0 when empty."""
-    return float(fn(values)) if values.size else 0.0
+    values = np.asarray(values)
+    if values.size == 0 or (fn is np.nanmax and np.isnan(values).all()):
+        return 0.0
+    return float(fn(values))
+

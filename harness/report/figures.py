@@ -23,9 +23,9 @@ from harness.compare.hits import CLASSES  # noqa: E402
 CLASS_COLOURS = {
     0: "#000000",  # both miss
     1: "#3a3a3a",  # same sphere
-    2: "#ff3b30",  # only custom hits
-    3: "#00c2ff",  # only Mitsuba hits
-    4: "#ffcc00",  # different sphere
+    2: "#ff3b30",  # custom wrong
+    3: "#00c2ff",  # Mitsuba wrong
+    4: "#ffcc00",  # both wrong
     5: "#b06cff",  # ambiguous
 }
 

@@ -20,7 +20,7 @@ from harness import __version__
 from harness.compare.hits import CLASSES
 from harness.gate import BY_KEY
 from harness.report.figures import write_class_map, write_heatmap, write_srgb_png
-from harness.run import ERROR, FAIL, PASS, SceneResult
+from harness.run import ERROR, FAIL, PASS, SceneResult, format_number
 
 _ORDER = {ERROR: 0, FAIL: 1, PASS: 2}
 
@@ -33,18 +33,6 @@ def _env() -> jinja2.Environment:
     )
     env.filters["num"] = format_number
     return env
-
-
-def format_number(value) -> str:
-    if isinstance(value, bool) or value is None:
-        return str(value)
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value) or math.isinf(value):
-            return str(value)
-        return f"{value:.3g}"
-    return str(value)
 
 
 def _json_safe(value):
@@ -131,5 +119,5 @@ def _write_figures(scene_dir: Path, result: SceneResult) -> None:
     write_srgb_png(scene_dir / "custom.png", result.maps["custom"])
     write_srgb_png(scene_dir / "reference.png", result.maps["reference"])
     write_heatmap(scene_dir / "abs_err.png", result.maps["abs_err"], "|custom - Mitsuba| (max over RGB)")
-    write_heatmap(scene_dir / "t_rel_err.png", result.maps["t_rel_err"], "relative t error (same sphere)")
+    write_heatmap(scene_dir / "t_rel_err.png", result.maps["t_rel_err"], "relative t error against the exact root")
     write_class_map(scene_dir / "hit_classes.png", result.maps["ray_class"])

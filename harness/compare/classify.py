@@ -1,0 +1,152 @@
+"""Per-ray verdicts of one entrant against the exact oracle.
+
+Classes: ``correct``, ``false hit`` (hits, the exact ray misses), ``false
+miss``, ``wrong sphere``, ``wrong root`` (the right sphere, but nearer to its
+other root than to the exact one), ``non-finite`` (NaN or inf ``t`` with a
+hit, or a NaN ``t`` anywhere) and ``ambiguous``.
+
+The ambiguity band. Float32 (or float64) inputs put a ray-sphere answer in
+doubt within a few ulps of the coordinates involved. With
+``w = band_ulps * eps * (|o - c| + |o|)``, ``eps`` the entrant's machine
+epsilon (2^-23 or 2^-52), a disagreement is *ambiguous*, not an error, when
+for the sphere of either answer
+
+* the exact ray passes within ``w`` of its silhouette (``|gap| <= w``, with
+  the oracle's exact ``gap`` = distance of the centre from the line minus r);
+* the origin lies within ``w`` of its surface (``| |o - c| - r | <= w``: an
+  outward ray from a rounded surface point may have a genuine tiny root);
+* or two spheres' exact roots lie within ``w`` of each other along the ray.
+
+Only the topology (which sphere, which root) is judged here; the accuracy of
+``t`` is its error in ulps of the entrant's precision against the correctly
+rounded exact root.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness.custom.intersect import FORMULATIONS, ray_intersect
+from harness.oracle import OracleResult
+
+CORRECT, FALSE_HIT, FALSE_MISS, WRONG_SPHERE, WRONG_ROOT, NONFINITE, AMBIGUOUS = range(7)
+LABELS = ("correct", "false hit", "false miss", "wrong sphere", "wrong root", "non-finite", "ambiguous")
+ERRORS = (FALSE_HIT, FALSE_MISS, WRONG_SPHERE, WRONG_ROOT, NONFINITE)
+
+DEFAULT_BAND_ULPS = 8.0
+"""Width of the band in ulps of the coordinates: Mitsuba's and the RTG form's
+silhouette error is about 2 ulps of |o - c|; 8 leaves a margin of four."""
+
+EPS = {"f32": 2.0**-23, "f64": 2.0**-52}
+
+
+@dataclass(frozen=True)
+class Classification:
+    label: np.ndarray
+    """(N,) int8 class code."""
+    ulp_error: np.ndarray
+    """(N,) float64 |t - t_exact| in ulps of the entrant's precision where the
+    entrant and the oracle hit the same sphere; NaN elsewhere."""
+
+    def counts(self) -> dict[str, int]:
+        return {name: int((self.label == code).sum()) for code, name in enumerate(LABELS)}
+
+    @property
+    def wrong(self) -> np.ndarray:
+        return np.isin(self.label, ERRORS)
+
+
+def ulp_distance(a: np.ndarray, b: np.ndarray, precision: str) -> np.ndarray:
+    """Number of representable ``precision`` floats between ``a`` and ``b``
+    (both rounded to it): 0 for equal values; NaN if either is not finite."""
+    dtype, itype = (np.float32, np.int32) if precision == "f32" else (np.float64, np.int64)
+    a = np.asarray(a, dtype=dtype)
+    b = np.asarray(b, dtype=dtype)
+
+    def ordered(x):
+        bits = x.view(itype).astype(np.int64)
+        # Map the sign-magnitude bit pattern to a monotone integer line.
+        return np.where(bits < 0, np.iinfo(itype).min - bits, bits).astype(np.float64)
+
+    with np.errstate(invalid="ignore"):
+        out = np.abs(ordered(a) - ordered(b))
+    return np.where(np.isfinite(a) & np.isfinite(b), out, np.nan)
+
+
+def band_width(origins, centers, precision: str, band_ulps: float = DEFAULT_BAND_ULPS) -> np.ndarray:
+    """(N, M) ``w`` of the module docstring, world units."""
+    o = np.asarray(origins, dtype=np.float64)
+    c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
+    centre_distance = np.linalg.norm(o[:, None, :] - c[None, :, :], axis=2)
+    return band_ulps * EPS[precision] * (centre_distance + np.linalg.norm(o, axis=1)[:, None])
+
+
+def _roots64(origins, directions, centers, radii, tmin):
+    """Float64 near root per sphere (N, M): good enough to tell two spheres' roots apart."""
+    o = np.asarray(origins, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    out = np.full((len(o), len(radii)), np.inf)
+    for k, (c, r) in enumerate(zip(np.asarray(centers, dtype=np.float64), np.asarray(radii, dtype=np.float64))):
+        if np.isfinite(c).all() and np.isfinite(r) and r > 0:
+            out[:, k] = ray_intersect(o, d, c, r, tmin, np.inf, formulation=FORMULATIONS["rtg"], dtype=np.float64)
+    return out
+
+
+def classify(t, index, oracle: OracleResult, origins, directions, centers, radii, tmin: float, *,
+             precision: str, band_ulps: float = DEFAULT_BAND_ULPS) -> Classification:
+    """Judge one entrant's ``(t, index)`` against ``oracle`` (computed for the
+    same rays with the same ``precision``)."""
+    t = np.asarray(t, dtype=np.float64)
+    index = np.asarray(index, dtype=np.int64)
+    n = len(t)
+    rows = np.arange(n)
+    label = np.full(n, CORRECT, dtype=np.int8)
+    exact_index = oracle.index.astype(np.int64)
+    entrant_hit, exact_hit = index >= 0, exact_index >= 0
+
+    label[entrant_hit & ~exact_hit] = FALSE_HIT
+    label[~entrant_hit & exact_hit] = FALSE_MISS
+    label[entrant_hit & exact_hit & (index != exact_index)] = WRONG_SPHERE
+    same = entrant_hit & exact_hit & (index == exact_index)
+
+    o = np.asarray(origins, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
+    r = np.asarray(radii, dtype=np.float64).reshape(-1)
+    if same.any():
+        # The other root of the same sphere: -2 b'/a - t_near (Vieta), in float64.
+        k = exact_index[same]
+        f = o[same] - c[k]
+        other = -2 * np.einsum("ij,ij->i", f, d[same]) / np.einsum("ij,ij->i", d[same], d[same]) - oracle.t_float64[same]
+        wrong_root = np.abs(t[same] - other) < np.abs(t[same] - oracle.t_float64[same])
+        label[np.flatnonzero(same)[wrong_root]] = WRONG_ROOT
+    label[(entrant_hit & ~np.isfinite(t)) | np.isnan(t)] = NONFINITE
+
+    disputed = np.flatnonzero(np.isin(label, ERRORS) & (label != NONFINITE))
+    if disputed.size:
+        width = band_width(o[disputed], c, precision, band_ulps)
+        gap = np.abs(oracle.silhouette_gap[disputed])
+        surface = np.abs(oracle.centre_distance[disputed] - r[None, :])
+        near_edge = (gap <= width) | (surface <= width)
+        ambiguous = np.zeros(disputed.size, dtype=bool)
+        for which in (index[disputed], exact_index[disputed]):
+            ok = which >= 0
+            ambiguous[ok] |= near_edge[np.flatnonzero(ok), which[ok]]
+        both = (index[disputed] >= 0) & (exact_index[disputed] >= 0) & (index[disputed] != exact_index[disputed])
+        if both.any():
+            sub = disputed[both]
+            roots = _roots64(o[sub], d[sub], c, r, tmin)
+            d_len = np.linalg.norm(d[sub], axis=1)
+            t_a = roots[np.arange(sub.size), index[sub]]
+            t_b = roots[np.arange(sub.size), exact_index[sub]]
+            tie = np.abs(t_a - t_b) * d_len <= np.maximum(width[both][np.arange(sub.size), index[sub]],
+                                                          width[both][np.arange(sub.size), exact_index[sub]])
+            ambiguous[both] |= tie
+        label[disputed[ambiguous]] = AMBIGUOUS
+
+    ulp = np.full(n, np.nan)
+    ulp[same] = ulp_distance(t[same], oracle.t_rounded[same], precision)
+    del rows
+    return Classification(label, ulp)
