@@ -67,7 +67,7 @@ def cmd_run(args) -> int:
     from harness.custom.intersect import DEFAULT_INTERSECTOR
     from harness.custom.plugin import resolve_intersector
     from harness.report.html import write_report
-    from harness.run import ERROR, FAIL, load_scenes, new_run_dir, point_latest, run_scene, scene_paths
+    from harness.run import ERROR, FAILING, load_scenes, new_run_dir, point_latest, run_scene, scene_paths
 
     scenes = load_scenes(scene_paths(args.scenes, args.names))
     intersector = resolve_intersector(args.intersector or DEFAULT_INTERSECTOR)
@@ -83,7 +83,7 @@ def cmd_run(args) -> int:
     print(f"report: {index}")
     if any(r.status == ERROR for r in results):
         return EXIT_INPUT
-    return EXIT_FAIL if any(r.status == FAIL for r in results) else EXIT_PASS
+    return EXIT_FAIL if any(r.status in FAILING for r in results) else EXIT_PASS
 
 
 def cmd_reference(args) -> int:

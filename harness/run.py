@@ -28,6 +28,17 @@ SCENE_FILE = "scene.toml"
 DEFAULT_SCENES_DIR = Path(__file__).resolve().parent.parent / "reference_scenes"
 
 PASS, FAIL, ERROR = "pass", "fail", "error"
+XFAIL, XPASS = "xfail", "xpass"
+"""A scene's ``[expect]`` says the intersector should fail it: failing is then
+``xfail`` (expected, not a gate failure) and passing is ``xpass`` (a gate
+failure: the expectation is out of date)."""
+FAILING = (FAIL, XPASS)
+
+
+def status_of(passed: bool, expected: str) -> str:
+    if expected == "fail":
+        return XPASS if passed else XFAIL
+    return PASS if passed else FAIL
 
 
 def format_number(value: float) -> str:
@@ -80,6 +91,8 @@ class SceneResult:
         worst = self.verdict.worst
         if worst is None:
             return f"{self.name}: {self.status.upper()}"
+        if self.status == XPASS:
+            return f"{self.name}: XPASS (expected to fail, passed: update [expect] in the scene file)"
         op = "<=" if worst.passed else ">"
         return (f"{self.name}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
                 f"{format_number(worst.value)} {op} {format_number(worst.limit)})")
@@ -109,7 +122,8 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneRes
     write_render(out_dir / "custom.exr", custom, {"intersector": intersector.name})
     shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
     return SceneResult(
-        scene.name, scene.description, PASS if verdict.passed else FAIL, verdict, metrics, provenance,
+        scene.name, scene.description, status_of(verdict.passed, scene.expect.get(intersector.name, "pass")),
+        verdict, metrics, provenance,
         seconds=time.perf_counter() - start, thresholds=scene.gate,
         maps={"custom": custom.radiance, "reference": reference.radiance, "abs_err": pixels.abs_err,
               "over_tolerance": pixels.over_tolerance, "ray_class": ray_class,

@@ -12,11 +12,12 @@ import hashlib
 import json
 import math
 import tomllib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from harness import gate
+from harness.custom.intersect import INTERSECTORS
 from harness.errors import SceneError
 
 Vec3 = tuple[float, float, float]
@@ -79,6 +80,9 @@ class Scene:
     lights: tuple[PointLight, ...]
     gate: dict[str, float]
     """Every threshold of :data:`harness.gate.THRESHOLDS`, scene overrides applied."""
+    expect: dict[str, str] = field(default_factory=dict)
+    """Expected verdict ('pass' or 'fail') per registered intersector, from ``[expect]``:
+    a stiff scene records which formulations it is known to defeat."""
 
     def material_of(self, sphere_index: int) -> Material:
         return self.materials[self.spheres[sphere_index].material]
@@ -203,7 +207,7 @@ def load_scene(path: str | Path) -> Scene:
 
 def parse_scene(data: dict, path: Path) -> Scene:
     top = _Reader(path, data, "")
-    top.check_keys({"description", "camera", "sphere", "material"}, {"light", "gate"})
+    top.check_keys({"description", "camera", "sphere", "material"}, {"light", "gate", "expect"})
     description = top.string("description")
 
     camera = _parse_camera(_Reader(path, data["camera"], "camera"))
@@ -227,9 +231,21 @@ def parse_scene(data: dict, path: Path) -> Scene:
             raise gate_reader.fail(key, f"must be >= 0, got {value}")
         thresholds[key] = value
 
-    scene = Scene(path.parent.name, path, description, camera, spheres, materials, lights, thresholds)
+    expect = _parse_expect(_Reader(path, data.get("expect", {}), "expect"))
+    scene = Scene(path.parent.name, path, description, camera, spheres, materials, lights, thresholds, expect)
     _check_consistency(scene)
     return scene
+
+
+def _parse_expect(r: _Reader) -> dict[str, str]:
+    r.check_keys(set(), set(INTERSECTORS))
+    expect = {}
+    for name in r.table:
+        verdict = r.string(name)
+        if verdict not in ("pass", "fail"):
+            raise r.fail(name, f"must be 'pass' or 'fail', got {verdict!r}")
+        expect[name] = verdict
+    return expect
 
 
 def _array_of_tables(top: _Reader, name: str, required: bool = False) -> list:

@@ -119,7 +119,8 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
         # The other root of the same sphere: -2 b'/a - t_near (Vieta), in float64.
         k = exact_index[same]
         f = o[same] - c[k]
-        other = -2 * np.einsum("ij,ij->i", f, d[same]) / np.einsum("ij,ij->i", d[same], d[same]) - oracle.t_float64[same]
+        centre = -np.einsum("ij,ij->i", f, d[same]) / np.einsum("ij,ij->i", d[same], d[same])
+        other = 2 * centre - oracle.t_float64[same]
         wrong_root = np.abs(t[same] - other) < np.abs(t[same] - oracle.t_float64[same])
         label[np.flatnonzero(same)[wrong_root]] = WRONG_ROOT
     label[(entrant_hit & ~np.isfinite(t)) | np.isnan(t)] = NONFINITE

@@ -20,9 +20,9 @@ from harness import __version__
 from harness.compare.hits import CLASSES
 from harness.gate import BY_KEY
 from harness.report.figures import write_class_map, write_heatmap, write_srgb_png
-from harness.run import ERROR, FAIL, PASS, SceneResult, format_number
+from harness.run import ERROR, FAIL, PASS, XFAIL, XPASS, SceneResult, format_number
 
-_ORDER = {ERROR: 0, FAIL: 1, PASS: 2}
+_ORDER = {ERROR: 0, FAIL: 1, XPASS: 2, XFAIL: 3, PASS: 4}
 
 
 def _env() -> jinja2.Environment:
@@ -79,8 +79,8 @@ def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str,
     """Write figures, ``results.json`` and the pages; return the index page."""
     results = sorted(results, key=lambda r: (_ORDER[r.status], r.name))
     records = [scene_record(r) for r in results]
-    counts = {s: sum(r.status == s for r in results) for s in (FAIL, ERROR, PASS)}
-    verdict = PASS if counts[FAIL] == counts[ERROR] == 0 else (ERROR if counts[ERROR] else FAIL)
+    counts = {s: sum(r.status == s for r in results) for s in _ORDER}
+    verdict = ERROR if counts[ERROR] else (FAIL if counts[FAIL] + counts[XPASS] else PASS)
     summary = {
         "harness_version": __version__,
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
