@@ -14,7 +14,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from harness.errors import HarnessError
+from harness.errors import HarnessError, InputError
 
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
 
@@ -39,6 +39,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="registered intersector (see `harness intersectors`) or a plugin function")
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR",
                    help="where run folders go (default: reports/)")
+    p.add_argument("--no-stiff", action="store_true",
+                   help="skip the stiff-case stage (the intersector through the stiff families)")
+
+    p = sub.add_parser("stiff", help="measure intersectors on the stiff and extreme ray families")
+    p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
+                   help="an entrant (repeat for several; default: every registered one and Mitsuba's)")
+    p.add_argument("--family", action="append", default=None, metavar="NAME", help="a family (default: all)")
+    p.add_argument("--rays", type=int, default=None, metavar="N", help="rays per family (default: 10000)")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
+    p.add_argument("--calibrate", action="store_true",
+                   help="measure the default entrants and rewrite harness/stiff/thresholds.toml")
 
     p = sub.add_parser("reference", help="render and store Mitsuba references")
     _scenes_option(p)
@@ -75,15 +87,78 @@ def cmd_run(args) -> int:
     results = [run_scene(scene, intersector, run_dir / scene.name) for scene in scenes]
     for result in results:
         print(result.summary_line())
+    stability = None if args.no_stiff else _stiff_stage([intersector])
+    if stability:
+        print(_stiff_line(*stability))
     refresh = f"harness reference --scenes {shlex.quote(str(args.scenes))}"
-    command = "harness " + " ".join(shlex.quote(a) for a in (sys.argv[1:] or ["run"]))
-    index = write_report(run_dir, results, intersector=intersector.name, command=command,
-                         refresh_command=refresh)
+    index = write_report(run_dir, results, intersector=intersector.name, command=_command(),
+                         refresh_command=refresh, stability=stability)
     point_latest(args.reports, run_dir)
     print(f"report: {index}")
     if any(r.status == ERROR for r in results):
         return EXIT_INPUT
-    return EXIT_FAIL if any(r.status in FAILING for r in results) else EXIT_PASS
+    failed = any(r.status in FAILING for r in results) or bool(stability and stability[1])
+    return EXIT_FAIL if failed else EXIT_PASS
+
+
+def _command() -> str:
+    return "harness " + " ".join(shlex.quote(a) for a in (sys.argv[1:] or ["run"]))
+
+
+def _stiff_stage(entrants, families=None, seed=None, rays=None):
+    from harness.stiff.measure import DEFAULT_RAYS, DEFAULT_SEED, measure
+    from harness.stiff.thresholds import check, load_thresholds
+
+    result = measure(entrants, families, seed=DEFAULT_SEED if seed is None else seed,
+                     n_rays=DEFAULT_RAYS if rays is None else rays)
+    thresholds = load_thresholds()
+    return result, check(result, thresholds), thresholds
+
+
+def _stiff_line(result, violations, thresholds) -> str:
+    gated = [e for e in result.entrants if e in thresholds]
+    if violations:
+        return f"stiff: FAIL ({len(violations)} outside thresholds; first: {violations[0].line()})"
+    if not gated:
+        return f"stiff: MEASURED ({', '.join(result.entrants)}: no calibrated thresholds)"
+    return f"stiff: PASS ({len(result.families)} families within thresholds for {', '.join(gated)})"
+
+
+def cmd_stiff(args) -> int:
+    from harness.custom.intersect import INTERSECTORS
+    from harness.custom.plugin import resolve_intersector
+    from harness.reference.entrants import MITSUBA_ENTRANTS
+    from harness.report.html import write_stiff_report
+    from harness.run import new_run_dir, point_latest
+    from harness.stiff.families import FAMILIES
+    from harness.stiff.thresholds import load_thresholds, write_thresholds
+
+    for family in args.family or []:
+        if family not in FAMILIES:
+            raise InputError(f"--family: unknown family {family!r} (families: {', '.join(FAMILIES)})")
+    if args.rays is not None and args.rays < 1:
+        raise InputError(f"--rays: must be >= 1, got {args.rays}")
+    if args.calibrate and (args.intersector or args.family or args.rays or args.seed is not None):
+        raise InputError("--calibrate measures the defaults: give it no --intersector, --family, --rays or --seed")
+    names = args.intersector or [*INTERSECTORS, *MITSUBA_ENTRANTS]
+    entrants = [resolve_intersector(name) for name in names]
+    result, violations, thresholds = _stiff_stage(entrants, args.family, args.seed, args.rays)
+    if args.calibrate:
+        path = write_thresholds(result)
+        print(f"wrote {path}")
+        violations, thresholds = [], load_thresholds()
+    for entrant in result.entrants:
+        cells = [result.cell(entrant, f) for f in result.families]
+        wrong = {c.family: c.wrong for c in cells if c.wrong}
+        print(f"{entrant}: {sum(wrong.values())} wrong rays of {sum(c.rays for c in cells)}"
+              + (f" ({', '.join(f'{k} {v}' for k, v in wrong.items())})" if wrong else ""))
+    for violation in violations:
+        print(f"outside thresholds: {violation.line()}")
+    run_dir = new_run_dir(args.reports)
+    page = write_stiff_report(run_dir, result, violations, thresholds, command=_command())
+    point_latest(args.reports, run_dir)
+    print(f"report: {page}")
+    return EXIT_FAIL if violations else EXIT_PASS
 
 
 def cmd_reference(args) -> int:
@@ -136,7 +211,7 @@ def cmd_intersectors(args) -> int:
     return EXIT_PASS
 
 
-COMMANDS = {"run": cmd_run, "reference": cmd_reference, "export": cmd_export, "intersectors": cmd_intersectors}
+COMMANDS = {"run": cmd_run, "stiff": cmd_stiff, "reference": cmd_reference, "export": cmd_export, "intersectors": cmd_intersectors}
 
 if __name__ == "__main__":
     sys.exit(main())

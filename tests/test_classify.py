@@ -21,7 +21,7 @@ from tests.plugins.faulty import far_root
 
 
 def _judge(t, index, o, d, c, r, precision="f32"):
-    oracle = exact_intersect(o, d, c, r, 0.0, np.inf, precision=precision)
+    oracle = exact_intersect(o, d, c, r, 0.0, np.inf)
     return classify(t, index, oracle, o, d, c, r, 0.0, precision=precision)
 
 

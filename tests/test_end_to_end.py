@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 
 from harness.cli import main
+from harness.run import DEFAULT_SCENES_DIR
+from harness.scene import load_scene
 from harness.store import REFERENCE_NAME, read_render
 from tests.conftest import MINIMAL_SCENE, SHIPPED_SCENES, write_scene
 
@@ -23,15 +25,31 @@ def run(capsys, *args):
 
 
 def verdicts(out: str) -> dict[str, str]:
-    return {line.split(":")[0]: line.split()[1] for line in out.splitlines() if not line.startswith("report:")}
+    """Scene name -> verdict word, from the per-scene lines (not the stiff or report lines)."""
+    return {line.split(":")[0]: line.split()[1] for line in out.splitlines()
+            if not line.startswith(("report:", "stiff:"))}
+
+
+def expected(intersector: str, failing: set[str] = frozenset()) -> dict[str, str]:
+    """What each shipped scene should say: its [expect] entry decides XFAIL."""
+    out = {}
+    for name in SHIPPED_SCENES:
+        scene = load_scene(DEFAULT_SCENES_DIR / name / "scene.toml")
+        if scene.expect.get(intersector) == "fail":
+            out[name] = "XFAIL"
+        else:
+            out[name] = "FAIL" if name in failing else "PASS"
+    return out
 
 
 def test_default_passes_every_shipped_scene(tmp_path, capsys):
     code, out, _ = run(capsys, "run", "--reports", str(tmp_path))
     assert code == 0, out
-    assert verdicts(out) == {name: "PASS" for name in SHIPPED_SCENES}
+    assert verdicts(out) == expected("rtg-f32")
+    assert "stiff: PASS" in out
     results = json.loads((tmp_path / "latest" / "results.json").read_text())
     assert results["verdict"] == "pass" and results["intersector"] == "rtg-f32"
+    assert results["stability"]["verdict"] == "pass" and (tmp_path / "latest" / "stability.html").is_file()
     run_dir = (tmp_path / "latest").resolve()
     assert out.splitlines()[-1] == f"report: {tmp_path / run_dir.name / 'index.html'}"
     for name in SHIPPED_SCENES:
@@ -43,10 +61,9 @@ def test_default_passes_every_shipped_scene(tmp_path, capsys):
 
 @pytest.mark.parametrize("intersector", ["naive-f32", "stable-f32"])
 def test_textbook_discriminant_fails_only_the_far_sphere(tmp_path, capsys, intersector):
-    code, out, _ = run(capsys, "run", "--intersector", intersector, "--reports", str(tmp_path))
+    code, out, _ = run(capsys, "run", "--intersector", intersector, "--reports", str(tmp_path), "--no-stiff")
     assert code == 1, out
-    expected = {name: "FAIL" if name == FAR else "PASS" for name in SHIPPED_SCENES}
-    assert verdicts(out) == expected, out
+    assert verdicts(out) == expected(intersector, failing={FAR}), out
 
 
 @pytest.mark.slow
@@ -54,6 +71,7 @@ def test_textbook_discriminant_fails_only_the_far_sphere(tmp_path, capsys, inter
 def test_float64_passes_everything(tmp_path, capsys, intersector):
     code, out, _ = run(capsys, "run", "--intersector", intersector, "--reports", str(tmp_path))
     assert code == 0, out
+    assert verdicts(out) == expected(intersector), out
 
 
 def test_far_root_plugin_fails_and_names_scenes(tmp_path, capsys):
@@ -61,14 +79,15 @@ def test_far_root_plugin_fails_and_names_scenes(tmp_path, capsys):
     assert code == 1
     failing = {n for n, v in verdicts(out).items() if v == "FAIL"}
     assert failing == set(SHIPPED_SCENES), out
-    assert all("hits custom_wrong" in line for line in out.splitlines()[:-1]), out
+    assert all("hits custom_wrong" in line for line in out.splitlines() if line.split(":")[0] in failing), out
+    assert "stiff: MEASURED" in out, "a plugin has no calibrated thresholds"
     record = json.loads((tmp_path / "latest" / "results.json").read_text())["scenes"][0]
     assert record["metrics"]["hits"]["custom wrong root"] > 0
 
 
 def test_nan_t_counts_as_failure(tmp_path, capsys):
     code, out, _ = run(capsys, "run", "single_flat_sphere", "--intersector", "tests.plugins.faulty:nan_t",
-                       "--reports", str(tmp_path))
+                       "--reports", str(tmp_path), "--no-stiff")
     assert code == 1, out
     record = json.loads((tmp_path / "latest" / "results.json").read_text())["scenes"][0]
     assert record["metrics"]["hits"]["nonfinite_t"] > 0
@@ -107,7 +126,7 @@ def test_missing_and_stale_references_exit_2(scenes_copy, tmp_path, capsys):
     (scenes_copy / FAR / REFERENCE_NAME).unlink()
     scene_file = scenes_copy / "single_flat_sphere" / "scene.toml"
     scene_file.write_text(scene_file.read_text().replace("radius = 1.0", "radius = 1.1"))
-    code, out, _ = run(capsys, "run", "--scenes", str(scenes_copy), "--reports", str(tmp_path))
+    code, out, _ = run(capsys, "run", "--scenes", str(scenes_copy), "--reports", str(tmp_path), "--no-stiff")
     assert code == 2
     lines = {line.split(":")[0]: line for line in out.splitlines()}
     assert "no stored reference" in lines[FAR] and f"harness reference {FAR}" in lines[FAR]
@@ -118,7 +137,7 @@ def test_missing_and_stale_references_exit_2(scenes_copy, tmp_path, capsys):
     assert code == 0, out
     _, provenance = read_render(scenes_copy / FAR / REFERENCE_NAME)
     assert provenance["mitsuba_version"] and provenance["scene_hash"]
-    code, out, _ = run(capsys, "run", "--scenes", str(scenes_copy), "--reports", str(tmp_path))
+    code, out, _ = run(capsys, "run", "--scenes", str(scenes_copy), "--reports", str(tmp_path), "--no-stiff")
     assert code == 0, out
 
 
@@ -126,3 +145,29 @@ def test_console_script_lists_intersectors():
     script = Path(sys.executable).parent / "harness"
     out = subprocess.run([str(script), "intersectors"], capture_output=True, text=True, check=True).stdout
     assert "rtg-f32" in out and "(default)" in out and "naive-f64" in out
+
+
+def test_a_mitsuba_error_is_a_reference_error_not_a_failure(scenes_copy, tmp_path, capsys):
+    """Tamper with the stored Mitsuba hits of one scene (as a Mitsuba bug would):
+    the oracle blames the reference, and the custom intersector still passes."""
+    import numpy as np
+
+    from harness.records import Hits, Render
+    from harness.store import write_render
+
+    path = scenes_copy / FAR / REFERENCE_NAME
+    render, provenance = read_render(path)
+    index = render.hits.index.copy()
+    t = render.hits.t_param.copy()
+    rows, cols = np.divmod(np.arange(index.size), render.radiance.shape[1])
+    centre = (abs(rows - render.radiance.shape[0] / 2) < 20) & (abs(cols - render.radiance.shape[1] / 2) < 20)
+    broken = np.flatnonzero((index >= 0) & centre)[::31][:40]  # well inside the silhouette
+    index[broken], t[broken] = -1, np.inf
+    write_render(path, Render(Hits(t, index), render.surface, render.radiance), provenance)
+
+    code, out, _ = run(capsys, "run", FAR, "--scenes", str(scenes_copy), "--reports", str(tmp_path),
+                       "--intersector", "rtg-f64", "--no-stiff")
+    assert code == 0, out
+    hits = json.loads((tmp_path / "latest" / "results.json").read_text())["scenes"][0]["metrics"]["hits"]
+    assert hits["reference_wrong"] == len(broken) and hits["Mitsuba false miss"] == len(broken)
+    assert hits["custom_wrong"] == 0

@@ -101,8 +101,7 @@ def _check(cases, dtype):
     mismatches = []
     for name, o, d, centers, radii, tmin in cases:
         o, d, centers, radii = (np.asarray(x, dtype=dtype) for x in (o, d, centers, radii))
-        res = exact_intersect(o[None], d[None], centers, radii, tmin, np.inf,
-                              precision="f64" if dtype == np.float64 else "f32")
+        res = exact_intersect(o[None], d[None], centers, radii, tmin, np.inf)
         k, t = mp_closest(o, d, centers, radii, tmin, np.inf)
         expected = float(t) if t is not None else np.inf
         got = res.t_float64[0]
@@ -126,23 +125,23 @@ def test_vectorized_equals_per_ray(rng):
     o = np.float32([c[1] for c in cases])
     d = np.float32([c[2] for c in cases])
     centers, radii = np.float32(cases[0][3]), np.float32(cases[0][4])
-    batch = exact_intersect(o, d, centers, radii, 0.0, np.inf, precision="f32")
+    batch = exact_intersect(o, d, centers, radii, 0.0, np.inf)
     for i in range(0, 3000, 97):
-        one = exact_intersect(o[i:i + 1], d[i:i + 1], centers, radii, 0.0, np.inf, precision="f32")
-        assert (one.index[0], one.t_rounded[0]) == (batch.index[i], batch.t_rounded[i]), i
+        one = exact_intersect(o[i:i + 1], d[i:i + 1], centers, radii, 0.0, np.inf)
+        assert (one.index[0], one.t_float32[0]) == (batch.index[i], batch.t_float32[i]), i
 
 
 def test_rounding_to_float32_is_correct(rng):
     cases = random_cases(rng, 500)
     for _, o, d, centers, radii, tmin in cases:
         o, d, centers, radii = (np.float32(x) for x in (o, d, centers, radii))
-        res = exact_intersect(o[None], d[None], centers, radii, tmin, np.inf, precision="f32")
+        res = exact_intersect(o[None], d[None], centers, radii, tmin, np.inf)
         k, t = mp_closest(o, d, centers, radii, tmin, np.inf)
         if t is None:
             assert res.index[0] == -1
             continue
         mpmath.mp.prec = PREC_BITS
-        got = res.t_rounded[0]
+        got = res.t_float32[0]
         err = abs(mpmath.mpf(float(got)) - t)
         for neighbour in (np.nextafter(got, np.float32(np.inf)), np.nextafter(got, np.float32(-np.inf))):
             assert err <= abs(mpmath.mpf(float(neighbour)) - t), (o, d)
@@ -160,7 +159,7 @@ def test_rounding_to_float32_is_correct(rng):
 ])
 def test_invalid_input_is_a_documented_miss(o, d, c, r):
     res = exact_intersect(np.float32([o]), np.float32([d]), np.float32([c]), np.float32([r]), 0.0, np.inf)
-    assert res.index[0] == -1 and res.t_rounded[0] == np.inf
+    assert res.index[0] == -1 and res.t_float32[0] == np.inf
     assert not (res.valid_ray[0] and res.valid_sphere[0])
 
 
@@ -168,11 +167,11 @@ def test_exactly_on_surface_and_tangent():
     # Origin exactly on the unit sphere: root t = 0 (tmin = 0 includes it).
     res = exact_intersect(np.float32([[1, 0, 0]]), np.float32([[1, 0, 0]]), np.float32([[0, 0, 0]]),
                           np.float32([1]), 0.0, np.inf)
-    assert (res.index[0], res.t_rounded[0]) == (0, 0.0)
+    assert (res.index[0], res.t_float32[0]) == (0, 0.0)
     # Exactly tangent: a double root.
     res = exact_intersect(np.float32([[-5, 1, 0]]), np.float32([[1, 0, 0]]), np.float32([[0, 0, 0]]),
                           np.float32([1]), 0.0, np.inf)
-    assert (res.index[0], res.t_rounded[0]) == (0, 5.0)
+    assert (res.index[0], res.t_float32[0]) == (0, 5.0)
     assert res.silhouette_gap[0, 0] == 0.0
     assert res.fallback_rays == 1, "a double root cannot be certified in double-word arithmetic"
 

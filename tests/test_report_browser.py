@@ -60,7 +60,7 @@ def test_index_page(browser, report):
     page, problems = _open(browser, report / "index.html")
     assert page.title().startswith("FAIL")
     rows = page.locator("table.scenes tbody tr")
-    assert rows.count() == len(SHIPPED_SCENES)
+    assert rows.count() == len(SHIPPED_SCENES) + 1, "one row per scene and one for the stiff cases"
     assert rows.first.get_attribute("class") == "fail", "failures come first"
     assert "far_sphere" in rows.first.inner_text()
     assert "harness reference" in page.locator(".banner").inner_text()
@@ -75,6 +75,14 @@ def test_every_scene_page(browser, report):
         assert _all_images_loaded(page), name
         assert problems == [], f"{name}: {problems}"
         page.close()
+
+
+def test_stability_page(browser, report):
+    page, problems = _open(browser, report / "stability.html")
+    assert page.locator("h1").inner_text().startswith("Stability")
+    assert page.locator("table.stiff").count() == 12
+    assert _all_images_loaded(page)
+    assert problems == []
 
 
 def test_scene_link_navigates(browser, report):

@@ -49,6 +49,10 @@ class Classification:
     ulp_error: np.ndarray
     """(N,) float64 |t - t_exact| in ulps of the entrant's precision where the
     entrant and the oracle hit the same sphere; NaN elsewhere."""
+    in_band: np.ndarray
+    """(N,) bool: the ray is inside the ambiguity band of the sphere of either
+    answer, whether or not the answers differ. Its ``t`` is ill-conditioned
+    (grazing, or a root next to the origin), so accuracy statistics leave it out."""
 
     def counts(self) -> dict[str, int]:
         return {name: int((self.label == code).sum()) for code, name in enumerate(LABELS)}
@@ -101,7 +105,6 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
     t = np.asarray(t, dtype=np.float64)
     index = np.asarray(index, dtype=np.int64)
     n = len(t)
-    rows = np.arange(n)
     label = np.full(n, CORRECT, dtype=np.int8)
     exact_index = oracle.index.astype(np.int64)
     entrant_hit, exact_hit = index >= 0, exact_index >= 0
@@ -125,29 +128,26 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
         label[np.flatnonzero(same)[wrong_root]] = WRONG_ROOT
     label[(entrant_hit & ~np.isfinite(t)) | np.isnan(t)] = NONFINITE
 
+    width = band_width(o, c, precision, band_ulps)
+    near_edge = ((np.abs(oracle.silhouette_gap) <= width)
+                 | (np.abs(oracle.centre_distance - r[None, :]) <= width))
+    in_band = np.zeros(n, dtype=bool)
+    for which in (index, exact_index):
+        ok = which >= 0
+        in_band[ok] |= near_edge[np.flatnonzero(ok), which[ok]]
     disputed = np.flatnonzero(np.isin(label, ERRORS) & (label != NONFINITE))
-    if disputed.size:
-        width = band_width(o[disputed], c, precision, band_ulps)
-        gap = np.abs(oracle.silhouette_gap[disputed])
-        surface = np.abs(oracle.centre_distance[disputed] - r[None, :])
-        near_edge = (gap <= width) | (surface <= width)
-        ambiguous = np.zeros(disputed.size, dtype=bool)
-        for which in (index[disputed], exact_index[disputed]):
-            ok = which >= 0
-            ambiguous[ok] |= near_edge[np.flatnonzero(ok), which[ok]]
-        both = (index[disputed] >= 0) & (exact_index[disputed] >= 0) & (index[disputed] != exact_index[disputed])
-        if both.any():
-            sub = disputed[both]
-            roots = _roots64(o[sub], d[sub], c, r, tmin)
-            d_len = np.linalg.norm(d[sub], axis=1)
-            t_a = roots[np.arange(sub.size), index[sub]]
-            t_b = roots[np.arange(sub.size), exact_index[sub]]
-            tie = np.abs(t_a - t_b) * d_len <= np.maximum(width[both][np.arange(sub.size), index[sub]],
-                                                          width[both][np.arange(sub.size), exact_index[sub]])
-            ambiguous[both] |= tie
-        label[disputed[ambiguous]] = AMBIGUOUS
+    ambiguous = in_band[disputed]
+    both = (index[disputed] >= 0) & (exact_index[disputed] >= 0) & (index[disputed] != exact_index[disputed])
+    if both.any():
+        sub = disputed[both]
+        roots = _roots64(o[sub], d[sub], c, r, tmin)
+        rows_sub = np.arange(sub.size)
+        t_a, t_b = roots[rows_sub, index[sub]], roots[rows_sub, exact_index[sub]]
+        tie_width = np.maximum(width[sub, index[sub]], width[sub, exact_index[sub]])
+        ambiguous[both] |= np.abs(t_a - t_b) * np.linalg.norm(d[sub], axis=1) <= tie_width
+    label[disputed[ambiguous]] = AMBIGUOUS
+    in_band[disputed[ambiguous]] = True
 
     ulp = np.full(n, np.nan)
-    ulp[same] = ulp_distance(t[same], oracle.t_rounded[same], precision)
-    del rows
-    return Classification(label, ulp)
+    ulp[same] = ulp_distance(t[same], oracle.t_rounded(precision)[same], precision)
+    return Classification(label, ulp, in_band)

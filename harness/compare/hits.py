@@ -71,8 +71,7 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render) ->
     band_ulps = scene.gate["ambiguity_band_ulps"]
     centers, radii = sphere_arrays(scene)
     args = (rays.origins, rays.directions, centers, radii, rays.t_min)
-    oracle = exact_intersect(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max,
-                             precision=REFERENCE_PRECISION)
+    oracle = exact_intersect(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
     custom_precision = precision_of(custom.hits.t_param)
     judged_custom = classify(custom.hits.t_param, custom.hits.index, oracle, *args,
                              precision=custom_precision, band_ulps=band_ulps)

@@ -111,9 +111,9 @@ def ray_intersect(origins, directions, center, radius, tmin, tmax, *,
     d = np.asarray(directions, dtype=dtype)
     c_sphere = np.asarray(center, dtype=dtype)
     radius = dtype(radius)
-    f = o - c_sphere
-    a, b_half, c = _quadratic_terms(f, d, radius)
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):
+        f = o - c_sphere
+        a, b_half, c = _quadratic_terms(f, d, radius)
         disc = formulation.discriminant(a, b_half, c, f, d, radius)
         t0, t1 = formulation.roots(a, b_half, c, np.where(disc >= 0, disc, np.nan))
     inf = dtype(np.inf)
@@ -124,12 +124,16 @@ def ray_intersect(origins, directions, center, radius, tmin, tmax, *,
 def find_intersection(origins, directions, centers, radii, tmin, tmax, *,
                       formulation: Formulation, dtype=np.float32) -> tuple[np.ndarray, np.ndarray]:
     """The lecture's brute-force ``find_intersection``: every sphere in turn,
-    searching up to the closest hit so far. On a tie the earlier sphere wins."""
+    searching up to the closest hit so far. On a tie the earlier sphere wins.
+    A sphere with radius <= 0 or a non-finite centre or radius is never hit
+    (the documented outcome; the scene files refuse such spheres anyway)."""
     n = len(origins)
     closest_t = np.full(n, np.inf, dtype=dtype)
     closest_index = np.full(n, MISS, dtype=np.int32)
     t_limit = np.full(n, tmax, dtype=dtype)
     for k, (center, radius) in enumerate(zip(centers, radii)):
+        if not (radius > 0 and np.isfinite(radius) and np.isfinite(center).all()):
+            continue
         t = ray_intersect(origins, directions, center, radius, tmin, t_limit,
                           formulation=formulation, dtype=dtype)
         closer = t < closest_t

@@ -45,8 +45,8 @@ _U2 = dw.U2
 class OracleResult:
     index: np.ndarray
     """(N,) int32: the exactly closest sphere hit in [tmin, tmax], -1 on a miss."""
-    t_rounded: np.ndarray
-    """(N,) the exact root correctly rounded to the requested precision; inf on a miss."""
+    t_float32: np.ndarray
+    """(N,) float32: the exact root correctly rounded to float32; inf on a miss."""
     t_float64: np.ndarray
     """(N,) float64: the exact root correctly rounded to float64; inf on a miss."""
     silhouette_gap: np.ndarray
@@ -59,6 +59,10 @@ class OracleResult:
     valid_sphere: np.ndarray
     fallback_rays: int
     """How many rays needed the rational fallback."""
+
+    def t_rounded(self, precision: str) -> np.ndarray:
+        """The exact root correctly rounded to ``precision`` ('f32' or 'f64')."""
+        return self.t_float32 if precision == "f32" else self.t_float64
 
 
 def _abs(x):
@@ -91,7 +95,7 @@ def _dw_to_f32(x) -> np.ndarray:
     return np.where(fix, toward, r).astype(np.float32)
 
 
-def _sphere_pass(o, d, center, radius, tmin, tmax, dtype):
+def _sphere_pass(o, d, center, radius, tmin, tmax):
     """Double-word solution for one sphere and all rays.
 
     Returns (decided, hit, t_dw, rel_err, gap, centre_distance): ``decided``
@@ -175,24 +179,22 @@ CHUNK = 1 << 14
 """Rays per block: numpy temporaries of this size stay in cache (about 3x faster than one block)."""
 
 
-def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: float,
-                    *, precision: str = "f64") -> OracleResult:
+def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: float) -> OracleResult:
     """The exact answer for rays against spheres (the intersector contract's
-    inputs, float32 or float64); ``precision`` ('f32' or 'f64') is the caller's,
-    to which the root is correctly rounded."""
+    inputs, float32 or float64), its root correctly rounded to float32 and to
+    float64."""
     n = len(origins)
     if n <= CHUNK:
-        return _exact_block(origins, directions, centers, radii, tmin, tmax, precision)
-    parts = [_exact_block(origins[i:i + CHUNK], directions[i:i + CHUNK], centers, radii, tmin, tmax, precision)
+        return _exact_block(origins, directions, centers, radii, tmin, tmax)
+    parts = [_exact_block(origins[i:i + CHUNK], directions[i:i + CHUNK], centers, radii, tmin, tmax)
              for i in range(0, n, CHUNK)]
     return OracleResult(
         *(np.concatenate([getattr(p, name) for p in parts])
-          for name in ("index", "t_rounded", "t_float64", "silhouette_gap", "centre_distance", "valid_ray")),
+          for name in ("index", "t_float32", "t_float64", "silhouette_gap", "centre_distance", "valid_ray")),
         parts[0].valid_sphere, sum(p.fallback_rays for p in parts))
 
 
-def _exact_block(origins, directions, centers, radii, tmin, tmax, precision) -> OracleResult:
-    dtype = {"f32": np.float32, "f64": np.float64}[precision]
+def _exact_block(origins, directions, centers, radii, tmin, tmax) -> OracleResult:
     o = np.asarray(origins, dtype=np.float64)
     d = np.asarray(directions, dtype=np.float64)
     c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
@@ -210,7 +212,7 @@ def _exact_block(origins, directions, centers, radii, tmin, tmax, precision) -> 
     safe_o = np.where(valid_ray[:, None], o, 0.0)
     safe_d = np.where(valid_ray[:, None], d, 1.0)
     for k in np.flatnonzero(valid_sphere):
-        decided, hit, t, rel, gap, dist = _sphere_pass(safe_o, safe_d, c[k], r[k], tmin, tmax, dtype)
+        decided, hit, t, rel, gap, dist = _sphere_pass(safe_o, safe_d, c[k], r[k], tmin, tmax)
         gaps[:, k] = np.where(valid_ray, gap, np.nan)
         distances[:, k] = np.where(valid_ray, dist, np.nan)
         undecided |= ~decided
@@ -228,19 +230,18 @@ def _exact_block(origins, directions, centers, radii, tmin, tmax, precision) -> 
     best_index = np.where(valid_ray, best_index, -1).astype(np.int32)
 
     hit = best_index >= 0
-    t_rounded = np.full(n, np.inf, dtype=dtype)
+    t32 = np.full(n, np.inf, dtype=np.float32)
     t64 = np.full(n, np.inf)
     if hit.any():
-        rounded, sure = _certified_round((best_t[0][hit], best_t[1][hit]), best_rel[hit], dtype)
-        rounded64, sure64 = _certified_round((best_t[0][hit], best_t[1][hit]), best_rel[hit], np.float64)
-        t_rounded[hit] = rounded
-        t64[hit] = rounded64
-        undecided[np.flatnonzero(hit)[~(sure & sure64)]] = True
+        t_hit = (best_t[0][hit], best_t[1][hit])
+        t32[hit], sure32 = _certified_round(t_hit, best_rel[hit], np.float32)
+        t64[hit], sure64 = _certified_round(t_hit, best_rel[hit], np.float64)
+        undecided[np.flatnonzero(hit)[~(sure32 & sure64)]] = True
 
     rows = np.flatnonzero(undecided)
     for i in rows:
         index, root = rational.closest_hit(o[i], d[i], c, r, tmin, tmax, valid_sphere)
         best_index[i] = index
-        t_rounded[i] = root.round(dtype) if root is not None else np.inf
+        t32[i] = root.round(np.float32) if root is not None else np.inf
         t64[i] = root.round(np.float64) if root is not None else np.inf
-    return OracleResult(best_index, t_rounded, t64, gaps, distances, valid_ray, valid_sphere, len(rows))
+    return OracleResult(best_index, t32, t64, gaps, distances, valid_ray, valid_sphere, len(rows))

@@ -164,7 +164,15 @@ def _scene(mi, variant: str, centers: np.ndarray, radii: np.ndarray):
             "center": [float(x) for x in centers[k]],  # float32 values, exactly
             "radius": float(radii[k]),
         }
-    mi_scene = mi.load_dict(spec)
+    logger = mi.Thread.thread().logger()
+    level = logger.log_level()
+    # Spheres at the float32 limits make Mitsuba warn ("non-uniform scaling"); what it
+    # then answers is what the stiff families measure, so the warning is noise here.
+    logger.set_log_level(mi.LogLevel.Error)
+    try:
+        mi_scene = mi.load_dict(spec)
+    finally:
+        logger.set_log_level(level)
     shapes = list(mi_scene.shapes())
     entry = (mi_scene, shapes, [sphere_index_of(s.id()) for s in shapes])
     _scene_cache[key] = entry

@@ -20,6 +20,7 @@ from harness import __version__
 from harness.compare.hits import CLASSES
 from harness.gate import BY_KEY
 from harness.report.figures import write_class_map, write_heatmap, write_srgb_png
+from harness.report.stability import stability_record, write_stability
 from harness.run import ERROR, FAIL, PASS, XFAIL, XPASS, SceneResult, format_number
 
 _ORDER = {ERROR: 0, FAIL: 1, XPASS: 2, XFAIL: 3, PASS: 4}
@@ -74,28 +75,53 @@ def scene_record(result: SceneResult) -> dict:
     }
 
 
+def _write_results(run_dir: Path, summary: dict) -> None:
+    (run_dir / "results.json").write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n")
+
+
+def _copy_static(run_dir: Path) -> None:
+    static = resources.files("harness.report") / "static"
+    shutil.copyfile(static / "style.css", run_dir / "style.css")
+
+
+def _header(command: str) -> dict:
+    return {"harness_version": __version__, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "command": command}
+
+
+def write_stiff_report(run_dir: Path, result, violations, thresholds, *, command: str) -> Path:
+    """The report of ``harness stiff``: ``stability.html`` and ``results.json``."""
+    record = stability_record(result, violations, thresholds)
+    summary = {**_header(command), "verdict": record["verdict"], "stability": record}
+    _write_results(run_dir, summary)
+    _copy_static(run_dir)
+    return write_stability(run_dir, _env(), summary, record, result)
+
+
 def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str, command: str,
-                 refresh_command: str) -> Path:
-    """Write figures, ``results.json`` and the pages; return the index page."""
+                 refresh_command: str, stability=None) -> Path:
+    """Write figures, ``results.json`` and the pages; return the index page.
+    ``stability``: (result, violations, thresholds) of the stiff stage, if run."""
     results = sorted(results, key=lambda r: (_ORDER[r.status], r.name))
     records = [scene_record(r) for r in results]
     counts = {s: sum(r.status == s for r in results) for s in _ORDER}
-    verdict = ERROR if counts[ERROR] else (FAIL if counts[FAIL] + counts[XPASS] else PASS)
+    stability_summary = stability_record(*stability) if stability else None
+    stiff_failed = bool(stability_summary and stability_summary["verdict"] == FAIL)
+    verdict = ERROR if counts[ERROR] else (FAIL if counts[FAIL] + counts[XPASS] or stiff_failed else PASS)
     summary = {
-        "harness_version": __version__,
-        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "command": command,
+        **_header(command),
         "intersector": intersector,
         "verdict": verdict,
         "counts": counts,
         "refresh_command": refresh_command,
         "scenes": records,
+        "stability": stability_summary,
     }
-    (run_dir / "results.json").write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n")
-
-    static = resources.files("harness.report") / "static"
-    shutil.copyfile(static / "style.css", run_dir / "style.css")
+    _write_results(run_dir, summary)
+    _copy_static(run_dir)
     env = _env()
+    if stability:
+        write_stability(run_dir, env, summary, stability_summary, stability[0])
     for result, record in zip(results, records):
         if result.status == ERROR:
             continue

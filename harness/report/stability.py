@@ -1,0 +1,94 @@
+"""The stability page: entrants x stiff families, with plots, and its record
+in ``results.json``."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from harness.report.figures import plt
+from harness.stiff.families import FAMILIES
+from harness.stiff.measure import StabilityResult
+from harness.stiff.thresholds import CALIBRATE_COMMAND, Violation
+
+FAR_PLOT = "stiff_far_rel_err.png"
+RATES_PLOT = "stiff_wrong_rates.png"
+
+
+def stability_record(result: StabilityResult, violations: list[Violation], thresholds: dict) -> dict:
+    return {
+        "seed": result.seed,
+        "rays_per_family": result.rays_per_family,
+        "families": {name: {"parameter": FAMILIES[name].parameter, "description": FAMILIES[name].description}
+                     for name in result.families},
+        "entrants": result.entrants,
+        "verdict": "fail" if violations else "pass",
+        "violations": [v.__dict__ for v in violations],
+        "calibrate_command": CALIBRATE_COMMAND,
+        "gated_entrants": [e for e in result.entrants if e in thresholds],
+        "seconds": result.seconds,
+        "cells": [cell.record() for cell in result.cells.values()],
+    }
+
+
+def _far_plot(path: Path, result: StabilityResult) -> bool:
+    if "far" not in result.families:
+        return False
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
+    for entrant in result.entrants:
+        sweep = result.cell(entrant, "far").sweep
+        x, y = np.array(sweep.parameter), np.array(sweep.rel_err_median, dtype=float)
+        ok = np.isfinite(y) & (y > 0)
+        if ok.any():
+            ax.plot(x[ok], y[ok], marker="o", label=entrant)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(FAMILIES["far"].parameter)
+    ax.set_ylabel("median relative t error (outside the band)")
+    ax.set_title("far sphere: t error against distance / radius")
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+    return True
+
+
+def _rates_plot(path: Path, result: StabilityResult) -> None:
+    families = result.families
+    cols = 4
+    rows = math.ceil(len(families) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.8 * rows), dpi=90, squeeze=False)
+    for ax, family in zip(axes.flat, families):
+        for entrant in result.entrants:
+            sweep = result.cell(entrant, family).sweep
+            x = np.array(sweep.parameter, dtype=float)
+            rate = 100 * np.array(sweep.wrong, dtype=float) / np.maximum(sweep.rays, 1)
+            ax.plot(x, rate, marker=".", label=entrant)
+        if FAMILIES[family].log_scale:
+            ax.set_xscale("symlog", linthresh=min((abs(v) for v in x if v), default=1.0))
+        ax.set_title(family, fontsize=9)
+        ax.set_xlabel(FAMILIES[family].parameter, fontsize=7)
+        ax.set_ylabel("wrong rays %", fontsize=7)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, alpha=0.3)
+    for ax in list(axes.flat)[len(families):]:
+        ax.set_axis_off()
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=8)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+
+
+def write_stability(run_dir: Path, env, run: dict, record: dict, result: StabilityResult, root: str = "") -> Path:
+    """Write ``stability.html`` and its plots into ``run_dir``."""
+    has_far = _far_plot(run_dir / FAR_PLOT, result)
+    _rates_plot(run_dir / RATES_PLOT, result)
+    page = env.get_template("stability.html.j2").render(
+        run=run, stability=record, far_plot=FAR_PLOT if has_far else "", rates_plot=RATES_PLOT,
+        families=FAMILIES, root=root)
+    path = run_dir / "stability.html"
+    path.write_text(page)
+    return path

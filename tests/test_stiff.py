@@ -1,0 +1,86 @@
+"""The stiff stage: measurement, calibrated thresholds and `harness stiff`."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from harness.cli import main
+from harness.custom.intersect import INTERSECTORS
+from harness.custom.plugin import resolve_intersector
+from harness.reference.entrants import MITSUBA_ENTRANTS
+from harness.stiff.families import FAMILIES
+from harness.stiff.measure import DEFAULT_RAYS, DEFAULT_SEED, measure
+from harness.stiff.thresholds import calibrated, check, load_thresholds
+
+
+def test_textbook_float32_fails_far_and_tiny_where_rtg_holds():
+    result = measure([INTERSECTORS["naive-f32"], INTERSECTORS["rtg-f32"]], ["far", "tiny"], seed=3, n_rays=1400)
+    for family in ("far", "tiny"):
+        assert result.cell("naive-f32", family).wrong > 20, family
+        assert result.cell("rtg-f32", family).wrong == 0, family
+        assert result.cell("rtg-f32", family).ulp_p99 < result.cell("naive-f32", family).ulp_p99
+
+
+def test_invalid_input_is_a_miss_for_every_registered_intersector():
+    result = measure(list(INTERSECTORS.values()), ["invalid"], n_rays=800)
+    for name in INTERSECTORS:
+        assert result.cell(name, "invalid").wrong == 0, name
+
+
+def test_thresholds_cover_every_default_entrant_and_family():
+    thresholds = load_thresholds()
+    for entrant in [*INTERSECTORS, *MITSUBA_ENTRANTS]:
+        assert set(thresholds[entrant]) == set(FAMILIES), entrant
+
+
+@pytest.mark.parametrize("name", ["rtg-f32", "naive-f32", "naive-f64"])
+def test_stored_thresholds_are_reproduced_by_measurement(name):
+    """`harness stiff --calibrate` would write the same limits again."""
+    result = measure([INTERSECTORS[name]], seed=DEFAULT_SEED, n_rays=DEFAULT_RAYS)
+    assert calibrated(result)[name] == load_thresholds()[name]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(MITSUBA_ENTRANTS))
+def test_stored_mitsuba_thresholds_are_reproduced(name):
+    result = measure([MITSUBA_ENTRANTS[name]], seed=DEFAULT_SEED, n_rays=DEFAULT_RAYS)
+    assert calibrated(result)[name] == load_thresholds()[name]
+
+
+def test_a_regression_is_caught():
+    """naive-f32 measured against rtg-f32's thresholds: the far and tiny families fail."""
+    result = measure([INTERSECTORS["naive-f32"]], ["far", "tiny"], n_rays=1400)
+    thresholds = {"naive-f32": load_thresholds()["rtg-f32"]}
+    failing = {(v.family, v.metric) for v in check(result, thresholds)}
+    assert {("far", "wrong_fraction"), ("tiny", "wrong_fraction")} <= failing
+
+
+def test_cli_runs_a_plugin_and_writes_the_page(tmp_path, capsys):
+    code = main(["stiff", "--family", "far", "--family", "inside", "--rays", "140",
+                 "--intersector", "rtg-f32", "--intersector", "tests.plugins.faulty:far_root",
+                 "--reports", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "tests.plugins.faulty:far_root:" in out and "wrong rays" in out
+    record = json.loads((tmp_path / "latest" / "results.json").read_text())["stability"]
+    assert record["gated_entrants"] == ["rtg-f32"]
+    far_root = {c["family"]: c for c in record["cells"] if c["entrant"] == "tests.plugins.faulty:far_root"}
+    assert far_root["far"]["counts"]["wrong root"] > 0
+    assert (tmp_path / "latest" / "stability.html").is_file()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--family", "nope"], "unknown family"),
+    (["--rays", "0"], "must be >= 1"),
+    (["--calibrate", "--rays", "10"], "--calibrate measures the defaults"),
+    (["--intersector", "nope"], "unknown intersector"),
+])
+def test_cli_bad_options_exit_2(tmp_path, capsys, args, message):
+    assert main(["stiff", *args, "--reports", str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_mitsuba_entrants_resolve_by_name():
+    assert resolve_intersector("mitsuba-llvm").name == "mitsuba-llvm"
