@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: report test test-all setup references clean
+.PHONY: report test test-all setup references bench-oracle clean
 
 report: setup
 	$(BIN)/harness run
@@ -18,6 +18,9 @@ test-all: setup
 
 references: setup
 	$(BIN)/harness reference
+
+bench-oracle: setup
+	$(BIN)/python benchmarks/oracle_throughput.py
 
 setup: $(STAMP)
 	@$(BIN)/python -m harness.llvm --ensure

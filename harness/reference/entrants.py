@@ -164,7 +164,7 @@ def _scene(mi, variant: str, centers: np.ndarray, radii: np.ndarray):
             "center": [float(x) for x in centers[k]],  # float32 values, exactly
             "radius": float(radii[k]),
         }
-    logger = mi.Thread.thread().logger()
+    logger = mi.logger()
     level = logger.log_level()
     # Spheres at the float32 limits make Mitsuba warn ("non-uniform scaling"); what it
     # then answers is what the stiff families measure, so the warning is noise here.

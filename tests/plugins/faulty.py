@@ -16,11 +16,13 @@ def far_root(origins, directions, centers, radii, tmin, tmax):
     best_t = np.full(len(o), np.inf)
     best_i = np.full(len(o), -1)
     for k, (c, r) in enumerate(zip(centers.astype(np.float64), radii.astype(np.float64))):
+        if not r > 0:
+            continue
         f = o - c
         a = np.einsum("ij,ij->i", d, d)
         b = np.einsum("ij,ij->i", f, d)
-        disc = b * b - a * (np.einsum("ij,ij->i", f, f) - r * r)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            disc = b * b - a * (np.einsum("ij,ij->i", f, f) - r * r)
             t = (-b + np.sqrt(disc)) / a
         ok = (disc >= 0) & (t >= tmin) & (t <= tmax) & (t < best_t)
         best_t[ok], best_i[ok] = t[ok], k
