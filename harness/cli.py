@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR",
                    help="where run folders go (default: reports/)")
     p.add_argument("--no-stiff", action="store_true",
-                   help="skip the stiff-case stage (the intersector through the stiff families)")
+                   help="skip the stiff stage (the stiff families that stiff scenes name)")
 
     p = sub.add_parser("stiff", help="measure intersectors on the stiff and extreme ray families")
     p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", metavar="NAME")
     p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
     p.add_argument("-o", "--output", type=Path, default=None, help="file to write (default: stdout)")
+
+    p = sub.add_parser("scenes", help="list the scenes with the stages each needs")
+    p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
 
     sub.add_parser("intersectors", help="list the registered intersectors")
     return parser
@@ -87,7 +90,8 @@ def cmd_run(args) -> int:
     results = [run_scene(scene, intersector, run_dir / scene.name) for scene in scenes]
     for result in results:
         print(result.summary_line())
-    stability = None if args.no_stiff else _stiff_stage([intersector])
+    stiff_families = sorted({f for scene in scenes for f in scene.stiff})
+    stability = _stiff_stage([intersector], stiff_families) if stiff_families and not args.no_stiff else None
     if stability:
         print(_stiff_line(*stability))
     refresh = f"harness reference --scenes {shlex.quote(str(args.scenes))}"
@@ -174,7 +178,7 @@ def cmd_reference(args) -> int:
     for scene in scenes:
         render, provenance = render_reference(scene, choice.variant)
         path = reference_path(scene)
-        write_render(path, render, provenance)
+        write_render(path, render, (scene.camera.height, scene.camera.width), provenance)
         print(f"{scene.name}: wrote {path} (Mitsuba {provenance['mitsuba_version']} {choice.variant}, "
               f"{provenance['integrator']})")
     return EXIT_PASS
@@ -199,6 +203,20 @@ def cmd_export(args) -> int:
     return EXIT_PASS
 
 
+def cmd_scenes(args) -> int:
+    from harness.plan import plan_scene
+    from harness.run import DEFAULT_SCENES_DIR, load_scenes, scene_paths
+
+    scenes = load_scenes(scene_paths(args.scenes or DEFAULT_SCENES_DIR))
+    width = max(len(s.name) for s in scenes)
+    for scene in scenes:
+        plan = plan_scene(scene)
+        integrator = plan.integrator["type"] + (f" max_depth={plan.integrator['max_depth']}"
+                                                if "max_depth" in plan.integrator else "")
+        print(f"{scene.name:<{width}}  {' '.join(plan.stages):<44}  Mitsuba: {integrator}")
+    return EXIT_PASS
+
+
 def cmd_intersectors(args) -> int:
     from harness.custom.intersect import DEFAULT_INTERSECTOR, INTERSECTORS
 
@@ -211,7 +229,7 @@ def cmd_intersectors(args) -> int:
     return EXIT_PASS
 
 
-COMMANDS = {"run": cmd_run, "stiff": cmd_stiff, "reference": cmd_reference, "export": cmd_export, "intersectors": cmd_intersectors}
+COMMANDS = {"run": cmd_run, "stiff": cmd_stiff, "scenes": cmd_scenes, "reference": cmd_reference, "export": cmd_export, "intersectors": cmd_intersectors}
 
 if __name__ == "__main__":
     sys.exit(main())

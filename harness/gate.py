@@ -61,16 +61,35 @@ THRESHOLDS: tuple[Threshold, ...] = (
         "pixel_abs_tol", 1e-4,
         "Mitsuba's pixel-centre render matches an independent float64 shader to about 2e-7; "
         "1e-4 allows float32 hit points",
-        stage="pixels"),
+        stage="shading"),
     Threshold(
         "pixel_rel_tol", 1e-3,
         "relative part of the per-pixel tolerance, for bright pixels",
-        stage="pixels"),
+        stage="shading"),
+    Threshold(
+        "secondary_fail_fraction_max", 1e-3,
+        "pixels that see a mirror or glass first: their radiance comes from reflected and "
+        "refracted rays; as for direct shading, only thin curves may differ",
+        stage="secondary", metric="secondary_fail_fraction"),
+    Threshold(
+        "mc_alpha", 0.01,
+        "family-wise significance of the per-pixel z-test, Sidak-corrected over the pixels "
+        "(Mitsuba's render tests use 0.01)",
+        stage="monte_carlo"),
+    Threshold(
+        "mc_fail_fraction_max", 0.0025,
+        "share of pixels allowed to fail the z-test: Mitsuba's render tests pass at 99.75 %",
+        stage="monte_carlo", metric="mc_fail_fraction"),
+    Threshold(
+        "convergence_slope_error_max", 0.1,
+        "the custom error against spp must fall as spp^-1/2 (log-log slope -0.5) within 0.1: "
+        "an unbiased estimator does; a biased one levels off (slope towards 0)",
+        stage="monte_carlo", metric="convergence_slope_error"),
     Threshold(
         "pixel_fail_fraction_max", 1e-3,
         "pixels whose shadow ray grazes an occluder depend on each side's shadow-ray offset; "
         "they form thin curves, well under 0.1 % of the image",
-        stage="pixels", metric="pixel_fail_fraction"),
+        stage="shading", metric="pixel_fail_fraction"),
 )
 
 BY_KEY: dict[str, Threshold] = {t.key: t for t in THRESHOLDS}

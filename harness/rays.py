@@ -50,15 +50,21 @@ def camera_frame(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def image_plane_half_extent(camera: Camera) -> tuple[float, float]:
     """Half width and half height of the image plane at distance ``near_clip``."""
-    half = camera.near_clip * np.tan(np.radians(camera.fov) / 2)
     aspect = camera.width / camera.height
+    if camera.type == "orthographic":
+        return camera.view_width / 2, camera.view_width / 2 / aspect
+    half = camera.near_clip * np.tan(np.radians(camera.fov) / 2)
     if camera.fov_axis == "x":
         return half, half / aspect
     return half * aspect, half
 
 
 def primary_rays(camera: Camera) -> Rays:
-    """One ray through each pixel centre, computed in float64 and rounded to float32."""
+    """One ray through each pixel centre, computed in float64 and rounded to float32.
+
+    Orthographic: the ray of a pixel starts beside the eye, at the pixel's offset
+    in the camera plane, with ``d = near_clip * forward``, so that here too the
+    image plane is at ``t_param = 1``."""
     forward, right, up = camera_frame(camera)
     half_w, half_h = image_plane_half_extent(camera)
     cols = (np.arange(camera.width) + 0.5) / camera.width
@@ -66,6 +72,12 @@ def primary_rays(camera: Camera) -> Rays:
     u = (2 * cols - 1) * half_w
     v = (1 - 2 * rows) * half_h
     vv, uu = np.meshgrid(v, u, indexing="ij")
-    directions = (camera.near_clip * forward + uu[..., None] * right + vv[..., None] * up).reshape(-1, 3)
-    origins = np.broadcast_to(np.asarray(camera.eye, dtype=np.float64), directions.shape)
+    offsets = (uu[..., None] * right + vv[..., None] * up).reshape(-1, 3)
+    eye = np.asarray(camera.eye, dtype=np.float64)
+    if camera.type == "orthographic":
+        origins = eye + offsets
+        directions = np.broadcast_to(camera.near_clip * forward, offsets.shape)
+    else:
+        directions = camera.near_clip * forward + offsets
+        origins = np.broadcast_to(eye, directions.shape)
     return Rays(origins.astype(np.float32), directions.astype(np.float32), PRIMARY_T_MIN, np.inf)

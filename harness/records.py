@@ -45,11 +45,16 @@ class Render:
     """One side's answer for a scene: per-ray hits and surface, and the image.
 
     ``surface`` is None where the scene's shading needs no hit points or
-    normals (the custom renderer without lights). Per-ray arrays are flat, in
+    normals (the custom renderer without lights or bounces). Per-ray arrays are flat, in
     image row-major order (pixel (0, 0) top-left);
     ``radiance`` is (height, width, 3) linear RGB.
     """
 
     hits: Hits
     surface: Surface | None
-    radiance: np.ndarray
+    radiance: np.ndarray | None
+    """None where the scene has no shading stage."""
+    variance: np.ndarray | None = None
+    """(height, width, 3) per-sample variance of ``radiance`` where it is a
+    Monte Carlo mean of ``spp`` samples; None where it is exact."""
+    spp: int = 1

@@ -6,6 +6,7 @@ Nothing here prints or exits: :mod:`harness.cli` does.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import time
@@ -16,10 +17,14 @@ import numpy as np
 
 from harness import gate
 from harness.compare.hits import compare_hits
+from harness.compare import metrics as metrics_registry
 from harness.compare.images import compare_images
+from harness.compare.convergence import ladder, noise_corrected_rmse
+from harness.compare.stats import convergence_slope, expected_slope, z_test
 from harness.custom.intersect import Intersector
-from harness.custom.render import render_custom
+from harness.custom.render import render_custom, sample_radiance
 from harness.errors import InputError, ReferenceStoreError
+from harness.plan import plan_scene
 from harness.rays import primary_rays
 from harness.scene import Scene, load_scene
 from harness.store import load_reference, reference_path, write_render
@@ -82,6 +87,7 @@ class SceneResult:
     fix: str = ""
     seconds: float = 0.0
     thresholds: dict[str, float] = field(default_factory=dict)
+    stages: tuple[str, ...] = ()
     maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     """Per-pixel arrays for the report (images, error and class maps)."""
 
@@ -107,28 +113,93 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneRes
     except ReferenceStoreError as e:
         return SceneResult(scene.name, scene.description, ERROR, error=str(e), fix=e.fix,
                            thresholds=scene.gate)
+    plan = plan_scene(scene)
     rays = primary_rays(scene.camera)
     custom = render_custom(scene, intersector, rays)
     hits = compare_hits(scene, rays, custom, reference)
     shape = (scene.camera.height, scene.camera.width)
     ray_class = hits.ray_class.reshape(shape)
-    disagree = (custom.hits.index != reference.hits.index).reshape(shape)
-    pixels = compare_images(custom.radiance, reference.radiance, hit_disagree=disagree,
-                            abs_tol=scene.gate["pixel_abs_tol"], rel_tol=scene.gate["pixel_rel_tol"])
-    metrics = {"hits": hits.metrics, "pixels": pixels.metrics}
-    verdict = gate.evaluate({**hits.metrics, **pixels.metrics}, scene.gate)
+    metrics = {"hits": hits.metrics}
+    maps = {"ray_class": ray_class, "t_rel_err": hits.t_rel_err.reshape(shape)}
+    if plan.has("shading"):
+        maps.update(custom=custom.radiance, reference=reference.radiance)
+        if plan.has("monte_carlo"):
+            metrics["monte_carlo"], maps["p_value"], maps["alpha_pixel"] = _monte_carlo_stage(scene, custom, reference)
+            slopes, maps["convergence"] = _convergence(scene, intersector, rays, custom, reference, provenance)
+            metrics["monte_carlo"].update(slopes)
+        else:
+            specular = np.isin(np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"])[
+                reference.hits.index], ("mirror", "dielectric")).reshape(shape)
+            disagree = (custom.hits.index != reference.hits.index).reshape(shape)
+            pixels = compare_images(custom.radiance, reference.radiance, hit_disagree=disagree,
+                                    abs_tol=scene.gate["pixel_abs_tol"], rel_tol=scene.gate["pixel_rel_tol"],
+                                    secondary=specular if plan.has("secondary") else None)
+            metrics["shading"] = pixels.metrics
+            maps.update(abs_err=pixels.abs_err, over_tolerance=pixels.over_tolerance)
+        metrics["image metrics"] = image_metrics(custom.radiance, reference.radiance, plan)
+    verdict = gate.evaluate({k: v for stage in metrics.values() for k, v in stage.items()}, scene.gate)
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_render(out_dir / "custom.exr", custom, {"intersector": intersector.name})
+    write_render(out_dir / "custom.exr", custom, shape, {"intersector": intersector.name, "spp": str(custom.spp)})
     shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
     return SceneResult(
         scene.name, scene.description, status_of(verdict.passed, scene.expect.get(intersector.name, "pass")),
-        verdict, metrics, provenance,
-        seconds=time.perf_counter() - start, thresholds=scene.gate,
-        maps={"custom": custom.radiance, "reference": reference.radiance, "abs_err": pixels.abs_err,
-              "over_tolerance": pixels.over_tolerance, "ray_class": ray_class,
-              "t_rel_err": hits.t_rel_err.reshape(shape)},
-    )
+        verdict, metrics, provenance, seconds=time.perf_counter() - start, thresholds=scene.gate,
+        stages=plan.stages, maps=maps)
+
+
+def _monte_carlo_stage(scene: Scene, custom, reference):
+    """Per-pixel z-test of two Monte Carlo means, Sidak-corrected (harness.compare.stats).
+
+    The custom side's per-sample variance comes from few samples: on a pixel
+    whose samples happen to agree (64 unoccluded sky samples of a mostly open
+    hemisphere) it is near zero and z explodes. Both sides estimate the same
+    pixel, so where the custom estimate is the smaller one the reference's
+    (from ``reference_spp`` samples) stands in: a conservative bound."""
+    test_var = np.maximum(custom.variance, reference.variance)
+    result = z_test(custom.radiance, test_var, custom.spp, reference.radiance, reference.variance,
+                    reference.spp, alpha=scene.gate["mc_alpha"])
+    values = result.metrics()
+    values["mc_fail_fraction"] = 1.0 - values["pass_share"]
+    values.update(custom_spp=custom.spp, reference_spp=reference.spp)
+    return values, result.p_value, result.alpha_pixel
+
+
+def _convergence(scene: Scene, intersector, rays, custom, reference, provenance) -> tuple[dict, dict]:
+    """Custom error against spp (rendered now) and Mitsuba's (stored with the
+    reference), with their fitted log-log slopes."""
+    ref_mean = reference.radiance.reshape(-1, 3).astype(np.float64)
+    ref_var = reference.variance.reshape(-1, 3).astype(np.float64)
+    series = {"custom": {}, "Mitsuba": {int(k): v for k, v in json.loads(provenance.get("convergence", "{}")).items()}}
+    for k, samples in enumerate(ladder(scene.render.spp)):
+        estimate = custom.radiance.reshape(-1, 3) if samples == custom.spp else sample_radiance(
+            scene, rays, custom.hits, custom.surface, intersector, samples, seed=100 + k)[0]
+        series["custom"][samples] = noise_corrected_rmse(estimate, ref_mean, ref_var, reference.spp)
+    values = {}
+    for label, points in series.items():
+        if len(points) >= 2:
+            fit = convergence_slope(list(points), list(points.values()))
+            key = "convergence_slope" if label == "custom" else "reference_convergence_slope"
+            values[key] = fit.slope
+    if "convergence_slope" in values:
+        values["convergence_slope_error"] = abs(values["convergence_slope"] - expected_slope)
+    return values, series
+
+
+IMAGE_METRICS = {"deterministic": ("abs", "rel", "rmse", "psnr", "flip", "ciede2000"),
+                 "monte_carlo": ("relmse", "smape", "rmse", "flip")}
+"""Registry metrics each kind of shading stage shows (reported, not gated)."""
+
+
+def image_metrics(custom: np.ndarray, reference: np.ndarray, plan) -> dict[str, float]:
+    names = IMAGE_METRICS["monte_carlo" if plan.has("monte_carlo") else "deterministic"]
+    values = {}
+    for name in names:
+        try:
+            values[name] = metrics_registry.compute(name, custom, reference).value
+        except ValueError:  # FLIP refuses an all-black reference without exposures
+            values[name] = float("nan")
+    return values
 
 
 def new_run_dir(reports_dir: Path) -> Path:

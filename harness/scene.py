@@ -18,6 +18,7 @@ from typing import Any
 
 from harness import gate
 from harness.custom.intersect import INTERSECTORS
+from harness.stiff.families import FAMILIES
 from harness.errors import SceneError
 
 Vec3 = tuple[float, float, float]
@@ -29,9 +30,11 @@ MAX_PIXELS = 4096 * 4096
 
 @dataclass(frozen=True)
 class Camera:
-    """Perspective pinhole camera. ``fov`` is the full angle in degrees along
+    """``perspective``: a pinhole; ``fov`` is the full angle in degrees along
     ``fov_axis``; the image plane lies ``near_clip`` in front of the eye and
-    primary rays see only what lies beyond it (``t_param >= 1``)."""
+    primary rays see only what lies beyond it (``t_param >= 1``).
+    ``orthographic``: parallel rays along the view direction from the plane
+    ``near_clip`` in front of the eye, ``view_width`` world units across."""
 
     eye: Vec3
     look_at: Vec3
@@ -41,16 +44,22 @@ class Camera:
     width: int
     height: int
     near_clip: float = 1.0
+    type: str = "perspective"
+    view_width: float = 0.0
 
 
 @dataclass(frozen=True)
 class Material:
     """``flat``: constant ``color`` (radiance), seen from outside the sphere.
-    ``diffuse``: Lambertian ``albedo``, lit from both sides."""
+    ``diffuse``: Lambertian ``albedo``, lit from both sides.
+    ``mirror``: ideal specular reflection scaled by ``reflectance``.
+    ``dielectric``: smooth glass of index ``ior`` in air (Fresnel reflection and
+    refraction); ``color`` is unused (1, 1, 1)."""
 
     name: str
     type: str
     color: RGB
+    ior: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -62,11 +71,44 @@ class Sphere:
 
 @dataclass(frozen=True)
 class PointLight:
-    """Isotropic point light; ``intensity`` in W/sr per RGB channel."""
+    """Isotropic point light; ``intensity`` in W/sr per RGB channel; falls off as 1/d^2."""
 
     position: Vec3
     intensity: RGB
     type: str = "point"
+
+
+@dataclass(frozen=True)
+class DirectionalLight:
+    """Distant light arriving along ``direction`` (towards the scene, unit after
+    parsing); ``irradiance`` in W/m^2 on a surface facing it."""
+
+    direction: Vec3
+    irradiance: RGB
+    type: str = "directional"
+
+
+@dataclass(frozen=True)
+class ConstantLight:
+    """Constant environment: ``radiance`` from every direction, also seen by rays that miss."""
+
+    radiance: RGB
+    type: str = "constant"
+
+
+Light = PointLight | DirectionalLight | ConstantLight
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """``max_depth``: the longest path, counted as Mitsuba does (1: emitters seen
+    directly; 2: direct light; each specular bounce adds one). ``spp``: samples
+    per pixel of the custom renderer where a stage needs sampling;
+    ``reference_spp``: of the stored Mitsuba reference there."""
+
+    max_depth: int = 8
+    spp: int = 64
+    reference_spp: int = 1024
 
 
 @dataclass(frozen=True)
@@ -77,12 +119,21 @@ class Scene:
     camera: Camera
     spheres: tuple[Sphere, ...]
     materials: dict[str, Material]
-    lights: tuple[PointLight, ...]
+    lights: tuple[Light, ...]
     gate: dict[str, float]
     """Every threshold of :data:`harness.gate.THRESHOLDS`, scene overrides applied."""
     expect: dict[str, str] = field(default_factory=dict)
     """Expected verdict ('pass' or 'fail') per registered intersector, from ``[expect]``:
     a stiff scene records which formulations it is known to defeat."""
+    render: RenderSettings = field(default_factory=RenderSettings)
+    stiff: tuple[str, ...] = ()
+    """Stiff families (harness.stiff.families) this scene stands for; marks it stiff."""
+
+    def material_types(self) -> set[str]:
+        return {self.material_of(i).type for i in range(len(self.spheres))}
+
+    def lights_of(self, kind: str) -> list:
+        return [light for light in self.lights if light.type == kind]
 
     def material_of(self, sphere_index: int) -> Material:
         return self.materials[self.spheres[sphere_index].material]
@@ -93,8 +144,10 @@ class Scene:
 
     @property
     def needs_surface(self) -> bool:
-        """Whether shading needs hit points and normals: only to light diffuse spheres."""
-        return self.has_diffuse and bool(self.lights)
+        """Whether shading needs hit points and normals: to light diffuse spheres,
+        or to reflect and refract."""
+        types = self.material_types()
+        return bool(types & {"mirror", "dielectric"}) or (self.has_diffuse and bool(self.lights))
 
     @property
     def content_hash(self) -> str:
@@ -107,12 +160,17 @@ class Scene:
             "spheres": [asdict(s) for s in self.spheres],
             "materials": {n: asdict(self.materials[n]) for n in used},
             "lights": [asdict(light) for light in self.lights],
+            "max_depth": self.render.max_depth,
+            "reference_spp": self.render.reference_spp,
         }
         blob = json.dumps(content, sort_keys=True, separators=(",", ":")).encode()
         return hashlib.sha256(blob).hexdigest()
 
 
-MATERIAL_KEYS = {"flat": "color", "diffuse": "albedo"}
+MATERIAL_KEYS = {"flat": "color", "diffuse": "albedo", "mirror": "reflectance", "dielectric": "ior"}
+LIGHT_KEYS = {"point": ("position", "intensity"), "directional": ("direction", "irradiance"),
+              "constant": ("radiance",)}
+CAMERA_TYPES = ("perspective", "orthographic")
 
 
 class _Reader:
@@ -207,7 +265,7 @@ def load_scene(path: str | Path) -> Scene:
 
 def parse_scene(data: dict, path: Path) -> Scene:
     top = _Reader(path, data, "")
-    top.check_keys({"description", "camera", "sphere", "material"}, {"light", "gate", "expect"})
+    top.check_keys({"description", "camera", "sphere", "material"}, {"light", "gate", "expect", "render", "stiff"})
     description = top.string("description")
 
     camera = _parse_camera(_Reader(path, data["camera"], "camera"))
@@ -232,7 +290,9 @@ def parse_scene(data: dict, path: Path) -> Scene:
         thresholds[key] = value
 
     expect = _parse_expect(_Reader(path, data.get("expect", {}), "expect"))
-    scene = Scene(path.parent.name, path, description, camera, spheres, materials, lights, thresholds, expect)
+    render = _parse_render(_Reader(path, data.get("render", {}), "render"))
+    scene = Scene(path.parent.name, path, description, camera, spheres, materials, lights, thresholds, expect,
+                  render, _parse_stiff(top))
     _check_consistency(scene)
     return scene
 
@@ -258,13 +318,21 @@ def _array_of_tables(top: _Reader, name: str, required: bool = False) -> list:
 
 
 def _parse_camera(r: _Reader) -> Camera:
-    r.check_keys({"eye", "look_at", "up", "fov", "width", "height"}, {"fov_axis", "near_clip", "type"})
-    if r.string("type", "perspective") != "perspective":
-        raise r.fail("type", f"unknown camera type {r.raw('type')!r} (allowed: perspective)")
+    kind = r.string("type", "perspective")
+    if kind not in CAMERA_TYPES:
+        raise r.fail("type", f"unknown camera type {kind!r} (allowed: {', '.join(CAMERA_TYPES)})")
+    common = {"eye", "look_at", "up", "width", "height"}
+    if kind == "perspective":
+        r.check_keys(common | {"fov"}, {"fov_axis", "near_clip", "type"})
+        fov, view_width = r.number("fov"), 0.0
+        if not 0 < fov < 180:
+            raise r.fail("fov", f"must be in (0, 180) degrees, got {fov}")
+    else:
+        r.check_keys(common | {"view_width"}, {"near_clip", "type"})
+        fov, view_width = 0.0, r.number("view_width")
+        if view_width <= 0:
+            raise r.fail("view_width", f"must be > 0, got {view_width}")
     eye, look_at, up = r.vec3("eye"), r.vec3("look_at"), r.vec3("up")
-    fov = r.number("fov")
-    if not 0 < fov < 180:
-        raise r.fail("fov", f"must be in (0, 180) degrees, got {fov}")
     fov_axis = r.string("fov_axis", "x")
     if fov_axis not in ("x", "y"):
         raise r.fail("fov_axis", f"must be 'x' or 'y', got {fov_axis!r}")
@@ -285,18 +353,28 @@ def _parse_camera(r: _Reader) -> Camera:
              up[0] * forward[1] - up[1] * forward[0])
     if math.hypot(*cross) <= 1e-9 * math.hypot(*up) * math.hypot(*forward):
         raise r.fail("up", "must not be parallel to the view direction (look_at - eye)")
-    return Camera(eye, look_at, up, fov, fov_axis, width, height, near_clip)
+    return Camera(eye, look_at, up, fov, fov_axis, width, height, near_clip, kind, view_width)
 
 
 def _parse_material(r: _Reader, name: str) -> Material:
     kind = r.raw("type")
     if kind not in MATERIAL_KEYS:
         raise r.fail("type", f"unknown material type {kind!r} (allowed: {', '.join(MATERIAL_KEYS)})")
-    colour_key = MATERIAL_KEYS[kind]
-    r.check_keys({"type", colour_key})
-    colour = r.rgb(colour_key)
-    if kind == "diffuse" and max(colour) > 1:
-        raise r.fail(colour_key, f"an albedo must be <= 1, got {list(colour)}")
+    key = MATERIAL_KEYS[kind]
+    if kind == "dielectric":
+        r.check_keys({"type", "ior"})
+        ior = r.number("ior")
+        if not 1 <= ior <= 4:
+            raise r.fail("ior", f"must be in [1, 4], got {ior}")
+        return Material(name, kind, (1.0, 1.0, 1.0), ior)
+    if kind == "mirror":
+        r.check_keys({"type"}, {key})
+        colour = r.rgb(key) if key in r.table else (1.0, 1.0, 1.0)
+    else:
+        r.check_keys({"type", key})
+        colour = r.rgb(key)
+    if kind in ("diffuse", "mirror") and max(colour) > 1:
+        raise r.fail(key, f"must be <= 1, got {list(colour)}")
     return Material(name, kind, colour)
 
 
@@ -310,12 +388,43 @@ def _parse_sphere(r: _Reader, materials: dict[str, Material]) -> Sphere:
     return Sphere(center, radius, material)
 
 
-def _parse_light(r: _Reader) -> PointLight:
+def _parse_light(r: _Reader) -> Light:
     kind = r.raw("type")
-    if kind != "point":
-        raise r.fail("type", f"unknown light type {kind!r} (allowed: point)")
-    r.check_keys({"type", "position", "intensity"})
-    return PointLight(r.vec3("position"), r.rgb("intensity"))
+    if kind not in LIGHT_KEYS:
+        raise r.fail("type", f"unknown light type {kind!r} (allowed: {', '.join(LIGHT_KEYS)})")
+    r.check_keys({"type", *LIGHT_KEYS[kind]})
+    if kind == "point":
+        return PointLight(r.vec3("position"), r.rgb("intensity"))
+    if kind == "constant":
+        return ConstantLight(r.rgb("radiance"))
+    direction = r.vec3("direction")
+    length = math.hypot(*direction)
+    if length == 0:
+        raise r.fail("direction", "must not be zero")
+    return DirectionalLight(tuple(v / length for v in direction), r.rgb("irradiance"))
+
+
+def _parse_render(r: _Reader) -> RenderSettings:
+    r.check_keys(set(), {"max_depth", "spp", "reference_spp"})
+    defaults = RenderSettings()
+    values = {}
+    for key in ("max_depth", "spp", "reference_spp"):
+        if key in r.table:
+            value = r.integer(key)
+            if value < 1:
+                raise r.fail(key, f"must be >= 1, got {value}")
+            values[key] = value
+    return RenderSettings(**{**asdict(defaults), **values})
+
+
+def _parse_stiff(top: _Reader) -> tuple[str, ...]:
+    value = top.raw("stiff", [])
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise top.fail("stiff", "must be a list of stiff family names")
+    for name in value:
+        if name not in FAMILIES:
+            raise top.fail("stiff", f"unknown family {name!r} (families: {', '.join(FAMILIES)})")
+    return tuple(value)
 
 
 def _check_consistency(scene: Scene) -> None:
@@ -327,3 +436,11 @@ def _check_consistency(scene: Scene) -> None:
             scene.path, f"material.{flat.name}",
             "a flat material cannot share a scene with diffuse ones: Mitsuba models flat colour "
             "as an area emitter, which would light the diffuse spheres")
+    specular = next((m for m in used if m.type in ("mirror", "dielectric")), None)
+    if specular is not None and scene.has_diffuse:
+        raise SceneError(
+            scene.path, f"material.{specular.name}",
+            "a mirror or dielectric cannot share a scene with diffuse spheres: Mitsuba's path "
+            "tracer would add diffuse interreflection, which the custom Whitted shader leaves out")
+    if len(scene.lights_of("constant")) > 1:
+        raise SceneError(scene.path, "light", "at most one constant environment")

@@ -7,6 +7,7 @@ import tomllib
 import numpy as np
 
 from harness import gate
+from harness.plan import STAGES
 from harness.compare.hits import (
     AGREE_HIT,
     AGREE_MISS,
@@ -82,11 +83,11 @@ def test_gate_verdict_and_worst():
     assert ok.passed and ok.failed_stages == ()
     bad = gate.evaluate({"custom_wrong": 3, "t_rel_err_p99": 2e-5, "pixel_fail_fraction": float("nan")}, thresholds)
     assert not bad.passed
-    assert set(bad.failed_stages) == {"hits", "pixels"}
+    assert set(bad.failed_stages) == {"hits", "shading"}
     assert bad.worst.severity == float("inf")
 
 
 def test_every_threshold_has_a_reason():
     for t in gate.THRESHOLDS:
         assert len(t.reason) > 30, t.key
-        assert t.stage in ("hits", "pixels"), t.key
+        assert t.stage in STAGES, t.key

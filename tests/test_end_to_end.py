@@ -135,7 +135,7 @@ def test_missing_and_stale_references_exit_2(scenes_copy, tmp_path, capsys):
 
     code, out, _ = run(capsys, "reference", "single_flat_sphere", FAR, "--scenes", str(scenes_copy))
     assert code == 0, out
-    _, provenance = read_render(scenes_copy / FAR / REFERENCE_NAME)
+    _, provenance, _ = read_render(scenes_copy / FAR / REFERENCE_NAME)
     assert provenance["mitsuba_version"] and provenance["scene_hash"]
     code, out, _ = run(capsys, "run", "--scenes", str(scenes_copy), "--reports", str(tmp_path), "--no-stiff")
     assert code == 0, out
@@ -156,14 +156,14 @@ def test_a_mitsuba_error_is_a_reference_error_not_a_failure(scenes_copy, tmp_pat
     from harness.store import write_render
 
     path = scenes_copy / FAR / REFERENCE_NAME
-    render, provenance = read_render(path)
+    render, provenance, shape = read_render(path)
     index = render.hits.index.copy()
     t = render.hits.t_param.copy()
     rows, cols = np.divmod(np.arange(index.size), render.radiance.shape[1])
     centre = (abs(rows - render.radiance.shape[0] / 2) < 20) & (abs(cols - render.radiance.shape[1] / 2) < 20)
     broken = np.flatnonzero((index >= 0) & centre)[::31][:40]  # well inside the silhouette
     index[broken], t[broken] = -1, np.inf
-    write_render(path, Render(Hits(t, index), render.surface, render.radiance), provenance)
+    write_render(path, Render(Hits(t, index), render.surface, render.radiance), shape, provenance)
 
     code, out, _ = run(capsys, "run", FAR, "--scenes", str(scenes_copy), "--reports", str(tmp_path),
                        "--intersector", "rtg-f64", "--no-stiff")

@@ -27,9 +27,9 @@ def _provenance(scene):
 
 def test_round_trip(tmp_path, rng):
     render = _render(rng)
-    write_render(tmp_path / "r.exr", render, {"variant": "llvm_ad_rgb"})
-    back, provenance = read_render(tmp_path / "r.exr")
-    assert provenance == {"variant": "llvm_ad_rgb"}
+    write_render(tmp_path / "r.exr", render, (12, 16), {"variant": "llvm_ad_rgb"})
+    back, provenance, shape = read_render(tmp_path / "r.exr")
+    assert provenance == {"variant": "llvm_ad_rgb"} and shape == (12, 16)
     np.testing.assert_array_equal(back.radiance, render.radiance)
     np.testing.assert_array_equal(back.hits.index, render.hits.index)
     np.testing.assert_array_equal(back.hits.t_param, render.hits.t_param.astype(np.float32))
@@ -41,18 +41,18 @@ def test_load_reference_checks(tmp_path, rng):
     scene = load_scene(write_scene(tmp_path / "mini", MINIMAL_SCENE))
     with pytest.raises(MissingReference, match="harness reference mini"):
         load_reference(scene)
-    write_render(reference_path(scene), _render(rng), _provenance(scene))
+    write_render(reference_path(scene), _render(rng), (12, 16), _provenance(scene))
     load_reference(scene)
 
     changed = load_scene(write_scene(tmp_path / "mini", MINIMAL_SCENE.replace("radius = 1.0", "radius = 2.0")))
     with pytest.raises(StaleReference, match="stale.*harness reference mini"):
         load_reference(changed)
 
-    write_render(reference_path(scene), _render(rng, h=6), _provenance(scene))
+    write_render(reference_path(scene), _render(rng, h=6), (6, 16), _provenance(scene))
     with pytest.raises(StaleReference, match="resolution 16x6"):
         load_reference(scene)
 
-    write_render(reference_path(scene), _render(rng), {"variant": "x"})
+    write_render(reference_path(scene), _render(rng), (12, 16), {"variant": "x"})
     with pytest.raises(ReferenceStoreError, match="lacks provenance"):
         load_reference(scene)
 

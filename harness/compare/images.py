@@ -26,8 +26,11 @@ class ImageComparison:
 
 
 def compare_images(custom: np.ndarray, reference: np.ndarray, *, hit_disagree: np.ndarray,
-                   abs_tol: float, rel_tol: float) -> ImageComparison:
-    """``custom``/``reference`` (H, W, 3); ``hit_disagree`` (H, W) bool."""
+                   abs_tol: float, rel_tol: float, secondary: np.ndarray | None = None) -> ImageComparison:
+    """``custom``/``reference`` (H, W, 3); ``hit_disagree`` (H, W) bool.
+    ``secondary``: (H, W) bool, pixels whose primary hit is a mirror or glass;
+    their failures are counted apart (``secondary_fail_fraction``), so that the
+    verdict names the secondary-ray stage."""
     if custom.shape != reference.shape:
         raise ValueError(f"image shapes differ: {custom.shape} vs {reference.shape}")
     c = np.asarray(custom, dtype=np.float64)
@@ -47,7 +50,10 @@ def compare_images(custom: np.ndarray, reference: np.ndarray, *, hit_disagree: n
         "rmse": float(np.sqrt(np.mean((c - r) ** 2))),
         "nonfinite_pixels": int((~finite).sum()),
         "pixels_over_tol": int(over.sum()),
-        "pixel_fail_fraction": float(over.sum() / finite.size),
         "hit_mismatch_pixels": int(hit_disagree.sum()),
     }
+    primary = over if secondary is None else over & ~secondary
+    metrics["pixel_fail_fraction"] = float(primary.sum() / finite.size)
+    if secondary is not None:
+        metrics["secondary_fail_fraction"] = float((over & secondary).sum() / finite.size)
     return ImageComparison(abs_err, over, metrics)

@@ -1,4 +1,9 @@
-"""The subject under test, end to end: camera rays -> closest hits -> shading."""
+"""The subject under test, end to end: camera rays -> closest hits -> shading.
+
+Only what the scene's plan (:mod:`harness.plan`) needs is computed: no
+normals without lights or bounces, no radiance without a shading stage, and
+``spp`` samples per pixel only where a stage needs sampling.
+"""
 
 from __future__ import annotations
 
@@ -6,19 +11,55 @@ import numpy as np
 
 from harness.custom.intersect import Intersector
 from harness.custom.shade import shade, sphere_arrays, surface_at
+from harness.plan import plan_scene
 from harness.rays import Rays, primary_rays
-from harness.records import Hits, Render
+from harness.records import Hits, Render, Surface
 from harness.scene import Scene
 
+MAX_RAYS_PER_PASS = 1 << 20
+"""Monte Carlo samples are shaded in passes of at most this many rays (memory)."""
 
-def render_custom(scene: Scene, intersector: Intersector, rays: Rays | None = None) -> Render:
-    """Render ``scene`` with ``intersector`` on the harness's primary rays.
-    Computes only what the scene needs: no normals or shadow rays without lights."""
+
+def render_custom(scene: Scene, intersector: Intersector, rays: Rays | None = None, *,
+                  spp: int | None = None, seed: int = 0) -> Render:
+    """Render ``scene`` with ``intersector`` on the harness's primary rays."""
+    plan = plan_scene(scene)
     rays = primary_rays(scene.camera) if rays is None else rays
     centers, radii = sphere_arrays(scene)
     t_param, index = intersector(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
     hits = Hits(np.asarray(t_param), np.asarray(index, dtype=np.int32))
     surface = surface_at(scene, rays, hits) if scene.needs_surface else None
-    radiance = shade(scene, rays, hits, surface, intersector)
-    camera = scene.camera
-    return Render(hits, surface, radiance.reshape(camera.height, camera.width, 3))
+    shape = (scene.camera.height, scene.camera.width, 3)
+    if not plan.has("shading"):
+        return Render(hits, surface, None)
+    if not plan.has("monte_carlo"):
+        radiance = shade(scene, rays, hits, surface, intersector)
+        return Render(hits, surface, radiance.reshape(shape))
+    spp = scene.render.spp if spp is None else spp
+    mean, variance = sample_radiance(scene, rays, hits, surface, intersector, spp, seed)
+    return Render(hits, surface, mean.reshape(shape), variance.reshape(shape), spp)
+
+
+def sample_radiance(scene, rays: Rays, hits: Hits, surface: Surface | None, intersector, spp: int,
+                    seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-ray mean and unbiased per-sample variance of ``spp`` independent
+    radiance samples (float64 sums; Welford is not needed at these counts)."""
+    rng = np.random.default_rng([seed, spp])
+    n = len(rays)
+    total = np.zeros((n, 3))
+    total2 = np.zeros((n, 3))
+    per_pass = max(1, MAX_RAYS_PER_PASS // max(n, 1))
+    done = 0
+    while done < spp:
+        k = min(per_pass, spp - done)
+        tiled = Rays(np.tile(rays.origins, (k, 1)), np.tile(rays.directions, (k, 1)), rays.t_min, rays.t_max)
+        tiled_hits = Hits(np.tile(hits.t_param, k), np.tile(hits.index, k))
+        tiled_surface = None if surface is None else Surface(np.tile(surface.p_world, (k, 1)),
+                                                             np.tile(surface.n_world, (k, 1)))
+        samples = shade(scene, tiled, tiled_hits, tiled_surface, intersector, rng).reshape(k, n, 3)
+        total += samples.sum(axis=0)
+        total2 += (samples**2).sum(axis=0)
+        done += k
+    mean = total / spp
+    variance = np.clip(total2 / spp - mean**2, 0, None) * (spp / (spp - 1) if spp > 1 else 0.0)
+    return mean, variance

@@ -1,12 +1,27 @@
-"""The custom shader: the lecture's "lights and shading" after the closest hit.
+"""The custom shader: the lecture's "lights and shading" after the closest hit,
+extended Whitted-style to mirrors and glass.
 
 ``flat``
     the material's colour, seen from outside the sphere (black from inside,
     as Mitsuba's one-sided area emitter that stands for it).
 ``diffuse``
     Lambertian, two-sided: for each point light
-    ``albedo / pi * intensity * max(0, n.l) / distance^2`` when a shadow ray
-    reaches the light (radiance, W sr^-1 m^-2 per RGB channel).
+    ``albedo / pi * intensity * max(0, n.l) / distance^2``, for each directional
+    light ``albedo / pi * irradiance * max(0, n.l)``, when a shadow ray reaches
+    the light (radiance, W sr^-1 m^-2 per RGB channel); under a constant
+    environment, one cosine-weighted shadow ray per sample: ``albedo * L_env``
+    if it escapes (the cosine and 1/pi cancel against the sampling density).
+``mirror``
+    ``reflectance`` times the radiance along the mirrored ray.
+``dielectric``
+    exact unpolarized Fresnel reflectance ``F`` (pbrt-v4 ``FrDielectric``);
+    one sample picks reflection with probability ``F``, else refraction (Snell),
+    with weight 1, as Mitsuba's ``dielectric`` does. (Mitsuba scales refracted
+    radiance by eta^2 and back by 1/eta^2 on leaving; through a closed sphere in
+    air the two cancel, so it is left out.)
+A constant environment is also seen by rays that miss. Path depth counts as
+Mitsuba's ``max_depth``: emission along segment ``k`` counts when
+``k <= max_depth``, light gathered at its end when ``k + 1 <= max_depth``.
 
 Shadow rays go through the intersector under test, like a real renderer's.
 They start off the surface by Mitsuba's spawn offset (``Interaction::spawn_ray``
@@ -54,45 +69,143 @@ def surface_at(scene: Scene, rays: Rays, hits: Hits) -> Surface:
     return Surface(p_world, n_world)
 
 
-def shade(scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, intersect: IntersectFn) -> np.ndarray:
-    """Radiance (N, 3) float64 along each ray; ``surface`` is needed only when
-    :attr:`Scene.needs_surface`."""
-    radiance = np.zeros((len(rays), 3))
-    centers, radii = sphere_arrays(scene)
-    kinds = np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"])
-    colours = np.array([scene.material_of(i).color for i in range(len(scene.spheres))] + [(0, 0, 0)])
-    kind = kinds[hits.index]  # index -1 picks the trailing "none"
-
-    flat = kind == "flat"
-    if flat.any():
-        f = rays.origins[flat].astype(np.float64) - centers[hits.index[flat]]
-        outside = _dot(f, f) > radii[hits.index[flat]].astype(np.float64) ** 2
-        radiance[flat] = colours[hits.index[flat]] * outside[:, None]
-
-    diffuse = np.flatnonzero(kind == "diffuse")
-    if diffuse.size and scene.lights:
-        radiance[diffuse] = _direct_diffuse(scene, rays.directions[diffuse], surface.p_world[diffuse],
-                                            surface.n_world[diffuse], colours[hits.index[diffuse]],
-                                            centers, radii, intersect)
-    return radiance
+def shade(scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, intersect: IntersectFn,
+          rng: np.random.Generator | None = None) -> np.ndarray:
+    """Radiance (N, 3) float64 along each ray: one sample where the scene needs
+    sampling (``rng`` required), else the exact value. ``surface`` is needed only
+    when :attr:`Scene.needs_surface`."""
+    return _Shader(scene, intersect, rng).radiance(rays, hits, surface, depth=1)
 
 
-def _direct_diffuse(scene, directions, p, n, albedo, centers, radii, intersect) -> np.ndarray:
-    n_face = np.where(_dot(n, directions.astype(np.float64))[:, None] > 0, -n, n)
+def _face_forward(n: np.ndarray, d: np.ndarray) -> np.ndarray:
+    return np.where(_dot(n, d)[:, None] > 0, -n, n)
+
+
+def _spawn(p: np.ndarray, n: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Mitsuba's ``spawn_ray`` origin: off the surface on the side ``d`` leaves to."""
     offset = (1 + np.abs(p).max(axis=1, keepdims=True)) * RAY_EPSILON
-    shadow_origins = (p + n_face * offset).astype(np.float32)
-    radiance = np.zeros_like(p)
-    for light in scene.lights:
-        position = np.asarray(light.position)
-        to_light = position - p
-        distance2 = _dot(to_light, to_light)
-        cos_theta = _dot(n_face, to_light) / np.sqrt(distance2)
-        lit = np.flatnonzero(cos_theta > 0)
-        if lit.size == 0:
-            continue
-        shadow_dirs = (position - shadow_origins[lit].astype(np.float64)).astype(np.float32)
-        _, blocker = intersect(shadow_origins[lit], shadow_dirs, centers, radii, 0.0, 1.0 - SHADOW_EPSILON)
-        visible = lit[np.asarray(blocker) < 0]
-        radiance[visible] += (albedo[visible] / np.pi * np.asarray(light.intensity)
-                              * (cos_theta[visible] / distance2[visible])[:, None])
-    return radiance
+    side = np.where(_dot(n, d)[:, None] >= 0, 1.0, -1.0)
+    return p + side * n * offset
+
+
+def fresnel_dielectric(cos_i: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unpolarized Fresnel reflectance of a smooth dielectric interface and the
+    cosine of the transmitted direction (0 under total internal reflection).
+    ``cos_i > 0`` on the incident side, ``eta = n_t / n_i`` (pbrt-v4 FrDielectric)."""
+    sin2_t = (1 - cos_i**2) / eta**2
+    tir = sin2_t >= 1
+    cos_t = np.sqrt(np.clip(1 - sin2_t, 0, None))
+    r_parl = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+    r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+    return np.where(tir, 1.0, (r_parl**2 + r_perp**2) / 2), np.where(tir, 0.0, cos_t)
+
+
+def _cosine_directions(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Cosine-weighted directions around unit normals ``n`` (Malley's method)."""
+    u1, u2 = rng.random(len(n)), rng.random(len(n))
+    r, phi = np.sqrt(u1), 2 * np.pi * u2
+    local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - u1)], axis=1)
+    helper = np.where(np.abs(n[:, :1]) > 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    t = np.cross(helper, n)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    b = np.cross(n, t)
+    return local[:, :1] * t + local[:, 1:2] * b + local[:, 2:] * n
+
+
+class _Shader:
+    def __init__(self, scene: Scene, intersect: IntersectFn, rng):
+        self.scene, self.intersect, self.rng = scene, intersect, rng
+        self.centers, self.radii = sphere_arrays(scene)
+        materials = [scene.material_of(i) for i in range(len(scene.spheres))]
+        self.kinds = np.array([m.type for m in materials] + ["none"])
+        self.colours = np.array([m.color for m in materials] + [(0.0, 0.0, 0.0)])
+        self.iors = np.array([m.ior for m in materials] + [1.0])
+        env = scene.lights_of("constant")
+        self.env = np.asarray(env[0].radiance) if env else None
+        self.max_depth = scene.render.max_depth
+
+    def _trace(self, origins: np.ndarray, directions: np.ndarray) -> tuple[Rays, Hits, Surface]:
+        rays = Rays(origins.astype(np.float32), directions.astype(np.float32), 0.0, np.inf)
+        t, index = self.intersect(rays.origins, rays.directions, self.centers, self.radii, 0.0, np.inf)
+        hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
+        return rays, hits, surface_at(self.scene, rays, hits)
+
+    def _visible(self, origins: np.ndarray, directions: np.ndarray, tmax: float) -> np.ndarray:
+        _, blocker = self.intersect(origins.astype(np.float32), directions.astype(np.float32),
+                                    self.centers, self.radii, 0.0, tmax)
+        return np.asarray(blocker) < 0
+
+    def radiance(self, rays: Rays, hits: Hits, surface: Surface | None, depth: int) -> np.ndarray:
+        radiance = np.zeros((len(rays), 3))
+        if depth > self.max_depth:
+            return radiance
+        kind = self.kinds[hits.index]  # index -1 picks the trailing "none"
+        if self.env is not None:
+            radiance[kind == "none"] = self.env
+        flat = kind == "flat"
+        if flat.any():
+            f = rays.origins[flat].astype(np.float64) - self.centers[hits.index[flat]]
+            outside = _dot(f, f) > self.radii[hits.index[flat]].astype(np.float64) ** 2
+            radiance[flat] = self.colours[hits.index[flat]] * outside[:, None]
+        if depth + 1 > self.max_depth:
+            return radiance
+        d = rays.directions.astype(np.float64)
+        for name, shader in (("diffuse", self._diffuse), ("mirror", self._mirror), ("dielectric", self._dielectric)):
+            rows = np.flatnonzero(kind == name)
+            if rows.size:
+                radiance[rows] = shader(d[rows], surface.p_world[rows], surface.n_world[rows],
+                                        self.colours[hits.index[rows]], self.iors[hits.index[rows]], depth)
+        return radiance
+
+    def _diffuse(self, d, p, n, albedo, _ior, depth) -> np.ndarray:
+        n_face = _face_forward(n, d)
+        origins = _spawn(p, n_face, n_face)
+        radiance = np.zeros_like(p)
+        for light in self.scene.lights:
+            if light.type == "constant":
+                directions = _cosine_directions(n_face, self.rng)
+                visible = self._visible(origins, directions, np.inf)
+                radiance[visible] += albedo[visible] * np.asarray(light.radiance)
+                continue
+            if light.type == "point":
+                to_light = np.asarray(light.position) - p
+                distance2 = _dot(to_light, to_light)
+                cos_theta = _dot(n_face, to_light) / np.sqrt(distance2)
+                scale = np.asarray(light.intensity)[None, :] / distance2[:, None]
+            else:
+                to_light = np.broadcast_to(-np.asarray(light.direction), p.shape)
+                cos_theta = _dot(n_face, to_light)
+                scale = np.broadcast_to(np.asarray(light.irradiance), p.shape)
+            lit = np.flatnonzero(cos_theta > 0)
+            if lit.size == 0:
+                continue
+            if light.type == "point":
+                # Unnormalized, so the light is at t = 1 (Mitsuba's spawn_ray_to).
+                shadow_dirs = np.asarray(light.position) - origins[lit].astype(np.float32).astype(np.float64)
+                visible = lit[self._visible(origins[lit], shadow_dirs, 1.0 - SHADOW_EPSILON)]
+            else:
+                visible = lit[self._visible(origins[lit], to_light[lit], np.inf)]
+            radiance[visible] += albedo[visible] / np.pi * scale[visible] * cos_theta[visible, None]
+        return radiance
+
+    def _continue(self, origins, directions, depth) -> np.ndarray:
+        rays, hits, surface = self._trace(origins, directions)
+        return self.radiance(rays, hits, surface, depth + 1)
+
+    def _mirror(self, d, p, n, reflectance, _ior, depth) -> np.ndarray:
+        d_unit = d / np.linalg.norm(d, axis=1, keepdims=True)
+        reflected = d_unit - 2 * _dot(d_unit, n)[:, None] * n
+        return reflectance * self._continue(_spawn(p, n, reflected), reflected, depth)
+
+    def _dielectric(self, d, p, n, _colour, ior, depth) -> np.ndarray:
+        d_unit = d / np.linalg.norm(d, axis=1, keepdims=True)
+        entering = _dot(d_unit, n) < 0
+        n_face = np.where(entering[:, None], n, -n)
+        eta = np.where(entering, ior, 1 / ior)
+        cos_i = -_dot(d_unit, n_face)
+        fresnel, cos_t = fresnel_dielectric(cos_i, eta)
+        reflect = self.rng.random(len(d)) < fresnel
+        reflected = d_unit + 2 * cos_i[:, None] * n_face
+        refracted = d_unit / eta[:, None] + (cos_i / eta - cos_t)[:, None] * n_face
+        directions = np.where(reflect[:, None], reflected, refracted)
+        return self._continue(_spawn(p, n_face, directions), directions, depth)

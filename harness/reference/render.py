@@ -11,12 +11,16 @@ identity (``si.shape == shape``) and the shape's id, not from the
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from harness import __version__
 from harness.rays import Rays, primary_rays
 from harness.records import MISS, Hits, Render, Surface
 from harness.reference.mitsuba_env import load_mitsuba
+from harness.compare.convergence import ladder, noise_corrected_rmse
+from harness.plan import plan_scene
 from harness.reference.scene_spec import scene_spec, sphere_index_of, to_mitsuba_dict
 from harness.scene import Scene
 
@@ -42,7 +46,7 @@ def render_image(scene: Scene, variant: str) -> np.ndarray:
     additive: each point light is rendered alone (then the choice is
     deterministic) and the images are summed, in float64.
     """
-    if not scene.has_diffuse or len(scene.lights) <= 1:
+    if not scene.has_diffuse or len(scene.lights) <= 1 or scene.lights_of("constant"):
         mi, mi_scene = load_scene_in_mitsuba(scene, variant)
         return _render(mi, mi_scene, scene).astype(np.float32)
     total = np.zeros((scene.camera.height, scene.camera.width, 3))
@@ -52,13 +56,48 @@ def render_image(scene: Scene, variant: str) -> np.ndarray:
     return total.astype(np.float32)
 
 
-def trace_hits(mi, mi_scene, rays: Rays) -> tuple[Hits, Surface]:
-    """Closest hits of ``rays`` in Mitsuba, converted to the harness's conventions."""
+def _hand_over(rays: Rays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mitsuba's view of the harness rays: origin ``o + tmin d``, unit direction, and |d|."""
     d64 = rays.directions.astype(np.float64)
     length = np.linalg.norm(d64, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         unit = (d64 / length[:, None]).astype(np.float32)
     start = (rays.origins + rays.t_min * d64).astype(np.float32)
+    return start, unit, length
+
+
+def sample_on_rays(mi, mi_scene, rays: Rays, spp: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-ray mean and per-sample variance of ``spp`` radiance samples of the
+    scene's integrator along the harness's own rays (``integrator.sample``),
+    so that a Monte Carlo reference is at the pixel centres, like the custom
+    renderer's, not spread over the pixel by the film's filter."""
+    start, unit, _ = _hand_over(rays)
+    integrator = mi_scene.integrator()
+    n = len(start)
+    total = np.zeros((n, 3))
+    total2 = np.zeros((n, 3))
+    per_pass = max(1, (1 << 21) // max(n, 1))
+    done, pass_index = 0, 0
+    while done < spp:
+        k = min(per_pass, spp - done)
+        o, d = np.tile(start, (k, 1)), np.tile(unit, (k, 1))
+        sampler = mi.load_dict({"type": "independent", "sample_count": 1})
+        sampler.seed(seed * 1_000_003 + pass_index, n * k)
+        ray = mi.Ray3f(mi.Point3f(*o.T), mi.Vector3f(*d.T))
+        radiance, _, _ = integrator.sample(mi_scene, sampler, ray)
+        samples = np.array(radiance, dtype=np.float64).T.reshape(k, n, 3)
+        total += samples.sum(axis=0)
+        total2 += (samples**2).sum(axis=0)
+        done += k
+        pass_index += 1
+    mean = total / spp
+    variance = np.clip(total2 / spp - mean**2, 0, None) * (spp / (spp - 1) if spp > 1 else 0.0)
+    return mean, variance
+
+
+def trace_hits(mi, mi_scene, rays: Rays) -> tuple[Hits, Surface]:
+    """Closest hits of ``rays`` in Mitsuba, converted to the harness's conventions."""
+    start, unit, length = _hand_over(rays)
     shapes = mi_scene.shapes()
     shape_index = [sphere_index_of(s.id()) for s in shapes]
     if mi.variant().startswith("scalar"):
@@ -102,17 +141,32 @@ def _trace_scalar(mi, mi_scene, start, unit, shapes, shape_index):
 
 def render_reference(scene: Scene, variant: str) -> tuple[Render, dict[str, str]]:
     """The reference for ``scene`` and its provenance (for the EXR header)."""
+    plan = plan_scene(scene)
     mi, mi_scene = load_scene_in_mitsuba(scene, variant)
     rays = primary_rays(scene.camera)
     hits, surface = trace_hits(mi, mi_scene, rays)
-    image = render_image(scene, variant)
+    shape = (scene.camera.height, scene.camera.width, 3)
+    image, variance, spp = None, None, SPP
+    convergence = {}
+    if plan.has("monte_carlo"):
+        spp = scene.render.reference_spp
+        mean, var = sample_on_rays(mi, mi_scene, rays, spp, SEED)
+        image, variance = mean.reshape(shape).astype(np.float32), var.reshape(shape).astype(np.float32)
+        # Mitsuba's own convergence, at the custom renderer's spp ladder, with other seeds.
+        for k, samples in enumerate(ladder(scene.render.spp)):
+            estimate, _ = sample_on_rays(mi, mi_scene, rays, samples, SEED + 1 + k)
+            convergence[str(samples)] = noise_corrected_rmse(estimate, mean, var, spp)
+    elif plan.has("shading"):
+        image = render_image(scene, variant)
     provenance = {
         "mitsuba_version": mi.__version__,
         "variant": variant,
-        "integrator": scene_spec(scene)["integrator"]["type"],
-        "spp": str(SPP),
+        "integrator": plan.integrator["type"],
+        "layers": " ".join(plan.reference_layers),
+        "spp": str(spp),
         "seed": str(SEED),
         "scene_hash": scene.content_hash,
+        "convergence": json.dumps(convergence),
         "harness_version": __version__,
     }
-    return Render(hits, surface, image), provenance
+    return Render(hits, surface, image, variance, spp), provenance

@@ -13,10 +13,14 @@ Mapping, and why:
 * ``flat`` -> an ``area`` emitter with the colour as radiance on a black BSDF
   (Mitsuba has no unlit material; the scene validation keeps flat and diffuse
   materials apart, since the emitter would light diffuse spheres);
-* integrator: ``direct`` when something is diffuse, else ``path`` with
-  ``max_depth = 1`` (emission only): the smallest one that renders the scene.
-  ``direct`` picks one emitter at random per sample, so with several point
-  lights :mod:`harness.reference.render` renders each light alone and sums.
+* ``mirror`` -> ``conductor`` with ``material = none`` (reflectance 1) and
+  ``specular_reflectance``; ``dielectric`` -> ``dielectric`` with ``int_ior``
+  and ``ext_ior = 1``; ``directional`` and ``constant`` lights -> the emitters
+  of those names; an ``orthographic`` camera -> ``orthographic`` scaled to
+  ``view_width``;
+* integrator: the plan's (:mod:`harness.plan`), the smallest that renders the
+  scene. ``direct`` picks one emitter at random per sample, so with several
+  delta lights :mod:`harness.reference.render` renders each alone and sums.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
+from harness.plan import plan_scene
 from harness.scene import Scene
 
 SPHERE_ID = "sphere_{:03d}"
@@ -36,10 +41,17 @@ class RGBValue:
 
 
 @dataclass(frozen=True)
+class VectorValue:
+    value: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
 class LookAt:
     origin: tuple[float, float, float]
     target: tuple[float, float, float]
     up: tuple[float, float, float]
+    scale: tuple[float, float, float] | None = None
+    """Applied first, in camera space (the orthographic camera's extent)."""
 
 
 def sphere_index_of(shape_id: str) -> int:
@@ -54,45 +66,58 @@ def far_clip(scene: Scene) -> float:
 
 
 def integrator_spec(scene: Scene) -> dict:
-    if scene.has_diffuse:
-        return {"type": "direct"}
-    return {"type": "path", "max_depth": 1}
+    return dict(plan_scene(scene).integrator)
+
+
+def _sensor(scene: Scene) -> dict:
+    cam = scene.camera
+    common = {
+        "near_clip": cam.near_clip,
+        "far_clip": far_clip(scene),
+        "sampler": {"type": "stratified", "sample_count": 1, "jitter": False},
+        "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height,
+                 "pixel_format": "rgb", "component_format": "float32", "rfilter": {"type": "box"}},
+    }
+    if cam.type == "orthographic":
+        half = cam.view_width / 2
+        return {"type": "orthographic", "to_world": LookAt(cam.eye, cam.look_at, cam.up, (half, half, 1.0)),
+                **common}
+    return {"type": "perspective", "fov": cam.fov, "fov_axis": cam.fov_axis,
+            "to_world": LookAt(cam.eye, cam.look_at, cam.up), **common}
+
+
+def _bsdf(material) -> dict:
+    if material.type == "diffuse":
+        return {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": RGBValue(material.color)}}
+    if material.type == "mirror":
+        return {"type": "conductor", "material": "none", "specular_reflectance": RGBValue(material.color)}
+    if material.type == "dielectric":
+        return {"type": "dielectric", "int_ior": material.ior, "ext_ior": 1.0}
+    return {"type": "diffuse", "reflectance": RGBValue((0.0, 0.0, 0.0))}
+
+
+def _emitter(light) -> dict:
+    if light.type == "point":
+        return {"type": "point", "position": light.position, "intensity": RGBValue(light.intensity)}
+    if light.type == "directional":
+        return {"type": "directional", "direction": VectorValue(light.direction),
+                "irradiance": RGBValue(light.irradiance)}
+    return {"type": "constant", "radiance": RGBValue(light.radiance)}
 
 
 def scene_spec(scene: Scene, light_indices: list[int] | None = None) -> dict:
     """The Mitsuba description of ``scene``, with all its lights or only those listed."""
-    cam = scene.camera
-    spec: dict = {
-        "type": "scene",
-        "integrator": integrator_spec(scene),
-        "sensor": {
-            "type": "perspective",
-            "fov": cam.fov,
-            "fov_axis": cam.fov_axis,
-            "near_clip": cam.near_clip,
-            "far_clip": far_clip(scene),
-            "to_world": LookAt(cam.eye, cam.look_at, cam.up),
-            "sampler": {"type": "stratified", "sample_count": 1, "jitter": False},
-            "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height,
-                     "pixel_format": "rgb", "component_format": "float32",
-                     "rfilter": {"type": "box"}},
-        },
-    }
+    spec: dict = {"type": "scene", "integrator": integrator_spec(scene), "sensor": _sensor(scene)}
     for k, sphere in enumerate(scene.spheres):
         material = scene.materials[sphere.material]
-        shape: dict = {"type": "sphere", "center": sphere.center, "radius": sphere.radius}
-        if material.type == "diffuse":
-            shape["bsdf"] = {"type": "twosided",
-                             "bsdf": {"type": "diffuse", "reflectance": RGBValue(material.color)}}
-        else:
-            shape["bsdf"] = {"type": "diffuse", "reflectance": RGBValue((0.0, 0.0, 0.0))}
+        shape: dict = {"type": "sphere", "center": sphere.center, "radius": sphere.radius, "bsdf": _bsdf(material)}
+        if material.type == "flat":
             shape["emitter"] = {"type": "area", "radiance": RGBValue(material.color)}
         spec[SPHERE_ID.format(k)] = shape
     for k, light in enumerate(scene.lights):
         if light_indices is not None and k not in light_indices:
             continue
-        spec[f"light_{k:03d}"] = {"type": "point", "position": light.position,
-                                  "intensity": RGBValue(light.intensity)}
+        spec[f"light_{k:03d}"] = _emitter(light)
     return spec
 
 
@@ -104,8 +129,11 @@ def to_mitsuba_dict(spec: dict, mi) -> dict:
             return {k: convert(v) for k, v in value.items()}
         if isinstance(value, RGBValue):
             return {"type": "rgb", "value": list(value.value)}
+        if isinstance(value, VectorValue):
+            return list(value.value)
         if isinstance(value, LookAt):
-            return mi.ScalarTransform4f().look_at(origin=value.origin, target=value.target, up=value.up)
+            transform = mi.ScalarTransform4f().look_at(origin=value.origin, target=value.target, up=value.up)
+            return transform if value.scale is None else transform @ mi.ScalarTransform4f().scale(value.scale)
         if isinstance(value, tuple):
             return list(value)
         return value
@@ -154,8 +182,14 @@ def _add(parent: ET.Element, key: str, value, top_level: bool = False) -> None:
                 _add(elem, k, v)
     elif isinstance(value, RGBValue):
         ET.SubElement(parent, "rgb", name=key, value=_triple(value.value))
+    elif isinstance(value, VectorValue):
+        x, y, z = (_fmt(v) for v in value.value)
+        ET.SubElement(parent, "vector", name=key, x=x, y=y, z=z)
     elif isinstance(value, LookAt):
         transform = ET.SubElement(parent, "transform", name=key)
+        if value.scale is not None:
+            x, y, z = (_fmt(v) for v in value.scale)
+            ET.SubElement(transform, "scale", x=x, y=y, z=z)
         ET.SubElement(transform, "lookat", origin=_triple(value.origin),
                       target=_triple(value.target), up=_triple(value.up))
     elif isinstance(value, bool):

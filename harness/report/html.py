@@ -19,6 +19,7 @@ import jinja2
 from harness import __version__
 from harness.compare.hits import CLASSES
 from harness.gate import BY_KEY
+from harness.compare.stats import plot_convergence, write_pvalue_map
 from harness.report.figures import write_class_map, write_heatmap, write_srgb_png
 from harness.report.stability import stability_record, write_stability
 from harness.run import ERROR, FAIL, PASS, XFAIL, XPASS, SceneResult, format_number
@@ -49,16 +50,12 @@ def _json_safe(value):
 
 def scene_record(result: SceneResult) -> dict:
     files = {} if result.status == ERROR else {
-        "page": f"{result.name}/index.html",
-        "custom_png": "custom.png", "reference_png": "reference.png",
-        "abs_err_png": "abs_err.png", "hit_classes_png": "hit_classes.png",
-        "t_rel_err_png": "t_rel_err.png",
-        "custom_exr": "custom.exr", "reference_exr": "reference.exr",
-    }
+        "page": f"{result.name}/index.html", "custom_exr": "custom.exr", "reference_exr": "reference.exr"}
     return {
         "name": result.name,
         "description": result.description,
         "status": result.status,
+        "stages": list(result.stages),
         "error": result.error,
         "fix": result.fix,
         "failed_stages": list(result.verdict.failed_stages),
@@ -117,7 +114,6 @@ def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str,
         "scenes": records,
         "stability": stability_summary,
     }
-    _write_results(run_dir, summary)
     _copy_static(run_dir)
     env = _env()
     if stability:
@@ -127,10 +123,11 @@ def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str,
             continue
         scene_dir = run_dir / result.name
         scene_dir.mkdir(parents=True, exist_ok=True)
-        _write_figures(scene_dir, result)
+        record["files"].update(_write_figures(scene_dir, result))
         page = env.get_template("scene.html.j2").render(
             run=summary, scene=record, classes=CLASSES, class_counts=_class_counts(result))
         (scene_dir / "index.html").write_text(page)
+    _write_results(run_dir, summary)  # after the figures: it lists their files
     index = run_dir / "index.html"
     index.write_text(env.get_template("index.html.j2").render(run=summary))
     return index
@@ -141,9 +138,25 @@ def _class_counts(result: SceneResult) -> dict[str, int]:
     return {CLASSES[c]: int((ray_class == c).sum()) for c in CLASSES}
 
 
-def _write_figures(scene_dir: Path, result: SceneResult) -> None:
-    write_srgb_png(scene_dir / "custom.png", result.maps["custom"])
-    write_srgb_png(scene_dir / "reference.png", result.maps["reference"])
-    write_heatmap(scene_dir / "abs_err.png", result.maps["abs_err"], "|custom - Mitsuba| (max over RGB)")
-    write_heatmap(scene_dir / "t_rel_err.png", result.maps["t_rel_err"], "relative t error against the exact root")
-    write_class_map(scene_dir / "hit_classes.png", result.maps["ray_class"])
+def _write_figures(scene_dir: Path, result: SceneResult) -> dict[str, str]:
+    """The figures this scene's stages have, as {key: file name}."""
+    maps, files = result.maps, {}
+
+    def out(key: str, name: str) -> Path:
+        files[key] = name
+        return scene_dir / name
+
+    if maps.get("custom") is not None:
+        write_srgb_png(out("custom_png", "custom.png"), maps["custom"])
+        write_srgb_png(out("reference_png", "reference.png"), maps["reference"])
+    if "abs_err" in maps:
+        write_heatmap(out("abs_err_png", "abs_err.png"), maps["abs_err"], "|custom - Mitsuba| (max over RGB)")
+    if "p_value" in maps:
+        write_pvalue_map(out("p_value_png", "p_value.png"), maps["p_value"], maps["alpha_pixel"])
+    if "convergence" in maps:
+        series = {label: (list(points), list(points.values())) for label, points in maps["convergence"].items()
+                  if points}
+        plot_convergence(out("convergence_png", "convergence.png"), series)
+    write_class_map(out("hit_classes_png", "hit_classes.png"), maps["ray_class"])
+    write_heatmap(out("t_rel_err_png", "t_rel_err.png"), maps["t_rel_err"], "relative t error against the exact root")
+    return files

@@ -1,0 +1,467 @@
+"""Statistics for comparing noisy (Monte Carlo) renders honestly.
+
+A Monte Carlo render is an estimate: two correct renders of the same scene
+differ pixel by pixel by noise, so a fixed per-pixel tolerance
+(:mod:`harness.compare.images`) either fails correct renders or passes wrong
+ones. This module asks instead whether the difference is *larger than the
+noise explains*:
+
+- :func:`z_test`: a per-pixel two-sample z-test with a Šidák correction over
+  the pixels, the image passing when enough pixels pass, modelled on
+  Mitsuba 3's own render tests (``src/render/tests/test_renders.py``) and on
+  ``mitsuba.python.testing.RenderingRegressionTest``;
+- :func:`moments_to_mean_var`, :func:`mean_var_of_samples` and
+  :class:`RunningMeanVar`: the per-pixel mean and per-sample variance the test
+  needs, from Mitsuba's ``moment`` integrator or from the custom renderer's
+  samples;
+- :func:`convergence_slope`: the log-log slope of an error against the sample
+  count (about -1/2 for the RMSE of an unbiased estimator; a plateau, slope
+  near 0, means bias);
+- :func:`plot_convergence` and :func:`write_pvalue_map`: the figures that
+  leave the evidence.
+
+Units: means are in the image's units (linear radiance); variances are
+*per-sample* variances, in radiance squared; ``z`` is dimensionless (standard
+errors of the difference); p-values and significance levels are
+probabilities.
+
+The normal distribution is taken from :func:`math.erfc` (SciPy is not a
+dependency).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+MITSUBA_VARIANCE_FLOOR = 1e-4
+"""Floor of the per-sample variance (radiance^2) in Mitsuba's z statistic,
+``dr.maximum(ref_var, 1e-4)`` in ``RenderingRegressionTest.run``."""
+
+MITSUBA_ALPHA = 0.01
+"""Family-wise significance level of Mitsuba's render tests (``significance_level``)."""
+
+MITSUBA_PASS_FRACTION = 0.9975
+"""Share of pixels that must pass in Mitsuba's render tests (``pixel_success_rate``)."""
+
+expected_slope = -0.5
+"""Log-log slope of the RMSE of an unbiased Monte Carlo estimator against the
+sample count: RMSE = sigma / sqrt(spp)."""
+
+
+def _shapes_differ(**arrays: np.ndarray) -> None:
+    shapes = {name: np.shape(a) for name, a in arrays.items()}
+    if len(set(shapes.values())) > 1:
+        listed = ", ".join(f"{name} {shape}" for name, shape in shapes.items())
+        raise ValueError(f"shapes differ: {listed}")
+
+
+def _check_spp(name: str, spp: int, minimum: int) -> int:
+    if isinstance(spp, bool) or not isinstance(spp, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer sample count, got {spp!r}")
+    if spp < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {spp}")
+    return int(spp)
+
+
+def _erfc(x: np.ndarray) -> np.ndarray:
+    """Element-wise complementary error function, ``math.erfc``."""
+    x = np.asarray(x, dtype=np.float64)
+    return np.frompyfunc(math.erfc, 1, 1)(x).astype(np.float64).reshape(x.shape)
+
+
+def sidak_alpha(alpha: float, tests: int) -> float:
+    """Per-test significance level that keeps the family-wise level at ``alpha``
+    over ``tests`` independent tests: ``1 - (1 - alpha)^(1/tests)`` (Šidák 1967),
+    computed as ``-expm1(log1p(-alpha) / tests)`` so it stays accurate when
+    ``alpha / tests`` is tiny. Mitsuba's render tests use it over the pixels."""
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+    if tests < 1:
+        raise ValueError(f"tests must be >= 1, got {tests}")
+    return float(-math.expm1(math.log1p(-alpha) / tests))
+
+
+# --------------------------------------------------------------------------- z-test
+
+
+@dataclass(frozen=True)
+class ZTestResult:
+    """Outcome of :func:`z_test`. Per-pixel arrays are (H, W)."""
+
+    z: np.ndarray
+    """(H, W) largest |z| over the channels, in standard errors of the
+    difference of the two means; ``inf`` where an input is not finite."""
+    p_value: np.ndarray
+    """(H, W) two-sided p-value of the pixel, Šidák-combined over its channels."""
+    alpha_pixel: float
+    """Per-pixel significance level, Šidák-corrected over the pixels."""
+    failed: np.ndarray
+    """(H, W) bool: ``p_value < alpha_pixel``, or an input is not finite."""
+    pass_share: float
+    """Share of pixels that pass, in [0, 1]."""
+    passed: bool
+    """``pass_share >= pass_fraction``."""
+    pass_fraction: float
+    """The share of passing pixels that was required."""
+    nonfinite: np.ndarray
+    """(H, W) bool: some channel of some input is NaN or infinite."""
+
+    def metrics(self) -> dict[str, float]:
+        """Plain floats for ``results.json`` and the gate. ``z_max`` is ``inf``
+        when a pixel is not finite (its z is infinite)."""
+        pixels = self.z.size
+        return {
+            "pixels": float(pixels),
+            "pass_share": float(self.pass_share),
+            "pass_fraction": float(self.pass_fraction),
+            "failed_pixels": float(np.count_nonzero(self.failed)),
+            "nonfinite_pixels": float(np.count_nonzero(self.nonfinite)),
+            "alpha_pixel": float(self.alpha_pixel),
+            "z_max": float(self.z.max()) if pixels else 0.0,
+            "min_p": float(self.p_value.min()) if pixels else 1.0,
+        }
+
+
+def z_test(test_mean: np.ndarray, test_var: np.ndarray, test_spp: int,
+           ref_mean: np.ndarray, ref_var: np.ndarray, ref_spp: int, *,
+           alpha: float = MITSUBA_ALPHA, pass_fraction: float = MITSUBA_PASS_FRACTION,
+           variance_floor: float = MITSUBA_VARIANCE_FLOOR) -> ZTestResult:
+    """Two-sample z-test, pixel by pixel, of a noisy test render against a noisy
+    reference: is their difference explained by their noise?
+
+    Inputs are (H, W, C) arrays (C = 3 for RGB): the per-pixel means of the two
+    renders (linear radiance) and their per-sample variances (radiance^2, e.g.
+    from :func:`moments_to_mean_var`), and the sample counts per pixel
+    ``test_spp`` and ``ref_spp``.
+
+    Statistic, per pixel and channel::
+
+        z = |test_mean - ref_mean| / sqrt(max(test_var, floor) / test_spp
+                                          + max(ref_var, floor) / ref_spp)
+
+    the difference of the two means in units of its own standard error: the
+    variance of a difference of independent means is the sum of their
+    variances, ``var / spp`` each. Mitsuba's own tests
+    (``src/render/tests/test_renders.py`` and
+    ``mitsuba.python.testing.RenderingRegressionTest.run``) compute
+    ``z = |mean - ref| * sqrt(spp / max(ref_var, 1e-4))``: the reference is taken
+    as exact, its noise ignored, with the test's spp and the reference's
+    per-sample variance. The harness knows both sides' variances, so it uses the
+    variance of the difference; with ``ref_spp >> test_spp`` the two agree.
+    ``floor`` (``variance_floor``, radiance^2, Mitsuba's 1e-4) keeps ``z``
+    finite where a side has zero variance (a deterministic pixel, the
+    background); it is absolute, so on very dim images it dominates and the test
+    loses power.
+
+    Channels: a pixel's ``z`` is the largest over its channels, and its p-value
+    is Šidák-combined over the C channels,
+    ``p = 1 - (1 - erfc(z_max / sqrt(2)))^C``, so the pixel's false-fail
+    probability is at most the per-pixel level. Channels of a render are
+    correlated (the same paths carry all three), so a chi-square sum of the
+    squared z (which assumes independent channels) would be miscalibrated, and a
+    per-channel count (Mitsuba counts passing channel values and divides by 3)
+    tests 3 hypotheses per pixel at the one-test level. With a two-sided test on
+    jointly normal channels, Šidák's inequality holds for any correlation, so
+    the max with this correction is valid (conservative when correlated) and a
+    fault in a single channel is not diluted.
+
+    Pixels: ``alpha_pixel = 1 - (1 - alpha)^(1 / pixels)`` (Šidák, as Mitsuba),
+    so a correct render has at most an ``alpha`` chance of *any* failing pixel;
+    a pixel fails when ``p < alpha_pixel``, and the image passes when the share
+    of passing pixels is at least ``pass_fraction`` (Mitsuba: 99.75 %), which
+    tolerates a few outliers (fireflies) while a bias over more than
+    ``1 - pass_fraction`` of the image fails. A pixel with a NaN or infinity in
+    any input fails (``z = inf``, ``p = 0``).
+
+    The variances are estimates, so at low spp ``z`` follows a Student t more
+    than a normal and the nominal ``alpha_pixel`` is optimistic in the far
+    tail; ``pass_fraction`` absorbs the few extra failures this causes.
+
+    Raises ``ValueError`` on shape mismatches (naming the shapes), on sample
+    counts below 1, or on levels outside their ranges.
+    """
+    _shapes_differ(test_mean=test_mean, test_var=test_var, ref_mean=ref_mean, ref_var=ref_var)
+    if np.ndim(test_mean) != 3:
+        raise ValueError(f"expected (H, W, C) images, got test_mean {np.shape(test_mean)}")
+    test_spp = _check_spp("test_spp", test_spp, 1)
+    ref_spp = _check_spp("ref_spp", ref_spp, 1)
+    if not 0.0 <= pass_fraction <= 1.0:
+        raise ValueError(f"pass_fraction must be in [0, 1], got {pass_fraction}")
+    if not (variance_floor > 0.0 and math.isfinite(variance_floor)):
+        raise ValueError(f"variance_floor must be finite and > 0, got {variance_floor}")
+
+    height, width, channels = np.shape(test_mean)
+    pixels = height * width
+    if pixels == 0 or channels == 0:
+        raise ValueError(f"empty image: test_mean {np.shape(test_mean)}")
+    alpha_pixel = sidak_alpha(alpha, pixels)
+
+    tm, tv, rm, rv = (np.asarray(a, dtype=np.float64) for a in (test_mean, test_var, ref_mean, ref_var))
+    nonfinite = ~(np.isfinite(tm) & np.isfinite(tv) & np.isfinite(rm) & np.isfinite(rv)).all(axis=2)
+
+    with np.errstate(invalid="ignore", over="ignore"):
+        std_err = np.sqrt(np.maximum(tv, variance_floor) / test_spp + np.maximum(rv, variance_floor) / ref_spp)
+        z_channel = np.abs(tm - rm) / std_err
+        z = np.where(nonfinite, np.inf, z_channel.max(axis=2))
+
+    p_channel = _erfc(z / math.sqrt(2.0))  # two-sided p of the largest channel; erfc(inf) = 0
+    with np.errstate(divide="ignore"):
+        p_value = -np.expm1(channels * np.log1p(-p_channel))  # 1 - (1 - p)^C, accurate for tiny p
+    p_value = np.clip(p_value, 0.0, 1.0)
+
+    failed = (p_value < alpha_pixel) | nonfinite
+    pass_share = float(1.0 - np.count_nonzero(failed) / pixels)
+    return ZTestResult(z=z, p_value=p_value, alpha_pixel=alpha_pixel, failed=failed,
+                       pass_share=pass_share, passed=bool(pass_share >= pass_fraction),
+                       pass_fraction=float(pass_fraction), nonfinite=nonfinite)
+
+
+# --------------------------------------------------------------------------- mean and variance
+
+
+class MeanVar(NamedTuple):
+    """Per-pixel sample mean and unbiased per-sample variance (ddof = 1)."""
+
+    mean: np.ndarray
+    var: np.ndarray
+
+
+def moments_to_mean_var(first_moment: np.ndarray, second_moment: np.ndarray, spp: int) -> MeanVar:
+    """Mean and unbiased per-sample variance from the first and second raw
+    moments per pixel, as Mitsuba's ``moment`` integrator writes them (its
+    output channels are the inner integrator's ``E[x]`` then ``E[x^2]``; with
+    RGB, ``img[..., 0:3]`` and ``img[..., 3:6]``)::
+
+        mean = m1
+        var  = (m2 - m1^2) * spp / (spp - 1),   clipped at 0
+
+    the sample variance with Bessel's correction (``numpy.var(ddof=1)``).
+    ``RenderingRegressionTest.render_reference`` uses ``m2 - m1^2`` without the
+    factor, negligible at its 8192 spp. Units: ``mean`` as the image,
+    ``var`` its square. The factor assumes equal sample weights (a box
+    reconstruction filter, every sample in its own pixel); wider filters weight
+    samples unequally and the effective count is smaller. Inputs are taken to
+    float64, but ``m2 - m1^2`` cancels where the variance is small against
+    ``m1^2``, so moments stored in float32 carry a variance error of about
+    ``6e-8 m1^2``. Clipping removes the negative values that cancellation
+    leaves; NaN stays NaN (and fails :func:`z_test`).
+
+    Raises ``ValueError`` if the shapes differ or ``spp < 2``.
+    """
+    _shapes_differ(first_moment=first_moment, second_moment=second_moment)
+    spp = _check_spp("spp", spp, 2)
+    m1 = np.asarray(first_moment, dtype=np.float64)
+    m2 = np.asarray(second_moment, dtype=np.float64)
+    var = np.clip((m2 - m1 * m1) * (spp / (spp - 1)), 0.0, None)
+    return MeanVar(m1.copy(), var)
+
+
+def mean_var_of_samples(samples: np.ndarray) -> MeanVar:
+    """Per-pixel mean and unbiased per-sample variance (``ddof = 1``) of
+    ``samples`` of shape (spp, H, W, C), one image per sample, as the custom
+    renderer produces them. Computed in float64 with NumPy's two-pass
+    ``mean``/``var``. Raises ``ValueError`` unless ``samples`` has 4 axes and
+    at least 2 samples."""
+    s = np.asarray(samples, dtype=np.float64)
+    if s.ndim != 4:
+        raise ValueError(f"samples must be (spp, H, W, C), got {s.shape}")
+    if s.shape[0] < 2:
+        raise ValueError(f"need at least 2 samples per pixel for a variance, got samples {s.shape}")
+    return MeanVar(s.mean(axis=0), s.var(axis=0, ddof=1))
+
+
+class RunningMeanVar:
+    """Streaming per-pixel mean and variance over batches of samples, for a
+    renderer that cannot hold all its samples at once.
+
+    Each batch (k, H, W, C) is reduced to its count, mean and sum of squared
+    deviations ``M2`` and merged with the running totals by the pairwise update
+    of Chan, Golub and LeVeque (1979), Welford's (1962) update generalised to
+    batches::
+
+        delta = mean_b - mean_a,  n = n_a + n_b
+        mean  = mean_a + delta n_b / n
+        M2    = M2_a + M2_b + delta^2 n_a n_b / n
+
+    which avoids the cancellation of ``E[x^2] - E[x]^2``. The variance is
+    ``M2 / (n - 1)``, per sample, in the image's units squared.
+    """
+
+    def __init__(self) -> None:
+        self.count = 0
+        self._mean: np.ndarray | None = None
+        self._m2: np.ndarray | None = None
+
+    def add(self, samples: np.ndarray) -> None:
+        """Add a batch (k, H, W, C), or one sample (H, W, C). Raises
+        ``ValueError`` if its image shape differs from earlier batches'."""
+        s = np.asarray(samples, dtype=np.float64)
+        if s.ndim == 3:
+            s = s[np.newaxis]
+        if s.ndim != 4:
+            raise ValueError(f"samples must be (k, H, W, C) or (H, W, C), got {np.shape(samples)}")
+        if self._mean is not None and s.shape[1:] != self._mean.shape:
+            raise ValueError(f"shapes differ: batch image {s.shape[1:]}, earlier {self._mean.shape}")
+        n_b = s.shape[0]
+        if n_b == 0:
+            return
+        mean_b = s.mean(axis=0)
+        m2_b = ((s - mean_b) ** 2).sum(axis=0)
+        if self._mean is None:
+            self.count, self._mean, self._m2 = n_b, mean_b, m2_b
+            return
+        n_a = self.count
+        n = n_a + n_b
+        delta = mean_b - self._mean
+        self._mean = self._mean + delta * (n_b / n)
+        self._m2 = self._m2 + m2_b + delta * delta * (n_a * n_b / n)
+        self.count = n
+
+    def result(self) -> MeanVar:
+        """Mean and unbiased per-sample variance so far. Raises ``ValueError``
+        with fewer than 2 samples."""
+        if self._mean is None or self.count < 2:
+            raise ValueError(f"need at least 2 samples for a variance, have {self.count}")
+        return MeanVar(self._mean.copy(), self._m2 / (self.count - 1))
+
+
+# --------------------------------------------------------------------------- convergence
+
+
+@dataclass(frozen=True)
+class ConvergenceFit:
+    """Least-squares line ``log10(error) = intercept + slope * log10(spp)``,
+    i.e. ``error ~ 10**intercept * spp**slope``. The slope does not depend on
+    the base of the logarithm; the intercept is the base-10 log of the fitted
+    error at one sample per pixel."""
+
+    slope: float
+    intercept: float
+    r2: float
+    """Coefficient of determination of the fit in log-log space (1 for a
+    perfect power law)."""
+
+    def predict(self, spp) -> np.ndarray:
+        """Fitted error at ``spp``."""
+        return 10.0 ** (self.intercept + self.slope * np.log10(np.asarray(spp, dtype=np.float64)))
+
+
+def convergence_slope(spp, error) -> ConvergenceFit:
+    """Ordinary least-squares fit of ``log10(error)`` against ``log10(spp)``.
+
+    For the RMSE of an unbiased estimator, ``RMSE = sigma / sqrt(spp)``, so
+    the slope is about :data:`expected_slope` (-1/2); a biased estimator's error
+    levels off at its bias, and the slope over the plateau tends to 0. Points
+    where ``spp`` or ``error`` is not positive and finite are ignored (an exact
+    zero error has no logarithm). ``r2`` is ``1 - SS_res / SS_tot`` in log-log
+    space (1 when all the errors are equal and fitted exactly).
+
+    Raises ``ValueError`` if the shapes differ or fewer than two usable points
+    with distinct ``spp`` remain.
+    """
+    x = np.asarray(spp, dtype=np.float64)
+    y = np.asarray(error, dtype=np.float64)
+    if x.ndim != 1 or x.shape != y.shape:
+        raise ValueError(f"spp and error must be 1-D of the same length: spp {x.shape}, error {y.shape}")
+    usable = np.isfinite(x) & (x > 0) & np.isfinite(y) & (y > 0)
+    lx, ly = np.log10(x[usable]), np.log10(y[usable])
+    if lx.size < 2 or np.ptp(lx) == 0.0:
+        raise ValueError(f"need at least 2 points with distinct positive spp and positive finite error, "
+                         f"got {int(usable.sum())} usable of {x.size}")
+    mx, my = lx.mean(), ly.mean()
+    slope = float(np.sum((lx - mx) * (ly - my)) / np.sum((lx - mx) ** 2))
+    intercept = float(my - slope * mx)
+    residual = ly - (intercept + slope * lx)
+    ss_res, ss_tot = float(np.sum(residual ** 2)), float(np.sum((ly - my) ** 2))
+    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else (1.0 if ss_res == 0 else 0.0)
+    return ConvergenceFit(slope=slope, intercept=intercept, r2=float(r2))
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def plot_convergence(path: Path, series: dict[str, tuple]) -> dict[str, ConvergenceFit]:
+    """PNG of error against spp on log-log axes: one line per entry of
+    ``series`` (label -> (spp, error)), each labelled with its fitted slope
+    (:func:`convergence_slope`), and a dashed guide of slope -1/2 through the
+    first series' first point. Series with too few usable points are drawn
+    without a fit. Returns the fits by label."""
+    from harness.report.figures import plt  # Agg backend, set once there
+
+    fits: dict[str, ConvergenceFit] = {}
+    fig, ax = plt.subplots(figsize=(6.5, 4.5), dpi=100)
+    guide = None
+    for label, (spp, error) in series.items():
+        x, y = np.asarray(spp, dtype=np.float64), np.asarray(error, dtype=np.float64)
+        if x.shape != y.shape:
+            plt.close(fig)
+            raise ValueError(f"series {label!r}: shapes differ: spp {x.shape}, error {y.shape}")
+        ok = np.isfinite(x) & (x > 0) & np.isfinite(y) & (y > 0)
+        try:
+            fit = convergence_slope(x, y)
+        except ValueError:
+            fit = None
+        text = f"{label} (slope {fit.slope:+.3f}, r² {fit.r2:.3f})" if fit else f"{label} (no fit)"
+        (line,) = ax.plot(x[ok], y[ok], marker="o", label=text)
+        if fit:
+            fits[label] = fit
+            ax.plot(x[ok], fit.predict(x[ok]), linestyle=":", color=line.get_color(), linewidth=1)
+        if guide is None and ok.any():
+            guide = (x[ok], y[ok][0] * (x[ok] / x[ok][0]) ** expected_slope)
+    if guide is not None:
+        ax.plot(*guide, linestyle="--", color="#888888", label="slope -1/2 (unbiased)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("samples per pixel")
+    ax.set_ylabel("error")
+    ax.set_title("error against samples per pixel")
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+    return fits
+
+
+def write_pvalue_map(path: Path, p_value: np.ndarray, alpha_pixel: float) -> None:
+    """PNG heat map of ``-log10(p)`` per pixel (``p_value`` (H, W), from
+    :attr:`ZTestResult.p_value`) with a colour bar. The diverging colour map is
+    centred on the threshold ``-log10(alpha_pixel)``, marked on the colour bar:
+    pixels above it (red) fail, below (blue) pass. The scale ends at the
+    smallest positive p-value; zero p-values (erfc underflow, non-finite
+    pixels) are drawn in the dark red "over" colour, NaN in magenta."""
+    from matplotlib.colors import TwoSlopeNorm
+
+    from harness.report.figures import plt  # Agg backend, set once there
+
+    p = np.asarray(p_value, dtype=np.float64)
+    if p.ndim != 2:
+        raise ValueError(f"p_value must be (H, W), got {p.shape}")
+    if not 0.0 < alpha_pixel < 1.0:
+        raise ValueError(f"alpha_pixel must be in (0, 1), got {alpha_pixel}")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        score = -np.log10(np.clip(p, 0.0, 1.0))
+    threshold = -math.log10(alpha_pixel)
+    # The scale ends at the largest p > 0; p = 0 (underflow, non-finite pixels) shows in the "over" colour.
+    positive = np.isfinite(p) & (p > 0)
+    top = float(score[positive].max()) if positive.any() else 0.0
+    vmax = max(top, 2.0 * threshold)
+    score = np.where(p == 0.0, 2.0 * vmax, score)  # finite, so it takes the "over" colour, not the NaN one
+    norm = TwoSlopeNorm(vmin=0.0, vcenter=threshold, vmax=vmax)
+
+    scale = max(1.0, 480 / max(p.shape[1], 1))
+    fig, ax = plt.subplots(figsize=(p.shape[1] * scale / 100 + 1.6, p.shape[0] * scale / 100 + 0.4), dpi=100)
+    ax.set_axis_off()
+    cmap = plt.get_cmap("coolwarm").with_extremes(bad="#ff00ff", over="#5a0010")
+    image = ax.imshow(score, cmap=cmap, norm=norm, interpolation="nearest")
+    bar = fig.colorbar(image, ax=ax, label=f"-log10(p); black line: threshold {threshold:.2f}, fail above",
+                       fraction=0.05, pad=0.02, extend="max")
+    bar.ax.axhline(threshold, color="black", linewidth=2)
+    failed = int(np.count_nonzero(p < alpha_pixel))
+    ax.set_title(f"p-value map: {failed} of {p.size} pixels below alpha_pixel = {alpha_pixel:.3g}", fontsize=8)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)

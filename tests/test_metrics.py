@@ -1,0 +1,274 @@
+"""The image-metric registry: closed-form values, identity, monotonicity, errors, non-finite pixels."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from harness.compare import metrics
+from harness.compare.metrics import METRICS, MetricResult, compute, validate_metric
+
+NAMES = ["abs", "rel", "relmse", "smape", "rmse", "psnr", "flip", "ciede2000"]
+LOWER_IS_BETTER = [name for name in NAMES if name != "psnr"]
+
+
+def _hdr_pair(rng, shape=(24, 32), sigma=0.05):
+    """A positive linear reference and a test with positive additive noise of scale ``sigma``."""
+    reference = rng.uniform(0.05, 0.6, (*shape, 3))
+    return reference + sigma * np.abs(rng.standard_normal(reference.shape)), reference
+
+
+# --- the registry ---------------------------------------------------------------------------
+
+
+def test_registry_order_and_records():
+    assert list(METRICS) == NAMES
+    for name, metric in METRICS.items():
+        assert metric.name == name
+        assert isinstance(metric.higher_is_better, bool)
+        assert isinstance(metric.unit, str)
+        assert metric.summary and "\n" not in metric.summary
+    assert [n for n, m in METRICS.items() if m.higher_is_better] == ["psnr"]
+    assert METRICS["psnr"].unit == "dB"
+
+
+def test_validate_metric():
+    for name in NAMES:
+        assert validate_metric(name) == name
+    assert validate_metric("PSNR") == "psnr"
+
+
+@pytest.mark.parametrize("bad", ["mse", "", "flip2", None])
+def test_unknown_metric_lists_the_valid_names(bad):
+    for call in (lambda: validate_metric(bad), lambda: compute(bad, np.zeros((1, 1, 3)), np.zeros((1, 1, 3)))):
+        with pytest.raises(ValueError) as info:
+            call()
+        for name in NAMES:
+            assert name in str(info.value)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_shape_mismatch_names_both_shapes(name):
+    with pytest.raises(ValueError) as info:
+        compute(name, np.zeros((2, 3, 3)), np.zeros((3, 2, 3)))
+    assert "(2, 3, 3)" in str(info.value) and "(3, 2, 3)" in str(info.value)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_not_rgb_is_refused(name):
+    with pytest.raises(ValueError, match=r"\(H, W, 3\)"):
+        compute(name, np.zeros((4, 4)), np.zeros((4, 4)))
+
+
+# --- identity and maps ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_identical_images(name, rng):
+    image = rng.uniform(0.0, 3.0, (12, 17, 3)).astype(np.float32)
+    result = compute(name, image, image.copy())
+    assert isinstance(result, MetricResult)
+    if name == "psnr":
+        assert result.value == math.inf
+    elif name == "flip":
+        assert result.value == pytest.approx(0.0, abs=1e-6)
+    else:
+        assert result.value == 0.0
+    assert result.error_map is not None
+    assert result.error_map.shape == (12, 17) and result.error_map.dtype == np.float64
+    assert np.allclose(result.error_map, 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_maps_are_per_pixel(name, rng):
+    test, reference = _hdr_pair(rng, shape=(9, 14))
+    result = compute(name, test.astype(np.float32), reference)
+    assert isinstance(result.value, float) and math.isfinite(result.value)
+    assert result.error_map.shape == (9, 14) and result.error_map.dtype == np.float64
+    assert np.isfinite(result.error_map).all()
+
+
+# --- closed-form values ---------------------------------------------------------------------
+
+# Two pixels: the first off by 1 in red against 1, the second off by 0.5 in blue against black.
+REF = np.array([[[1.0, 1.0, 1.0], [0.0, 0.0, 0.0]]])
+TEST = np.array([[[2.0, 1.0, 1.0], [0.0, 0.0, 0.5]]])
+
+
+def test_abs_closed_form():
+    result = compute("abs", TEST, REF)
+    assert result.value == pytest.approx(1.5 / 6)
+    np.testing.assert_allclose(result.error_map, [[1.0, 0.5]])
+
+
+def test_rel_closed_form():
+    result = compute("rel", TEST, REF)
+    assert result.value == pytest.approx((1.0 + 0.5 / 1e-2) / 6)
+    np.testing.assert_allclose(result.error_map, [[1.0, 50.0]])
+    result = compute("rel", TEST, REF, epsilon=0.5)
+    assert result.value == pytest.approx((1.0 + 1.0) / 6)
+
+
+def test_relmse_closed_form():
+    result = compute("relmse", TEST, REF)
+    first, second = 1.0 / (1.0 + 1e-2), 0.25 / (0.0 + 1e-2)
+    assert result.value == pytest.approx((first + second) / 6)
+    np.testing.assert_allclose(result.error_map, [[first / 3, second / 3]])
+    assert compute("relmse", TEST, REF, epsilon=1.0).value == pytest.approx((0.5 + 0.25) / 6)
+
+
+def test_smape_closed_form():
+    result = compute("smape", TEST, REF)
+    first, second = 2 * 1.0 / (2.0 + 1.0 + 1e-2), 2 * 0.5 / (0.5 + 0.0 + 1e-2)
+    assert result.value == pytest.approx((first + second) / 6)
+    np.testing.assert_allclose(result.error_map, [[first / 3, second / 3]])
+    # Bounded by 2: a value against black is the worst case.
+    assert compute("smape", np.full((1, 1, 3), 1e9), np.zeros((1, 1, 3))).value == pytest.approx(2.0)
+
+
+def test_rmse_closed_form():
+    result = compute("rmse", TEST, REF)
+    assert result.value == pytest.approx(math.sqrt(1.25 / 6))
+    np.testing.assert_allclose(result.error_map, [[1.0 / 3, 0.25 / 3]])
+    assert result.value == pytest.approx(math.sqrt(result.error_map.mean()))
+
+
+def test_psnr_closed_form():
+    reference = np.zeros((2, 2, 3))
+    test = reference.copy()
+    test[0, 0] = 1.0  # encodes to 1: a squared error of 1 on 3 of 12 values, MSE 1/4
+    result = compute("psnr", test, reference)
+    assert result.value == pytest.approx(10 * math.log10(4.0))
+    np.testing.assert_allclose(result.error_map, [[1.0, 0.0], [0.0, 0.0]])
+    test[0, 0] = 5.0  # clipped to 1 before encoding
+    assert compute("psnr", test, reference).value == pytest.approx(10 * math.log10(4.0))
+    # sRGB encoding, not linear: linear 0.0031308 encodes to 12.92 * 0.0031308.
+    test[0, 0] = 0.0031308
+    expected = 10 * math.log10(1.0 / ((12.92 * 0.0031308) ** 2 / 4))
+    assert compute("psnr", test, reference).value == pytest.approx(expected, rel=1e-6)
+
+
+def test_ciede2000_red_against_green():
+    red, green = np.array([[[1.0, 0.0, 0.0]]]), np.array([[[0.0, 1.0, 0.0]]])
+    result = compute("ciede2000", red, green)
+    assert result.value > 50
+    assert result.error_map.shape == (1, 1) and result.error_map[0, 0] == pytest.approx(result.value)
+    # Beyond [0, 1] is clipped: 2 x white is white.
+    assert compute("ciede2000", np.full((1, 1, 3), 2.0), np.ones((1, 1, 3))).value == 0.0
+
+
+# --- FLIP -----------------------------------------------------------------------------------
+
+
+def test_flip_random_hdr_pair(rng):
+    reference = rng.uniform(0.0, 4.0, (20, 24, 3)) ** 2
+    test = reference * rng.uniform(0.5, 1.5, reference.shape)
+    result = compute("flip", test, reference)
+    assert 0.0 < result.value <= 1.0
+    assert result.error_map.shape == (20, 24)
+    assert (result.error_map >= 0).all() and (result.error_map <= 1).all()
+    assert result.value == pytest.approx(result.error_map.mean(), rel=1e-5)
+
+
+def test_flip_accepts_any_layout_and_dtype(rng):
+    test, reference = _hdr_pair(rng)
+    base = compute("flip", test, reference).value
+    assert compute("flip", np.asfortranarray(test), reference.astype(np.float32)).value == pytest.approx(base, rel=1e-6)
+    strided = np.concatenate([test, test], axis=1)[:, ::2]
+    assert compute("flip", strided, reference).value == pytest.approx(
+        compute("flip", np.ascontiguousarray(strided), reference).value)
+
+
+def test_flip_options(rng):
+    test, reference = _hdr_pair(rng)
+    default = compute("flip", test, reference).value
+    assert compute("flip", test, reference, tonemapper="reinhard").value != default
+    assert compute("flip", test, reference, ppd=30.0).value != default
+    assert 0 < compute("flip", test, reference, start_exposure=-2.0, stop_exposure=2.0, num_exposures=5).value <= 1
+
+
+@pytest.mark.parametrize("options", [
+    {"tonemapper": "filmic"}, {"ppd": 0.0}, {"ppd": math.nan}, {"start_exposure": 0.0},
+    {"start_exposure": 2.0, "stop_exposure": 1.0}, {"num_exposures": 1},
+])
+def test_flip_bad_options_are_value_errors(options, rng):
+    """The flip_evaluator wrapper would sys.exit() (or its library exit()) on these."""
+    test, reference = _hdr_pair(rng)
+    with pytest.raises(ValueError, match="flip"):
+        compute("flip", test, reference, **options)
+
+
+def test_flip_black_reference_needs_exposures():
+    """FLIP's automatic exposure range is undefined for a black reference (the library would exit)."""
+    black = np.zeros((8, 8, 3))
+    with pytest.raises(ValueError, match="start_exposure"):
+        compute("flip", black + 0.1, black)
+    result = compute("flip", black + 0.1, black, start_exposure=-1.0, stop_exposure=1.0)
+    assert 0 < result.value <= 1
+    assert compute("flip", black, black, start_exposure=-1.0, stop_exposure=1.0).value == 0.0
+
+
+def test_flip_negative_values_are_clipped(rng):
+    test, reference = _hdr_pair(rng)
+    negative = test.copy()
+    negative[0, 0] = -5.0
+    clipped = test.copy()
+    clipped[0, 0] = 0.0
+    assert compute("flip", negative, reference).value == compute("flip", clipped, reference).value
+
+
+# --- monotonicity ---------------------------------------------------------------------------
+
+
+def test_more_noise_is_worse(rng):
+    reference = rng.uniform(0.05, 0.6, (32, 32, 3))
+    noise = np.abs(rng.standard_normal(reference.shape))
+    values = {name: [compute(name, reference + s * noise, reference).value for s in (0.01, 0.05, 0.2)]
+              for name in NAMES}
+    for name in LOWER_IS_BETTER:
+        assert values[name][0] < values[name][1] < values[name][2], (name, values[name])
+    assert values["psnr"][0] > values["psnr"][1] > values["psnr"][2], values["psnr"]
+
+
+# --- non-finite pixels ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_test_pixel(name, bad, rng):
+    test, reference = _hdr_pair(rng, shape=(10, 12))
+    test[3, 4, 1] = bad
+    kept = test.copy()
+    result = compute(name, test, reference)
+    assert math.isnan(result.value)
+    assert result.error_map.shape == (10, 12)
+    assert np.isnan(result.error_map[3, 4])
+    others = np.ones((10, 12), bool)
+    others[3, 4] = False
+    assert np.isfinite(result.error_map[others]).all()
+    np.testing.assert_array_equal(test, kept)  # the input is not changed
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_non_finite_reference_pixel(name, rng):
+    test, reference = _hdr_pair(rng, shape=(10, 12))
+    reference[0, 0, 2] = math.nan
+    result = compute(name, test, reference)
+    assert math.isnan(result.value)
+    assert np.isnan(result.error_map[0, 0]) and np.isfinite(result.error_map).sum() == 10 * 12 - 1
+
+
+@pytest.mark.parametrize("name", ["rel", "relmse", "smape"])
+@pytest.mark.parametrize("epsilon", [0.0, -1.0, math.nan])
+def test_bad_epsilon(name, epsilon):
+    with pytest.raises(ValueError, match="epsilon"):
+        compute(name, np.ones((1, 1, 3)), np.ones((1, 1, 3)), epsilon=epsilon)
+
+
+def test_options_are_keyword_only():
+    with pytest.raises(TypeError):
+        metrics.mean_relative_error(np.ones((1, 1, 3)), np.ones((1, 1, 3)), 0.1)
+    with pytest.raises(TypeError):
+        compute("abs", np.ones((1, 1, 3)), np.ones((1, 1, 3)), epsilon=0.1)

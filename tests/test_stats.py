@@ -1,0 +1,279 @@
+"""The z-test, moments, and convergence fits of harness.compare.stats on
+synthetic Monte Carlo renders with known truth. Every random draw is seeded."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from harness.compare.stats import (
+    ConvergenceFit,
+    RunningMeanVar,
+    ZTestResult,
+    convergence_slope,
+    expected_slope,
+    mean_var_of_samples,
+    moments_to_mean_var,
+    plot_convergence,
+    sidak_alpha,
+    write_pvalue_map,
+    z_test,
+)
+
+SEED = 20261213
+SHAPE = (48, 64, 3)
+TEST_SPP, REF_SPP = 64, 1024
+
+
+def render(rng: np.random.Generator, truth: np.ndarray, sigma: np.ndarray, spp: int):
+    """A synthetic unbiased render: the mean of ``spp`` Gaussian samples per
+    pixel and channel (drawn as the mean's exact distribution) and the sample
+    variance (sigma^2 chi2(spp - 1) / (spp - 1), its exact distribution)."""
+    mean = truth + sigma / math.sqrt(spp) * rng.standard_normal(truth.shape)
+    var = sigma ** 2 * rng.chisquare(spp - 1, truth.shape) / (spp - 1)
+    return mean, var
+
+
+def scene(rng: np.random.Generator):
+    truth = rng.uniform(0.05, 1.0, SHAPE)
+    sigma = rng.uniform(0.05, 0.5, SHAPE)
+    return truth, sigma
+
+
+def diff_std_err(sigma: np.ndarray) -> np.ndarray:
+    return np.sqrt(sigma ** 2 / TEST_SPP + sigma ** 2 / REF_SPP)
+
+
+def test_unbiased_renders_pass_over_seeds():
+    failed_pixels = 0
+    for k in range(20):
+        rng = np.random.default_rng(SEED + k)
+        truth, sigma = scene(rng)
+        result = z_test(*render(rng, truth, sigma, TEST_SPP), TEST_SPP, *render(rng, truth, sigma, REF_SPP), REF_SPP)
+        assert result.passed, f"seed {SEED + k}: pass_share {result.pass_share}"
+        failed_pixels += int(result.failed.sum())
+    # Family-wise alpha 0.01 per image for known variances; with variances
+    # estimated from 64 samples the t tails give about 0.07 failing pixels per
+    # image (measured over 300 seeds), far below the 0.25 % allowance.
+    assert failed_pixels <= 5
+
+
+def test_unbiased_renders_from_samples_pass():
+    """End to end from per-sample images, estimated variances and all."""
+    rng = np.random.default_rng(SEED)
+    truth = rng.uniform(0.1, 1.0, (24, 32, 3))
+    noise = rng.uniform(0.1, 1.0, (24, 32, 3))
+    # Uniform (non-Gaussian) samples: mean truth, per-sample std noise.
+    samples = lambda n: truth + noise * math.sqrt(12) * (rng.random((n, 24, 32, 3)) - 0.5)  # noqa: E731
+    test = mean_var_of_samples(samples(32))
+    ref = mean_var_of_samples(samples(512))
+    result = z_test(test.mean, test.var, 32, ref.mean, ref.var, 512)
+    assert result.passed
+    assert result.pass_share >= 0.999
+
+
+def test_local_bias_fails():
+    rng = np.random.default_rng(SEED)
+    truth, sigma = scene(rng)
+    test_mean, test_var = render(rng, truth, sigma, TEST_SPP)
+    biased = rng.random(SHAPE[:2]) < 0.05
+    # 6 standard errors of the difference in one channel of 5 % of the pixels.
+    test_mean[..., 1] += np.where(biased, 6.0 * diff_std_err(sigma[..., 1]), 0.0)
+    result = z_test(test_mean, test_var, TEST_SPP, *render(rng, truth, sigma, REF_SPP), REF_SPP)
+    assert not result.passed
+    assert result.pass_share < 0.99
+    assert result.failed[biased].mean() > 0.5
+    assert result.failed[~biased].sum() <= 1
+
+
+def test_global_bias_fails():
+    rng = np.random.default_rng(SEED)
+    truth, sigma = scene(rng)
+    test_mean, test_var = render(rng, truth, sigma, TEST_SPP)
+    test_mean += 8.0 * diff_std_err(sigma)
+    result = z_test(test_mean, test_var, TEST_SPP, *render(rng, truth, sigma, REF_SPP), REF_SPP)
+    assert not result.passed
+    assert result.pass_share < 0.1
+
+
+def test_nonfinite_test_pixels_fail():
+    rng = np.random.default_rng(SEED)
+    truth, sigma = scene(rng)
+    test_mean, test_var = render(rng, truth, sigma, TEST_SPP)
+    ref_mean, ref_var = render(rng, truth, sigma, REF_SPP)
+    test_mean[3, 4, 0] = np.nan
+    test_mean[10, 11, 2] = np.inf
+    test_var[20, 21, 1] = np.nan
+    result = z_test(test_mean, test_var, TEST_SPP, ref_mean, ref_var, REF_SPP)
+    for y, x in ((3, 4), (10, 11), (20, 21)):
+        assert result.failed[y, x] and result.z[y, x] == np.inf and result.p_value[y, x] == 0.0
+    assert result.nonfinite.sum() == 3
+    metrics = result.metrics()
+    assert metrics["nonfinite_pixels"] == 3.0 and metrics["failed_pixels"] >= 3.0
+    # 3 of 3072 pixels is within the 0.25 % allowance; a larger share is not.
+    assert result.passed
+    test_mean[:8] = np.nan
+    assert not z_test(test_mean, test_var, TEST_SPP, ref_mean, ref_var, REF_SPP).passed
+
+
+def test_sidak_alpha_formula():
+    assert sidak_alpha(0.01, 1) == pytest.approx(0.01, rel=1e-12)
+    for pixels in (2, 100, 256 * 256, 4096 * 4096):
+        assert sidak_alpha(0.01, pixels) == pytest.approx(1 - (1 - 0.01) ** (1 / pixels), rel=1e-9)
+        # Family-wise level restored exactly.
+        assert 1 - (1 - sidak_alpha(0.01, pixels)) ** pixels == pytest.approx(0.01, rel=1e-6)
+    result = z_test(np.zeros((4, 5, 3)), np.ones((4, 5, 3)), 16, np.zeros((4, 5, 3)), np.ones((4, 5, 3)), 16)
+    assert result.alpha_pixel == pytest.approx(1 - 0.99 ** (1 / 20), rel=1e-12)
+    with pytest.raises(ValueError):
+        sidak_alpha(0.0, 10)
+
+
+def test_z_and_p_values_known():
+    """One pixel, exact z; the p-value Šidák-combined over the 3 channels."""
+    test_mean = np.array([[[1.0, 0.0, 0.0]]])
+    ref_mean = np.zeros((1, 1, 3))
+    var = np.full((1, 1, 3), 0.5)
+    result = z_test(test_mean, var, 2, ref_mean, var, 2)
+    # standard error sqrt(0.5/2 + 0.5/2) = sqrt(0.5); z = 1/sqrt(0.5)
+    assert result.z[0, 0] == pytest.approx(math.sqrt(2.0))
+    p1 = math.erfc(1.0)  # two-sided p of z = sqrt(2)
+    assert result.p_value[0, 0] == pytest.approx(1 - (1 - p1) ** 3)
+    # Mitsuba's form is the special case of an exact reference (ref_spp -> inf).
+    mitsuba_z = abs(1.0 - 0.0) * math.sqrt(64 / max(0.5, 1e-4))
+    near_exact = z_test(test_mean, var, 64, ref_mean, var, 10 ** 12)
+    assert near_exact.z[0, 0] == pytest.approx(mitsuba_z, rel=1e-9)
+
+
+def test_variance_floor_keeps_z_finite():
+    zero = np.zeros((2, 2, 3))
+    same = z_test(zero, zero, 8, zero, zero, 8)
+    assert np.all(same.z == 0.0) and np.all(same.p_value == 1.0) and same.passed
+    shifted = z_test(zero + 0.01, zero, 8, zero, zero, 8)
+    # sqrt(1e-4/8 + 1e-4/8) = 0.005: z = 2
+    assert np.allclose(shifted.z, 2.0)
+
+
+def test_metrics_are_plain_floats():
+    rng = np.random.default_rng(SEED)
+    truth, sigma = scene(rng)
+    result = z_test(*render(rng, truth, sigma, TEST_SPP), TEST_SPP, *render(rng, truth, sigma, REF_SPP), REF_SPP)
+    assert isinstance(result, ZTestResult)
+    metrics = result.metrics()
+    assert {"pass_share", "failed_pixels", "alpha_pixel", "z_max", "min_p"} <= metrics.keys()
+    assert all(type(v) is float for v in metrics.values())
+    assert metrics["z_max"] == pytest.approx(float(result.z.max()))
+    assert result.z.shape == result.p_value.shape == result.failed.shape == SHAPE[:2]
+
+
+def test_shape_mismatch_raises():
+    a, b = np.zeros((4, 4, 3)), np.zeros((4, 5, 3))
+    with pytest.raises(ValueError, match=r"\(4, 4, 3\).*\(4, 5, 3\)"):
+        z_test(a, a, 4, b, b, 4)
+    with pytest.raises(ValueError, match="test_var"):
+        z_test(a, np.zeros((4, 4)), 4, a, a, 4)
+    with pytest.raises(ValueError, match="shapes differ"):
+        moments_to_mean_var(a, b, 4)
+    with pytest.raises(ValueError):
+        mean_var_of_samples(np.zeros((4, 4, 3)))
+    with pytest.raises(ValueError):
+        convergence_slope([1, 2, 4], [1.0, 0.5])
+    with pytest.raises(ValueError):
+        z_test(a, a, 0, a, a, 4)
+
+
+def test_moments_to_mean_var_matches_numpy(rng):
+    samples = rng.gamma(2.0, 0.3, (37, 5, 6, 3))
+    m1, m2 = samples.mean(axis=0), (samples ** 2).mean(axis=0)
+    mean, var = moments_to_mean_var(m1, m2, 37)
+    np.testing.assert_allclose(mean, samples.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(var, samples.var(axis=0, ddof=1), rtol=1e-9, atol=1e-14)
+    got = mean_var_of_samples(samples)
+    np.testing.assert_allclose(got.mean, samples.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(got.var, samples.var(axis=0, ddof=1), rtol=1e-12)
+
+
+def test_moments_clip_negative_variance():
+    m1 = np.full((1, 1, 3), 0.3, dtype=np.float32)
+    m2 = m1 * m1 - np.float32(1e-7)  # cancellation leaves a tiny negative variance
+    mean, var = moments_to_mean_var(m1, m2, 16)
+    assert np.all(var == 0.0)
+    with pytest.raises(ValueError):
+        moments_to_mean_var(m1, m2, 1)
+
+
+def test_running_mean_var_matches_numpy(rng):
+    samples = 1e4 + rng.standard_normal((50, 3, 4, 3))  # large offset: no cancellation
+    running = RunningMeanVar()
+    for batch in (samples[:1], samples[1:17], samples[17:18][0], samples[18:]):
+        running.add(batch)
+    assert running.count == 50
+    mean, var = running.result()
+    np.testing.assert_allclose(mean, samples.mean(axis=0), rtol=1e-13)
+    np.testing.assert_allclose(var, samples.var(axis=0, ddof=1), rtol=1e-9)
+    with pytest.raises(ValueError, match="shapes differ"):
+        running.add(np.zeros((2, 3, 5, 3)))
+    with pytest.raises(ValueError):
+        RunningMeanVar().result()
+
+
+def test_convergence_slope_unbiased():
+    rng = np.random.default_rng(SEED)
+    spp = 2 ** np.arange(2, 13)
+    error = 0.7 / np.sqrt(spp) * np.exp(0.03 * rng.standard_normal(spp.size))
+    fit = convergence_slope(spp, error)
+    assert isinstance(fit, ConvergenceFit)
+    assert abs(fit.slope - expected_slope) < 0.05
+    assert fit.intercept == pytest.approx(math.log10(0.7), abs=0.05)
+    assert fit.r2 > 0.99
+
+
+def test_convergence_slope_of_monte_carlo_rmse():
+    """RMSE of real sample means (uniform samples) against the truth."""
+    rng = np.random.default_rng(SEED)
+    truth = rng.uniform(0.0, 1.0, (32, 32, 3))
+    spp = 2 ** np.arange(1, 10)
+    rmse = []
+    for n in spp:
+        mean = (truth + (rng.random((n, 32, 32, 3)) - 0.5)).mean(axis=0)
+        rmse.append(np.sqrt(np.mean((mean - truth) ** 2)))
+    assert abs(convergence_slope(spp, rmse).slope - expected_slope) < 0.05
+
+
+def test_convergence_slope_biased_plateaus():
+    spp = 2 ** np.arange(10, 17)
+    error = np.sqrt(0.1 ** 2 + 1.0 / spp)  # bias 0.1 dominates
+    assert abs(convergence_slope(spp, error).slope) < 0.05
+
+
+def test_convergence_slope_ignores_unusable_points():
+    spp = np.array([0, 1, 4, 16, 64, 256])
+    error = np.array([1.0, 1.0, 0.5, 0.0, np.nan, 1 / 16])
+    fit = convergence_slope(spp, error)
+    assert fit.slope == pytest.approx(-0.5, abs=1e-12)
+    assert fit.r2 == pytest.approx(1.0)
+    with pytest.raises(ValueError):
+        convergence_slope([4, 4], [1.0, 0.5])
+
+
+def test_plot_convergence_writes_png(tmp_path):
+    spp = 2 ** np.arange(1, 9)
+    path = tmp_path / "convergence.png"
+    fits = plot_convergence(path, {"unbiased": (spp, 1 / np.sqrt(spp)),
+                                   "biased": (spp, np.sqrt(0.01 + 1 / spp)),
+                                   "one point": ([4], [0.5])})
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 1000
+    assert fits["unbiased"].slope == pytest.approx(-0.5) and "one point" not in fits
+
+
+def test_write_pvalue_map_writes_png(tmp_path):
+    rng = np.random.default_rng(SEED)
+    truth, sigma = scene(rng)
+    test_mean, test_var = render(rng, truth, sigma, TEST_SPP)
+    test_mean[:5] += 10 * diff_std_err(sigma[:5])
+    test_mean[6, 6] = np.nan
+    result = z_test(test_mean, test_var, TEST_SPP, *render(rng, truth, sigma, REF_SPP), REF_SPP)
+    path = tmp_path / "pvalue.png"
+    write_pvalue_map(path, result.p_value, result.alpha_pixel)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 1000
