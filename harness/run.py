@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from harness import gate
-from harness.compare.hits import compare_hits
 from harness.compare import metrics as metrics_registry
-from harness.compare.images import compare_images
 from harness.compare.convergence import ladder, noise_corrected_rmse
+from harness.compare.hits import compare_hits
+from harness.compare.images import compare_images
 from harness.compare.stats import convergence_slope, expected_slope, z_test
 from harness.custom.intersect import Intersector
 from harness.custom.render import render_custom, sample_radiance

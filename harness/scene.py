@@ -18,8 +18,8 @@ from typing import Any
 
 from harness import gate
 from harness.custom.intersect import INTERSECTORS
-from harness.stiff.families import FAMILIES
 from harness.errors import SceneError
+from harness.stiff.families import FAMILIES
 
 Vec3 = tuple[float, float, float]
 RGB = tuple[float, float, float]

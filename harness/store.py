@@ -108,7 +108,11 @@ def read_render(path: str | Path) -> tuple[Render, dict[str, str], tuple[int, in
     hits = Hits(flat("hit.t"), flat("hit.index").astype(np.int32))
     surface = Surface(np.stack([flat(f"hit.P.{a}") for a in _XYZ], axis=1),
                       np.stack([flat(f"hit.N.{a}") for a in _XYZ], axis=1))
-    spp = int(provenance.get("spp", "1"))
+    try:
+        spp = int(provenance.get("spp", "1"))
+    except ValueError:
+        raise ReferenceStoreError(path, f"header harness.spp is not an integer ({provenance['spp']!r})",
+                                  "re-render it with `harness reference`") from None
     return Render(hits, surface, rgb(""), rgb("var."), spp), provenance, channels["hit.t"].shape
 
 

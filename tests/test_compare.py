@@ -7,7 +7,6 @@ import tomllib
 import numpy as np
 
 from harness import gate
-from harness.plan import STAGES
 from harness.compare.hits import (
     AGREE_HIT,
     AGREE_MISS,
@@ -18,6 +17,7 @@ from harness.compare.hits import (
     compare_hits,
 )
 from harness.compare.images import compare_images
+from harness.plan import STAGES
 from harness.rays import Rays
 from harness.records import Hits, Render, Surface
 from harness.scene import parse_scene

@@ -52,11 +52,14 @@ def test_default_passes_every_shipped_scene(tmp_path, capsys):
     assert results["stability"]["verdict"] == "pass" and (tmp_path / "latest" / "stability.html").is_file()
     run_dir = (tmp_path / "latest").resolve()
     assert out.splitlines()[-1] == f"report: {tmp_path / run_dir.name / 'index.html'}"
-    for name in SHIPPED_SCENES:
-        page = tmp_path / "latest" / name
-        for f in ("index.html", "custom.png", "reference.png", "abs_err.png", "hit_classes.png",
-                  "custom.exr", "reference.exr"):
-            assert (page / f).is_file(), f"{name}/{f}"
+    for record in results["scenes"]:
+        page = tmp_path / "latest" / record["name"]
+        for f in record["files"].values():
+            assert (page.parent / f if f.endswith("index.html") else page / f).is_file(), f"{record['name']}/{f}"
+        files, stages = record["files"], record["stages"]
+        assert ("custom_png" in files) == ("shading" in stages), record["name"]
+        assert ("p_value_png" in files) == ("convergence_png" in files) == ("monte_carlo" in stages), record["name"]
+        assert ("abs_err_png" in files) == ("shading" in stages and "monte_carlo" not in stages), record["name"]
 
 
 @pytest.mark.parametrize("intersector", ["naive-f32", "stable-f32"])

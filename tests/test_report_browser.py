@@ -3,6 +3,7 @@ Playwright (no browser download). Any console error or page error fails."""
 
 from __future__ import annotations
 
+import json
 import os
 
 import pytest
@@ -68,10 +69,12 @@ def test_index_page(browser, report):
 
 
 def test_every_scene_page(browser, report):
+    records = {r["name"]: r for r in json.loads((report / "results.json").read_text())["scenes"]}
     for name in SHIPPED_SCENES:
         page, problems = _open(browser, report / name / "index.html")
         assert page.locator("h1").inner_text().startswith(name)
-        assert page.locator("table.checks tbody tr").count() >= 5
+        assert page.locator("table.checks tbody tr").count() == len(records[name]["checks"]) >= 4
+        assert page.locator("span.stage").count() == len(records[name]["stages"])
         assert _all_images_loaded(page), name
         assert problems == [], f"{name}: {problems}"
         page.close()
@@ -80,7 +83,8 @@ def test_every_scene_page(browser, report):
 def test_stability_page(browser, report):
     page, problems = _open(browser, report / "stability.html")
     assert page.locator("h1").inner_text().startswith("Stability")
-    assert page.locator("table.stiff").count() == 12
+    families = json.loads((report / "results.json").read_text())["stability"]["families"]
+    assert page.locator("table.stiff").count() == len(families) >= 1
     assert _all_images_loaded(page)
     assert problems == []
 

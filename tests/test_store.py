@@ -22,7 +22,7 @@ def _render(rng, h=12, w=16):
 
 
 def _provenance(scene):
-    return {k: "x" for k in PROVENANCE_KEYS} | {"scene_hash": scene.content_hash}
+    return {k: "x" for k in PROVENANCE_KEYS} | {"scene_hash": scene.content_hash, "spp": "1", "layers": "hits rgb"}
 
 
 def test_round_trip(tmp_path, rng):

@@ -77,6 +77,11 @@ def shade(scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, interse
     return _Shader(scene, intersect, rng).radiance(rays, hits, surface, depth=1)
 
 
+def point_light_falloff(distance2: np.ndarray) -> np.ndarray:
+    """Inverse-square law: irradiance from a point light falls as 1/d^2."""
+    return 1.0 / distance2
+
+
 def _face_forward(n: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.where(_dot(n, d)[:, None] > 0, -n, n)
 
@@ -152,7 +157,7 @@ class _Shader:
         d = rays.directions.astype(np.float64)
         for name, shader in (("diffuse", self._diffuse), ("mirror", self._mirror), ("dielectric", self._dielectric)):
             rows = np.flatnonzero(kind == name)
-            if rows.size:
+            if rows.size and (name != "diffuse" or self.scene.lights):
                 radiance[rows] = shader(d[rows], surface.p_world[rows], surface.n_world[rows],
                                         self.colours[hits.index[rows]], self.iors[hits.index[rows]], depth)
         return radiance
@@ -171,7 +176,7 @@ class _Shader:
                 to_light = np.asarray(light.position) - p
                 distance2 = _dot(to_light, to_light)
                 cos_theta = _dot(n_face, to_light) / np.sqrt(distance2)
-                scale = np.asarray(light.intensity)[None, :] / distance2[:, None]
+                scale = np.asarray(light.intensity)[None, :] * point_light_falloff(distance2)[:, None]
             else:
                 to_light = np.broadcast_to(-np.asarray(light.direction), p.shape)
                 cos_theta = _dot(n_face, to_light)

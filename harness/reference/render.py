@@ -16,11 +16,11 @@ import json
 import numpy as np
 
 from harness import __version__
+from harness.compare.convergence import ladder, noise_corrected_rmse
+from harness.plan import plan_scene
 from harness.rays import Rays, primary_rays
 from harness.records import MISS, Hits, Render, Surface
 from harness.reference.mitsuba_env import load_mitsuba
-from harness.compare.convergence import ladder, noise_corrected_rmse
-from harness.plan import plan_scene
 from harness.reference.scene_spec import scene_spec, sphere_index_of, to_mitsuba_dict
 from harness.scene import Scene
 

@@ -18,8 +18,8 @@ import jinja2
 
 from harness import __version__
 from harness.compare.hits import CLASSES
-from harness.gate import BY_KEY
 from harness.compare.stats import plot_convergence, write_pvalue_map
+from harness.gate import BY_KEY
 from harness.report.figures import write_class_map, write_heatmap, write_srgb_png
 from harness.report.stability import stability_record, write_stability
 from harness.run import ERROR, FAIL, PASS, XFAIL, XPASS, SceneResult, format_number
