@@ -229,7 +229,8 @@ def cmd_intersectors(args) -> int:
     return EXIT_PASS
 
 
-COMMANDS = {"run": cmd_run, "stiff": cmd_stiff, "scenes": cmd_scenes, "reference": cmd_reference, "export": cmd_export, "intersectors": cmd_intersectors}
+COMMANDS = {"run": cmd_run, "stiff": cmd_stiff, "scenes": cmd_scenes, "reference": cmd_reference,
+            "export": cmd_export, "intersectors": cmd_intersectors}
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from harness.cli import main
+from harness.plan import plan_scene
 from harness.reference.render import SEED, SPP, load_scene_in_mitsuba, render_reference
 from harness.reference.scene_spec import scene_spec, to_xml
 from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
@@ -28,10 +29,16 @@ def test_stored_reference_is_reproduced(name, mitsuba_variant):
     fresh, _ = render_reference(scene, mitsuba_variant)
     np.testing.assert_array_equal(fresh.hits.index, stored.hits.index, err_msg=name)
     np.testing.assert_allclose(fresh.hits.t_param, stored.hits.t_param, rtol=1e-6, err_msg=name)
-    np.testing.assert_allclose(fresh.radiance, stored.radiance, atol=1e-6, err_msg=name)
+    assert (fresh.radiance is None) == (stored.radiance is None) and (fresh.variance is None) == (
+        stored.variance is None), "the same layers"
+    if stored.radiance is not None:
+        np.testing.assert_allclose(fresh.radiance, stored.radiance, atol=1e-6, err_msg=name)
+    if stored.variance is not None:
+        np.testing.assert_allclose(fresh.variance, stored.variance, atol=1e-6, err_msg=name)
 
 
-@pytest.mark.parametrize("name", ["far_sphere", "diffuse_shadows_ground", "single_flat_sphere"])
+@pytest.mark.parametrize("name", ["far_sphere", "diffuse_shadows_ground", "single_flat_sphere", "orthographic_view",
+                                  "mirror_ball", "directional_sun", "glass_ball"])
 def test_exported_xml_renders_like_the_dict(name, tmp_path, mitsuba_variant, capsys):
     scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
     xml_path = tmp_path / f"{name}.xml"
@@ -46,8 +53,11 @@ def test_exported_xml_renders_like_the_dict(name, tmp_path, mitsuba_variant, cap
     # a different scene or light choice would differ by a whole light's share.
     np.testing.assert_allclose(a, b, atol=1e-5)
     assert [s.id() for s in from_xml.shapes()] == [s.id() for s in from_dict.shapes()]
-    if len(scene.lights) <= 1:  # one sample is exact only with at most one light
-        np.testing.assert_allclose(b, load_reference(scene)[0].radiance, atol=1e-6)
+    stored = load_reference(scene)[0]
+    exact = not plan_scene(scene).has("monte_carlo") and len(scene.lights_of("point") + scene.lights_of(
+        "directional")) <= 1  # one sample at each pixel centre is exact then
+    if stored.radiance is not None and exact:  # the XML's transform rounds as above
+        np.testing.assert_allclose(b, stored.radiance, atol=1e-5)
 
 
 def test_export_to_stdout(capsys):
