@@ -6,9 +6,11 @@ Stages:
 ``shading``      with lights or non-flat materials: pixel-by-pixel radiance;
 ``shadows``      with lights and diffuse spheres: shadow rays;
 ``secondary``    with mirrors or dielectrics: reflected and refracted rays;
+``antialiased``  with ``[render] antialias``: each pixel's area is integrated
+                 (box filter) rather than its centre sampled;
 ``monte_carlo``  where the answer needs sampling (an environment lighting
                  diffuse spheres; dielectrics, whose Fresnel choice Mitsuba
-                 samples): a stored mean and variance, and a z-test;
+                 samples; antialiasing): a stored mean and variance, and a z-test;
 ``stiff``        when the scene names stiff families: those families, through the oracle.
 
 The plan also picks Mitsuba's smallest integrator: none of its radiance when
@@ -23,7 +25,7 @@ from dataclasses import dataclass
 
 from harness.scene import Scene
 
-STAGES = ("hits", "shading", "shadows", "secondary", "monte_carlo", "stiff")
+STAGES = ("hits", "shading", "shadows", "secondary", "antialiased", "monte_carlo", "stiff")
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,10 @@ def plan_scene(scene: Scene) -> Plan:
         stages.append("shadows")
     if specular:
         stages.append("secondary")
-    if (diffuse and "constant" in lights) or "dielectric" in types:
+    antialias = scene.render.antialias and "shading" in stages
+    if antialias:
+        stages.append("antialiased")
+    if (diffuse and "constant" in lights) or "dielectric" in types or antialias:
         stages.append("monte_carlo")
     if scene.stiff:
         stages.append("stiff")

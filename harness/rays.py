@@ -60,19 +60,26 @@ def image_plane_half_extent(camera: Camera) -> tuple[float, float]:
 
 
 def primary_rays(camera: Camera) -> Rays:
-    """One ray through each pixel centre, computed in float64 and rounded to float32.
+    """One ray through each pixel centre (see :func:`rays_through`)."""
+    return rays_through(camera, np.full((camera.width * camera.height, 2), 0.5))
+
+
+def rays_through(camera: Camera, pixel_offsets: np.ndarray) -> Rays:
+    """One ray per pixel, through ``pixel_offsets`` (N = width * height rows of
+    (x, y) in [0, 1) within the pixel, row-major pixels; 0.5 is the centre),
+    computed in float64 and rounded to float32.
 
     Orthographic: the ray of a pixel starts beside the eye, at the pixel's offset
     in the camera plane, with ``d = near_clip * forward``, so that here too the
     image plane is at ``t_param = 1``."""
     forward, right, up = camera_frame(camera)
     half_w, half_h = image_plane_half_extent(camera)
-    cols = (np.arange(camera.width) + 0.5) / camera.width
-    rows = (np.arange(camera.height) + 0.5) / camera.height
-    u = (2 * cols - 1) * half_w
-    v = (1 - 2 * rows) * half_h
-    vv, uu = np.meshgrid(v, u, indexing="ij")
-    offsets = (uu[..., None] * right + vv[..., None] * up).reshape(-1, 3)
+    rows, cols = np.divmod(np.arange(camera.width * camera.height), camera.width)
+    x = (cols + pixel_offsets[:, 0]) / camera.width
+    y = (rows + pixel_offsets[:, 1]) / camera.height
+    u = (2 * x - 1) * half_w
+    v = (1 - 2 * y) * half_h
+    offsets = u[:, None] * right + v[:, None] * up
     eye = np.asarray(camera.eye, dtype=np.float64)
     if camera.type == "orthographic":
         origins = eye + offsets

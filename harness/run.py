@@ -22,7 +22,7 @@ from harness.compare.hits import compare_hits
 from harness.compare.images import compare_images
 from harness.compare.stats import convergence_slope, expected_slope, z_test
 from harness.custom.intersect import Intersector
-from harness.custom.render import render_custom, sample_radiance
+from harness.custom.render import estimate, render_custom
 from harness.errors import InputError, ReferenceStoreError
 from harness.plan import plan_scene
 from harness.rays import primary_rays
@@ -172,9 +172,9 @@ def _convergence(scene: Scene, intersector, rays, custom, reference, provenance)
     ref_var = reference.variance.reshape(-1, 3).astype(np.float64)
     series = {"custom": {}, "Mitsuba": {int(k): v for k, v in json.loads(provenance.get("convergence", "{}")).items()}}
     for k, samples in enumerate(ladder(scene.render.spp)):
-        estimate = custom.radiance.reshape(-1, 3) if samples == custom.spp else sample_radiance(
-            scene, rays, custom.hits, custom.surface, intersector, samples, seed=100 + k)[0]
-        series["custom"][samples] = noise_corrected_rmse(estimate, ref_mean, ref_var, reference.spp)
+        mean = custom.radiance.reshape(-1, 3) if samples == custom.spp else estimate(
+            scene, intersector, rays, custom.hits, custom.surface, samples, seed=100 + k)[0]
+        series["custom"][samples] = noise_corrected_rmse(mean, ref_mean, ref_var, reference.spp)
     values = {}
     for label, points in series.items():
         if len(points) >= 2:

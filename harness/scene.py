@@ -109,6 +109,9 @@ class RenderSettings:
     max_depth: int = 8
     spp: int = 64
     reference_spp: int = 1024
+    antialias: bool = False
+    """Integrate each pixel's area (box filter) instead of sampling its centre:
+    a Monte Carlo stage on both sides."""
 
 
 @dataclass(frozen=True)
@@ -162,6 +165,7 @@ class Scene:
             "lights": [asdict(light) for light in self.lights],
             "max_depth": self.render.max_depth,
             "reference_spp": self.render.reference_spp,
+            **({"antialias": True} if self.render.antialias else {}),
         }
         blob = json.dumps(content, sort_keys=True, separators=(",", ":")).encode()
         return hashlib.sha256(blob).hexdigest()
@@ -405,9 +409,13 @@ def _parse_light(r: _Reader) -> Light:
 
 
 def _parse_render(r: _Reader) -> RenderSettings:
-    r.check_keys(set(), {"max_depth", "spp", "reference_spp"})
+    r.check_keys(set(), {"max_depth", "spp", "reference_spp", "antialias"})
     defaults = RenderSettings()
     values = {}
+    if "antialias" in r.table:
+        if not isinstance(r.table["antialias"], bool):
+            raise r.fail("antialias", f"must be true or false, got {_type_name(r.table['antialias'])}")
+        values["antialias"] = r.table["antialias"]
     for key in ("max_depth", "spp", "reference_spp"):
         if key in r.table:
             value = r.integer(key)

@@ -12,7 +12,7 @@ import numpy as np
 from harness.custom.intersect import Intersector
 from harness.custom.shade import shade, sphere_arrays, surface_at
 from harness.plan import plan_scene
-from harness.rays import Rays, primary_rays
+from harness.rays import Rays, primary_rays, rays_through
 from harness.records import Hits, Render, Surface
 from harness.scene import Scene
 
@@ -36,8 +36,42 @@ def render_custom(scene: Scene, intersector: Intersector, rays: Rays | None = No
         radiance = shade(scene, rays, hits, surface, intersector)
         return Render(hits, surface, radiance.reshape(shape))
     spp = scene.render.spp if spp is None else spp
-    mean, variance = sample_radiance(scene, rays, hits, surface, intersector, spp, seed)
+    mean, variance = estimate(scene, intersector, rays, hits, surface, spp, seed)
     return Render(hits, surface, mean.reshape(shape), variance.reshape(shape), spp)
+
+
+def estimate(scene: Scene, intersector, rays: Rays, hits: Hits, surface: Surface | None, spp: int,
+             seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The Monte Carlo estimate the scene's plan calls for: over each pixel's
+    area when antialiased, else at its centre (``rays``, ``hits``)."""
+    if scene.render.antialias:
+        return sample_pixel_area(scene, intersector, spp, seed)
+    return sample_radiance(scene, rays, hits, surface, intersector, spp, seed)
+
+
+def sample_pixel_area(scene: Scene, intersector, spp: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Box-filtered pixels: ``spp`` rays per pixel through uniform random points
+    of its area, each traced and shaded; per-pixel mean and per-sample variance."""
+    rng = np.random.default_rng([seed, spp, 1])
+    camera = scene.camera
+    n = camera.width * camera.height
+    centers, radii = sphere_arrays(scene)
+    total, total2 = np.zeros((n, 3)), np.zeros((n, 3))
+    for _ in range(spp):
+        rays = rays_through(camera, rng.random((n, 2)))
+        t, index = intersector(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
+        hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
+        surface = surface_at(scene, rays, hits) if scene.needs_surface else None
+        sample = shade(scene, rays, hits, surface, intersector, rng)
+        total += sample
+        total2 += sample**2
+    return _mean_variance(total, total2, spp)
+
+
+def _mean_variance(total: np.ndarray, total2: np.ndarray, spp: int) -> tuple[np.ndarray, np.ndarray]:
+    mean = total / spp
+    variance = np.clip(total2 / spp - mean**2, 0, None) * (spp / (spp - 1) if spp > 1 else 0.0)
+    return mean, variance
 
 
 def sample_radiance(scene, rays: Rays, hits: Hits, surface: Surface | None, intersector, spp: int,
@@ -60,6 +94,4 @@ def sample_radiance(scene, rays: Rays, hits: Hits, surface: Surface | None, inte
         total += samples.sum(axis=0)
         total2 += (samples**2).sum(axis=0)
         done += k
-    mean = total / spp
-    variance = np.clip(total2 / spp - mean**2, 0, None) * (spp / (spp - 1) if spp > 1 else 0.0)
-    return mean, variance
+    return _mean_variance(total, total2, spp)

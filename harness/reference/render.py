@@ -95,6 +95,32 @@ def sample_on_rays(mi, mi_scene, rays: Rays, spp: int, seed: int) -> tuple[np.nd
     return mean, variance
 
 
+BATCHES = 32
+"""Antialiased references: ``mi.render`` in this many independent batches; the
+spread of the batch means gives the per-sample variance (batch means)."""
+
+
+def _antialiased(scene: Scene, variant: str):
+    """A sampler ``(spp, seed) -> (mean, per-sample variance)`` over pixel areas:
+    ``mi.render`` with the box filter and an ``independent`` sampler."""
+    mi = load_mitsuba(variant)
+    spec = to_mitsuba_dict(scene_spec(scene), mi)
+
+    def sample(spp: int, seed: int):
+        batches = min(BATCHES, spp)
+        per_batch = spp // batches
+        spec["sensor"]["sampler"] = {"type": "independent", "sample_count": per_batch}
+        mi_scene = mi.load_dict(spec)
+        images = np.stack([
+            np.array(mi.render(mi_scene, spp=per_batch, seed=seed * 7919 + b), dtype=np.float64).reshape(-1, 3)
+            for b in range(batches)])
+        mean = images.mean(axis=0)
+        variance = images.var(axis=0, ddof=1) * per_batch if batches > 1 else np.zeros_like(mean)
+        return mean, variance
+
+    return sample
+
+
 def trace_hits(mi, mi_scene, rays: Rays) -> tuple[Hits, Surface]:
     """Closest hits of ``rays`` in Mitsuba, converted to the harness's conventions."""
     start, unit, length = _hand_over(rays)
@@ -150,11 +176,13 @@ def render_reference(scene: Scene, variant: str) -> tuple[Render, dict[str, str]
     convergence = {}
     if plan.has("monte_carlo"):
         spp = scene.render.reference_spp
-        mean, var = sample_on_rays(mi, mi_scene, rays, spp, SEED)
+        sample = _antialiased(scene, variant) if plan.has("antialiased") else (
+            lambda count, seed: sample_on_rays(mi, mi_scene, rays, count, seed))
+        mean, var = sample(spp, SEED)
         image, variance = mean.reshape(shape).astype(np.float32), var.reshape(shape).astype(np.float32)
         # Mitsuba's own convergence, at the custom renderer's spp ladder, with other seeds.
         for k, samples in enumerate(ladder(scene.render.spp)):
-            estimate, _ = sample_on_rays(mi, mi_scene, rays, samples, SEED + 1 + k)
+            estimate, _ = sample(samples, SEED + 1 + k)
             convergence[str(samples)] = noise_corrected_rmse(estimate, mean, var, spp)
     elif plan.has("shading"):
         image = render_image(scene, variant)
