@@ -16,12 +16,16 @@ from tests.conftest import MINIMAL_SCENE
 def _scene(tmp_path, **camera):
     data = tomllib.loads(MINIMAL_SCENE)
     data["camera"].update(camera)
+    if camera.get("type") == "orthographic":
+        for key in ("fov", "fov_axis"):
+            data["camera"].pop(key, None)
     return parse_scene(data, tmp_path / "cam" / "scene.toml")
 
 
 CAMERAS = {
     "fov x, wide image": dict(fov=50.0, fov_axis="x", width=40, height=24),
     "fov y, tall image": dict(fov=70.0, fov_axis="y", width=18, height=32),
+    "orthographic": dict(type="orthographic", view_width=4.0, width=30, height=20, eye=[3.0, 2.0, 4.0]),
     "oblique, near clip 0.5": dict(eye=[3.0, 2.0, 4.0], look_at=[0.5, -0.2, 0.1], up=[0.1, 1.0, 0.2],
                                    fov=100.0, fov_axis="y", width=33, height=21, near_clip=0.5),
 }

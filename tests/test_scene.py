@@ -76,6 +76,26 @@ BAD_SCENES = {
     "unknown gate key": (("intensity = 10.0", "intensity = 10.0\n[gate]\nfoo = 1"), "gate.foo", "unknown key"),
     "negative gate": (("intensity = 10.0", "intensity = 10.0\n[gate]\nt_rel_err_max = -1"),
                       "gate.t_rel_err_max", ">= 0"),
+    "ior out of range": (('type = "diffuse"\nalbedo = [0.8, 0.2, 0.2]', 'type = "dielectric"\nior = 0.5'),
+                         "material.red.ior", "[1, 4]"),
+    "antialias not bool": (("intensity = 10.0", "intensity = 10.0\n[render]\nantialias = 1"),
+                           "render.antialias", "true or false"),
+    "spp zero": (("intensity = 10.0", "intensity = 10.0\n[render]\nspp = 0"), "render.spp", ">= 1"),
+    "unknown stiff family": (('description = "test scene"', 'description = "x"\nstiff = ["nope"]'), "stiff",
+                             "unknown family"),
+    "orthographic with fov": (('fov_axis = "x"', 'type = "orthographic"\nview_width = 2.0'), "camera.fov",
+                              "unknown key"),
+    "zero light direction": (('type = "point"\nposition = [2.0, 3.0, 4.0]\nintensity = 10.0',
+                              'type = "directional"\ndirection = [0.0, 0.0, 0.0]\nirradiance = 1.0'),
+                             "light[0].direction", "must not be zero"),
+    "two environments": (('type = "point"\nposition = [2.0, 3.0, 4.0]\nintensity = 10.0',
+                          'type = "constant"\nradiance = 1.0\n[[light]]\ntype = "constant"\nradiance = 2.0'),
+                         "light", "at most one"),
+    "mirror with diffuse": (('[material.red]\ntype = "diffuse"\nalbedo = [0.8, 0.2, 0.2]',
+                             '[material.red]\ntype = "diffuse"\nalbedo = [0.8, 0.2, 0.2]\n'
+                             '[material.chrome]\ntype = "mirror"\n'
+                             '[[sphere]]\ncenter = [2.0, 0.0, 0.0]\nradius = 0.5\nmaterial = "chrome"'),
+                            "material.chrome", "interreflection"),
     "flat with diffuse": (('[material.red]\ntype = "diffuse"\nalbedo = [0.8, 0.2, 0.2]',
                            '[material.red]\ntype = "diffuse"\nalbedo = [0.8, 0.2, 0.2]\n'
                            '[material.glow]\ntype = "flat"\ncolor = 1.0\n'

@@ -102,3 +102,55 @@ def test_normals_and_shadow_rays_only_when_needed(tmp_path, mutate, shadow_rays)
     primary = scene.camera.width * scene.camera.height
     assert (counter.rays > primary) == shadow_rays
     assert (render.surface is not None) == shadow_rays
+
+
+def test_fresnel_dielectric_closed_form():
+    from harness.custom.shade import fresnel_dielectric
+
+    f, cos_t = fresnel_dielectric(np.array([1.0, 0.1]), np.array([1.5, 1 / 1.5]))
+    assert np.isclose(f[0], ((1.5 - 1) / (1.5 + 1)) ** 2) and cos_t[0] == 1.0
+    assert f[1] == 1.0 and cos_t[1] == 0.0, "total internal reflection leaving glass at a grazing angle"
+
+
+def test_directional_light_closed_form(tmp_path):
+    def sun(data):
+        data["light"] = [{"type": "directional", "direction": [0.0, 0.0, -2.0], "irradiance": 3.0}]
+    scene = _scene(tmp_path, sun)
+    radiance = _one_ray(scene, (0, 0, 5), (0, 0, -1), INTERSECTORS["rtg-f64"])
+    np.testing.assert_allclose(radiance, np.array([0.8, 0.2, 0.2]) / np.pi * 3.0, rtol=1e-12)
+
+
+def test_mirror_reflects_what_is_behind_the_camera(tmp_path):
+    def mirror(data):
+        data["material"] = {"chrome": {"type": "mirror", "reflectance": 0.5},
+                            "glow": {"type": "flat", "color": [0.2, 0.4, 0.6]}}
+        data["sphere"] = [{"center": [0.0, 0.0, 0.0], "radius": 1.0, "material": "chrome"},
+                          {"center": [0.0, 0.0, 9.0], "radius": 1.0, "material": "glow"}]
+        data.pop("light")
+    scene = _scene(tmp_path, mirror)
+    radiance = _one_ray(scene, (0, 0, 5), (0, 0, -1), INTERSECTORS["rtg-f64"])
+    np.testing.assert_allclose(radiance, [0.1, 0.2, 0.3])
+
+
+def test_max_depth_cuts_the_mirror_path(tmp_path):
+    def mirror(data):
+        data["material"] = {"chrome": {"type": "mirror"}, "glow": {"type": "flat", "color": 1.0}}
+        data["sphere"] = [{"center": [0.0, 0.0, 0.0], "radius": 1.0, "material": "chrome"},
+                          {"center": [0.0, 0.0, 9.0], "radius": 1.0, "material": "glow"}]
+        data["render"] = {"max_depth": 1}
+        data.pop("light")
+    scene = _scene(tmp_path, mirror)
+    assert _one_ray(scene, (0, 0, 5), (0, 0, -1), INTERSECTORS["rtg-f64"]).tolist() == [0, 0, 0]
+
+
+def test_environment_occlusion_is_unbiased(tmp_path):
+    """A lone diffuse sphere under a constant sky sees the whole sky: every
+    cosine sample escapes and the radiance is albedo * L_env exactly."""
+    def sky(data):
+        data["light"] = [{"type": "constant", "radiance": 2.0}]
+    scene = _scene(tmp_path, sky)
+    rays = Rays(np.float32([[0, 0, 5]]), np.float32([[0, 0, -1]]), 0.0, np.inf)
+    intersect = INTERSECTORS["rtg-f64"]
+    hits = Hits(*intersect(rays.origins, rays.directions, np.float32([[0, 0, 0]]), np.float32([1]), 0.0, np.inf))
+    radiance = shade(scene, rays, hits, surface_at(scene, rays, hits), intersect, np.random.default_rng(0))
+    np.testing.assert_allclose(radiance[0], np.array([0.8, 0.2, 0.2]) * 2.0)

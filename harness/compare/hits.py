@@ -57,10 +57,9 @@ def arbitrate(custom: Classification, reference: Classification, same_answer: np
     """One class per ray from the two sides' verdicts against the oracle."""
     c_wrong, r_wrong = custom.wrong, reference.wrong
     ray_class = np.where(reference_hit, AGREE_HIT, AGREE_MISS).astype(np.int8)
+    # Neither side wrong, yet they differ (or one is judged ambiguous): within the band.
     either_ambiguous = (custom.label == LABEL_AMBIGUOUS) | (reference.label == LABEL_AMBIGUOUS)
     ray_class[~same_answer | either_ambiguous] = AMBIGUOUS
-    ray_class[same_answer & ~either_ambiguous & ~c_wrong & ~r_wrong] = np.where(
-        reference_hit, AGREE_HIT, AGREE_MISS)[same_answer & ~either_ambiguous & ~c_wrong & ~r_wrong]
     ray_class[c_wrong & ~r_wrong] = CUSTOM_WRONG
     ray_class[~c_wrong & r_wrong] = REFERENCE_WRONG
     ray_class[c_wrong & r_wrong] = BOTH_WRONG
