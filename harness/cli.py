@@ -1,12 +1,15 @@
 """Command line: the only place that prints verdicts and chooses exit codes.
 
 Exit codes: 0 every scene passes; 1 a scene fails its gate; 2 bad input (a
-scene file, a plugin, an option) or a missing or stale reference.
+scene file, a plugin, an option) or a missing or unreadable reference; 3 a
+stale reference (the scene changed, or ``reference --check`` finds that the
+installed Mitsuba renders it differently).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shlex
 import signal
@@ -16,7 +19,7 @@ from pathlib import Path
 
 from harness.errors import HarnessError, InputError
 
-EXIT_PASS, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
+EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
 
 DEFAULT_REPORTS_DIR = Path("reports")
 
@@ -41,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where run folders go (default: reports/)")
     p.add_argument("--no-stiff", action="store_true",
                    help="skip the stiff stage (the stiff families that stiff scenes name)")
+    p.add_argument("--junit", type=Path, default=None, metavar="FILE",
+                   help="also write JUnit XML: one test case per scene and stage")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write results.json here")
 
     p = sub.add_parser("stiff", help="measure intersectors on the stiff and extreme ray families")
     p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
@@ -52,9 +58,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calibrate", action="store_true",
                    help="measure the default entrants and rewrite harness/stiff/thresholds.toml")
 
-    p = sub.add_parser("reference", help="render and store Mitsuba references")
+    p = sub.add_parser("reference", help="render and store Mitsuba references (refused when CI is set)")
     _scenes_option(p)
     p.add_argument("--variant", default=None, help="Mitsuba variant (default: llvm_ad_rgb, else scalar_rgb)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--missing", action="store_true", help="render only the references that are absent")
+    mode.add_argument("--update", action="store_true", help="re-render the named scenes and show what changed")
+    mode.add_argument("--check", action="store_true",
+                      help="re-render in memory; report stored references that no longer match (exit 3)")
 
     p = sub.add_parser("export", help="write a scene as Mitsuba 3 XML")
     p.add_argument("name", metavar="NAME")
@@ -82,6 +93,7 @@ def cmd_run(args) -> int:
     from harness.custom.intersect import DEFAULT_INTERSECTOR
     from harness.custom.plugin import resolve_intersector
     from harness.report.html import write_report
+    from harness.report.junit import junit_xml
     from harness.run import ERROR, FAILING, load_scenes, new_run_dir, point_latest, run_scene, scene_paths
 
     scenes = load_scenes(scene_paths(args.scenes, args.names))
@@ -94,15 +106,34 @@ def cmd_run(args) -> int:
     stability = _stiff_stage([intersector], stiff_families) if stiff_families and not args.no_stiff else None
     if stability:
         print(_stiff_line(*stability))
-    refresh = f"harness reference --scenes {shlex.quote(str(args.scenes))}"
+    refresh = f"harness reference --update --scenes {shlex.quote(str(args.scenes))}"
     index = write_report(run_dir, results, intersector=intersector.name, command=_command(),
                          refresh_command=refresh, stability=stability)
     point_latest(args.reports, run_dir)
+    if args.json:
+        _copy_out(run_dir / "results.json", args.json)
+    if args.junit:
+        _write_out(args.junit, junit_xml(json.loads((run_dir / "results.json").read_text())))
     print(f"report: {index}")
-    if any(r.status == ERROR for r in results):
+    if any(r.status == ERROR and not r.stale for r in results):
         return EXIT_INPUT
+    if any(r.stale for r in results):
+        return EXIT_STALE
     failed = any(r.status in FAILING for r in results) or bool(stability and stability[1])
     return EXIT_FAIL if failed else EXIT_PASS
+
+
+def _write_out(path: Path, text: str) -> None:
+    """Write a file the user named, whole or not at all."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _copy_out(source: Path, path: Path) -> None:
+    _write_out(path, source.read_text())
 
 
 def _command() -> str:
@@ -168,20 +199,48 @@ def cmd_stiff(args) -> int:
 def cmd_reference(args) -> int:
     from harness.reference.mitsuba_env import choose_variant
     from harness.reference.render import render_reference
+    from harness.reference.workflow import diff_references
     from harness.run import load_scenes, scene_paths
-    from harness.store import reference_path, write_render
+    from harness.store import read_render, reference_path, write_render
 
+    writes = not args.check
+    if writes and os.environ.get("CI"):
+        raise InputError("harness reference: refused because CI is set: references change only on purpose, "
+                         "on a developer's machine (run it there and commit the result; --check is allowed)")
+    if args.update and not args.names:
+        raise InputError("harness reference --update: name the scenes to update")
     scenes = load_scenes(scene_paths(args.scenes, args.names))
+    if args.missing:
+        scenes = [s for s in scenes if not reference_path(s).is_file()]
+        if not scenes:
+            print("every reference is present")
+            return EXIT_PASS
     choice = choose_variant(args.variant)
     if choice.note:
         print(choice.note)
+    stale = 0
     for scene in scenes:
-        render, provenance = render_reference(scene, choice.variant)
         path = reference_path(scene)
+        render, provenance = render_reference(scene, choice.variant)
+        old = None
+        if path.is_file():
+            try:
+                old = read_render(path)
+            except HarnessError as e:
+                print(f"{scene.name}: the stored reference is unreadable ({e})")
+        diff = diff_references(old[0], old[1], render, provenance) if old else None
+        if args.check:
+            if old is None or diff.changed:
+                stale += 1
+                print(f"{scene.name}: STALE " + ("(no readable reference)" if old is None else "; ".join(diff.lines)))
+            else:
+                print(f"{scene.name}: matches Mitsuba {provenance['mitsuba_version']} {choice.variant}")
+            continue
         write_render(path, render, (scene.camera.height, scene.camera.width), provenance)
+        change = "new" if old is None else ("unchanged" if not diff.changed else "; ".join(diff.lines))
         print(f"{scene.name}: wrote {path} (Mitsuba {provenance['mitsuba_version']} {choice.variant}, "
-              f"{provenance['integrator']})")
-    return EXIT_PASS
+              f"{provenance['integrator']}): {change}")
+    return EXIT_STALE if stale else EXIT_PASS
 
 
 def cmd_export(args) -> int:

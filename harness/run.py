@@ -23,7 +23,7 @@ from harness.compare.images import compare_images
 from harness.compare.stats import convergence_slope, expected_slope, z_test
 from harness.custom.intersect import Intersector
 from harness.custom.render import estimate, render_custom
-from harness.errors import InputError, ReferenceStoreError
+from harness.errors import InputError, ReferenceStoreError, StaleReference
 from harness.plan import plan_scene
 from harness.rays import primary_rays
 from harness.scene import Scene, load_scene
@@ -88,6 +88,8 @@ class SceneResult:
     seconds: float = 0.0
     thresholds: dict[str, float] = field(default_factory=dict)
     stages: tuple[str, ...] = ()
+    stale: bool = False
+    """The error is a stale reference (exit code 3), not a missing or unreadable one."""
     maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     """Per-pixel arrays for the report (images, error and class maps)."""
 
@@ -112,7 +114,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneRes
         reference, provenance = load_reference(scene)
     except ReferenceStoreError as e:
         return SceneResult(scene.name, scene.description, ERROR, error=str(e), fix=e.fix,
-                           thresholds=scene.gate)
+                           thresholds=scene.gate, stale=isinstance(e, StaleReference))
     plan = plan_scene(scene)
     rays = primary_rays(scene.camera)
     custom = render_custom(scene, intersector, rays)

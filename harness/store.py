@@ -37,7 +37,7 @@ def reference_path(scene: Scene) -> Path:
 
 
 def refresh_command(scene: Scene) -> str:
-    return f"harness reference {scene.name} --scenes {scene.path.parent.parent}"
+    return f"harness reference --update {scene.name} --scenes {scene.path.parent.parent}"
 
 
 def write_render(path: str | Path, render: Render, shape: tuple[int, int],

@@ -97,7 +97,8 @@ def test_nan_t_counts_as_failure(tmp_path, capsys):
     assert record["metrics"]["hits"]["t_rel_err_max"] == "nan"
 
 
-def test_bad_scene_exits_2_and_writes_nothing(tmp_path, capsys):
+def test_bad_scene_exits_2_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("CI", raising=False)
     scenes = tmp_path / "scenes"
     write_scene(scenes / "bad", MINIMAL_SCENE.replace("radius = 1.0", "radius = -2.0"))
     reports = tmp_path / "reports"
@@ -125,22 +126,28 @@ def test_unknown_scene_name_exits_2(tmp_path, capsys):
     assert code == 2 and "no scene named 'no_such_scene'" in err
 
 
-def test_missing_and_stale_references_exit_2(scenes_copy, tmp_path, capsys):
+def test_missing_and_stale_references_exit_2_and_3(scenes_copy, tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("CI", raising=False)
     (scenes_copy / FAR / REFERENCE_NAME).unlink()
     scene_file = scenes_copy / "single_flat_sphere" / "scene.toml"
     scene_file.write_text(scene_file.read_text().replace("radius = 1.0", "radius = 1.1"))
-    code, out, _ = run(capsys, "run", "--scenes", str(scenes_copy), "--reports", str(tmp_path), "--no-stiff")
-    assert code == 2
+    code, out, _ = run(capsys, "run", FAR, "single_flat_sphere", "--scenes", str(scenes_copy), "--reports", str(tmp_path), "--no-stiff")
+    assert code == 2, "a missing reference outranks a stale one"
     lines = {line.split(":")[0]: line for line in out.splitlines()}
-    assert "no stored reference" in lines[FAR] and f"harness reference {FAR}" in lines[FAR]
+    assert "no stored reference" in lines[FAR] and f"harness reference --update {FAR}" in lines[FAR]
     flat = lines["single_flat_sphere"]
-    assert "stale" in flat and "harness reference single_flat_sphere" in flat
+    assert "stale" in flat and "harness reference --update single_flat_sphere" in flat
 
-    code, out, _ = run(capsys, "reference", "single_flat_sphere", FAR, "--scenes", str(scenes_copy))
-    assert code == 0, out
+    code, out, _ = run(capsys, "reference", "--missing", "--scenes", str(scenes_copy))
+    assert code == 0 and out.splitlines() == [line for line in out.splitlines() if line.startswith(FAR)], out
+    assert "new" in out
+    code, out, _ = run(capsys, "run", FAR, "single_flat_sphere", "--scenes", str(scenes_copy), "--reports", str(tmp_path), "--no-stiff")
+    assert code == 3, "only the stale reference is left"
+    code, out, _ = run(capsys, "reference", "--update", "single_flat_sphere", "--scenes", str(scenes_copy))
+    assert code == 0 and "hit or sphere changed on" in out, out
     _, provenance, _ = read_render(scenes_copy / FAR / REFERENCE_NAME)
     assert provenance["mitsuba_version"] and provenance["scene_hash"]
-    code, out, _ = run(capsys, "run", "--scenes", str(scenes_copy), "--reports", str(tmp_path), "--no-stiff")
+    code, out, _ = run(capsys, "run", FAR, "single_flat_sphere", "--scenes", str(scenes_copy), "--reports", str(tmp_path), "--no-stiff")
     assert code == 0, out
 
 
@@ -174,3 +181,41 @@ def test_a_mitsuba_error_is_a_reference_error_not_a_failure(scenes_copy, tmp_pat
     hits = json.loads((tmp_path / "latest" / "results.json").read_text())["scenes"][0]["metrics"]["hits"]
     assert hits["reference_wrong"] == len(broken) and hits["Mitsuba false miss"] == len(broken)
     assert hits["custom_wrong"] == 0
+
+
+def test_reference_check_and_ci_refusal(scenes_copy, capsys, monkeypatch):
+    monkeypatch.delenv("CI", raising=False)
+    code, out, _ = run(capsys, "reference", "--check", "far_sphere", "single_flat_sphere", "--scenes", str(scenes_copy))
+    assert code == 0 and out.count("matches Mitsuba") == 2, out
+
+    path = scenes_copy / FAR / REFERENCE_NAME
+    render, provenance, shape = read_render(path)
+    from harness.records import Render
+    from harness.store import write_render
+    write_render(path, Render(render.hits, render.surface, render.radiance * 1.01), shape, provenance)
+    code, out, _ = run(capsys, "reference", "--check", FAR, "--scenes", str(scenes_copy))
+    assert code == 3 and "STALE" in out and "radiance changed on" in out, out
+
+    monkeypatch.setenv("CI", "true")
+    before = path.read_bytes()
+    code, _, err = run(capsys, "reference", "--update", FAR, "--scenes", str(scenes_copy))
+    assert code == 2 and "refused because CI is set" in err
+    assert path.read_bytes() == before
+
+
+def test_junit_and_json_outputs(tmp_path, capsys):
+    import xml.etree.ElementTree as ET
+
+    junit, results = tmp_path / "ci" / "junit.xml", tmp_path / "ci" / "results.json"
+    code, out, _ = run(capsys, "run", FAR, "single_flat_sphere", "--intersector", "naive-f32", "--reports",
+                       str(tmp_path / "r"), "--junit", str(junit), "--json", str(results))
+    assert code == 1
+    suite = ET.parse(junit).getroot()
+    cases = {(c.get("classname"), c.get("name")): c for c in suite.iter("testcase")}
+    assert set(cases) == {("harness.far_sphere", s) for s in ("hits", "shading", "shadows")} | {
+        ("harness.single_flat_sphere", "hits")}
+    failure = cases[("harness.far_sphere", "hits")].find("failure")
+    assert "custom_wrong = " in failure.get("message") and "> 0 (gate.custom_wrong_max)" in failure.get("message")
+    assert cases[("harness.single_flat_sphere", "hits")].find("failure") is None
+    assert suite.get("failures") == "2" and suite.get("tests") == "4"
+    assert json.loads(results.read_text())["verdict"] == "fail"

@@ -1,0 +1,48 @@
+"""JUnit XML from ``results.json``: one test case per scene and stage, a failure
+naming the metric, its value and its threshold (what CI systems display)."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+from harness.run import format_number
+
+
+def junit_xml(results: dict) -> str:
+    suite = ET.Element("testsuite", name="harness", timestamp=results["created_utc"])
+    counts = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
+    for scene in results["scenes"]:
+        stages = [s for s in scene["stages"] if s != "stiff"] or ["hits"]  # stiff: one case of its own
+        for stage in stages:
+            case = ET.SubElement(suite, "testcase", classname=f"harness.{scene['name']}", name=stage,
+                                 time=f"{scene['seconds'] / len(stages):.3f}")
+            counts["tests"] += 1
+            if scene["status"] == "error":
+                ET.SubElement(case, "error", message=scene["error"]).text = scene["fix"]
+                counts["errors"] += 1
+                continue
+            failing = [c for c in scene["checks"] if c["stage"] == stage and not c["passed"]]
+            if scene["status"] == "xfail" and failing:
+                ET.SubElement(case, "skipped", message="expected to fail ([expect] in the scene file)")
+                counts["skipped"] += 1
+            elif scene["status"] == "xpass" and stage == stages[0]:
+                ET.SubElement(case, "failure", message="passed although [expect] says it fails: update the scene")
+                counts["failures"] += 1
+            elif failing:
+                message = "; ".join(f"{c['metric']} = {format_number(c['value'])} > {format_number(c['limit'])} "
+                                    f"(gate.{c['key']})" for c in failing)
+                ET.SubElement(case, "failure", message=message).text = "\n".join(c["reason"] for c in failing)
+                counts["failures"] += 1
+    stability = results.get("stability")
+    if stability:
+        case = ET.SubElement(suite, "testcase", classname="harness.stiff", name="stiff")
+        counts["tests"] += 1
+        if stability["violations"]:
+            message = "; ".join(f"{v['entrant']} on {v['family']}: {v['metric']} = {format_number(v['value'])} "
+                                f"> {format_number(v['limit'])}" for v in stability["violations"])
+            ET.SubElement(case, "failure", message=message)
+            counts["failures"] += 1
+    for key, value in counts.items():
+        suite.set(key, str(value))
+    ET.indent(suite)
+    return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(suite, encoding="unicode") + "\n"
