@@ -131,7 +131,8 @@ def test_missing_and_stale_references_exit_2_and_3(scenes_copy, tmp_path, capsys
     (scenes_copy / FAR / REFERENCE_NAME).unlink()
     scene_file = scenes_copy / "single_flat_sphere" / "scene.toml"
     scene_file.write_text(scene_file.read_text().replace("radius = 1.0", "radius = 1.1"))
-    code, out, _ = run(capsys, "run", FAR, "single_flat_sphere", "--scenes", str(scenes_copy), "--reports", str(tmp_path), "--no-stiff")
+    code, out, _ = run(capsys, "run", FAR, "single_flat_sphere", "--scenes", str(scenes_copy),
+                       "--reports", str(tmp_path), "--no-stiff")
     assert code == 2, "a missing reference outranks a stale one"
     lines = {line.split(":")[0]: line for line in out.splitlines()}
     assert "no stored reference" in lines[FAR] and f"harness reference --update {FAR}" in lines[FAR]
@@ -141,13 +142,15 @@ def test_missing_and_stale_references_exit_2_and_3(scenes_copy, tmp_path, capsys
     code, out, _ = run(capsys, "reference", "--missing", "--scenes", str(scenes_copy))
     assert code == 0 and out.splitlines() == [line for line in out.splitlines() if line.startswith(FAR)], out
     assert "new" in out
-    code, out, _ = run(capsys, "run", FAR, "single_flat_sphere", "--scenes", str(scenes_copy), "--reports", str(tmp_path), "--no-stiff")
+    code, out, _ = run(capsys, "run", FAR, "single_flat_sphere", "--scenes", str(scenes_copy),
+                       "--reports", str(tmp_path), "--no-stiff")
     assert code == 3, "only the stale reference is left"
     code, out, _ = run(capsys, "reference", "--update", "single_flat_sphere", "--scenes", str(scenes_copy))
     assert code == 0 and "hit or sphere changed on" in out, out
     _, provenance, _ = read_render(scenes_copy / FAR / REFERENCE_NAME)
     assert provenance["mitsuba_version"] and provenance["scene_hash"]
-    code, out, _ = run(capsys, "run", FAR, "single_flat_sphere", "--scenes", str(scenes_copy), "--reports", str(tmp_path), "--no-stiff")
+    code, out, _ = run(capsys, "run", FAR, "single_flat_sphere", "--scenes", str(scenes_copy),
+                       "--reports", str(tmp_path), "--no-stiff")
     assert code == 0, out
 
 
