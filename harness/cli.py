@@ -9,7 +9,6 @@ installed Mitsuba renders it differently).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shlex
 import signal
@@ -92,35 +91,32 @@ def main(argv: list[str] | None = None) -> int:
 def cmd_run(args) -> int:
     from harness.custom.intersect import DEFAULT_INTERSECTOR
     from harness.custom.plugin import resolve_intersector
-    from harness.report.html import write_report
     from harness.report.junit import junit_xml
-    from harness.run import ERROR, FAILING, load_scenes, new_run_dir, point_latest, run_scene, scene_paths
+    from harness.run import load_scenes, scene_paths
+    from harness.suite import run_suite
 
     scenes = load_scenes(scene_paths(args.scenes, args.names))
     intersector = resolve_intersector(args.intersector or DEFAULT_INTERSECTOR)
-    run_dir = new_run_dir(args.reports)
-    results = [run_scene(scene, intersector, run_dir / scene.name) for scene in scenes]
-    for result in results:
+    suite = run_suite(scenes, intersector, args.reports, command=_command(), stiff=not args.no_stiff,
+                      refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}")
+    for result in suite.results:
         print(result.summary_line())
-    stiff_families = sorted({f for scene in scenes for f in scene.stiff})
-    stability = _stiff_stage([intersector], stiff_families) if stiff_families and not args.no_stiff else None
-    if stability:
-        print(_stiff_line(*stability))
-    refresh = f"harness reference --update --scenes {shlex.quote(str(args.scenes))}"
-    index = write_report(run_dir, results, intersector=intersector.name, command=_command(),
-                         refresh_command=refresh, stability=stability)
-    point_latest(args.reports, run_dir)
+    if suite.stability:
+        print(_stiff_line(*suite.stability))
     if args.json:
-        _copy_out(run_dir / "results.json", args.json)
+        _copy_out(suite.run_dir / "results.json", args.json)
     if args.junit:
-        _write_out(args.junit, junit_xml(json.loads((run_dir / "results.json").read_text())))
-    print(f"report: {index}")
-    if any(r.status == ERROR and not r.stale for r in results):
+        _write_out(args.junit, junit_xml(suite.results_json()))
+    print(f"report: {suite.index}")
+    if suite.unreadable:
         return EXIT_INPUT
-    if any(r.stale for r in results):
+    if suite.stale:
         return EXIT_STALE
-    failed = any(r.status in FAILING for r in results) or bool(stability and stability[1])
-    return EXIT_FAIL if failed else EXIT_PASS
+    return EXIT_FAIL if suite.failed else EXIT_PASS
+
+
+def _command() -> str:
+    return "harness " + " ".join(shlex.quote(a) for a in (sys.argv[1:] or ["run"]))
 
 
 def _write_out(path: Path, text: str) -> None:
@@ -134,20 +130,6 @@ def _write_out(path: Path, text: str) -> None:
 
 def _copy_out(source: Path, path: Path) -> None:
     _write_out(path, source.read_text())
-
-
-def _command() -> str:
-    return "harness " + " ".join(shlex.quote(a) for a in (sys.argv[1:] or ["run"]))
-
-
-def _stiff_stage(entrants, families=None, seed=None, rays=None):
-    from harness.stiff.measure import DEFAULT_RAYS, DEFAULT_SEED, measure
-    from harness.stiff.thresholds import check, load_thresholds
-
-    result = measure(entrants, families, seed=DEFAULT_SEED if seed is None else seed,
-                     n_rays=DEFAULT_RAYS if rays is None else rays)
-    thresholds = load_thresholds()
-    return result, check(result, thresholds), thresholds
 
 
 def _stiff_line(result, violations, thresholds) -> str:
@@ -167,6 +149,7 @@ def cmd_stiff(args) -> int:
     from harness.run import new_run_dir, point_latest
     from harness.stiff.families import FAMILIES
     from harness.stiff.thresholds import load_thresholds, write_thresholds
+    from harness.suite import stiff_stage
 
     for family in args.family or []:
         if family not in FAMILIES:
@@ -177,7 +160,7 @@ def cmd_stiff(args) -> int:
         raise InputError("--calibrate measures the defaults: give it no --intersector, --family, --rays or --seed")
     names = args.intersector or [*INTERSECTORS, *MITSUBA_ENTRANTS]
     entrants = [resolve_intersector(name) for name in names]
-    result, violations, thresholds = _stiff_stage(entrants, args.family, args.seed, args.rays)
+    result, violations, thresholds = stiff_stage(entrants, args.family, args.seed, args.rays)
     if args.calibrate:
         path = write_thresholds(result)
         print(f"wrote {path}")

@@ -36,7 +36,7 @@ def resolve_intersector(spec: str) -> Intersector:
     function = getattr(module, function_name, None)
     if not callable(function):
         raise PluginError(f"plugin {spec!r}: module {module_name!r} has no function {function_name!r}")
-    return Intersector(spec, _checked(function, spec), f"plugin {spec}")
+    return Intersector(spec, checked(function, spec), f"plugin {spec}")
 
 
 def _import(module_name: str, spec: str):
@@ -58,7 +58,7 @@ def _import(module_name: str, spec: str):
         raise PluginError(f"plugin {spec!r}: cannot import {module_name!r}: {type(e).__name__}: {e}") from None
 
 
-def _checked(function, spec: str):
+def checked(function, spec: str):
     """Wrap a plugin so that a broken contract is a :class:`PluginError`."""
 
     def intersect(origins, directions, centers, radii, tmin, tmax):
