@@ -17,6 +17,7 @@ import tempfile
 from pathlib import Path
 
 from harness.errors import HarnessError, InputError
+from harness.progress import Progress
 
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
 
@@ -98,7 +99,8 @@ def cmd_run(args) -> int:
     scenes = load_scenes(scene_paths(args.scenes, args.names))
     intersector = resolve_intersector(args.intersector or DEFAULT_INTERSECTOR)
     suite = run_suite(scenes, intersector, args.reports, command=_command(), stiff=not args.no_stiff,
-                      refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}")
+                      refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
+                      on_progress=Progress("scenes"))
     for result in suite.results:
         print(result.summary_line())
     if suite.stability:
@@ -160,7 +162,8 @@ def cmd_stiff(args) -> int:
         raise InputError("--calibrate measures the defaults: give it no --intersector, --family, --rays or --seed")
     names = args.intersector or [*INTERSECTORS, *MITSUBA_ENTRANTS]
     entrants = [resolve_intersector(name) for name in names]
-    result, violations, thresholds = stiff_stage(entrants, args.family, args.seed, args.rays)
+    result, violations, thresholds = stiff_stage(entrants, args.family, args.seed, args.rays,
+                                                 on_progress=Progress("stiff families"))
     if args.calibrate:
         path = write_thresholds(result)
         print(f"wrote {path}")
@@ -202,7 +205,9 @@ def cmd_reference(args) -> int:
     if choice.note:
         print(choice.note)
     stale = 0
-    for scene in scenes:
+    progress = Progress("references")
+    for done, scene in enumerate(scenes):
+        progress(done, len(scenes), scene.name)
         path = reference_path(scene)
         render, provenance = render_reference(scene, choice.variant)
         old = None
@@ -223,6 +228,7 @@ def cmd_reference(args) -> int:
         change = "new" if old is None else ("unchanged" if not diff.changed else "; ".join(diff.lines))
         print(f"{scene.name}: wrote {path} (Mitsuba {provenance['mitsuba_version']} {choice.variant}, "
               f"{provenance['integrator']}): {change}")
+    progress(len(scenes), len(scenes), "done")
     return EXIT_STALE if stale else EXIT_PASS
 
 

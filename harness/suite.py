@@ -42,25 +42,31 @@ class SuiteResult:
         return json.loads((self.run_dir / "results.json").read_text())
 
 
-def stiff_stage(entrants, families=None, seed=None, rays=None):
+def stiff_stage(entrants, families=None, seed=None, rays=None, on_progress=None):
     """Entrants through the stiff families, checked against their calibrated thresholds."""
     from harness.stiff.measure import DEFAULT_RAYS, DEFAULT_SEED, measure
     from harness.stiff.thresholds import check, load_thresholds
 
     result = measure(entrants, families, seed=DEFAULT_SEED if seed is None else seed,
-                     n_rays=DEFAULT_RAYS if rays is None else rays)
+                     n_rays=DEFAULT_RAYS if rays is None else rays, on_progress=on_progress)
     thresholds = load_thresholds()
     return result, check(result, thresholds), thresholds
 
 
 def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, *, command: str,
-              refresh_command: str, stiff: bool = True) -> SuiteResult:
+              refresh_command: str, stiff: bool = True, on_progress=None) -> SuiteResult:
     """Run ``scenes`` against ``intersector``, the stiff families the stiff
     scenes name (unless ``stiff`` is False), and write the report."""
     from harness.report.html import write_report
 
     run_dir = new_run_dir(reports_dir)
-    results = [run_scene(scene, intersector, run_dir / scene.name) for scene in scenes]
+    results = []
+    for done, scene in enumerate(scenes):
+        if on_progress:
+            on_progress(done, len(scenes), scene.name)
+        results.append(run_scene(scene, intersector, run_dir / scene.name))
+    if on_progress:
+        on_progress(len(scenes), len(scenes), "report")
     families = sorted({f for scene in scenes for f in scene.stiff})
     stability = stiff_stage([intersector], families) if families and stiff else None
     index = write_report(run_dir, results, intersector=intersector.name, command=command,

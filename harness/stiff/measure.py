@@ -105,13 +105,16 @@ def _judge_case(entrant: Intersector, case: Case, oracle):
 
 
 def measure(entrants: list[Intersector], families: list[str] | None = None, *,
-            seed: int = DEFAULT_SEED, n_rays: int = DEFAULT_RAYS) -> StabilityResult:
-    """Run every entrant through every family (default: all)."""
+            seed: int = DEFAULT_SEED, n_rays: int = DEFAULT_RAYS, on_progress=None) -> StabilityResult:
+    """Run every entrant through every family (default: all); ``on_progress(done,
+    total, label)`` is called after each family."""
     families = list(FAMILIES) if families is None else families
     cells: dict[tuple[str, str], Cell] = {}
     seconds = {"oracle": 0.0, **{e.name: 0.0 for e in entrants}}
     ulps: dict[tuple[str, str], list[np.ndarray]] = {}
-    for family in families:
+    for done, family in enumerate(families):
+        if on_progress:
+            on_progress(done, len(families), family)
         for case in generate(family, seed=seed, n_rays=n_rays):
             start = time.perf_counter()
             oracle = exact_intersect(case.origins, case.directions, case.centers, case.radii, case.tmin, case.tmax)
@@ -144,6 +147,8 @@ def measure(entrants: list[Intersector], families: list[str] | None = None, *,
                 ulps.setdefault((entrant.name, family), []).append(
                     classification.ulp_error[np.isfinite(classification.ulp_error) & ~classification.in_band])
                 cell.in_band += int(classification.in_band.sum())
+    if on_progress:
+        on_progress(len(families), len(families), "done")
     for key, parts in ulps.items():
         values = np.concatenate(parts)
         if values.size:
