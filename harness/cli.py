@@ -58,6 +58,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calibrate", action="store_true",
                    help="measure the default entrants and rewrite harness/stiff/thresholds.toml")
 
+    p = sub.add_parser("sweep", help="error against run time of every entrant on the scenes")
+    _scenes_option(p)
+    p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
+                   help="an entrant (repeat; default: every registered one, mitsuba-llvm and mitsuba-scalar)")
+    p.add_argument("--repeats", type=int, default=3, help="runs per measurement; the median is kept")
+    p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
+
     p = sub.add_parser("reference", help="render and store Mitsuba references (refused when CI is set)")
     _scenes_option(p)
     p.add_argument("--variant", default=None, help="Mitsuba variant (default: llvm_ad_rgb, else scalar_rgb)")
@@ -182,6 +189,34 @@ def cmd_stiff(args) -> int:
     return EXIT_FAIL if violations else EXIT_PASS
 
 
+def cmd_sweep(args) -> int:
+    from harness.custom.intersect import INTERSECTORS
+    from harness.custom.plugin import resolve_intersector
+    from harness.report.sweep_page import write_sweep_report
+    from harness.run import load_scenes, new_run_dir, point_latest, scene_paths
+    from harness.sweep import suite_points, sweep_scene
+
+    if args.repeats < 1:
+        raise InputError(f"--repeats: must be >= 1, got {args.repeats}")
+    scenes = load_scenes(scene_paths(args.scenes, args.names))
+    entrants = [resolve_intersector(n) for n in args.intersector or [*INTERSECTORS, "mitsuba-llvm", "mitsuba-scalar"]]
+    progress = Progress("sweep")
+    points = []
+    for done, scene in enumerate(scenes):
+        progress(done, len(scenes), scene.name)
+        points += sweep_scene(scene, entrants, repeats=args.repeats)
+    progress(len(scenes), len(scenes), "done")
+    suite = suite_points(points)
+    for p in sorted(suite, key=lambda p: p.seconds):
+        print(f"{p.entrant}: {p.seconds:.3g} s in all, worst wrong share {p.wrong_fraction:.3g}, worst p99 "
+              f"relative t error {p.t_rel_err_p99:.3g}{' (Pareto front)' if p.pareto else ''}")
+    run_dir = new_run_dir(args.reports)
+    page = write_sweep_report(run_dir, points, suite, command=_command(), repeats=args.repeats)
+    point_latest(args.reports, run_dir)
+    print(f"report: {page}")
+    return EXIT_PASS
+
+
 def cmd_reference(args) -> int:
     from harness.reference.mitsuba_env import choose_variant
     from harness.reference.render import render_reference
@@ -277,7 +312,7 @@ def cmd_intersectors(args) -> int:
     return EXIT_PASS
 
 
-COMMANDS = {"run": cmd_run, "stiff": cmd_stiff, "scenes": cmd_scenes, "reference": cmd_reference,
+COMMANDS = {"run": cmd_run, "stiff": cmd_stiff, "sweep": cmd_sweep, "scenes": cmd_scenes, "reference": cmd_reference,
             "export": cmd_export, "intersectors": cmd_intersectors}
 
 if __name__ == "__main__":

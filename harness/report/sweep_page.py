@@ -1,0 +1,54 @@
+"""The error-against-run-time page of ``harness sweep``: log-log plots with the
+Pareto front marked, per scene and for the suite, and the table behind them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from harness.report.figures import plt
+from harness.sweep import SweepPoint
+
+
+def plot_points(path: Path, points: list[SweepPoint], title: str) -> None:
+    fig, ax = plt.subplots(figsize=(6.5, 4.2), dpi=100)
+    floor = 1e-17  # exact answers sit on the axis floor of a log scale
+    for p in points:
+        error = max(p.wrong_fraction + p.t_rel_err_p99, floor)
+        ax.scatter(p.seconds, error, s=60 if p.pareto else 25, marker="o" if p.pareto else "x",
+                   edgecolors="black" if p.pareto else None, zorder=3)
+        ax.annotate(p.entrant, (p.seconds, error), fontsize=7, xytext=(4, 3), textcoords="offset points")
+    front = sorted((p.seconds, max(p.wrong_fraction + p.t_rel_err_p99, floor)) for p in points if p.pareto)
+    if len(front) > 1:
+        ax.step([f[0] for f in front], [f[1] for f in front], where="post", color="grey", lw=1, zorder=2,
+                label="Pareto front")
+        ax.legend(fontsize=8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("run time (s, median)")
+    ax.set_ylabel("wrong-ray share + p99 relative t error")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, which="major", alpha=0.3)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+
+
+def write_sweep_report(run_dir: Path, points: list[SweepPoint], suite: list[SweepPoint], *, command: str,
+                       repeats: int) -> Path:
+    from harness.report.html import _copy_static, _env, _header, _write_results
+    from harness.sweep import records
+
+    scenes = list(dict.fromkeys(p.scene for p in points))
+    plots = {}
+    for name in scenes:
+        plots[name] = f"sweep_{name}.png"
+        plot_points(run_dir / plots[name], [p for p in points if p.scene == name], name)
+    plot_points(run_dir / "sweep_suite.png", suite, "suite: total time, worst error")
+    summary = {**_header(command), "verdict": "measured", "sweep": {
+        "repeats": repeats, "points": records(points), "suite": records(suite)}}
+    _write_results(run_dir, summary)
+    _copy_static(run_dir)
+    page = _env().get_template("sweep.html.j2").render(
+        run=summary, scenes=scenes, plots=plots, points=records(points), suite=records(suite), root="")
+    path = run_dir / "sweep.html"
+    path.write_text(page)
+    return path
