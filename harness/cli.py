@@ -79,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
     p.add_argument("-o", "--output", type=Path, default=None, help="file to write (default: stdout)")
 
+    p = sub.add_parser("selftest", help="seeded faults that the gate must catch (exit 1 if one slips through)")
+    p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
+
     p = sub.add_parser("scenes", help="list the scenes with the stages each needs")
     p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
 
@@ -286,6 +289,20 @@ def cmd_export(args) -> int:
     return EXIT_PASS
 
 
+def cmd_selftest(args) -> int:
+    from harness.run import DEFAULT_SCENES_DIR, load_scenes, new_run_dir, scene_paths
+    from harness.selftest import FAULTS, run_selftest
+
+    names = sorted({f.scene for f in FAULTS})
+    scenes = {s.name: s for s in load_scenes(scene_paths(DEFAULT_SCENES_DIR, names))}
+    outcomes = run_selftest(scenes, new_run_dir(args.reports) / "selftest", on_progress=Progress("selftest"))
+    for outcome in outcomes:
+        print(outcome.line())
+    missed = [o for o in outcomes if not o.caught]
+    print(f"{len(outcomes) - len(missed)} of {len(outcomes)} faults caught")
+    return EXIT_FAIL if missed else EXIT_PASS
+
+
 def cmd_scenes(args) -> int:
     from harness.plan import plan_scene
     from harness.run import DEFAULT_SCENES_DIR, load_scenes, scene_paths
@@ -312,7 +329,8 @@ def cmd_intersectors(args) -> int:
     return EXIT_PASS
 
 
-COMMANDS = {"run": cmd_run, "stiff": cmd_stiff, "sweep": cmd_sweep, "scenes": cmd_scenes, "reference": cmd_reference,
+COMMANDS = {"run": cmd_run, "stiff": cmd_stiff, "sweep": cmd_sweep, "selftest": cmd_selftest, "scenes": cmd_scenes,
+            "reference": cmd_reference,
             "export": cmd_export, "intersectors": cmd_intersectors}
 
 if __name__ == "__main__":
