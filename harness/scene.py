@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,6 +27,10 @@ RGB = tuple[float, float, float]
 
 MAX_PIXELS = 4096 * 4096
 """Memory guard: every pixel holds a ray and several float64 hit layers."""
+
+NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+"""Scene (folder) and material names: they become file names and HTML ids, so
+plain ASCII letters, digits, ``_ . -``, no path separators and no ``..``."""
 
 
 @dataclass(frozen=True)
@@ -267,15 +272,26 @@ def load_scene(path: str | Path) -> Scene:
     return parse_scene(data, path)
 
 
+def _check_name(path: Path, key: str, name: str, what: str) -> None:
+    if not NAME_RE.fullmatch(name) or ".." in name:
+        raise SceneError(path, key, f"{what} {name!r} must be 1-64 ASCII letters, digits, '_', '.' or '-' "
+                                    "(no path separators, no '..')")
+
+
 def parse_scene(data: dict, path: Path) -> Scene:
+    _check_name(path, "(scene name)", path.parent.name, "the scene's folder name")
     top = _Reader(path, data, "")
     top.check_keys({"description", "camera", "sphere", "material"}, {"light", "gate", "expect", "render", "stiff"})
     description = top.string("description")
+    if any(ord(ch) < 32 for ch in description):
+        raise top.fail("description", "must be one line of text (no control characters)")
 
     camera = _parse_camera(_Reader(path, data["camera"], "camera"))
 
     if not isinstance(data["material"], dict) or not data["material"]:
         raise top.fail("material", "must be a table of named materials ([material.NAME])")
+    for name in data["material"]:
+        _check_name(path, f"material.{name}", name, "a material name")
     materials = {name: _parse_material(_Reader(path, table, f"material.{name}"), name)
                  for name, table in data["material"].items()}
 
