@@ -47,6 +47,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--junit", type=Path, default=None, metavar="FILE",
                    help="also write JUnit XML: one test case per scene and stage")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write results.json here")
+    p.add_argument("--shard", default=None, metavar="K/N",
+                   help="run only the K-th of N deterministic shares of the scenes (join them with `harness merge`)")
+
+    p = sub.add_parser("merge", help="join shard run folders into one report and one verdict")
+    p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR")
+    p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
+    p.add_argument("--junit", type=Path, default=None, metavar="FILE")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE")
 
     p = sub.add_parser("stiff", help="measure intersectors on the stiff and extreme ray families")
     p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
@@ -104,9 +112,11 @@ def cmd_run(args) -> int:
     from harness.custom.plugin import resolve_intersector
     from harness.report.junit import junit_xml
     from harness.run import load_scenes, scene_paths
-    from harness.suite import run_suite
+    from harness.suite import run_suite, shard_of
 
     scenes = load_scenes(scene_paths(args.scenes, args.names))
+    if args.shard:
+        scenes = shard_of(scenes, *_parse_shard(args.shard))
     intersector = resolve_intersector(args.intersector or DEFAULT_INTERSECTOR)
     suite = run_suite(scenes, intersector, args.reports, command=_command(), stiff=not args.no_stiff,
                       refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
@@ -125,6 +135,37 @@ def cmd_run(args) -> int:
     if suite.stale:
         return EXIT_STALE
     return EXIT_FAIL if suite.failed else EXIT_PASS
+
+
+def _parse_shard(text: str) -> tuple[int, int]:
+    try:
+        k, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise InputError(f"--shard: expected K/N such as 2/4, got {text!r}") from None
+    if not 1 <= k <= n:
+        raise InputError(f"--shard: K must be in 1..N, got {text!r}")
+    return k, n
+
+
+def cmd_merge(args) -> int:
+    from harness.report.junit import junit_xml
+    from harness.report.merge import merge_runs
+    from harness.run import new_run_dir, point_latest
+
+    run_dir = new_run_dir(args.reports)
+    summary, index = merge_runs(args.runs, run_dir)
+    point_latest(args.reports, run_dir)
+    for scene in summary["scenes"]:
+        print(f"{scene['name']}: {scene['status'].upper()}")
+    if args.json:
+        _copy_out(run_dir / "results.json", args.json)
+    if args.junit:
+        _write_out(args.junit, junit_xml(summary))
+    print(f"report: {index}")
+    statuses = {s["status"] for s in summary["scenes"]}
+    if "error" in statuses:
+        return EXIT_INPUT
+    return EXIT_FAIL if summary["verdict"] == "fail" else EXIT_PASS
 
 
 def _command() -> str:
@@ -330,7 +371,7 @@ def cmd_intersectors(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "stiff": cmd_stiff, "sweep": cmd_sweep, "selftest": cmd_selftest, "scenes": cmd_scenes,
-            "reference": cmd_reference,
+            "reference": cmd_reference, "merge": cmd_merge,
             "export": cmd_export, "intersectors": cmd_intersectors}
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ by ``harness run`` and the pytest plugin; prints nothing."""
 from __future__ import annotations
 
 import json
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +41,12 @@ class SuiteResult:
 
     def results_json(self) -> dict:
         return json.loads((self.run_dir / "results.json").read_text())
+
+
+def shard_of(scenes: list[Scene], k: int, n: int) -> list[Scene]:
+    """The K-th of N shares (1-based): a scene belongs to share ``crc32(name) % N + 1``,
+    so adding a scene moves no other scene between shards."""
+    return [s for s in scenes if zlib.crc32(s.name.encode()) % n + 1 == k]
 
 
 def stiff_stage(entrants, families=None, seed=None, rays=None, on_progress=None):
