@@ -123,6 +123,8 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneRes
     ray_class = hits.ray_class.reshape(shape)
     metrics = {"hits": hits.metrics}
     maps = {"ray_class": ray_class, "t_rel_err": hits.t_rel_err.reshape(shape)}
+    maps.update(custom_t=custom.hits.t_param, custom_index=custom.hits.index, reference_t=reference.hits.t_param,
+                reference_index=reference.hits.index, exact_t=hits.oracle.t_float64, exact_index=hits.oracle.index)
     if plan.has("shading"):
         maps.update(custom=custom.radiance, reference=reference.radiance)
         if plan.has("monte_carlo"):

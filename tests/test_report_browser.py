@@ -4,6 +4,7 @@ Playwright (no browser download). Any console error or page error fails."""
 from __future__ import annotations
 
 import json
+import math
 import os
 
 import pytest
@@ -94,4 +95,444 @@ def test_scene_link_navigates(browser, report):
     page.click("text=far_sphere")
     page.wait_for_load_state("load")
     assert "far_sphere: FAIL" in page.locator("h1").inner_text()
+    assert problems == []
+
+
+# ---- the scene pages' image viewer (harness/report/static/viewer.js) ----------
+
+SHADED, HITS_ONLY, HITS_DISAGREE = "far_sphere", "single_flat_sphere", "far_small_sphere"
+"""A scene with shading; one without (both sides agree on every hit); one
+without shading where naive-f32 and Mitsuba name different spheres."""
+
+
+def _open_viewer(browser, scene_dir):
+    """A scene page with its viewer decoded; warnings count as problems too."""
+    page = browser.new_page(viewport={"width": 1300, "height": 1100})
+    problems: list[str] = []
+    page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}")
+            if m.type in ("error", "warning") else None)
+    page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
+    page.on("requestfailed", lambda r: problems.append(f"request failed: {r.url}"))
+    page.goto((scene_dir / "index.html").as_uri())
+    page.wait_for_selector("#viewer[data-ready]", state="attached", timeout=10_000)
+    return page, problems
+
+
+def _exr_channels(path) -> dict:
+    """Every channel of an EXR as (H, W) arrays. ``read_render`` wants the
+    surface and RGB layers, which a hits-only custom render does not write."""
+    import OpenEXR
+    import numpy as np
+
+    with OpenEXR.File(str(path), separate_channels=True) as f:
+        return {name: np.array(c.pixels) for name, c in f.channels().items()}
+
+
+def _sides(scene_dir):
+    """(custom, reference) as dicts: "rgb" (H, W, 3) or None, "t" and "index" (H, W)."""
+    import numpy as np
+
+    from harness.store import read_render
+
+    sides = []
+    for name in ("custom.exr", "reference.exr"):
+        channels = _exr_channels(scene_dir / name)
+        if "R" in channels:
+            render, _, shape = read_render(scene_dir / name)
+            rgb, t, index = render.radiance, render.hits.t_param.reshape(shape), render.hits.index.reshape(shape)
+        else:
+            rgb, t, index = None, channels["hit.t"], channels["hit.index"].astype(np.int32)
+        sides.append({"rgb": rgb, "t": t.astype(np.float32), "index": index})
+    return sides
+
+
+def _exact(name):
+    """The exact oracle's (index, t_float64), (H, W), as the harness computes them."""
+    from harness.custom.shade import sphere_arrays
+    from harness.oracle import exact_intersect
+    from harness.rays import primary_rays
+    from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
+    from harness.scene import load_scene
+
+    scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
+    rays = primary_rays(scene.camera)
+    oracle = exact_intersect(rays.origins, rays.directions, *sphere_arrays(scene), rays.t_min, rays.t_max)
+    shape = (scene.camera.height, scene.camera.width)
+    return oracle.index.reshape(shape), oracle.t_float64.reshape(shape)
+
+
+def _srgb_byte(linear: float) -> int:
+    """IEC 61966-2-1 encoding of a linear value, clipped, to 8 bits."""
+    v = min(max(float(linear), 0.0), 1.0)
+    encoded = 12.92 * v if v <= 0.0031308 else 1.055 * v ** (1 / 2.4) - 0.055
+    return int(math.floor(encoded * 255 + 0.5))
+
+
+def _rgb_bytes(linear) -> list[int]:
+    return [_srgb_byte(v) for v in linear]
+
+
+def _canvas_rgb(page, x: int, y: int) -> list[int]:
+    return page.evaluate("([x, y]) => Array.from(document.getElementById('viewer-canvas')"
+                         ".getContext('2d').getImageData(x, y, 1, 1).data.slice(0, 3))", [x, y])
+
+
+def _canvas_all(page) -> list[int]:
+    return page.evaluate("(c => Array.from(c.getContext('2d').getImageData(0, 0, c.width, c.height).data))"
+                         "(document.getElementById('viewer-canvas'))")
+
+
+def _label(page) -> tuple[str, str]:
+    label = page.locator("#viewer-label")
+    return label.get_attribute("data-shown"), label.inner_text()
+
+
+def _zoom(page) -> float:
+    box = page.locator("#viewer-canvas").bounding_box()
+    return box["width"] / page.evaluate("document.getElementById('viewer-canvas').width")
+
+
+def _set_zoom(page, zoom: int) -> None:
+    for _ in range(8):
+        current = int(page.locator("#viewer-zoom-value").inner_text().rstrip("×"))
+        if current == zoom:
+            return
+        page.click("#viewer-zoom-in" if current < zoom else "#viewer-zoom-out")
+    raise AssertionError(f"zoom {zoom} not reached")
+
+
+def _hover(page, x: int, y: int) -> None:
+    """Move the mouse to the centre of image pixel (x, y), from the canvas box and the zoom."""
+    canvas = page.locator("#viewer-canvas")
+    canvas.scroll_into_view_if_needed()
+    box, zoom = canvas.bounding_box(), _zoom(page)
+    page.mouse.move(box["x"] + (x + 0.5) * zoom, box["y"] + (y + 0.5) * zoom)
+
+
+def _inspector(page) -> dict[str, str]:
+    return page.evaluate("Object.fromEntries(Array.from(document.querySelectorAll('#viewer [data-k]'))"
+                         ".map(e => [e.dataset.k, e.textContent.trim()]))")
+
+
+def _index(text: str) -> int:
+    return -1 if text == "miss" else int(text)
+
+
+def _differing_pixel(custom, reference) -> tuple[int, int]:
+    """A pixel whose encoded colours differ clearly between the two sides."""
+    import numpy as np
+
+    enc = [np.vectorize(_srgb_byte)(side) for side in (custom, reference)]
+    gap = np.abs(enc[0].astype(int) - enc[1].astype(int)).max(axis=2)
+    ys, xs = np.nonzero(gap >= 20)
+    assert len(ys), "the scene has no pixel where custom and Mitsuba differ"
+    return int(xs[len(xs) // 2]), int(ys[len(ys) // 2])
+
+
+def test_viewer_on_every_scene_page(browser, report):
+    for name in SHIPPED_SCENES:
+        page, problems = _open_viewer(browser, report / name)
+        shown, text = _label(page)
+        assert shown == "custom" and "naive-f32" in text, name
+        width = page.evaluate("document.getElementById('viewer-canvas').width")
+        height = page.evaluate("document.getElementById('viewer-canvas').height")
+        assert (height, width) == _exr_channels(report / name / "reference.exr")["hit.t"].shape, name
+        assert (report / name / "viewer_data.js").stat().st_size < 2_000_000, f"{name}: the data stays compact"
+        _hover(page, width // 2, height // 2)
+        assert _inspector(page)["pixel"] == f"({width // 2}, {height // 2})", name
+        page.keyboard.press("f")
+        assert _label(page)[0] == "reference", name
+        assert problems == [], f"{name}: {problems}"
+        page.close()
+
+
+def test_viewer_flicker_key_and_hold(browser, report):
+    custom, reference = _sides(report / SHADED)
+    x, y = _differing_pixel(custom["rgb"], reference["rgb"])
+    page, problems = _open_viewer(browser, report / SHADED)
+    assert _canvas_rgb(page, x, y) == _rgb_bytes(custom["rgb"][y, x])
+    assert _label(page) == ("custom", "custom (naive-f32)")
+
+    page.keyboard.press("f")
+    shown, text = _label(page)
+    assert shown == "reference" and text.startswith("Mitsuba")
+    assert _canvas_rgb(page, x, y) == _rgb_bytes(reference["rgb"][y, x])
+    page.keyboard.press("f")
+    assert _label(page)[0] == "custom"
+    assert _canvas_rgb(page, x, y) == _rgb_bytes(custom["rgb"][y, x])
+
+    # Space flickers while the pointer is over the viewer.
+    _hover(page, x, y)
+    page.keyboard.press(" ")
+    assert _label(page)[0] == "reference"
+    page.keyboard.press(" ")
+    assert _label(page)[0] == "custom"
+
+    # Hovering the hold area shows the reference until the pointer leaves it.
+    page.hover("#viewer-hold")
+    shown, text = _label(page)
+    assert shown == "reference" and "held" in text
+    assert _canvas_rgb(page, x, y) == _rgb_bytes(reference["rgb"][y, x])
+    _hover(page, x, y)
+    assert _label(page)[0] == "custom"
+    assert _canvas_rgb(page, x, y) == _rgb_bytes(custom["rgb"][y, x])
+
+    # Shift over the image holds the reference too.
+    page.keyboard.down("Shift")
+    assert _label(page)[0] == "reference"
+    assert _canvas_rgb(page, x, y) == _rgb_bytes(reference["rgb"][y, x])
+    page.keyboard.up("Shift")
+    assert _label(page)[0] == "custom"
+    assert problems == []
+
+
+def test_viewer_split_slider(browser, report):
+    custom, reference = _sides(report / SHADED)
+    x, y = _differing_pixel(custom["rgb"], reference["rgb"])
+    page, problems = _open_viewer(browser, report / SHADED)
+    page.keyboard.press("s")
+    assert _label(page)[0] == "split"
+    assert page.locator("#viewer-divider").is_visible()
+    split = page.locator("#viewer-split")
+    split.fill(str(x + 1))  # column x is left of the divider: custom
+    assert _canvas_rgb(page, x, y) == _rgb_bytes(custom["rgb"][y, x])
+    assert _canvas_rgb(page, x + 1, y) == _rgb_bytes(reference["rgb"][y, x + 1])
+    split.fill(str(x))  # now right of it: Mitsuba
+    assert _canvas_rgb(page, x, y) == _rgb_bytes(reference["rgb"][y, x])
+    assert _canvas_rgb(page, x - 1, y) == _rgb_bytes(custom["rgb"][y, x - 1])
+    divider = page.locator("#viewer-divider").bounding_box()
+    canvas = page.locator("#viewer-canvas").bounding_box()
+    assert divider["x"] == pytest.approx(canvas["x"] + x * _zoom(page), abs=1)
+
+    # Dragging the slider with the mouse: all the way left shows Mitsuba everywhere, right custom.
+    page.keyboard.press("c")
+    box = split.bounding_box()
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.down()
+    page.mouse.move(box["x"] - 20, box["y"] + box["height"] / 2, steps=5)
+    page.mouse.up()
+    assert _label(page)[0] == "split", "dragging the divider switches to the split view"
+    assert split.input_value() == "0"
+    assert _canvas_rgb(page, x, y) == _rgb_bytes(reference["rgb"][y, x])
+    page.mouse.move(box["x"] + 3, box["y"] + box["height"] / 2)
+    page.mouse.down()
+    page.mouse.move(box["x"] + box["width"] + 20, box["y"] + box["height"] / 2, steps=5)
+    page.mouse.up()
+    assert split.input_value() == str(custom["rgb"].shape[1])
+    assert _canvas_rgb(page, x, y) == _rgb_bytes(custom["rgb"][y, x])
+    assert problems == []
+
+
+def test_viewer_exposure_and_difference(browser, report):
+    import numpy as np
+
+    custom, reference = _sides(report / SHADED)
+    rgb = custom["rgb"]
+    # A grey-ish pixel whose doubled value is still below 1 and encodes differently.
+    ys, xs = np.nonzero((rgb.min(axis=2) > 0.05) & (rgb.max(axis=2) < 0.3))
+    x, y = int(xs[0]), int(ys[0])
+    linear = rgb[y, x].astype(np.float64)
+    page, problems = _open_viewer(browser, report / SHADED)
+    before = _canvas_rgb(page, x, y)
+    assert before == _rgb_bytes(linear)
+    page.locator("#viewer-exposure").fill("1")
+    assert page.locator("#viewer-exposure-value").inner_text() == "+1.0"
+    after = _canvas_rgb(page, x, y)
+    assert after == _rgb_bytes(2 * linear)
+    assert all(a - b >= 20 for a, b in zip(after, before)), "one stop up doubles the linear value"
+    page.keyboard.press("[")  # one stop down: back to 0
+    assert page.locator("#viewer-exposure-value").inner_text() == "±0.0"
+    assert _canvas_rgb(page, x, y) == before
+    page.keyboard.press("]")
+    page.keyboard.press("]")
+    assert _canvas_rgb(page, x, y) == _rgb_bytes(4 * linear)
+
+    # The difference view: |custom - reference| with its own exposure.
+    dx, dy = _differing_pixel(custom["rgb"], reference["rgb"])
+    diff = np.abs(custom["rgb"][dy, dx].astype(np.float64) - reference["rgb"][dy, dx])
+    page.check("input[name=viewer-mode][value=difference]")
+    shown, text = _label(page)
+    assert shown == "difference" and text.startswith("|custom")
+    assert _canvas_rgb(page, dx, dy) == _rgb_bytes(diff)
+    page.locator("#viewer-diff-exposure").fill("3")
+    assert page.locator("#viewer-diff-exposure-value").inner_text() == "+3.0"
+    assert _canvas_rgb(page, dx, dy) == _rgb_bytes(8 * diff)
+    assert problems == []
+
+
+def test_viewer_zoom(browser, report):
+    width = _exr_channels(report / SHADED / "reference.exr")["hit.t"].shape[1]
+    page, problems = _open_viewer(browser, report / SHADED)
+    canvas = page.locator("#viewer-canvas")
+    assert canvas.evaluate("c => getComputedStyle(c).imageRendering") == "pixelated"
+    assert _zoom(page) == 2 and page.locator("#viewer-zoom-value").inner_text() == "2×"
+    page.click("#viewer-zoom-in")
+    assert _zoom(page) == 4
+    _hover(page, 10, 10)
+    page.mouse.wheel(0, -100)
+    page.wait_for_function("document.getElementById('viewer-zoom-value').textContent === '8×'")
+    assert canvas.bounding_box()["width"] == width * 8
+    page.keyboard.press("-")
+    assert _zoom(page) == 4
+    _set_zoom(page, 16)
+    assert _zoom(page) == 16 and page.locator("#viewer-zoom-in").is_disabled()
+    _set_zoom(page, 1)
+    assert _zoom(page) == 1 and page.locator("#viewer-zoom-out").is_disabled()
+    assert problems == []
+
+
+@pytest.mark.parametrize("zoom", [1, 4])
+def test_viewer_inspector_shaded(browser, report, zoom):
+    import numpy as np
+
+    custom, reference = _sides(report / SHADED)
+    exact_index, exact_t = _exact(SHADED)
+    disagree = np.argwhere(custom["index"] != reference["index"])[0]
+    height, width = exact_t.shape
+    pixels = [(width // 2, height // 2), (0, 0), (width - 1, height - 1), (int(disagree[1]), int(disagree[0]))]
+    page, problems = _open_viewer(browser, report / SHADED)
+    _set_zoom(page, zoom)
+    for x, y in pixels:
+        _hover(page, x, y)
+        cells = _inspector(page)
+        assert cells["pixel"] == f"({x}, {y})"
+        for k, channel in enumerate("rgb"):
+            c, r = float(custom["rgb"][y, x, k]), float(reference["rgb"][y, x, k])
+            # Shown at full precision: read back, each rounds to the EXR's float32.
+            assert np.float32(float(cells[f"custom-{channel}"])) == np.float32(c)
+            assert np.float32(float(cells[f"reference-{channel}"])) == np.float32(r)
+            assert float(cells[f"reference-{channel}"]) == pytest.approx(r, rel=1e-6, abs=1e-12)
+            assert float(cells[f"difference-{channel}"]) == pytest.approx(abs(c - r), abs=1e-6 * max(abs(c), abs(r)))
+        for row, side in (("custom", custom), ("reference", reference)):
+            assert _index(cells[f"{row}-index"]) == side["index"][y, x], (row, x, y)
+            assert np.float32(float(cells[f"{row}-t"])) == side["t"][y, x], (row, x, y)
+        assert _index(cells["exact-index"]) == exact_index[y, x]
+        assert float(cells["exact-t"]) == exact_t[y, x], "float64, shortest round-trip form"
+        if custom["index"][y, x] == exact_index[y, x] >= 0:
+            rel = abs(float(custom["t"][y, x]) - exact_t[y, x]) / abs(exact_t[y, x])
+            assert float(cells["custom-t-err"]) == pytest.approx(rel, rel=2e-3, abs=1e-30)
+        else:
+            assert cells["custom-t-err"] == "–"
+    assert cells["custom-index"] != cells["reference-index"], "the last pixel is one the two sides disagree on"
+
+    # A click pins the pixel: the inspector keeps it while the pointer moves on.
+    x, y = pixels[0]
+    _hover(page, x, y)
+    page.mouse.down()
+    page.mouse.up()
+    _hover(page, 3, 3)
+    assert _inspector(page)["pixel"] == f"({x}, {y})"
+    assert page.locator("#viewer-marker.pinned").is_visible()
+    _hover(page, x, y)
+    page.mouse.down()
+    page.mouse.up()
+    _hover(page, 3, 3)
+    assert _inspector(page)["pixel"] == "(3, 3)"
+    assert problems == []
+
+
+@pytest.mark.parametrize("name", [HITS_ONLY, HITS_DISAGREE])
+def test_viewer_without_shading(browser, report, name):
+    import numpy as np
+
+    custom, reference = _sides(report / name)
+    assert custom["rgb"] is None and reference["rgb"] is None
+    exact_index, exact_t = _exact(name)
+    page, problems = _open_viewer(browser, report / name)
+    assert not page.locator("#viewer-exposure").is_visible(), "no radiance: no exposure"
+    assert page.locator(".viewer-no-radiance-note").is_visible()
+    shown, text = _label(page)
+    assert shown == "custom" and "sphere index" in text
+
+    height, width = exact_t.shape
+    hit = tuple(int(v) for v in np.argwhere(custom["index"] >= 0)[0])
+    miss = tuple(int(v) for v in np.argwhere(custom["index"] < 0)[0])
+    assert _canvas_rgb(page, hit[1], hit[0]) != _canvas_rgb(page, miss[1], miss[0]), "false colour: hit against miss"
+    disagree = np.argwhere(custom["index"] != reference["index"])
+    before = _canvas_all(page)
+    page.keyboard.press("f")
+    shown, text = _label(page)
+    assert shown == "reference" and text.startswith("Mitsuba")
+    after = _canvas_all(page)
+    if len(disagree):
+        y, x = (int(v) for v in disagree[0])
+        changed = _canvas_rgb(page, x, y)
+        page.keyboard.press("f")
+        assert _canvas_rgb(page, x, y) != changed, "where the sphere index differs, the flicker shows it"
+        page.keyboard.press("d")
+        assert _canvas_rgb(page, x, y) == [255, 255, 255]
+        same = np.argwhere(custom["index"] == reference["index"])[0]
+        assert _canvas_rgb(page, int(same[1]), int(same[0])) == [0, 0, 0]
+    else:
+        assert after == before, "both sides name the same sphere everywhere: nothing changes"
+
+    for y, x in (hit, miss, (height // 2, width // 2)):
+        _hover(page, x, y)
+        cells = _inspector(page)
+        assert cells["pixel"] == f"({x}, {y})"
+        assert cells["custom-r"] == cells["reference-g"] == cells["difference-b"] == "n/a"
+        for row, side in (("custom", custom), ("reference", reference)):
+            assert _index(cells[f"{row}-index"]) == side["index"][y, x]
+            assert np.float32(float(cells[f"{row}-t"])) == side["t"][y, x]
+        assert _index(cells["exact-index"]) == exact_index[y, x]
+        assert float(cells["exact-t"]) == exact_t[y, x]
+    assert problems == []
+
+
+def test_viewer_shows_na_for_missing_hit_data(browser, report, tmp_path):
+    """Older results without the exact oracle's arrays: the inspector says n/a."""
+    import shutil
+
+    from harness.report.viewer_data import GLOBAL
+
+    for name in ("style.css", "viewer.js", "viewer.css"):
+        shutil.copyfile(report / name, tmp_path / name)
+    scene_dir = tmp_path / SHADED
+    shutil.copytree(report / SHADED, scene_dir)
+    script = scene_dir / "viewer_data.js"
+    prefix = f"window.{GLOBAL} = "
+    line = next(s for s in script.read_text().splitlines() if s.startswith(prefix))
+    payload = json.loads(line[len(prefix):].rstrip(";"))
+    for key in ("exact_t", "exact_index", "reference_t"):
+        del payload["arrays"][key]
+    script.write_text(f"{prefix}{json.dumps(payload)};\n")
+
+    page, problems = _open_viewer(browser, scene_dir)
+    _hover(page, 80, 60)
+    cells = _inspector(page)
+    assert cells["exact-index"] == cells["exact-t"] == cells["reference-t"] == "n/a"
+    assert cells["custom-t-err"] == "–"
+    assert cells["custom-index"] == "0" and float(cells["custom-t"]) > 0
+    assert problems == []
+
+
+def test_viewer_data_encoding_is_lossless():
+    import numpy as np
+
+    from harness.report.viewer_data import decode_array, encode_array
+
+    f32 = np.array([0.1, np.inf, -np.inf, np.nan, 3.5], dtype=np.float32).astype(np.float64)
+    f64 = np.array([0.1, 1 / 3, np.inf], dtype=np.float64)
+    for values, dtype in ((f32, "float32"), (f64, "float64"), (np.array([-1, 0, 112]), "int8"),
+                          (np.array([-1, 300]), "int16"), (np.array([-1, 1 << 20]), "int32")):
+        record = encode_array(values)
+        assert record["dtype"] == dtype
+        np.testing.assert_array_equal(decode_array(record), values)
+
+
+def test_index_filter_and_stage_badges(browser, report):
+    page, problems = _open(browser, report / "index.html")
+    rows = page.locator("table.scenes tbody tr")
+    total = rows.count()
+    page.fill("#filter-name", "far")
+    visible = [r for r in range(total) if rows.nth(r).is_visible()]
+    names = [rows.nth(r).get_attribute("data-name") for r in visible]
+    assert names and all("far" in n for n in names)
+    page.fill("#filter-name", "")
+    page.select_option("#filter-status", "fail")
+    statuses = {rows.nth(r).get_attribute("data-status") for r in range(total) if rows.nth(r).is_visible()}
+    assert statuses == {"fail"}
+    assert "shown" in page.locator("#filter-count").inner_text()
+    far = page.locator('tr[data-name="far_sphere"] .stage.failed')
+    assert {far.nth(i).inner_text() for i in range(far.count())} >= {"hits"}
     assert problems == []

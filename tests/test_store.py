@@ -39,13 +39,13 @@ def test_round_trip(tmp_path, rng):
 
 def test_load_reference_checks(tmp_path, rng):
     scene = load_scene(write_scene(tmp_path / "mini", MINIMAL_SCENE))
-    with pytest.raises(MissingReference, match="harness reference mini"):
+    with pytest.raises(MissingReference, match="harness reference --update mini"):
         load_reference(scene)
     write_render(reference_path(scene), _render(rng), (12, 16), _provenance(scene))
     load_reference(scene)
 
     changed = load_scene(write_scene(tmp_path / "mini", MINIMAL_SCENE.replace("radius = 1.0", "radius = 2.0")))
-    with pytest.raises(StaleReference, match="stale.*harness reference mini"):
+    with pytest.raises(StaleReference, match="stale.*harness reference --update mini"):
         load_reference(changed)
 
     write_render(reference_path(scene), _render(rng, h=6), (6, 16), _provenance(scene))

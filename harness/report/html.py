@@ -22,6 +22,7 @@ from harness.compare.stats import plot_convergence, write_pvalue_map
 from harness.gate import BY_KEY
 from harness.report.figures import write_class_map, write_heatmap, write_srgb_png
 from harness.report.stability import stability_record, write_stability
+from harness.report.viewer_data import FILE_NAME as VIEWER_DATA, write_viewer_data
 from harness.run import ERROR, FAIL, PASS, XFAIL, XPASS, SceneResult, format_number
 
 _ORDER = {ERROR: 0, FAIL: 1, XPASS: 2, XFAIL: 3, PASS: 4}
@@ -76,9 +77,14 @@ def _write_results(run_dir: Path, summary: dict) -> None:
     (run_dir / "results.json").write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n")
 
 
+STATIC_FILES = ("style.css", "index.js", "viewer.js", "viewer.css")
+"""Shipped with the package, copied into every run folder: the pages are self-contained."""
+
+
 def _copy_static(run_dir: Path) -> None:
     static = resources.files("harness.report") / "static"
-    shutil.copyfile(static / "style.css", run_dir / "style.css")
+    for name in STATIC_FILES:
+        shutil.copyfile(static / name, run_dir / name)
 
 
 def _header(command: str) -> dict:
@@ -158,5 +164,6 @@ def _write_figures(scene_dir: Path, result: SceneResult) -> dict[str, str]:
                   if points}
         plot_convergence(out("convergence_png", "convergence.png"), series)
     write_class_map(out("hit_classes_png", "hit_classes.png"), maps["ray_class"])
+    write_viewer_data(out("viewer_data_js", VIEWER_DATA), result.name, maps, maps["ray_class"].shape)
     write_heatmap(out("t_rel_err_png", "t_rel_err.png"), maps["t_rel_err"], "relative t error against the exact root")
     return files
