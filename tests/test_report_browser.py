@@ -121,8 +121,8 @@ def _open_viewer(browser, scene_dir):
 def _exr_channels(path) -> dict:
     """Every channel of an EXR as (H, W) arrays. ``read_render`` wants the
     surface and RGB layers, which a hits-only custom render does not write."""
-    import OpenEXR
     import numpy as np
+    import OpenEXR
 
     with OpenEXR.File(str(path), separate_channels=True) as f:
         return {name: np.array(c.pixels) for name, c in f.channels().items()}

@@ -22,7 +22,8 @@ from harness.compare.stats import plot_convergence, write_pvalue_map
 from harness.gate import BY_KEY
 from harness.report.figures import write_class_map, write_heatmap, write_srgb_png
 from harness.report.stability import stability_record, write_stability
-from harness.report.viewer_data import FILE_NAME as VIEWER_DATA, write_viewer_data
+from harness.report.viewer_data import FILE_NAME as VIEWER_DATA
+from harness.report.viewer_data import write_viewer_data
 from harness.run import ERROR, FAIL, PASS, XFAIL, XPASS, SceneResult, format_number
 
 _ORDER = {ERROR: 0, FAIL: 1, XPASS: 2, XFAIL: 3, PASS: 4}
