@@ -234,11 +234,13 @@ def cmd_stiff(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from harness.custom.intersect import INTERSECTORS
+    from harness.custom.intersect import DEFAULT_INTERSECTOR, INTERSECTORS
     from harness.custom.plugin import resolve_intersector
+    from harness.plan import plan_scene
+    from harness.reference.mitsuba_env import choose_variant
     from harness.report.sweep_page import write_sweep_report
     from harness.run import load_scenes, new_run_dir, point_latest, scene_paths
-    from harness.sweep import suite_points, sweep_scene
+    from harness.sweep import suite_points, sweep_monte_carlo, sweep_scene
 
     if args.repeats < 1:
         raise InputError(f"--repeats: must be >= 1, got {args.repeats}")
@@ -246,9 +248,12 @@ def cmd_sweep(args) -> int:
     entrants = [resolve_intersector(n) for n in args.intersector or [*INTERSECTORS, "mitsuba-llvm", "mitsuba-scalar"]]
     progress = Progress("sweep")
     points = []
+    variant = choose_variant().variant
     for done, scene in enumerate(scenes):
         progress(done, len(scenes), scene.name)
         points += sweep_scene(scene, entrants, repeats=args.repeats)
+        if plan_scene(scene).has("monte_carlo"):
+            points += sweep_monte_carlo(scene, resolve_intersector(DEFAULT_INTERSECTOR), variant)
     progress(len(scenes), len(scenes), "done")
     suite = suite_points(points)
     for p in sorted(suite, key=lambda p: p.seconds):

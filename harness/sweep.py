@@ -8,6 +8,12 @@ compare), and the error is measured against the exact oracle: the 99th
 percentile of the relative ``t`` error on rays that hit the exact sphere, and
 the share of rays whose answer is wrong outside the band.
 Times of one machine, measured in one run: compare them as ratios.
+
+Scenes with a Monte Carlo stage add a second chart, of pixel error against run
+time: the custom renderer (the default intersector) and Mitsuba (its plan's
+integrator on the same rays, ``llvm_ad_rgb``) at the convergence study's spp
+ladder, the error being the noise-corrected RMSE against the stored
+high-spp reference (:mod:`harness.compare.convergence`).
 """
 
 from __future__ import annotations
@@ -38,6 +44,10 @@ class SweepPoint:
     wrong_fraction: float
     rays: int
     pareto: bool = False
+    metric: str = "hits"
+    """"hits": the closest-hit search, error against the oracle; "pixels": a Monte
+    Carlo render at ``spp``, error = noise-corrected RMSE against the reference."""
+    spp: int = 0
 
 
 def pareto_front(points: list[tuple[float, float]]) -> list[bool]:
@@ -86,15 +96,51 @@ def sweep_scene(scene: Scene, entrants: list[Intersector], *, repeats: int = 3) 
     return points
 
 
+def sweep_monte_carlo(scene: Scene, intersector: Intersector, variant: str | None, *,
+                      repeats: int = 1) -> list[SweepPoint]:
+    """Pixel error against run time at the spp ladder, custom and Mitsuba."""
+    from harness.compare.convergence import ladder, noise_corrected_rmse
+    from harness.custom.render import estimate
+    from harness.custom.shade import surface_at
+    from harness.reference.render import load_scene_in_mitsuba, sample_on_rays
+    from harness.store import load_reference
+
+    reference, _ = load_reference(scene)
+    ref_mean = reference.radiance.reshape(-1, 3).astype(np.float64)
+    ref_var = reference.variance.reshape(-1, 3).astype(np.float64)
+    rays = primary_rays(scene.camera)
+    centers, radii = sphere_arrays(scene)
+    t, index = intersector(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
+    hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
+    surface = surface_at(scene, rays, hits) if scene.needs_surface else None
+    renderers = {intersector.name: lambda spp, seed: estimate(scene, intersector, rays, hits, surface, spp, seed)[0]}
+    if variant:
+        mi, mi_scene = load_scene_in_mitsuba(scene, variant)
+        renderers[f"mitsuba-{variant}"] = lambda spp, seed: sample_on_rays(mi, mi_scene, rays, spp, seed)[0]
+    points = []
+    for name, render in renderers.items():
+        render(4, 999)  # warm up
+        for k, spp in enumerate(ladder(scene.render.spp)):
+            seconds, mean = _time(lambda: render(spp, 500 + k), repeats)
+            error = noise_corrected_rmse(mean, ref_mean, ref_var, reference.spp)
+            points.append(SweepPoint(scene.name, f"{name} @{spp}", seconds, 0.0, error, len(rays),
+                                     metric="pixels", spp=spp))
+    for point, on_front in zip(points, pareto_front([(p.seconds, p.wrong_fraction) for p in points])):
+        point.pareto = on_front
+    return points
+
+
 def _error_key(point: SweepPoint) -> float:
     """One error number for the front: wrong rays dominate, then t accuracy."""
     return point.wrong_fraction + point.t_rel_err_p99
 
 
 def suite_points(points: list[SweepPoint]) -> list[SweepPoint]:
-    """Per entrant over all scenes: total time, worst errors."""
+    """Per entrant over all scenes (closest-hit points): total time, worst errors."""
     by_entrant: dict[str, list[SweepPoint]] = {}
     for p in points:
+        if p.metric != "hits":
+            continue
         by_entrant.setdefault(p.entrant, []).append(p)
     suite = [SweepPoint("suite", name, sum(p.seconds for p in ps),
                         max(p.t_rel_err_p99 for p in ps), max(p.wrong_fraction for p in ps),

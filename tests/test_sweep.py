@@ -26,3 +26,16 @@ def test_sweep_command(tmp_path, capsys):
     assert all(p["seconds"] > 0 for p in sweep["points"])
     for name in ("sweep.html", "sweep_suite.png", "sweep_far_sphere.png"):
         assert (tmp_path / "latest" / name).is_file()
+
+
+def test_monte_carlo_scenes_get_pixel_error_against_spp(tmp_path, capsys):
+    assert main(["sweep", "environment_lit", "--repeats", "1", "--reports", str(tmp_path),
+                 "--intersector", "rtg-f32"]) == 0
+    capsys.readouterr()
+    points = json.loads((tmp_path / "latest" / "results.json").read_text())["sweep"]["points"]
+    pixels = [p for p in points if p["metric"] == "pixels"]
+    custom = sorted((p["spp"], p["wrong_fraction"]) for p in pixels if p["entrant"].startswith("rtg-f32"))
+    assert [spp for spp, _ in custom] == [4, 16, 64]
+    assert custom[0][1] > custom[1][1] > custom[2][1] > 0, "more samples, less error"
+    assert any(p["entrant"].startswith("mitsuba-") for p in pixels)
+    assert (tmp_path / "latest" / "sweep_environment_lit_pixels.png").is_file()
