@@ -50,7 +50,8 @@ def write_sweep_report(run_dir: Path, points: list[SweepPoint], suite: list[Swee
         pixel_points = [p for p in points if p.scene == name and p.metric == "pixels"]
         if pixel_points:
             plots[f"{name} (pixels)"] = f"sweep_{name}_pixels.png"
-            plot_points(run_dir / plots[f"{name} (pixels)"], pixel_points, f"{name}: Monte Carlo, error against spp cost")
+            plot_points(run_dir / plots[f"{name} (pixels)"], pixel_points,
+                        f"{name}: Monte Carlo, error against spp cost")
     plot_points(run_dir / "sweep_suite.png", suite, "suite: total time, worst error")
     summary = {**_header(command), "verdict": "measured", "sweep": {
         "repeats": repeats, "points": records(points), "suite": records(suite)}}
