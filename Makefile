@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: report test test-all setup references bench-oracle clean
+.PHONY: report test test-all setup references bench bench-oracle clean
 
 report: setup
 	$(BIN)/harness run
@@ -21,6 +21,9 @@ references: setup
 
 bench-oracle: setup
 	$(BIN)/python benchmarks/oracle_throughput.py
+
+bench: setup
+	$(BIN)/harness bench
 
 setup: $(STAMP)
 	@$(BIN)/python -m harness.llvm --ensure

@@ -93,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("scenes", help="list the scenes with the stages each needs")
     p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
 
+    from harness import bench
+
+    bench.add_parser(sub)
     sub.add_parser("intersectors", help="list the registered intersectors")
     return parser
 
@@ -195,6 +198,7 @@ def _stiff_line(result, violations, thresholds) -> str:
 
 
 def cmd_stiff(args) -> int:
+    from harness.custom.drjit_backend import DRJIT_INTERSECTORS
     from harness.custom.intersect import INTERSECTORS
     from harness.custom.plugin import resolve_intersector
     from harness.reference.entrants import MITSUBA_ENTRANTS
@@ -211,7 +215,7 @@ def cmd_stiff(args) -> int:
         raise InputError(f"--rays: must be >= 1, got {args.rays}")
     if args.calibrate and (args.intersector or args.family or args.rays or args.seed is not None):
         raise InputError("--calibrate measures the defaults: give it no --intersector, --family, --rays or --seed")
-    names = args.intersector or [*INTERSECTORS, *MITSUBA_ENTRANTS]
+    names = args.intersector or [*INTERSECTORS, *DRJIT_INTERSECTORS, *MITSUBA_ENTRANTS]
     entrants = [resolve_intersector(name) for name in names]
     result, violations, thresholds = stiff_stage(entrants, args.family, args.seed, args.rays,
                                                  on_progress=Progress("stiff families"))
@@ -363,11 +367,20 @@ def cmd_scenes(args) -> int:
     return EXIT_PASS
 
 
-def cmd_intersectors(args) -> int:
-    from harness.custom.intersect import DEFAULT_INTERSECTOR, INTERSECTORS
+def cmd_bench(args) -> int:
+    from harness import bench
 
-    width = max(len(n) for n in INTERSECTORS)
-    for name, intersector in INTERSECTORS.items():
+    return bench.run(args)
+
+
+def cmd_intersectors(args) -> int:
+    from harness.custom.drjit_backend import DRJIT_INTERSECTORS
+    from harness.custom.intersect import DEFAULT_INTERSECTOR, INTERSECTORS
+    from harness.reference.entrants import MITSUBA_ENTRANTS
+
+    everyone = {**INTERSECTORS, **DRJIT_INTERSECTORS, **MITSUBA_ENTRANTS}
+    width = max(len(n) for n in everyone)
+    for name, intersector in everyone.items():
         mark = " (default)" if name == DEFAULT_INTERSECTOR else ""
         print(f"{name:<{width}}  {intersector.summary}{mark}")
     print("plugins: --intersector MODULE:FUNCTION, "
@@ -376,7 +389,7 @@ def cmd_intersectors(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "stiff": cmd_stiff, "sweep": cmd_sweep, "selftest": cmd_selftest, "scenes": cmd_scenes,
-            "reference": cmd_reference, "merge": cmd_merge,
+            "reference": cmd_reference, "merge": cmd_merge, "bench": cmd_bench,
             "export": cmd_export, "intersectors": cmd_intersectors}
 
 if __name__ == "__main__":

@@ -30,8 +30,10 @@ def test_invalid_input_is_a_miss_for_every_registered_intersector():
 
 
 def test_thresholds_cover_every_default_entrant_and_family():
+    from harness.custom.drjit_backend import DRJIT_INTERSECTORS
+
     thresholds = load_thresholds()
-    for entrant in [*INTERSECTORS, *MITSUBA_ENTRANTS]:
+    for entrant in [*INTERSECTORS, *DRJIT_INTERSECTORS, *MITSUBA_ENTRANTS]:
         assert set(thresholds[entrant]) == set(FAMILIES), entrant
 
 

@@ -27,58 +27,75 @@ Every registered intersector, and every plugin, has one contract::
 ``radii`` float32 (M,), ``tmin``/``tmax`` Python floats; ``t`` (N,) parametric
 distances (``inf`` on a miss) and ``index`` (N,) sphere indices (-1 on a miss).
 Rays with a NaN or infinite component miss (every comparison with NaN is false).
+
+One formula source, several backends. Each formulation below is written once,
+over component arrays (``o = (ox, oy, oz)``, ``d = (dx, dy, dz)``) and a
+backend namespace ``xp`` (:mod:`harness.custom.backends`: ``where``,
+``sqrt``, ``minimum``, ``maximum``, ``inf``/``nan``, ``scalar``, ``full``,
+plus the arithmetic operators and comparisons). :func:`sphere_hit` and
+:func:`closest_hit` run the same lines on numpy (the intersectors registered
+here) and on Dr.Jit (:mod:`harness.custom.drjit_backend`, where the loop over
+the spheres traces one JIT kernel).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 
+from harness.custom.backends import NUMPY_BACKENDS, ArrayBackend, NumpyBackend
 from harness.records import MISS
 
 IntersectFn = Callable[..., tuple[np.ndarray, np.ndarray]]
 
 
-def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+# --- the formulas, written once against the array interface -------------------------------------
+# ``f``, ``d``: 3-tuples of component arrays; ``radius``, the centre's components: ``xp.scalar``s.
+
+def _dot(x, y):
     # Explicit sums keep the arithmetic in the arrays' dtype and in a fixed order.
-    return x[:, 0] * y[:, 0] + x[:, 1] * y[:, 1] + x[:, 2] * y[:, 2]
+    return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
 
 
-def _quadratic_terms(f: np.ndarray, d: np.ndarray, radius) -> tuple:
+def _quadratic_terms(f, d, radius) -> tuple:
     a = _dot(d, d)
     b_half = _dot(f, d)
     c = _dot(f, f) - radius * radius
     return a, b_half, c
 
 
-def _textbook_discriminant(a, b_half, c, f, d, radius):
+def _textbook_discriminant(xp: ArrayBackend, a, b_half, c, f, d, radius):
     return b_half * b_half - a * c
 
 
-def _rtg_discriminant(a, b_half, c, f, d, radius):
+def _rtg_discriminant(xp: ArrayBackend, a, b_half, c, f, d, radius):
     # |f - (b'/a) d| is the distance of the centre from the ray's line (RTG eq. 7.7).
-    closest = f - (b_half / a)[:, None] * d
+    s = b_half / a
+    closest = (f[0] - s * d[0], f[1] - s * d[1], f[2] - s * d[2])
     return a * (radius * radius - _dot(closest, closest))
 
 
-def _textbook_roots(a, b_half, c, disc):
-    root = np.sqrt(disc)
+def _textbook_roots(xp: ArrayBackend, a, b_half, c, disc):
+    root = xp.sqrt(disc)
     return (-b_half - root) / a, (-b_half + root) / a
 
 
-def _q_form_roots(a, b_half, c, disc):
-    root = np.sqrt(disc)
-    q = -(b_half + np.where(b_half >= 0, root, -root))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_c = np.where(q != 0, c / q, 0)  # q == 0 only when b' = disc = 0, so c' = 0: a double root at 0
-        t_q = q / a
-    return np.minimum(t_c, t_q), np.maximum(t_c, t_q)
+def _q_form_roots(xp: ArrayBackend, a, b_half, c, disc):
+    root = xp.sqrt(disc)
+    q = -(b_half + xp.where(b_half >= 0, root, -root))
+    t_c = xp.where(q != 0, c / q, xp.scalar(0))  # q == 0 only when b' = disc = 0, so c' = 0: a double root at 0
+    t_q = q / a
+    return xp.minimum(t_c, t_q), xp.maximum(t_c, t_q)
 
 
 @dataclass(frozen=True)
 class Formulation:
+    """One formulation of the quadratic: ``discriminant(xp, a, b', c', f, d, r)``
+    and ``roots(xp, a, b', c', disc) -> (t_near, t_far)``, over component
+    arrays and a backend ``xp`` (see the module docstring)."""
+
     name: str
     discriminant: Callable
     roots: Callable
@@ -99,6 +116,59 @@ FORMULATIONS = {
 PRECISIONS = {"f32": np.float32, "f64": np.float64}
 
 
+def sphere_hit(xp: ArrayBackend, formulation: Formulation, o, d, center, radius, tmin, tmax):
+    """The lecture's ``ray_intersect(ray, sphere, tmin, tmax)`` on any backend:
+    the smallest root in ``[tmin, tmax]`` per ray, ``xp.inf`` where there is none.
+
+    ``o``, ``d``: 3-tuples of component arrays; ``center``: 3 backend scalars;
+    ``radius``: a backend scalar; ``tmin``, ``tmax``: scalars or arrays.
+    A negative or NaN discriminant is no hit whatever the backend does with
+    the NaN roots it gives."""
+    f = (o[0] - center[0], o[1] - center[1], o[2] - center[2])
+    a, b_half, c = _quadratic_terms(f, d, radius)
+    disc = formulation.discriminant(xp, a, b_half, c, f, d, radius)
+    real = disc >= 0
+    t0, t1 = formulation.roots(xp, a, b_half, c, xp.where(real, disc, xp.nan))
+    return xp.where(real & (t0 >= tmin) & (t0 <= tmax), t0,
+                    xp.where(real & (t1 >= tmin) & (t1 <= tmax), t1, xp.inf))
+
+
+def usable_spheres(centers, radii) -> Iterator[tuple[int, np.ndarray, float]]:
+    """``(k, centre, radius)`` of the spheres that can be hit: radius > 0, finite
+    centre and radius (the others are never hit: the documented outcome)."""
+    for k, (center, radius) in enumerate(zip(centers, radii)):
+        if radius > 0 and np.isfinite(radius) and np.isfinite(center).all():
+            yield k, center, radius
+
+
+def closest_hit(xp: ArrayBackend, formulation: Formulation, o, d, spheres, n: int, tmin, tmax):
+    """The lecture's brute-force ``find_intersection`` on any backend: every
+    sphere of ``spheres`` (``(k, (cx, cy, cz), r)`` with backend scalars) in
+    turn, searching up to the closest hit so far. On a tie the earlier sphere
+    wins. Returns ``(t, index)``: ``xp.inf`` and ``MISS`` where nothing is hit.
+    On Dr.Jit this Python loop traces one kernel for all the spheres."""
+    closest_t = xp.full(n, xp.inf)
+    closest_index = xp.full_index(n, MISS)
+    t_limit = xp.full(n, tmax)
+    for k, center, radius in spheres:
+        t = sphere_hit(xp, formulation, o, d, center, radius, tmin, t_limit)
+        closer = t < closest_t
+        closest_t = xp.where(closer, t, closest_t)
+        closest_index = xp.where(closer, xp.index(k), closest_index)
+        t_limit = xp.minimum(t_limit, closest_t)
+    return closest_t, closest_index
+
+
+# --- the numpy backend: the registered intersectors ----------------------------------------------
+
+def _numpy_backend(dtype) -> NumpyBackend:
+    dtype = np.dtype(dtype)
+    for backend in NUMPY_BACKENDS.values():
+        if np.dtype(backend.dtype) == dtype:
+            return backend
+    return NumpyBackend(dtype)
+
+
 def ray_intersect(origins, directions, center, radius, tmin, tmax, *,
                   formulation: Formulation, dtype=np.float32) -> np.ndarray:
     """The lecture's ``ray_intersect(ray, sphere, tmin, tmax)`` for many rays and one sphere.
@@ -107,18 +177,12 @@ def ray_intersect(origins, directions, center, radius, tmin, tmax, *,
     array: the closest hit so far), ``inf`` where there is none. All arithmetic
     in ``dtype``.
     """
-    o = np.asarray(origins, dtype=dtype)
-    d = np.asarray(directions, dtype=dtype)
-    c_sphere = np.asarray(center, dtype=dtype)
-    radius = dtype(radius)
+    xp = _numpy_backend(dtype)
+    o, d = xp.components(origins), xp.components(directions)
+    center = tuple(xp.scalar(x) for x in np.asarray(center, dtype=xp.dtype).reshape(3))
     with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):
-        f = o - c_sphere
-        a, b_half, c = _quadratic_terms(f, d, radius)
-        disc = formulation.discriminant(a, b_half, c, f, d, radius)
-        t0, t1 = formulation.roots(a, b_half, c, np.where(disc >= 0, disc, np.nan))
-    inf = dtype(np.inf)
-    t = np.where((t0 >= tmin) & (t0 <= tmax), t0, np.where((t1 >= tmin) & (t1 <= tmax), t1, inf))
-    return t.astype(dtype, copy=False)
+        t = sphere_hit(xp, formulation, o, d, center, xp.scalar(radius), tmin, tmax)
+    return t.astype(xp.dtype, copy=False)
 
 
 def find_intersection(origins, directions, centers, radii, tmin, tmax, *,
@@ -127,20 +191,12 @@ def find_intersection(origins, directions, centers, radii, tmin, tmax, *,
     searching up to the closest hit so far. On a tie the earlier sphere wins.
     A sphere with radius <= 0 or a non-finite centre or radius is never hit
     (the documented outcome; the scene files refuse such spheres anyway)."""
-    n = len(origins)
-    closest_t = np.full(n, np.inf, dtype=dtype)
-    closest_index = np.full(n, MISS, dtype=np.int32)
-    t_limit = np.full(n, tmax, dtype=dtype)
-    for k, (center, radius) in enumerate(zip(centers, radii)):
-        if not (radius > 0 and np.isfinite(radius) and np.isfinite(center).all()):
-            continue
-        t = ray_intersect(origins, directions, center, radius, tmin, t_limit,
-                          formulation=formulation, dtype=dtype)
-        closer = t < closest_t
-        closest_t = np.where(closer, t, closest_t)
-        closest_index[closer] = k
-        t_limit = np.minimum(t_limit, closest_t)
-    return closest_t, closest_index
+    xp = _numpy_backend(dtype)
+    o, d = xp.components(origins), xp.components(directions)
+    spheres = ((k, tuple(xp.scalar(x) for x in center), xp.scalar(radius))
+               for k, center, radius in usable_spheres(centers, radii))
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):
+        return closest_hit(xp, formulation, o, d, spheres, len(o[0]), tmin, tmax)
 
 
 @dataclass(frozen=True)

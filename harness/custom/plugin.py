@@ -20,16 +20,21 @@ from harness.errors import PluginError
 
 
 def resolve_intersector(spec: str) -> Intersector:
-    """A registered intersector or Mitsuba entrant by name, or a plugin ``MODULE:FUNCTION``."""
+    """A registered intersector, Dr.Jit intersector or Mitsuba entrant by name,
+    or a plugin ``MODULE:FUNCTION``."""
+    from harness.custom.drjit_backend import DRJIT_INTERSECTORS  # imports Dr.Jit only when called
     from harness.reference.entrants import MITSUBA_ENTRANTS  # imports Mitsuba only when called
 
     if spec in INTERSECTORS:
         return INTERSECTORS[spec]
+    if spec in DRJIT_INTERSECTORS:
+        return DRJIT_INTERSECTORS[spec]
     if spec in MITSUBA_ENTRANTS:
         return MITSUBA_ENTRANTS[spec]
     if ":" not in spec:
         raise PluginError(
-            f"unknown intersector {spec!r} (registered: {', '.join([*INTERSECTORS, *MITSUBA_ENTRANTS])}; "
+            f"unknown intersector {spec!r} (registered: "
+            f"{', '.join([*INTERSECTORS, *DRJIT_INTERSECTORS, *MITSUBA_ENTRANTS])}; "
             "or MODULE:FUNCTION for a plugin)")
     module_name, _, function_name = spec.rpartition(":")
     module = _import(module_name, spec)

@@ -1,0 +1,290 @@
+"""The custom intersector on Dr.Jit: the formulas of :mod:`harness.custom.intersect`,
+line for line, traced into one JIT kernel per call.
+
+Registered in :data:`DRJIT_INTERSECTORS` (kept apart from
+:data:`harness.custom.intersect.INTERSECTORS`, which is numpy-only and keyed by
+the stiff thresholds): ``naive-f32-drjit``, ``stable-f32-drjit``,
+``rtg-f32-drjit`` and their ``-f64-drjit`` twins. Same contract as every
+intersector (numpy in, numpy out)::
+
+    intersect(origins, directions, centers, radii, tmin, tmax) -> (t, index)
+
+How a call runs: the (N, 3) ray arrays are handed to Dr.Jit without a copy
+and the kernel gathers their components; the Python loop over the spheres in
+:func:`harness.custom.intersect.closest_hit` builds one traced expression,
+evaluated once by ``dr.eval`` at the end, so the whole brute-force search is
+a single kernel that reads each ray once and writes ``t`` and the index once.
+The spheres' centres and radii, ``tmin`` and ``tmax`` enter as opaque scalars
+(kernel parameters, not literals), so one compiled kernel serves every call
+with the same formulation, precision and number of usable spheres; only a new
+sphere count compiles a new kernel (about 0.05 s for 8 spheres, 1.5 s for 256
+in float32; Dr.Jit also caches kernels on disk). The kernel holds only the
+intersector: the shader is not ported.
+
+Device: ``llvm`` (``drjit.llvm``, CPU) unless ``cuda`` is available
+(``drjit.cuda``) or ``HARNESS_DRJIT_DEVICE`` names one. The code does not
+depend on which. Without a usable libLLVM (:mod:`harness.llvm`) calling an
+LLVM intersector raises :class:`~harness.errors.InputError` with a one-line
+reason.
+
+Agreement with the numpy path (measured with Dr.Jit 1.5.0, libLLVM 19,
+AVX-512; ``tests/test_backends.py`` keeps these facts checked):
+
+* **No fused multiply-adds.** Dr.Jit's LLVM backend emits plain IEEE
+  ``fmul``/``fadd``/``fdiv``/``llvm.sqrt`` without contraction flags, and
+  :class:`DrJitBackend`'s minimum and maximum are numpy's exactly, so the
+  kernel computes what numpy computes, operation for operation: ``t`` and
+  ``index`` are bit-identical to ``naive-f32`` ... ``rtg-f64`` (0 rays
+  differ, 0 ulps, even the sign of a zero ``t``) on random, far-sphere and
+  tangent rays and on every stiff family (10,000 rays each, seed 0) but one.
+* **Subnormals are flushed to zero.** Dr.Jit's thread pool (nanothread) runs
+  kernels with the x86 FTZ and DAZ bits set (any kernel over more than one
+  16-wide packet), and Dr.Jit offers no switch. Where an intermediate is a
+  float32 subnormal (below 2^-126, about 1.2e-38: products of coordinates
+  around 1e-19 or smaller) the float32 results differ: in the stiff family
+  ``float32_limits`` 2,433 of 10,000 rays for ``rtg-f32-drjit`` (2,441 for
+  naive and stable), all in its two tiny-scale batches (scale 1e-20: 1,250 of
+  1,250; scale 1e-10: 1,183 of 1,250); judged by the exact oracle, 1,168 rays
+  of those two batches are wrong for ``rtg-f32-drjit`` against 134 for
+  ``rtg-f32``. Float64 meets no subnormals in any family: 0 rays differ.
+* On CUDA, Dr.Jit's default fast-math division and square root are
+  approximate (and flush subnormals), so there results may differ by an ulp or
+  so; not measured here (no GPU).
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness import llvm
+from harness.custom.intersect import FORMULATIONS, Formulation, Intersector, closest_hit, usable_spheres
+from harness.errors import InputError
+from harness.records import MISS
+
+DEVICES = ("llvm", "cuda")
+DEVICE_ENV = "HARNESS_DRJIT_DEVICE"
+DTYPES = {"f32": np.float32, "f64": np.float64}
+PARAMETER_CACHE_SIZE = 64
+SPHERE_CACHE_SIZE = 8
+
+
+_available: set[str] = set()
+
+
+def unavailable_reason(device: str) -> str | None:
+    """Why Dr.Jit's ``device`` backend cannot run here, in one line, or None
+    (remembered once a backend has worked)."""
+    if device in _available:
+        return None
+    if device not in DEVICES:
+        return f"unknown Dr.Jit device {device!r} (known: {', '.join(DEVICES)})"
+    libllvm = llvm.configure()  # before the first import of Dr.Jit
+    if device == "llvm" and libllvm is None:
+        return (f"Dr.Jit's LLVM backend needs a libLLVM >= {llvm.MIN_VERSION} and none was found "
+                f"(install {llvm.APT_PACKAGE}, or set DRJIT_LIBLLVM_PATH)")
+    try:
+        import drjit as dr
+    except ImportError as e:
+        return f"Dr.Jit cannot be imported: {e}"
+    backend = dr.JitBackend.LLVM if device == "llvm" else dr.JitBackend.CUDA
+    if not dr.has_backend(backend):
+        if device == "llvm":
+            return "Dr.Jit's LLVM backend did not initialize (DRJIT_LIBLLVM_PATH set too late?)"
+        return "Dr.Jit's CUDA backend did not initialize (no GPU or driver)"
+    _available.add(device)
+    return None
+
+
+@functools.cache
+def default_device() -> str:
+    """``HARNESS_DRJIT_DEVICE`` if set, else ``cuda`` when Dr.Jit's CUDA backend works, else ``llvm``."""
+    chosen = os.environ.get(DEVICE_ENV)
+    if chosen:
+        return chosen
+    llvm.configure()  # before the first import of Dr.Jit
+    try:
+        import drjit as dr
+    except ImportError:
+        return "llvm"
+    return "cuda" if dr.has_backend(dr.JitBackend.CUDA) else "llvm"
+
+
+class DrJitBackend:
+    """The array interface of :mod:`harness.custom.backends` on Dr.Jit arrays
+    (``drjit.<device>.Float`` or ``Float64``, ``Int32`` indices). Nothing is
+    computed when a formula runs: every operation adds to the traced kernel."""
+
+    name = "drjit"
+
+    def __init__(self, device: str, precision: str):
+        import drjit as dr
+
+        module = importlib.import_module(f"drjit.{device}")
+        self.dr, self.device, self.precision = dr, device, precision
+        self.dtype = DTYPES[precision]
+        self.Float = module.Float if precision == "f32" else module.Float64
+        self.Int = module.Int32
+        self.UInt = module.UInt32
+        self.inf = float("inf")
+        self.nan = float("nan")
+        self._parameters: dict = {}
+        self._spheres: dict = {}
+
+    # the interface
+    def scalar(self, x):
+        return self.Float(float(x))  # a literal
+
+    def full(self, n: int, value):
+        if isinstance(value, self.Float):
+            return value  # a width-1 array broadcasts
+        return self.dr.full(self.Float, float(value), n)
+
+    def full_index(self, n: int, value: int):
+        return self.dr.full(self.Int, int(value), n)
+
+    def index(self, k: int):
+        return self.Int(int(k))
+
+    def where(self, mask, x, y):
+        return self.dr.select(mask, x, y)
+
+    def sqrt(self, x):
+        return self.dr.sqrt(x)
+
+    # numpy's minimum and maximum exactly, as a compare and a select: NaN if either
+    # argument is NaN, else the smaller (larger) one, ``y`` on a tie (so even the
+    # sign of a zero is numpy's). ``dr.minimum`` emits LLVM's ``llvm.minimum``,
+    # which x86 has no instruction for: measured on the rtg-f32 kernel (2^20 rays)
+    # the select form takes it from 0.87 to 0.83 ms at one sphere, 5.9 to 5.3 at eight.
+    def minimum(self, x, y):
+        return self.dr.select(self.dr.isnan(x) | (x < y), x, y)
+
+    def maximum(self, x, y):
+        return self.dr.select(self.dr.isnan(x) | (x > y), x, y)
+
+    # moving data
+    def parameter(self, x):
+        """A per-call constant as a kernel parameter (an opaque width-1 array), not a
+        literal, so that the kernel does not depend on its value. Recent ones are
+        reused: each new one costs Dr.Jit an allocation and a launch."""
+        value = float(self.dtype(x))
+        key = value.hex()
+        found = self._parameters.get(key)
+        if found is None:
+            found = self._parameters[key] = self.dr.opaque(self.Float, value)
+            while len(self._parameters) > PARAMETER_CACHE_SIZE:
+                self._parameters.pop(next(iter(self._parameters)))
+        return found
+
+    def rays(self, origins: np.ndarray, directions: np.ndarray):
+        """(N, 3) numpy rays as two 3-tuples of Dr.Jit component arrays in this precision.
+
+        Dr.Jit maps the (N, 3) buffers without copying them (a float32 C-order
+        input is not copied at all) and the components are gathered by the
+        kernel that uses them: de-interleaving them in numpy first (a strided
+        copy per component) took about 20 ms for 2^20 rays, three times the
+        whole kernel at one sphere. Evaluate the result to keep the components
+        in memory for several kernels (as ``harness bench`` does)."""
+        dr = self.dr
+        n = len(origins)
+        stride = dr.arange(self.UInt, n) * 3
+        out = []
+        for xyz in (origins, directions):
+            flat = self.Float(np.ascontiguousarray(xyz, dtype=self.dtype).reshape(-1))
+            out.append(tuple(dr.gather(self.Float, flat, stride + i) for i in range(3)))
+        return out[0], out[1]
+
+    def spheres(self, centers, radii) -> list:
+        """The usable spheres as ``(k, (cx, cy, cz), r)`` kernel parameters (the
+        last few sphere sets are remembered: a renderer asks again and again)."""
+        centers = np.asarray(centers)
+        radii = np.asarray(radii)
+        key = (centers.dtype.str, centers.tobytes(), radii.dtype.str, radii.tobytes())
+        found = self._spheres.get(key)
+        if found is None:
+            found = [(k, tuple(self.dr.opaque(self.Float, float(self.dtype(x))) for x in center),
+                      self.dr.opaque(self.Float, float(self.dtype(radius))))
+                     for k, center, radius in usable_spheres(centers, radii)]
+            self._spheres[key] = found
+            while len(self._spheres) > SPHERE_CACHE_SIZE:
+                self._spheres.pop(next(iter(self._spheres)))
+        return found
+
+
+@dataclass(frozen=True)
+class DrJitIntersector:
+    """One formulation in one precision on Dr.Jit, callable with the contract.
+
+    :meth:`trace` is the kernel alone, on Dr.Jit arrays (what ``harness bench``
+    times); calling the object adds the conversions from and to numpy."""
+
+    name: str
+    formulation: Formulation
+    precision: str
+    device: str | None = None
+    """None: :func:`default_device` at the first call."""
+
+    def backend(self) -> DrJitBackend:
+        device = self.device or default_device()
+        reason = unavailable_reason(device)
+        if reason is not None:
+            raise InputError(f"{self.name}: {reason}")
+        return _backend(device, self.precision)
+
+    def trace(self, xp: DrJitBackend, o, d, spheres, n: int, tmin: float, tmax: float):
+        """``(t, index)`` as Dr.Jit arrays (traced, not evaluated) for component
+        arrays ``o``, ``d`` and ``spheres`` from :meth:`DrJitBackend.spheres`."""
+        return closest_hit(xp, self.formulation, o, d, spheres, n, xp.parameter(tmin), xp.parameter(tmax))
+
+    def __call__(self, origins, directions, centers, radii, tmin, tmax):
+        o = np.asarray(origins, dtype=np.float32)
+        d = np.asarray(directions, dtype=np.float32)
+        if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
+            raise InputError(f"{self.name}: origins and directions must both be (N, 3), got {o.shape} and {d.shape}")
+        dtype, n = DTYPES[self.precision], len(o)
+        xp = self.backend()
+        spheres = xp.spheres(np.asarray(centers).reshape(-1, 3), np.asarray(radii).reshape(-1))
+        if n == 0 or not spheres:  # nothing to trace (and a zero-sized Dr.Jit array aborts Dr.Jit 1.5)
+            return np.full(n, np.inf, dtype=dtype), np.full(n, MISS, dtype=np.int32)
+        o_dr, d_dr = xp.rays(o, d)
+        t, index = self.trace(xp, o_dr, d_dr, spheres, n, float(tmin), float(tmax))
+        xp.dr.eval(t, index)  # one kernel
+        return np.array(t, dtype=dtype), np.array(index, dtype=np.int32)
+
+
+_backends: dict = {}
+
+
+def _backend(device: str, precision: str) -> DrJitBackend:
+    key = (device, precision)
+    if key not in _backends:
+        _backends[key] = DrJitBackend(device, precision)
+    return _backends[key]
+
+
+def _make(formulation: Formulation, precision: str) -> Intersector:
+    name = f"{formulation.name}-{precision}-drjit"
+    kernel = DrJitIntersector(name, formulation, precision)
+
+    def intersect(origins, directions, centers, radii, tmin, tmax):
+        return kernel(origins, directions, centers, radii, tmin, tmax)
+
+    intersect.__name__ = intersect.__qualname__ = name.replace("-", "_")
+    intersect.__doc__ = f"{formulation.summary}, {np.dtype(DTYPES[precision]).name}, one Dr.Jit kernel."
+    intersect.kernel = kernel
+    return Intersector(name, intersect, f"{formulation.summary}, {np.dtype(DTYPES[precision]).name}, Dr.Jit kernel")
+
+
+DRJIT_INTERSECTORS: dict[str, Intersector] = {
+    i.name: i for i in (_make(f, p) for f in FORMULATIONS.values() for p in DTYPES)
+}
+
+
+def kernel_of(intersector: Intersector) -> DrJitIntersector:
+    """The :class:`DrJitIntersector` behind a registered Dr.Jit intersector."""
+    return intersector.function.kernel
