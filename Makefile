@@ -8,6 +8,7 @@ STAMP  := $(VENV)/.installed
 .PHONY: report test test-all setup references bench bench-oracle clean
 
 report: setup
+	$(BIN)/harness sweep --repeats 3 > /dev/null
 	$(BIN)/harness run
 
 test: setup

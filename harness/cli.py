@@ -20,6 +20,7 @@ from harness.errors import HarnessError, InputError
 from harness.progress import Progress
 
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
+SWEEP_LATEST = "sweep-latest"
 
 DEFAULT_REPORTS_DIR = Path("reports")
 
@@ -121,9 +122,10 @@ def cmd_run(args) -> int:
     if args.shard:
         scenes = shard_of(scenes, *_parse_shard(args.shard))
     intersector = resolve_intersector(args.intersector or DEFAULT_INTERSECTOR)
+    sweep = args.reports / SWEEP_LATEST
     suite = run_suite(scenes, intersector, args.reports, command=_command(), stiff=not args.no_stiff,
                       refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
-                      on_progress=Progress("scenes"))
+                      on_progress=Progress("scenes"), sweep_dir=sweep if (sweep / "sweep.html").is_file() else None)
     for result in suite.results:
         print(result.summary_line())
     if suite.stability:
@@ -266,6 +268,7 @@ def cmd_sweep(args) -> int:
     run_dir = new_run_dir(args.reports)
     page = write_sweep_report(run_dir, points, suite, command=_command(), repeats=args.repeats)
     point_latest(args.reports, run_dir)
+    point_latest(args.reports, run_dir, SWEEP_LATEST)  # `harness run` shows the newest sweep on its index
     print(f"report: {page}")
     return EXIT_PASS
 

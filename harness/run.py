@@ -221,10 +221,10 @@ def new_run_dir(reports_dir: Path) -> Path:
     raise RuntimeError(f"cannot create a run folder in {reports_dir}")
 
 
-def point_latest(reports_dir: Path, run_dir: Path) -> Path:
-    """Make ``reports/latest`` a relative symlink to ``run_dir``, atomically."""
-    latest = reports_dir / "latest"
-    tmp = reports_dir / f".latest-{os.getpid()}"
+def point_latest(reports_dir: Path, run_dir: Path, name: str = "latest") -> Path:
+    """Make ``reports/<name>`` (default ``latest``) a relative symlink to ``run_dir``, atomically."""
+    latest = reports_dir / name
+    tmp = reports_dir / f".{name}-{os.getpid()}"
     tmp.unlink(missing_ok=True)
     os.symlink(run_dir.name, tmp)
     os.replace(tmp, latest)

@@ -61,9 +61,11 @@ def stiff_stage(entrants, families=None, seed=None, rays=None, on_progress=None)
 
 
 def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, *, command: str,
-              refresh_command: str, stiff: bool = True, on_progress=None) -> SuiteResult:
+              refresh_command: str, stiff: bool = True, on_progress=None,
+              sweep_dir: Path | None = None) -> SuiteResult:
     """Run ``scenes`` against ``intersector``, the stiff families the stiff
-    scenes name (unless ``stiff`` is False), and write the report."""
+    scenes name (unless ``stiff`` is False), and write the report; a
+    ``sweep_dir`` (a ``harness sweep`` run) is copied in and shown on the index."""
     from harness.report.html import write_report
 
     run_dir = new_run_dir(reports_dir)
@@ -77,6 +79,6 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
     families = sorted({f for scene in scenes for f in scene.stiff})
     stability = stiff_stage([intersector], families) if families and stiff else None
     index = write_report(run_dir, results, intersector=intersector.name, command=command,
-                         refresh_command=refresh_command, stability=stability)
+                         refresh_command=refresh_command, stability=stability, sweep_dir=sweep_dir)
     point_latest(reports_dir, run_dir)
     return SuiteResult(results, stability, run_dir, index)

@@ -39,3 +39,14 @@ def test_monte_carlo_scenes_get_pixel_error_against_spp(tmp_path, capsys):
     assert custom[0][1] > custom[1][1] > custom[2][1] > 0, "more samples, less error"
     assert any(p["entrant"].startswith("mitsuba-") for p in pixels)
     assert (tmp_path / "latest" / "sweep_environment_lit_pixels.png").is_file()
+
+
+def test_run_shows_the_newest_sweep(tmp_path, capsys):
+    assert main(["sweep", "far_sphere", "--repeats", "1", "--reports", str(tmp_path), "--intersector", "rtg-f32"]) == 0
+    assert main(["run", "far_sphere", "--reports", str(tmp_path)]) == 0
+    capsys.readouterr()
+    run = (tmp_path / "latest").resolve()
+    results = json.loads((run / "results.json").read_text())
+    assert results["sweep"]["page"] == "sweep/sweep.html"
+    assert (run / "sweep" / "sweep.html").is_file() and (run / "sweep" / "sweep_suite.png").is_file()
+    assert 'src="sweep/sweep_suite.png"' in (run / "index.html").read_text()

@@ -103,9 +103,10 @@ def write_stiff_report(run_dir: Path, result, violations, thresholds, *, command
 
 
 def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str, command: str,
-                 refresh_command: str, stability=None) -> Path:
+                 refresh_command: str, stability=None, sweep_dir: Path | None = None) -> Path:
     """Write figures, ``results.json`` and the pages; return the index page.
-    ``stability``: (result, violations, thresholds) of the stiff stage, if run."""
+    ``stability``: (result, violations, thresholds) of the stiff stage, if run.
+    ``sweep_dir``: a ``harness sweep`` run, copied into ``sweep/`` (self-contained)."""
     results = sorted(results, key=lambda r: (_ORDER[r.status], r.name))
     records = [scene_record(r) for r in results]
     counts = {s: sum(r.status == s for r in results) for s in _ORDER}
@@ -120,8 +121,14 @@ def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str,
         "refresh_command": refresh_command,
         "scenes": records,
         "stability": stability_summary,
+        "sweep": None,
     }
     _copy_static(run_dir)
+    if sweep_dir is not None:
+        shutil.copytree(Path(sweep_dir).resolve(), run_dir / "sweep")
+        sweep_record = json.loads((run_dir / "sweep" / "results.json").read_text())
+        summary["sweep"] = {"page": "sweep/sweep.html", "chart": "sweep/sweep_suite.png",
+                            "created_utc": sweep_record["created_utc"]}
     env = _env()
     if stability:
         write_stability(run_dir, env, summary, stability_summary, stability[0])
