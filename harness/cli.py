@@ -14,10 +14,15 @@ import shlex
 import signal
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from harness.errors import HarnessError, InputError
 from harness.progress import Progress
+
+_STARTED = time.perf_counter()
+"""Set when the CLI module loads, before the deferred heavy imports (numpy and the
+harness modules that ``harness run`` needs): the start of its "import" stage."""
 
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
 SWEEP_LATEST = "sweep-latest"
@@ -118,6 +123,7 @@ def cmd_run(args) -> int:
     from harness.run import load_scenes, scene_paths
     from harness.suite import run_suite, shard_of
 
+    import_seconds = time.perf_counter() - _STARTED  # interpreter start excluded; the imports are most of it
     scenes = load_scenes(scene_paths(args.scenes, args.names))
     if args.shard:
         scenes = shard_of(scenes, *_parse_shard(args.shard))
@@ -125,7 +131,8 @@ def cmd_run(args) -> int:
     sweep = args.reports / SWEEP_LATEST
     suite = run_suite(scenes, intersector, args.reports, command=_command(), stiff=not args.no_stiff,
                       refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
-                      on_progress=Progress("scenes"), sweep_dir=sweep if (sweep / "sweep.html").is_file() else None)
+                      on_progress=Progress("scenes"), sweep_dir=sweep if (sweep / "sweep.html").is_file() else None,
+                      import_seconds=import_seconds)
     for result in suite.results:
         print(result.summary_line())
     if suite.stability:

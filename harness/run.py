@@ -88,6 +88,9 @@ class SceneResult:
     seconds: float = 0.0
     thresholds: dict[str, float] = field(default_factory=dict)
     stages: tuple[str, ...] = ()
+    timings: dict[str, float] = field(default_factory=dict)
+    """Wall seconds per stage: reference (loading it), rays, custom, oracle, compare,
+    convergence (the custom renders of the convergence study), report."""
     stale: bool = False
     """The error is a stale reference (exit code 3), not a missing or unreadable one."""
     maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
@@ -109,16 +112,20 @@ class SceneResult:
 def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneResult:
     """Compare ``intersector`` with the stored reference of ``scene``; write the
     custom render and a copy of the reference into ``out_dir``."""
-    start = time.perf_counter()
+    clock = StageClock()
     try:
-        reference, provenance = load_reference(scene)
+        with clock("reference"):
+            reference, provenance = load_reference(scene)
     except ReferenceStoreError as e:
         return SceneResult(scene.name, scene.description, ERROR, error=str(e), fix=e.fix,
                            thresholds=scene.gate, stale=isinstance(e, StaleReference))
     plan = plan_scene(scene)
-    rays = primary_rays(scene.camera)
-    custom = render_custom(scene, intersector, rays)
-    hits = compare_hits(scene, rays, custom, reference)
+    with clock("rays"):
+        rays = primary_rays(scene.camera)
+    with clock("custom"):
+        custom = render_custom(scene, intersector, rays)
+    with clock("compare"):
+        hits = compare_hits(scene, rays, custom, reference, clock=clock)
     shape = (scene.camera.height, scene.camera.width)
     ray_class = hits.ray_class.reshape(shape)
     metrics = {"hits": hits.metrics}
@@ -126,10 +133,12 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneRes
     maps.update(custom_t=custom.hits.t_param, custom_index=custom.hits.index, reference_t=reference.hits.t_param,
                 reference_index=reference.hits.index, exact_t=hits.oracle.t_float64, exact_index=hits.oracle.index)
     if plan.has("shading"):
+        clock.start("compare")
         maps.update(custom=custom.radiance, reference=reference.radiance)
         if plan.has("monte_carlo"):
             metrics["monte_carlo"], maps["p_value"], maps["alpha_pixel"] = _monte_carlo_stage(scene, custom, reference)
-            slopes, maps["convergence"] = _convergence(scene, intersector, rays, custom, reference, provenance)
+            with clock("convergence"):
+                slopes, maps["convergence"] = _convergence(scene, intersector, rays, custom, reference, provenance)
             metrics["monte_carlo"].update(slopes)
         else:
             specular = np.isin(np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"])[
@@ -141,15 +150,54 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneRes
             metrics["shading"] = pixels.metrics
             maps.update(abs_err=pixels.abs_err, over_tolerance=pixels.over_tolerance)
         metrics["image metrics"] = image_metrics(custom.radiance, reference.radiance, plan)
+        clock.stop()
     verdict = gate.evaluate({k: v for stage in metrics.values() for k, v in stage.items()}, scene.gate)
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_render(out_dir / "custom.exr", custom, shape, {"intersector": intersector.name, "spp": str(custom.spp)})
-    shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
+    with clock("report"):
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_render(out_dir / "custom.exr", custom, shape, {"intersector": intersector.name, "spp": str(custom.spp)})
+        shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
     return SceneResult(
         scene.name, scene.description, status_of(verdict.passed, scene.expect.get(intersector.name, "pass")),
-        verdict, metrics, provenance, seconds=time.perf_counter() - start, thresholds=scene.gate,
-        stages=plan.stages, maps=maps)
+        verdict, metrics, provenance, seconds=clock.total, thresholds=scene.gate,
+        stages=plan.stages, maps=maps, timings=clock.seconds)
+
+
+class StageClock:
+    """Wall time per stage of the main job (``with clock("custom"): ...``);
+    a stage measured inside another (the oracle inside ``compare``) is
+    subtracted from it, so the parts add up to the total."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+        self._stack: list[tuple[str, float]] = []
+
+    def start(self, stage: str) -> None:
+        self._stack.append((stage, time.perf_counter()))
+
+    def stop(self) -> None:
+        stage, began = self._stack.pop()
+        elapsed = time.perf_counter() - began
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + elapsed
+        if self._stack:  # not the parent's own time
+            parent = self._stack[-1][0]
+            self.seconds[parent] = self.seconds.get(parent, 0.0) - elapsed
+
+    def __call__(self, stage: str):
+        clock = self
+
+        class _Span:
+            def __enter__(self):
+                clock.start(stage)
+
+            def __exit__(self, *exc):
+                clock.stop()
+
+        return _Span()
+
+    @property
+    def total(self) -> float:
+        return sum(self.seconds.values())
 
 
 def _monte_carlo_stage(scene: Scene, custom, reference):

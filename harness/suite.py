@@ -4,6 +4,7 @@ by ``harness run`` and the pytest plugin; prints nothing."""
 from __future__ import annotations
 
 import json
+import time
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,7 +63,7 @@ def stiff_stage(entrants, families=None, seed=None, rays=None, on_progress=None)
 
 def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, *, command: str,
               refresh_command: str, stiff: bool = True, on_progress=None,
-              sweep_dir: Path | None = None) -> SuiteResult:
+              sweep_dir: Path | None = None, import_seconds: float = 0.0) -> SuiteResult:
     """Run ``scenes`` against ``intersector``, the stiff families the stiff
     scenes name (unless ``stiff`` is False), and write the report; a
     ``sweep_dir`` (a ``harness sweep`` run) is copied in and shown on the index."""
@@ -77,8 +78,15 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
     if on_progress:
         on_progress(len(scenes), len(scenes), "report")
     families = sorted({f for scene in scenes for f in scene.stiff})
+    started = time.perf_counter()
     stability = stiff_stage([intersector], families) if families and stiff else None
+    timings = {"import": import_seconds}
+    for result in results:
+        for stage, seconds in result.timings.items():
+            timings[stage] = timings.get(stage, 0.0) + seconds
+    timings["stiff"] = time.perf_counter() - started
     index = write_report(run_dir, results, intersector=intersector.name, command=command,
-                         refresh_command=refresh_command, stability=stability, sweep_dir=sweep_dir)
+                         refresh_command=refresh_command, stability=stability, sweep_dir=sweep_dir,
+                         timings=timings)
     point_latest(reports_dir, run_dir)
     return SuiteResult(results, stability, run_dir, index)

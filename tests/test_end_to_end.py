@@ -222,3 +222,14 @@ def test_junit_and_json_outputs(tmp_path, capsys):
     assert cases[("harness.single_flat_sphere", "hits")].find("failure") is None
     assert suite.get("failures") == "2" and suite.get("tests") == "4"
     assert json.loads(results.read_text())["verdict"] == "fail"
+
+
+def test_time_by_stage_in_results(tmp_path, capsys):
+    assert main(["run", FAR, "glass_ball", "--reports", str(tmp_path)]) == 0
+    capsys.readouterr()
+    results = json.loads((tmp_path / "latest" / "results.json").read_text())
+    assert {"import", "reference", "rays", "custom", "oracle", "compare", "report"} <= set(results["timings"])
+    assert all(v >= 0 for v in results["timings"].values())
+    glass = next(s for s in results["scenes"] if s["name"] == "glass_ball")
+    assert "convergence" in glass["timings"] and abs(sum(glass["timings"].values()) - glass["seconds"]) < 1e-9
+    assert "Time by stage" in (tmp_path / "latest" / "index.html").read_text()

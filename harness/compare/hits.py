@@ -66,11 +66,16 @@ def arbitrate(custom: Classification, reference: Classification, same_answer: np
     return ray_class
 
 
-def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render) -> HitComparison:
+def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, clock=None) -> HitComparison:
+    """``clock``: an optional :class:`harness.run.StageClock` that times the oracle apart."""
     band_ulps = scene.gate["ambiguity_band_ulps"]
     centers, radii = sphere_arrays(scene)
     args = (rays.origins, rays.directions, centers, radii, rays.t_min)
+    if clock is not None:
+        clock.start("oracle")
     oracle = exact_intersect(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
+    if clock is not None:
+        clock.stop()
     custom_precision = precision_of(custom.hits.t_param)
     judged_custom = classify(custom.hits.t_param, custom.hits.index, oracle, *args,
                              precision=custom_precision, band_ulps=band_ulps)

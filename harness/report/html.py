@@ -70,6 +70,7 @@ def scene_record(result: SceneResult) -> dict:
         "thresholds": result.thresholds,
         "provenance": result.provenance,
         "seconds": result.seconds,
+        "timings": result.timings,
         "files": files,
     }
 
@@ -103,7 +104,8 @@ def write_stiff_report(run_dir: Path, result, violations, thresholds, *, command
 
 
 def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str, command: str,
-                 refresh_command: str, stability=None, sweep_dir: Path | None = None) -> Path:
+                 refresh_command: str, stability=None, sweep_dir: Path | None = None,
+                 timings: dict[str, float] | None = None) -> Path:
     """Write figures, ``results.json`` and the pages; return the index page.
     ``stability``: (result, violations, thresholds) of the stiff stage, if run.
     ``sweep_dir``: a ``harness sweep`` run, copied into ``sweep/`` (self-contained)."""
@@ -122,6 +124,7 @@ def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str,
         "scenes": records,
         "stability": stability_summary,
         "sweep": None,
+        "timings": timings or {},
     }
     _copy_static(run_dir)
     if sweep_dir is not None:
