@@ -79,3 +79,16 @@ def mitsuba_variant() -> str:
     from harness.reference.mitsuba_env import choose_variant
 
     return choose_variant().variant
+
+
+VOLATILE_KEYS = {"seconds", "timings", "created_utc", "command", "shards"}
+"""What legitimately differs between two runs of the same inputs."""
+
+
+def stable_results(value):
+    """``results.json`` content without timings, dates and the command line."""
+    if isinstance(value, dict):
+        return {k: stable_results(v) for k, v in value.items() if k not in VOLATILE_KEYS}
+    if isinstance(value, list):
+        return [stable_results(v) for v in value]
+    return value

@@ -7,17 +7,10 @@ import json
 from harness.cli import main
 from harness.run import DEFAULT_SCENES_DIR, load_scenes, scene_paths
 from harness.suite import shard_of
+from tests.conftest import stable_results
 
 SCENES = ["far_sphere", "single_flat_sphere", "far_small_sphere", "mirror_ball", "huge_ground_sphere"]
-VOLATILE = {"seconds", "created_utc", "command", "shards"}
 
-
-def _stable(value):
-    if isinstance(value, dict):
-        return {k: _stable(v) for k, v in value.items() if k not in VOLATILE}
-    if isinstance(value, list):
-        return [_stable(v) for v in value]
-    return value
 
 
 def test_shards_partition_the_scenes():
@@ -41,10 +34,10 @@ def test_merged_shards_equal_one_run(tmp_path, capsys):
         full = json.loads((base / "full" / "latest" / "results.json").read_text())
         merged = json.loads((base / "merged" / "latest" / "results.json").read_text())
         assert merged["verdict"] == full["verdict"]
-        assert _stable(merged["scenes"]) == _stable(full["scenes"])
+        assert stable_results(merged["scenes"]) == stable_results(full["scenes"])
         full_cells = {(c["entrant"], c["family"]): c for c in full["stability"]["cells"]}
         merged_cells = {(c["entrant"], c["family"]): c for c in merged["stability"]["cells"]}
-        assert _stable(full_cells) == _stable(merged_cells)
+        assert stable_results(full_cells) == stable_results(merged_cells)
         for scene in SCENES:
             assert (base / "merged" / "latest" / scene / "index.html").is_file()
 

@@ -18,18 +18,7 @@ from harness.reference.render import render_reference
 from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.scene import load_scene
 from harness.store import load_reference, read_render
-from tests.conftest import MINIMAL_SCENE, write_scene
-
-VOLATILE = {"seconds", "created_utc", "command"}
-
-
-def _stable(value):
-    """results.json without what legitimately differs between runs (timings, dates)."""
-    if isinstance(value, dict):
-        return {k: _stable(v) for k, v in value.items() if k not in VOLATILE}
-    if isinstance(value, list):
-        return [_stable(v) for v in value]
-    return value
+from tests.conftest import MINIMAL_SCENE, stable_results, write_scene
 
 
 def test_two_runs_give_identical_results(tmp_path, capsys):
@@ -38,7 +27,7 @@ def test_two_runs_give_identical_results(tmp_path, capsys):
         assert main(["run", *scenes, "--reports", str(tmp_path / str(k))]) == 0
     capsys.readouterr()
     a, b = (json.loads((tmp_path / str(k) / "latest" / "results.json").read_text()) for k in range(2))
-    assert _stable(a) == _stable(b)
+    assert stable_results(a) == stable_results(b)
 
 
 @pytest.mark.parametrize("name", ["far_sphere", "glass_ball"])

@@ -38,9 +38,13 @@ def merge_summaries(shards: list[dict]) -> dict:
     stiff_failed = bool(stability and stability["verdict"] == FAIL)
     verdict = ERROR if counts[ERROR] else (FAIL if counts[FAIL] + counts[XPASS] or stiff_failed else PASS)
     first = shards[0]
+    timings: dict[str, float] = {}
+    for shard in shards:  # machine time of all shards together
+        for stage, seconds in shard.get("timings", {}).items():
+            timings[stage] = timings.get(stage, 0.0) + seconds
     return {**{k: first[k] for k in ("harness_version", "created_utc", "command", "refresh_command")},
             "intersector": first["intersector"], "verdict": verdict, "counts": counts, "scenes": scenes,
-            "stability": stability, "shards": len(shards)}
+            "stability": stability, "sweep": None, "timings": timings, "shards": len(shards)}
 
 
 def _merge_stability(parts: list[dict]) -> dict | None:
