@@ -16,7 +16,7 @@ from harness.store import load_reference
 from tests.conftest import SHIPPED_SCENES
 
 # `make test` re-renders a sample; `make test-all` every shipped scene.
-SAMPLE = {"far_sphere", "diffuse_shadows_ground"}
+SAMPLE = {"far_sphere", "diffuse_shadows_ground", "glass_ball"}
 SCENE_PARAMS = [pytest.param(n, marks=() if n in SAMPLE else pytest.mark.slow) for n in SHIPPED_SCENES]
 
 
@@ -27,14 +27,15 @@ def test_stored_reference_is_reproduced(name, mitsuba_variant):
     if provenance["variant"] != mitsuba_variant:
         pytest.skip(f"{name}: stored with {provenance['variant']}, this machine runs {mitsuba_variant}")
     fresh, _ = render_reference(scene, mitsuba_variant)
+    # Same variant, same seed: bit-identical layers (as float32, the stored precision).
     np.testing.assert_array_equal(fresh.hits.index, stored.hits.index, err_msg=name)
-    np.testing.assert_allclose(fresh.hits.t_param, stored.hits.t_param, rtol=1e-6, err_msg=name)
-    assert (fresh.radiance is None) == (stored.radiance is None) and (fresh.variance is None) == (
-        stored.variance is None), "the same layers"
-    if stored.radiance is not None:
-        np.testing.assert_allclose(fresh.radiance, stored.radiance, atol=1e-6, err_msg=name)
-    if stored.variance is not None:
-        np.testing.assert_allclose(fresh.variance, stored.variance, atol=1e-6, err_msg=name)
+    np.testing.assert_array_equal(fresh.hits.t_param.astype(np.float32), stored.hits.t_param.astype(np.float32),
+                                  err_msg=name)
+    for layer in ("radiance", "variance"):
+        a, b = getattr(fresh, layer), getattr(stored, layer)
+        assert (a is None) == (b is None), f"{name}: the same layers"
+        if b is not None:
+            np.testing.assert_array_equal(a.astype(np.float32), b, err_msg=f"{name} {layer}")
 
 
 @pytest.mark.parametrize("name", ["far_sphere", "diffuse_shadows_ground", "single_flat_sphere", "orthographic_view",

@@ -11,13 +11,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from harness.cli import main
-from harness.reference.render import render_reference
-from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
-from harness.scene import load_scene
-from harness.store import load_reference, read_render
+from harness.store import read_render
 from tests.conftest import MINIMAL_SCENE, stable_results, write_scene
 
 
@@ -28,20 +24,6 @@ def test_two_runs_give_identical_results(tmp_path, capsys):
     capsys.readouterr()
     a, b = (json.loads((tmp_path / str(k) / "latest" / "results.json").read_text()) for k in range(2))
     assert stable_results(a) == stable_results(b)
-
-
-@pytest.mark.parametrize("name", ["far_sphere", "glass_ball"])
-def test_regenerated_reference_is_bit_identical(name, mitsuba_variant):
-    scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
-    stored, provenance = load_reference(scene)
-    if provenance["variant"] != mitsuba_variant:
-        pytest.skip(f"stored with {provenance['variant']}")
-    fresh, _ = render_reference(scene, mitsuba_variant)
-    np.testing.assert_array_equal(fresh.hits.index, stored.hits.index)
-    np.testing.assert_array_equal(fresh.hits.t_param.astype(np.float32), stored.hits.t_param.astype(np.float32))
-    np.testing.assert_array_equal(fresh.radiance.astype(np.float32), stored.radiance)
-    if stored.variance is not None:
-        np.testing.assert_array_equal(fresh.variance.astype(np.float32), stored.variance)
 
 
 WRITER = """
