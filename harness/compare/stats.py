@@ -231,6 +231,15 @@ class MeanVar(NamedTuple):
     var: np.ndarray
 
 
+def mean_var_from_sums(total: np.ndarray, total_sq: np.ndarray, count: int) -> MeanVar:
+    """Mean and unbiased per-sample variance of ``count`` samples from their
+    running sum and sum of squares (float64), as both renderers accumulate them:
+    ``mean = S1 / n``, ``var = max(S2 / n - mean^2, 0) * n / (n - 1)`` (0 for one sample)."""
+    mean = total / count
+    variance = np.clip(total_sq / count - mean**2, 0, None) * (count / (count - 1) if count > 1 else 0.0)
+    return MeanVar(mean, variance)
+
+
 def moments_to_mean_var(first_moment: np.ndarray, second_moment: np.ndarray, spp: int) -> MeanVar:
     """Mean and unbiased per-sample variance from the first and second raw
     moments per pixel, as Mitsuba's ``moment`` integrator writes them (its

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from harness.compare.stats import mean_var_from_sums
 from harness.custom.intersect import Intersector
 from harness.custom.shade import shade, sphere_arrays, surface_at
 from harness.plan import plan_scene
@@ -65,13 +66,7 @@ def sample_pixel_area(scene: Scene, intersector, spp: int, seed: int) -> tuple[n
         sample = shade(scene, rays, hits, surface, intersector, rng)
         total += sample
         total2 += sample**2
-    return _mean_variance(total, total2, spp)
-
-
-def _mean_variance(total: np.ndarray, total2: np.ndarray, spp: int) -> tuple[np.ndarray, np.ndarray]:
-    mean = total / spp
-    variance = np.clip(total2 / spp - mean**2, 0, None) * (spp / (spp - 1) if spp > 1 else 0.0)
-    return mean, variance
+    return mean_var_from_sums(total, total2, spp)
 
 
 def sample_radiance(scene, rays: Rays, hits: Hits, surface: Surface | None, intersector, spp: int,
@@ -94,4 +89,4 @@ def sample_radiance(scene, rays: Rays, hits: Hits, surface: Surface | None, inte
         total += samples.sum(axis=0)
         total2 += (samples**2).sum(axis=0)
         done += k
-    return _mean_variance(total, total2, spp)
+    return mean_var_from_sums(total, total2, spp)

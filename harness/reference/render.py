@@ -17,6 +17,7 @@ import numpy as np
 
 from harness import __version__
 from harness.compare.convergence import ladder, noise_corrected_rmse
+from harness.compare.stats import mean_var_from_sums
 from harness.plan import plan_scene
 from harness.rays import Rays, primary_rays
 from harness.records import MISS, Hits, Render, Surface
@@ -90,9 +91,7 @@ def sample_on_rays(mi, mi_scene, rays: Rays, spp: int, seed: int) -> tuple[np.nd
         total2 += (samples**2).sum(axis=0)
         done += k
         pass_index += 1
-    mean = total / spp
-    variance = np.clip(total2 / spp - mean**2, 0, None) * (spp / (spp - 1) if spp > 1 else 0.0)
-    return mean, variance
+    return mean_var_from_sums(total, total2, spp)
 
 
 BATCHES = 32
