@@ -32,6 +32,12 @@ them alike and their ratios hold:
     (where the 28 bytes a ray it moves fit in the last-level cache, as 2^20
     rays do on a server CPU, a cache-bandwidth bound).
 
+``shading`` (a table of its own)
+    the whole custom render of a shipped scene (camera-ray hits and shading,
+    Monte Carlo samples included) with the numpy shader (``rtg-f32``) and the
+    Dr.Jit one (``rtg-f32-drjit``, :mod:`harness.custom.drjit_shade`), timed
+    in interleaved rounds; samples/s is camera rays times samples per pixel.
+
 Slow entries (numpy, the oracle) are timed on a prefix of the rays sized so
 that one call takes about 0.1 s (0.25 s for the oracle), never more rays
 than the workload has; their rays/s is the rate measured on that subsample
@@ -75,6 +81,12 @@ TARGET_OVER_MITSUBA = 2.0
 TARGET_MITSUBA_SPHERES = (1, 8)
 TARGET_OVER_STREAMING = 0.5
 TARGET_STREAMING_SPHERES = (1,)
+
+SHADING_SCENES = ("diffuse_shadows_ground", "mirror_ball", "environment_lit", "glass_ball")
+"""One shipped scene per kind of shading work: shadow rays, mirror bounces, a sampled
+environment, sampled glass."""
+QUICK_SHADING_SCENES = ("directional_sun",)
+SHADING_ENTRANTS = ("rtg-f32", "rtg-f32-drjit")
 
 FORMULATION_NAMES = ("naive", "stable", "rtg")
 PRECISION_NAMES = ("f32", "f64")
@@ -546,8 +558,32 @@ def machine() -> dict:
     return info
 
 
+def shading_entries(scene_names, repeats: int) -> list[dict]:
+    """Seconds per whole custom render of each scene, numpy shader against Dr.Jit's,
+    in interleaved rounds; with samples/s and the ratio."""
+    from harness.custom.plugin import resolve_intersector
+    from harness.custom.render import render_custom
+    from harness.plan import plan_scene
+    from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
+    from harness.scene import load_scene
+
+    rows = []
+    for name in scene_names:
+        scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
+        samples = scene.camera.width * scene.camera.height * (
+            scene.render.spp if plan_scene(scene).has("monte_carlo") else 1)
+        calls = {entrant: (lambda i=resolve_intersector(entrant): render_custom(scene, i))
+                 for entrant in SHADING_ENTRANTS}
+        times = {entrant: statistics.median(t) for entrant, t in _interleaved(calls, repeats).items()}
+        numpy_s, drjit_s = (times[e] for e in SHADING_ENTRANTS)
+        rows.append({"scene": name, "samples": samples, "stages": list(plan_scene(scene).stages),
+                     "seconds": times, "samples_per_s": {e: samples / t for e, t in times.items()},
+                     "ratio": numpy_s / drjit_s})
+    return rows
+
+
 def run_bench(n_rays: int, sphere_counts, repeats: int, seed: int = DEFAULT_SEED, *,
-              log: Callable[[str], None] = lambda s: None) -> dict:
+              shading_scenes=SHADING_SCENES, log: Callable[[str], None] = lambda s: None) -> dict:
     """Measure everything; return the JSON-ready record (no printing, no files)."""
     from harness.custom.drjit_backend import default_device, unavailable_reason
 
@@ -576,6 +612,12 @@ def run_bench(n_rays: int, sphere_counts, repeats: int, seed: int = DEFAULT_SEED
         entries += _numpy_entries(w, m, repeats)
         log(f"{m} spheres: oracle")
         entries.append(_oracle_entry(w, m, repeats))
+    shading = []
+    if jit_reason is None and shading_scenes:
+        log(f"shading: {', '.join(shading_scenes)}")
+        shading = shading_entries(shading_scenes, repeats)
+    elif shading_scenes:
+        skipped.append(f"shading on Dr.Jit: {jit_reason}")
     return {
         "config": {"rays": n_rays, "spheres": list(sphere_counts), "repeats": repeats, "seed": seed,
                    "drjit_device": device, "mitsuba_variant": MITSUBA_VARIANT,
@@ -587,6 +629,7 @@ def run_bench(n_rays: int, sphere_counts, repeats: int, seed: int = DEFAULT_SEED
         "targets": targets(entries, breakdown, stages),
         "breakdown": breakdown,
         "stages": stages,
+        "shading": shading,
         "skipped": skipped,
     }
 
@@ -647,6 +690,14 @@ def format_tables(record: dict) -> str:
         for st in record["stages"]:
             lines.append(f"  {st['entry']:18s} {st['spheres']:4d}" + "".join(
                 f"{st[k] * 1e3:14.2f}" for k in ("read_s", "terms_s", "discriminant_s", "roots_s", "full_s")))
+    if record.get("shading"):
+        numpy_name, drjit_name = SHADING_ENTRANTS
+        lines += ["", f"shading: whole custom render, samples/s ({numpy_name}: numpy shader, {drjit_name}: "
+                      "Dr.Jit shader), ratio Dr.Jit / numpy measured in this run"]
+        for row in record["shading"]:
+            rates = row["samples_per_s"]
+            lines.append(f"  {row['scene']:24s} {row['samples']:9d} samples  {_si(rates[numpy_name]):>7s} "
+                         f"{_si(rates[drjit_name]):>7s}  {row['ratio']:.3g} x   ({', '.join(row['stages'])})")
     for s in record["skipped"]:
         lines.append(f"skipped: {s}")
     return "\n".join(lines)
@@ -748,7 +799,9 @@ def run(args) -> int:
     print(f"harness bench: {rays} rays per sphere count {' '.join(map(str, spheres))}, median of >= {repeats} calls "
           f"after a warm-up, seed {args.seed}; numpy and the oracle on a prefix of the rays sized to "
           f"~{SLOW_CALL_SECONDS:g} s / ~{ORACLE_CALL_SECONDS:g} s a call", flush=True)
-    record = run_bench(rays, spheres, repeats, args.seed, log=lambda s: print(f"  measuring {s}", flush=True))
+    shading_scenes = QUICK_SHADING_SCENES if args.quick else SHADING_SCENES
+    record = run_bench(rays, spheres, repeats, args.seed, shading_scenes=shading_scenes,
+                       log=lambda s: print(f"  measuring {s}", flush=True))
     print(f"machine: {record['machine']}; Dr.Jit device {record['config']['drjit_device']}; "
           f"measured in {record['seconds']:.0f} s")
     print(format_tables(record))

@@ -158,7 +158,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneRes
         write_render(out_dir / "custom.exr", custom, shape, {"intersector": intersector.name, "spp": str(custom.spp)})
         shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
     return SceneResult(
-        scene.name, scene.description, status_of(verdict.passed, scene.expect.get(intersector.name, "pass")),
+        scene.name, scene.description, status_of(verdict.passed, scene.expected(intersector.name)),
         verdict, metrics, provenance, seconds=clock.total, thresholds=scene.gate,
         stages=plan.stages, maps=maps, timings=clock.seconds)
 

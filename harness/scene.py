@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from harness import gate
+from harness.custom.drjit_backend import DRJIT_SUFFIX
 from harness.custom.intersect import INTERSECTORS
 from harness.errors import SceneError
 from harness.stiff.families import FAMILIES
@@ -136,6 +137,15 @@ class Scene:
     render: RenderSettings = field(default_factory=RenderSettings)
     stiff: tuple[str, ...] = ()
     """Stiff families (harness.stiff.families) this scene stands for; marks it stiff."""
+
+    def expected(self, intersector: str) -> str:
+        """The expected verdict of ``intersector`` here ('pass' unless ``[expect]``
+        says otherwise). A Dr.Jit intersector ``NAME-drjit`` computes what its numpy
+        twin ``NAME`` computes (bit for bit but for float32 subnormals:
+        :mod:`harness.custom.drjit_backend`), so it inherits the twin's expectation
+        unless it is named itself."""
+        twin = intersector.removesuffix(DRJIT_SUFFIX)
+        return self.expect.get(intersector, self.expect.get(twin, "pass"))
 
     def material_types(self) -> set[str]:
         return {self.material_of(i).type for i in range(len(self.spheres))}
@@ -318,7 +328,7 @@ def parse_scene(data: dict, path: Path) -> Scene:
 
 
 def _parse_expect(r: _Reader) -> dict[str, str]:
-    r.check_keys(set(), set(INTERSECTORS))
+    r.check_keys(set(), set(INTERSECTORS) | {name + DRJIT_SUFFIX for name in INTERSECTORS})
     expect = {}
     for name in r.table:
         verdict = r.string(name)

@@ -76,3 +76,7 @@ def test_quick_run_writes_every_entry(tmp_path, capsys):
     assert {(b["entry"], b["spheres"]) for b in record["breakdown"]} >= {("drjit rtg-f32", 1), ("drjit rtg-f32", 8)}
     assert all(st["full_s"] > 0 for st in record["stages"])
     assert "targets (issue 6)" in printed and "drjit rtg-f32 >= 2 x mitsuba preliminary at 1 sphere" in printed
+    [shading] = record["shading"]
+    assert shading["scene"] == "directional_sun" and shading["ratio"] > 0
+    assert set(shading["samples_per_s"]) == set(bench.SHADING_ENTRANTS)
+    assert "shading: whole custom render" in printed and "directional_sun" in printed

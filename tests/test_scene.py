@@ -121,3 +121,13 @@ def test_missing_file(tmp_path):
     with pytest.raises(SceneError, match="no such file"):
         load_scene(tmp_path / "nope" / SCENE_FILE)
 
+
+
+def test_a_drjit_intersector_inherits_its_numpy_twins_expectation(tmp_path):
+    text = MINIMAL_SCENE + '\n[expect]\nrtg-f32 = "fail"\nnaive-f32 = "fail"\nnaive-f32-drjit = "pass"\n'
+    scene = load_scene(write_scene(tmp_path, text))
+    assert scene.expected("rtg-f32-drjit") == "fail"
+    assert scene.expected("naive-f32-drjit") == "pass"  # named itself
+    assert scene.expected("rtg-f64-drjit") == scene.expected("rtg-f64") == "pass"
+    with pytest.raises(SceneError, match="rtg-f32-cuda"):
+        load_scene(write_scene(tmp_path / "other", MINIMAL_SCENE + '\n[expect]\nrtg-f32-cuda = "fail"\n'))

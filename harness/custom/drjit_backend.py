@@ -18,8 +18,9 @@ The spheres' centres and radii, ``tmin`` and ``tmax`` enter as opaque scalars
 (kernel parameters, not literals), so one compiled kernel serves every call
 with the same formulation, precision and number of usable spheres; only a new
 sphere count compiles a new kernel (about 0.05 s for 8 spheres, 1.5 s for 256
-in float32; Dr.Jit also caches kernels on disk). The kernel holds only the
-intersector: the shader is not ported.
+in float32; Dr.Jit also caches kernels on disk). The shader on Dr.Jit,
+:mod:`harness.custom.drjit_shade`, traces these same lines for its
+secondary and shadow rays.
 
 Device: ``llvm`` (``drjit.llvm``, CPU) unless ``cuda`` is available
 (``drjit.cuda``) or ``HARNESS_DRJIT_DEVICE`` names one. The code does not
@@ -69,6 +70,8 @@ from harness.records import MISS
 DEVICES = ("llvm", "cuda")
 DEVICE_ENV = "HARNESS_DRJIT_DEVICE"
 DTYPES = {"f32": np.float32, "f64": np.float64}
+DRJIT_SUFFIX = "-drjit"
+"""``rtg-f32`` on Dr.Jit is ``rtg-f32-drjit``."""
 PARAMETER_CACHE_SIZE = 64
 SPHERE_CACHE_SIZE = 8
 
@@ -199,6 +202,14 @@ class DrJitBackend:
             out.append(tuple(dr.gather(self.Float, flat, stride + i) for i in range(3)))
         return out[0], out[1]
 
+    def gathered(self, values: np.ndarray, array_type):
+        """A 1-D numpy array as ``array_type``, read by the kernel through a gather.
+        Dr.Jit maps a numpy buffer as it is, and a kernel that loads it directly
+        is compiled for the buffer's alignment: measured, the shading kernel was
+        compiled anew at most calls (about 0.5 s at 120 spheres). A gather does
+        not depend on it, so one kernel serves every call."""
+        return self.dr.gather(array_type, array_type(values), self.dr.arange(self.UInt, len(values)))
+
     def spheres(self, centers, radii) -> list:
         """The usable spheres as ``(k, (cx, cy, cz), r)`` kernel parameters (the
         last few sphere sets are remembered: a renderer asks again and again)."""
@@ -268,7 +279,7 @@ def _backend(device: str, precision: str) -> DrJitBackend:
 
 
 def _make(formulation: Formulation, precision: str) -> Intersector:
-    name = f"{formulation.name}-{precision}-drjit"
+    name = f"{formulation.name}-{precision}{DRJIT_SUFFIX}"
     kernel = DrJitIntersector(name, formulation, precision)
 
     def intersect(origins, directions, centers, radii, tmin, tmax):
@@ -283,6 +294,11 @@ def _make(formulation: Formulation, precision: str) -> Intersector:
 DRJIT_INTERSECTORS: dict[str, Intersector] = {
     i.name: i for i in (_make(f, p) for f in FORMULATIONS.values() for p in DTYPES)
 }
+
+
+def is_drjit(intersector) -> bool:
+    """Whether ``intersector`` is one of :data:`DRJIT_INTERSECTORS` (or made like them)."""
+    return isinstance(getattr(getattr(intersector, "function", None), "kernel", None), DrJitIntersector)
 
 
 def kernel_of(intersector: Intersector) -> DrJitIntersector:

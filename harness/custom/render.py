@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from harness.compare.stats import mean_var_from_sums
+from harness.custom import drjit_backend
 from harness.custom.intersect import Intersector
 from harness.custom.shade import shade, sphere_arrays, surface_at
 from harness.plan import plan_scene
@@ -18,7 +19,21 @@ from harness.records import Hits, Render, Surface
 from harness.scene import Scene
 
 MAX_RAYS_PER_PASS = 1 << 20
-"""Monte Carlo samples are shaded in passes of at most this many rays (memory)."""
+"""Monte Carlo samples are shaded in passes of at most this many rays (memory), on Dr.Jit:
+each pass is one kernel launch, so larger is faster (measured up to 2^20)."""
+NUMPY_RAYS_PER_PASS = 1 << 17
+"""The numpy shader's pass size: its arrays stay in cache (measured on the shipped Monte Carlo
+scenes, 2 cores: 2^17 rays per pass about 20 % faster than 2^20, and than one image per pass)."""
+
+
+def shader_for(intersector):
+    """The shader that goes with ``intersector``: the Dr.Jit one
+    (:mod:`harness.custom.drjit_shade`, one kernel) for a ``*-drjit`` intersector,
+    numpy's (:mod:`harness.custom.shade`) for every other."""
+    if drjit_backend.is_drjit(intersector):
+        from harness.custom import drjit_shade
+        return drjit_shade.shade
+    return shade
 
 
 def render_custom(scene: Scene, intersector: Intersector, rays: Rays | None = None, *,
@@ -34,7 +49,7 @@ def render_custom(scene: Scene, intersector: Intersector, rays: Rays | None = No
     if not plan.has("shading"):
         return Render(hits, surface, None)
     if not plan.has("monte_carlo"):
-        radiance = shade(scene, rays, hits, surface, intersector)
+        radiance = shader_for(intersector)(scene, rays, hits, surface, intersector)
         return Render(hits, surface, radiance.reshape(shape))
     spp = scene.render.spp if spp is None else spp
     mean, variance = estimate(scene, intersector, rays, hits, surface, spp, seed)
@@ -55,37 +70,60 @@ def sample_pixel_area(scene: Scene, intersector, spp: int, seed: int) -> tuple[n
     of its area, each traced and shaded; per-pixel mean and per-sample variance."""
     rng = np.random.default_rng([seed, spp, 1])
     camera = scene.camera
-    n = camera.width * camera.height
     centers, radii = sphere_arrays(scene)
-    total, total2 = np.zeros((n, 3)), np.zeros((n, 3))
-    for _ in range(spp):
-        rays = rays_through(camera, rng.random((n, 2)))
+    shader = shader_for(intersector)
+
+    def draw(k: int) -> np.ndarray:
+        batch = [rays_through(camera, rng.random((camera.width * camera.height, 2))) for _ in range(k)]
+        rays = Rays(np.concatenate([r.origins for r in batch]), np.concatenate([r.directions for r in batch]),
+                    batch[0].t_min, batch[0].t_max)
         t, index = intersector(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
         hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
-        surface = surface_at(scene, rays, hits) if scene.needs_surface else None
-        sample = shade(scene, rays, hits, surface, intersector, rng)
-        total += sample
-        total2 += sample**2
-    return mean_var_from_sums(total, total2, spp)
+        surface = surface_at(scene, rays, hits) if _needs_numpy_surface(scene, intersector) else None
+        return shader(scene, rays, hits, surface, intersector, rng)
+
+    return _accumulate(camera.width * camera.height, spp, draw, _rays_per_pass(intersector))
 
 
 def sample_radiance(scene, rays: Rays, hits: Hits, surface: Surface | None, intersector, spp: int,
                     seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Per-ray mean and unbiased per-sample variance of ``spp`` independent
-    radiance samples (float64 sums; Welford is not needed at these counts)."""
+    radiance samples at ``rays``."""
     rng = np.random.default_rng([seed, spp])
-    n = len(rays)
-    total = np.zeros((n, 3))
-    total2 = np.zeros((n, 3))
-    per_pass = max(1, MAX_RAYS_PER_PASS // max(n, 1))
-    done = 0
-    while done < spp:
-        k = min(per_pass, spp - done)
+    shader = shader_for(intersector)
+    if not _needs_numpy_surface(scene, intersector):
+        surface = None
+
+    def draw(k: int) -> np.ndarray:
         tiled = Rays(np.tile(rays.origins, (k, 1)), np.tile(rays.directions, (k, 1)), rays.t_min, rays.t_max)
         tiled_hits = Hits(np.tile(hits.t_param, k), np.tile(hits.index, k))
         tiled_surface = None if surface is None else Surface(np.tile(surface.p_world, (k, 1)),
                                                              np.tile(surface.n_world, (k, 1)))
-        samples = shade(scene, tiled, tiled_hits, tiled_surface, intersector, rng).reshape(k, n, 3)
+        return shader(scene, tiled, tiled_hits, tiled_surface, intersector, rng)
+
+    return _accumulate(len(rays), spp, draw, _rays_per_pass(intersector))
+
+
+def _needs_numpy_surface(scene: Scene, intersector) -> bool:
+    """The numpy shader takes hit points and normals; the Dr.Jit one computes its own."""
+    return scene.needs_surface and not drjit_backend.is_drjit(intersector)
+
+
+def _rays_per_pass(intersector) -> int:
+    return MAX_RAYS_PER_PASS if drjit_backend.is_drjit(intersector) else NUMPY_RAYS_PER_PASS
+
+
+def _accumulate(n: int, spp: int, draw, rays_per_pass: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and per-sample variance of ``spp`` samples of ``n`` rays, drawn
+    ``k`` samples at a time (``draw(k)``: (k * n, 3), sample-major) in passes of
+    at most ``rays_per_pass`` rays; float64 sums (Welford is not needed at these
+    counts)."""
+    total, total2 = np.zeros((n, 3)), np.zeros((n, 3))
+    per_pass = max(1, rays_per_pass // max(n, 1))
+    done = 0
+    while done < spp:
+        k = min(per_pass, spp - done)
+        samples = draw(k).reshape(k, n, 3)
         total += samples.sum(axis=0)
         total2 += (samples**2).sum(axis=0)
         done += k

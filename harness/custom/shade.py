@@ -93,16 +93,18 @@ def _spawn(p: np.ndarray, n: np.ndarray, d: np.ndarray) -> np.ndarray:
     return p + side * n * offset
 
 
-def fresnel_dielectric(cos_i: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def fresnel_dielectric(cos_i, eta, xp=np):
     """Unpolarized Fresnel reflectance of a smooth dielectric interface and the
     cosine of the transmitted direction (0 under total internal reflection).
-    ``cos_i > 0`` on the incident side, ``eta = n_t / n_i`` (pbrt-v4 FrDielectric)."""
-    sin2_t = (1 - cos_i**2) / eta**2
+    ``cos_i > 0`` on the incident side, ``eta = n_t / n_i`` (pbrt-v4 FrDielectric).
+    ``xp``: numpy, or anything with its ``where``, ``sqrt`` and ``clip`` (the
+    Dr.Jit shader passes one, so both shaders run these lines)."""
+    sin2_t = (1 - cos_i * cos_i) / (eta * eta)
     tir = sin2_t >= 1
-    cos_t = np.sqrt(np.clip(1 - sin2_t, 0, None))
+    cos_t = xp.sqrt(xp.clip(1 - sin2_t, 0, None))
     r_parl = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
     r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
-    return np.where(tir, 1.0, (r_parl**2 + r_perp**2) / 2), np.where(tir, 0.0, cos_t)
+    return xp.where(tir, 1.0, (r_parl * r_parl + r_perp * r_perp) / 2), xp.where(tir, 0.0, cos_t)
 
 
 def _cosine_directions(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:

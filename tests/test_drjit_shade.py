@@ -1,0 +1,127 @@
+"""The shader on Dr.Jit: the numpy shader's radiance on every deterministic
+shipped scene, the same gate on the sampled ones, one kernel per call, and
+only the steps a scene needs in it."""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from harness.custom import drjit_shade
+from harness.custom.drjit_backend import DRJIT_INTERSECTORS, unavailable_reason
+from harness.custom.intersect import INTERSECTORS
+from harness.custom.render import render_custom, shader_for
+from harness.custom.shade import shade as numpy_shade
+from harness.custom.shade import sphere_arrays
+from harness.plan import plan_scene
+from harness.rays import primary_rays
+from harness.records import Hits
+from harness.run import DEFAULT_SCENES_DIR, PASS, SCENE_FILE, run_scene
+from harness.scene import load_scene, parse_scene
+from tests.conftest import SHIPPED_SCENES
+
+pytestmark = pytest.mark.skipif(unavailable_reason("llvm") is not None,
+                                reason=f"Dr.Jit LLVM backend: {unavailable_reason('llvm')}")
+
+ULP_1 = float(np.finfo(np.float64).eps)
+AGREEMENT_ATOL = 8 * ULP_1
+"""Radiance here is at most about 1: measured, the two shaders differ by at most
+5.6e-16 (2.5 ulps of 1) on the shipped scenes, where sums associate differently."""
+
+
+def _shipped(name: str):
+    return load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
+
+
+def _deterministic_shaded() -> list[str]:
+    return [name for name in SHIPPED_SCENES
+            if plan_scene(_shipped(name)).has("shading") and not plan_scene(_shipped(name)).has("monte_carlo")]
+
+
+def _sampled() -> list[str]:
+    return [name for name in SHIPPED_SCENES if plan_scene(_shipped(name)).has("monte_carlo")]
+
+
+def test_the_drjit_intersectors_take_the_drjit_shader():
+    assert shader_for(DRJIT_INTERSECTORS["rtg-f32-drjit"]) is not numpy_shade
+    assert shader_for(INTERSECTORS["rtg-f32"]) is numpy_shade
+
+
+@pytest.mark.parametrize("precision", ["f32", "f64"])
+@pytest.mark.parametrize("name", _deterministic_shaded())
+def test_same_radiance_as_the_numpy_shader(name, precision):
+    scene = _shipped(name)
+    numpy_render = render_custom(scene, INTERSECTORS[f"rtg-{precision}"])
+    drjit_render = render_custom(scene, DRJIT_INTERSECTORS[f"rtg-{precision}-drjit"])
+    np.testing.assert_array_equal(drjit_render.hits.index, numpy_render.hits.index, err_msg=name)
+    difference = np.abs(drjit_render.radiance - numpy_render.radiance)
+    assert difference.max() <= AGREEMENT_ATOL, (
+        f"scene {name}, rtg-{precision}: {int((difference > AGREEMENT_ATOL).sum())} channels differ, "
+        f"at most by {difference.max():.3g}")
+
+
+@pytest.mark.parametrize("name", _sampled())
+def test_sampled_scenes_pass_the_same_gate(name, tmp_path):
+    scene = _shipped(name)
+    result = run_scene(scene, DRJIT_INTERSECTORS["rtg-f32-drjit"], tmp_path / name)
+    assert result.status == PASS, result.summary_line()
+
+
+@pytest.fixture
+def kernels():
+    """Kernels launched inside the block, with their operation counts."""
+    import drjit as dr
+
+    dr.kernel_history()  # clears it
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    launched = []
+    yield lambda: launched.extend(k for k in dr.kernel_history() if "operation_count" in k) or launched
+    dr.set_flag(dr.JitFlag.KernelHistory, False)
+
+
+def _variant(mutate, name="mirror_ball"):
+    data = tomllib.loads((DEFAULT_SCENES_DIR / name / SCENE_FILE).read_text())
+    mutate(data)
+    return parse_scene(data, DEFAULT_SCENES_DIR / name / SCENE_FILE)
+
+
+def _shading_operations(scene, kernels) -> int:
+    """Operations in the kernel of one shading call on the camera rays (rays and hits given)."""
+    intersector = DRJIT_INTERSECTORS["rtg-f32-drjit"]
+    rays = primary_rays(scene.camera)
+    hits = Hits(*intersector(rays.origins, rays.directions, *sphere_arrays(scene), rays.t_min, rays.t_max))
+    kernels()
+    launched_before = len(kernels())
+    drjit_shade.shade(scene, rays, hits, None, intersector, np.random.default_rng(0))
+    launched = kernels()[launched_before:]
+    assert len(launched) == 1, f"scene {scene.name}: one shading call launched {len(launched)} kernels"
+    return launched[0]["operation_count"]
+
+
+def test_one_kernel_per_call_holding_only_the_needed_steps(kernels):
+    shipped = _shading_operations(_variant(lambda d: None), kernels)  # mirror_ball: max_depth 3
+    fewer = {
+        "max_depth 1: camera rays only, no path loop": _variant(lambda d: d["render"].update(max_depth=1)),
+        "no sky: no environment term": _variant(lambda d: d.update(light=[])),
+        "no mirror: no secondary rays": _variant(lambda d: d["material"].update(
+            mirror={"type": "flat", "color": [0.5, 0.5, 0.5]})),
+    }
+    for label, scene in fewer.items():
+        count = _shading_operations(scene, kernels)
+        assert count < shipped, f"mirror_ball, {label}: {count} operations, not fewer than {shipped}"
+    deeper = _shading_operations(_variant(lambda d: d["render"].update(max_depth=8)), kernels)
+    assert deeper == shipped, "the path loop holds one segment whatever max_depth is"
+
+
+def test_lights_add_shadow_rays_and_only_sampled_lights_need_random_numbers(kernels):
+    one = _variant(lambda d: None, "directional_sun")
+    two = _variant(lambda d: d["light"].append({"type": "point", "position": [0.0, 5.0, 0.0],
+                                                "intensity": [1.0, 1.0, 1.0]}), "directional_sun")
+    assert _shading_operations(one, kernels) < _shading_operations(two, kernels)
+    rays = primary_rays(one.camera)
+    hits = Hits(np.full(len(rays), np.inf, np.float32), np.full(len(rays), -1, np.int32))
+    drjit_shade.shade(one, rays, hits, None, DRJIT_INTERSECTORS["rtg-f32-drjit"])  # no rng: nothing sampled
+    with pytest.raises(ValueError, match="needs sampling"):
+        drjit_shade.shade(_shipped("environment_lit"), rays, hits, None, DRJIT_INTERSECTORS["rtg-f32-drjit"])
