@@ -247,6 +247,7 @@ def cmd_stiff(args) -> int:
 
 
 def cmd_sweep(args) -> int:
+    from harness.custom.drjit_backend import DRJIT_SUFFIX, default_device, unavailable_reason
     from harness.custom.intersect import DEFAULT_INTERSECTOR, INTERSECTORS
     from harness.custom.plugin import resolve_intersector
     from harness.plan import plan_scene
@@ -262,11 +263,15 @@ def cmd_sweep(args) -> int:
     progress = Progress("sweep")
     points = []
     variant = choose_variant().variant
+    # The default intersector with each shader: numpy's, and Dr.Jit's where it runs.
+    shaders = [resolve_intersector(DEFAULT_INTERSECTOR)]
+    if unavailable_reason(default_device()) is None:
+        shaders.append(resolve_intersector(DEFAULT_INTERSECTOR + DRJIT_SUFFIX))
     for done, scene in enumerate(scenes):
         progress(done, len(scenes), scene.name)
         points += sweep_scene(scene, entrants, repeats=args.repeats)
         if plan_scene(scene).has("monte_carlo"):
-            points += sweep_monte_carlo(scene, resolve_intersector(DEFAULT_INTERSECTOR), variant)
+            points += sweep_monte_carlo(scene, shaders, variant)
     progress(len(scenes), len(scenes), "done")
     suite = suite_points(points)
     for p in sorted(suite, key=lambda p: p.seconds):

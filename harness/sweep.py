@@ -10,7 +10,8 @@ the share of rays whose answer is wrong outside the band.
 Times of one machine, measured in one run: compare them as ratios.
 
 Scenes with a Monte Carlo stage add a second chart, of pixel error against run
-time: the custom renderer (the default intersector) and Mitsuba (its plan's
+time: the custom renderer (the default intersector with the numpy shader, and
+with the Dr.Jit shader where Dr.Jit runs) and Mitsuba (its plan's
 integrator on the same rays, ``llvm_ad_rgb``) at the convergence study's spp
 ladder, the error being the noise-corrected RMSE against the stored
 high-spp reference (:mod:`harness.compare.convergence`).
@@ -96,9 +97,10 @@ def sweep_scene(scene: Scene, entrants: list[Intersector], *, repeats: int = 3) 
     return points
 
 
-def sweep_monte_carlo(scene: Scene, intersector: Intersector, variant: str | None, *,
+def sweep_monte_carlo(scene: Scene, intersectors: list[Intersector], variant: str | None, *,
                       repeats: int = 1) -> list[SweepPoint]:
-    """Pixel error against run time at the spp ladder, custom and Mitsuba."""
+    """Pixel error against run time at the spp ladder: each custom renderer (an
+    intersector with its shader, numpy's or Dr.Jit's) and Mitsuba."""
     from harness.compare.convergence import ladder, noise_corrected_rmse
     from harness.custom.render import estimate
     from harness.custom.shade import surface_at
@@ -110,10 +112,14 @@ def sweep_monte_carlo(scene: Scene, intersector: Intersector, variant: str | Non
     ref_var = reference.variance.reshape(-1, 3).astype(np.float64)
     rays = primary_rays(scene.camera)
     centers, radii = sphere_arrays(scene)
-    t, index = intersector(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
-    hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
-    surface = surface_at(scene, rays, hits) if scene.needs_surface else None
-    renderers = {intersector.name: lambda spp, seed: estimate(scene, intersector, rays, hits, surface, spp, seed)[0]}
+
+    def custom(intersector: Intersector):
+        t, index = intersector(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
+        hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
+        surface = surface_at(scene, rays, hits) if scene.needs_surface else None
+        return lambda spp, seed: estimate(scene, intersector, rays, hits, surface, spp, seed)[0]
+
+    renderers = {intersector.name: custom(intersector) for intersector in intersectors}
     if variant:
         mi, mi_scene = load_scene_in_mitsuba(scene, variant)
         renderers[f"mitsuba-{variant}"] = lambda spp, seed: sample_on_rays(mi, mi_scene, rays, spp, seed)[0]

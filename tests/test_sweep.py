@@ -34,9 +34,10 @@ def test_monte_carlo_scenes_get_pixel_error_against_spp(tmp_path, capsys):
     capsys.readouterr()
     points = json.loads((tmp_path / "latest" / "results.json").read_text())["sweep"]["points"]
     pixels = [p for p in points if p["metric"] == "pixels"]
-    custom = sorted((p["spp"], p["wrong_fraction"]) for p in pixels if p["entrant"].startswith("rtg-f32"))
-    assert [spp for spp, _ in custom] == [4, 16, 64]
-    assert custom[0][1] > custom[1][1] > custom[2][1] > 0, "more samples, less error"
+    for shader in ("rtg-f32", "rtg-f32-drjit"):  # the numpy shader and the Dr.Jit one
+        custom = sorted((p["spp"], p["wrong_fraction"]) for p in pixels if p["entrant"].split(" @")[0] == shader)
+        assert [spp for spp, _ in custom] == [4, 16, 64], shader
+        assert custom[0][1] > custom[1][1] > custom[2][1] > 0, f"{shader}: more samples, less error"
     assert any(p["entrant"].startswith("mitsuba-") for p in pixels)
     assert (tmp_path / "latest" / "sweep_environment_lit_pixels.png").is_file()
 
