@@ -1,7 +1,9 @@
 """Throughput of the exact oracle next to the float64 intersector, on the same
-rays, measured in one run (the ratio is what counts on a shared machine).
+rays, measured in one run (the ratio is what counts on a shared machine), and
+the speed-up of its float64 prefilter (``exact_intersect(..., prefilter=False)``
+against the default), results checked bit-identical.
 
-    .venv/bin/python benchmarks/oracle_throughput.py [--rays N] [--spheres M]
+    .venv/bin/python benchmarks/oracle_throughput.py [--rays N] [--spheres M ...]
 
 Target (issue 3): the oracle at least 1e6 rays/s for one sphere here.
 """
@@ -27,10 +29,17 @@ def median_seconds(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
+def same_bits(x, y) -> bool:
+    """Two oracle results equal in every output, NaN bit patterns included."""
+    names = ("index", "t_float32", "t_float64", "silhouette_gap", "centre_distance", "valid_ray", "valid_sphere")
+    return x.fallback_rays == y.fallback_rays and all(
+        getattr(x, n).tobytes() == getattr(y, n).tobytes() for n in names)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rays", type=int, default=1 << 20)
-    parser.add_argument("--spheres", type=int, nargs="*", default=[1, 8])
+    parser.add_argument("--spheres", type=int, nargs="*", default=[1, 8, 120])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
@@ -39,19 +48,26 @@ def main() -> None:
     directions = (rng.uniform(-0.2, 0.2, (args.rays, 3)) + [0, 0, -1]).astype(np.float32)
     rows = []
     for m in args.spheres:
-        centers = rng.uniform(-2, 2, (m, 3)).astype(np.float32)
-        radii = rng.uniform(0.3, 1.0, m).astype(np.float32)
-        call = (origins, directions, centers, radii, 0.0, np.inf)
+        many = m > 8  # then small spheres spread out, as in the shipped many_spheres scene
+        centers = rng.uniform(*((-2.5, 2.5) if many else (-2, 2)), (m, 3)).astype(np.float32)
+        radii = rng.uniform(*((0.1, 0.3) if many else (0.3, 1.0)), m).astype(np.float32)
+        n = max(args.rays // 16, 1) if many else args.rays  # fewer rays keep the run short; rates are per ray
+        call = (origins[:n], directions[:n], centers, radii, 0.0, np.inf)
         oracle_s = median_seconds(lambda: exact_intersect(*call), args.repeats)
+        unfiltered_s = median_seconds(lambda: exact_intersect(*call, prefilter=False), args.repeats)
         f64_s = median_seconds(lambda: INTERSECTORS["rtg-f64"](*call), args.repeats)
-        fallback = exact_intersect(*call).fallback_rays
-        row = {"spheres": m, "rays": args.rays, "oracle_rays_per_s": args.rays / oracle_s,
-               "rtg_f64_rays_per_s": args.rays / f64_s, "oracle_over_rtg_f64_time": oracle_s / f64_s,
-               "oracle_fallback_rays": fallback}
+        result = exact_intersect(*call)
+        identical = same_bits(result, exact_intersect(*call, prefilter=False))
+        row = {"spheres": m, "rays": n, "oracle_rays_per_s": n / oracle_s,
+               "oracle_unfiltered_rays_per_s": n / unfiltered_s, "prefilter_speedup": unfiltered_s / oracle_s,
+               "rtg_f64_rays_per_s": n / f64_s, "oracle_over_rtg_f64_time": oracle_s / f64_s,
+               "oracle_fallback_rays": result.fallback_rays, "prefilter_bit_identical": identical}
         rows.append(row)
-        print(f"{m:4d} spheres: oracle {row['oracle_rays_per_s']:.3g} rays/s, rtg-f64 "
-              f"{row['rtg_f64_rays_per_s']:.3g} rays/s, oracle takes {row['oracle_over_rtg_f64_time']:.1f}x "
-              f"as long ({fallback} rays needed the exact fallback)")
+        print(f"{m:4d} spheres: oracle {row['oracle_rays_per_s']:.3g} rays/s ({row['prefilter_speedup']:.2f}x "
+              f"the {row['oracle_unfiltered_rays_per_s']:.3g} without the prefilter, "
+              f"{'bit-identical' if identical else 'RESULTS DIFFER'}), rtg-f64 {row['rtg_f64_rays_per_s']:.3g} "
+              f"rays/s, oracle takes {row['oracle_over_rtg_f64_time']:.1f}x as long "
+              f"({result.fallback_rays} rays needed the exact fallback)")
     print(json.dumps(rows))
 
 

@@ -90,7 +90,8 @@ class SceneResult:
     stages: tuple[str, ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
     """Wall seconds per stage: reference (loading it), rays, custom, oracle, compare,
-    convergence (the custom renders of the convergence study), report."""
+    convergence (the custom renders of the convergence study), report (writing the EXRs here; the
+    scene's record in results.json adds its figures and page, see harness.report.html)."""
     stale: bool = False
     """The error is a stale reference (exit code 3), not a missing or unreadable one."""
     maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)

@@ -66,9 +66,12 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
               sweep_dir: Path | None = None, import_seconds: float = 0.0) -> SuiteResult:
     """Run ``scenes`` against ``intersector``, the stiff families the stiff
     scenes name (unless ``stiff`` is False), and write the report; a
-    ``sweep_dir`` (a ``harness sweep`` run) is copied in and shown on the index."""
+    ``sweep_dir`` (a ``harness sweep`` run) is copied in and shown on the index. ``import_seconds``: the
+    caller's imports, the start of the ``import`` stage; the report's own (matplotlib, Jinja2) are added."""
+    began = time.perf_counter()
     from harness.report.html import write_report
 
+    import_seconds += time.perf_counter() - began
     run_dir = new_run_dir(reports_dir)
     results = []
     for done, scene in enumerate(scenes):
@@ -85,6 +88,7 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
         for stage, seconds in result.timings.items():
             timings[stage] = timings.get(stage, 0.0) + seconds
     timings["stiff"] = time.perf_counter() - started
+    # write_report adds its own time (figures, pages) to the "report" stage, which holds the EXRs so far.
     index = write_report(run_dir, results, intersector=intersector.name, command=command,
                          refresh_command=refresh_command, stability=stability, sweep_dir=sweep_dir,
                          timings=timings)

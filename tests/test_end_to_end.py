@@ -233,3 +233,32 @@ def test_time_by_stage_in_results(tmp_path, capsys):
     glass = next(s for s in results["scenes"] if s["name"] == "glass_ball")
     assert "convergence" in glass["timings"] and abs(sum(glass["timings"].values()) - glass["seconds"]) < 1e-9
     assert "Time by stage" in (tmp_path / "latest" / "index.html").read_text()
+
+
+def test_report_stage_covers_the_figures_and_pages(tmp_path, capsys, monkeypatch):
+    """The "report" stage holds writing the figures and pages, not only the EXRs: every span spent in
+    ``_write_figures`` (timed here around the real one) lies inside the recorded time, for the scene and for
+    the run. No threshold on how long anything takes."""
+    import time
+
+    from harness.report import html
+
+    spans: dict[str, float] = {}
+    write_figures = html._write_figures
+
+    def timed(scene_dir, result):
+        began = time.perf_counter()
+        files = write_figures(scene_dir, result)
+        spans[result.name] = time.perf_counter() - began
+        return files
+
+    monkeypatch.setattr(html, "_write_figures", timed)
+    assert main(["run", FAR, "--no-stiff", "--reports", str(tmp_path)]) == 0
+    capsys.readouterr()
+    results = json.loads((tmp_path / "latest" / "results.json").read_text())
+    (scene,) = results["scenes"]
+    assert set(spans) == {FAR} and spans[FAR] > 0
+    assert {"import", "reference", "rays", "custom", "oracle", "compare", "report"} <= set(results["timings"])
+    assert scene["timings"]["report"] >= spans[FAR]
+    assert results["timings"]["report"] >= scene["timings"]["report"]
+    assert abs(sum(scene["timings"].values()) - scene["seconds"]) < 1e-9

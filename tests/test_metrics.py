@@ -191,7 +191,7 @@ def test_flip_options(rng):
 
 @pytest.mark.parametrize("options", [
     {"tonemapper": "filmic"}, {"ppd": 0.0}, {"ppd": math.nan}, {"start_exposure": 0.0},
-    {"start_exposure": 2.0, "stop_exposure": 1.0}, {"num_exposures": 1},
+    {"start_exposure": 2.0, "stop_exposure": 1.0}, {"num_exposures": 1}, {"auto_exposure": "median"},
 ])
 def test_flip_bad_options_are_value_errors(options, rng):
     """The flip_evaluator wrapper would sys.exit() (or its library exit()) on these."""
@@ -217,6 +217,63 @@ def test_flip_negative_values_are_clipped(rng):
     clipped = test.copy()
     clipped[0, 0] = 0.0
     assert compute("flip", negative, reference).value == compute("flip", clipped, reference).value
+
+
+# --- FLIP's exposure range from the lit pixels -----------------------------------------------
+
+_LUMINANCE = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+
+
+def _flips_own_exposures(reference: np.ndarray, tonemapper: str = "aces") -> dict:
+    """The exposure parameters the FLIP library chooses itself for ``reference``."""
+    import flip_evaluator
+
+    r32 = np.ascontiguousarray(reference, dtype=np.float32)
+    return flip_evaluator.evaluate(r32, r32, "HDR", applyMagma=False, parameters={"tonemapper": tonemapper})[2]
+
+
+def _on_black(lit: np.ndarray, black_columns: int) -> np.ndarray:
+    """``lit`` (H, W, 3) with ``black_columns`` black columns beside it: a scene with a black background."""
+    return np.concatenate([lit, np.zeros((lit.shape[0], black_columns, 3))], axis=1)
+
+
+@pytest.mark.parametrize("tonemapper", metrics.FLIP_TONEMAPPERS)
+def test_flip_lit_range_is_flips_rule_and_black_pixels_do_not_move_it(tonemapper, rng):
+    """On an all-lit reference (an odd pixel count, so both medians are one pixel) the "lit" range is FLIP's
+    own, for each tone curve; black pixels added beside it leave it unchanged, where FLIP's own ladder grows
+    to about 24 stops."""
+    lit = rng.uniform(0.05, 0.6, (33, 33, 3))
+    own = _flips_own_exposures(lit, tonemapper.lower())
+    mine = metrics._lit_exposures(lit.astype(np.float32) @ _LUMINANCE, tonemapper.lower(), None)
+    assert mine["startExposure"] == pytest.approx(own["startExposure"], abs=1e-5)
+    assert mine["stopExposure"] == pytest.approx(own["stopExposure"], abs=1e-5)
+    assert mine["numExposures"] == own["numExposures"]
+    on_black = _on_black(lit, 99)
+    assert metrics._lit_exposures(on_black.astype(np.float32) @ _LUMINANCE, tonemapper.lower(), None) == mine
+    assert _flips_own_exposures(on_black, tonemapper.lower())["numExposures"] > 20
+
+
+def test_flip_lit_and_own_agree_on_an_all_lit_reference(rng):
+    test, reference = _hdr_pair(rng, shape=(33, 33))
+    assert compute("flip", test, reference).value == pytest.approx(
+        compute("flip", test, reference, auto_exposure="flip").value, rel=1e-4)
+
+
+def test_flip_ignores_float_noise_on_a_black_background(rng):
+    """The reason for the "lit" default: FLIP's own +24 stops make 1e-6 of noise on black pixels an error."""
+    reference = _on_black(rng.uniform(0.05, 0.6, (24, 24, 3)), 40)
+    test = reference + 1e-6 * rng.uniform(0.0, 1.0, reference.shape)
+    own = compute("flip", test, reference, auto_exposure="flip").value
+    lit = compute("flip", test, reference).value
+    assert lit < own / 10
+
+
+def test_flip_exposure_count_is_bounded():
+    luminance = np.full(1001, 1e-3, dtype=np.float32)
+    luminance[0] = 1e5  # about 27 stops above the median
+    assert metrics._lit_exposures(luminance, "aces", None)["numExposures"] == metrics.FLIP_MAX_EXPOSURES
+    assert metrics._lit_exposures(luminance, "aces", 12)["numExposures"] == 12
+    assert metrics._lit_exposures(np.full(9, 0.5, dtype=np.float32), "aces", None)["numExposures"] == 2
 
 
 # --- monotonicity ---------------------------------------------------------------------------

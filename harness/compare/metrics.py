@@ -35,7 +35,8 @@ The metrics, in registry order:
     encoded values, mean over channels.
 ``flip``
     NVIDIA FLIP in HDR mode (``flip-evaluator``); value: mean FLIP in [0, 1];
-    map: the FLIP error map.
+    map: the FLIP error map. Its exposure range comes from the reference's lit
+    pixels (:data:`FLIP_AUTO_EXPOSURE`, see :func:`flip_error`).
 ``ciede2000``
     CIEDE2000 colour difference of the sRGB-encoded values clipped to [0, 1],
     in CIE Lab under D65; value: mean; map: per-pixel delta E.
@@ -50,6 +51,7 @@ from dataclasses import dataclass
 
 import flip_evaluator as flip
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 with warnings.catch_warnings():
     # colour-science warns at import that SciPy is absent; the functions used here do not need it.
@@ -67,6 +69,31 @@ _FLIP_MIN_REFERENCE_LUMINANCE = 2.0 * float(np.finfo(np.float32).eps)
 """HDR-FLIP's automatic exposure range is ``log2(x / Y_max)`` to ``log2(x / max(Y_median, 2^-23))``;
 with ``Y_max`` below 2^-23 the range is reversed and the native library calls ``exit()``, taking the
 Python process with it. A reference darker than this (with a margin of 2) needs explicit exposures."""
+
+FLIP_AUTO_EXPOSURES = ("lit", "flip")
+"""How :func:`flip_error` picks its exposure range when none is given: from the lit pixels, or FLIP's own."""
+FLIP_AUTO_EXPOSURE = "lit"
+"""The default. FLIP's own range (paper section 2.1) runs from the exposure that maps the brightest
+luminance to the tone mapper's 0.85 to the one that does so for the median luminance: the median pixel, the
+typical content, is then seen bright. On a scene with a black background the median pixel is background:
+FLIP floors it at 2^-23 and the ladder runs to about +24 stops, 22 exposures. Those add nothing about the
+content (at +20 stops every lit pixel is white) and make float noise on black pixels weigh heavily, and each
+exposure is a full LDR-FLIP: they were 0.25 to 0.35 s a scene, most of a scene's ``compare`` stage. "lit"
+takes the median over the lit pixels (luminance above :data:`FLIP_LIT_LUMINANCE`), the typical content
+again; on the shipped scenes that is at most 2.2 stops, 2 or 3 exposures. Where at least half the pixels
+are lit the two medians are close."""
+FLIP_LIT_LUMINANCE = 2.0**-23
+"""A pixel is lit above this luminance: FLIP's own floor for the median."""
+FLIP_MAX_EXPOSURES = 8
+"""At most this many exposures when :func:`flip_error` chooses them (FLIP's rule: one per stop of range,
+at least 2): a reference with a few very bright pixels gets coarser steps over the same range, not a
+longer ladder."""
+
+FLIP_THREADS = 1
+"""OpenMP threads for a FLIP call. The images here are small (at most tens of thousands of pixels), and
+FLIP's OpenMP threads cost more than they save: measured on the 2-core machine, a call on a 200 x 150
+reference took 0.07 s with one thread against 0.19 to 0.27 s with the default two (the threads spin while
+the other core is busy)."""
 
 _SRGB = colour.RGB_COLOURSPACES["sRGB"]
 
@@ -188,20 +215,25 @@ def peak_signal_noise_ratio(test: np.ndarray, reference: np.ndarray) -> MetricRe
 
 def flip_error(test: np.ndarray, reference: np.ndarray, *, ppd: float | None = None,
                start_exposure: float | None = None, stop_exposure: float | None = None,
-               num_exposures: int | None = None, tonemapper: str = "ACES") -> MetricResult:
+               num_exposures: int | None = None, tonemapper: str = "ACES",
+               auto_exposure: str = FLIP_AUTO_EXPOSURE) -> MetricResult:
     """NVIDIA FLIP in HDR mode: value the mean FLIP error in [0, 1], map the per-pixel FLIP error.
 
     Calls ``flip_evaluator.evaluate(reference, test, "HDR", applyMagma=False)``, which takes linear
     RGB, non-negative, float32 C-contiguous (H, W, 3); negative values are clipped to 0 for it. Options
-    (None: FLIP's own default): ``ppd`` pixels per degree (FLIP: 67); ``start_exposure`` and
-    ``stop_exposure`` in stops, both or neither (FLIP: from the reference's largest and median
-    luminance, paper section 2.1); ``num_exposures`` >= 2 (FLIP: ``max(2, ceil(stop - start))``);
-    ``tonemapper``, one of ACES (default), Hable, Reinhard.
+    (None: the default below): ``ppd`` pixels per degree (FLIP: 67); ``start_exposure`` and
+    ``stop_exposure`` in stops, both or neither; ``num_exposures`` >= 2 (FLIP: ``max(2, ceil(stop -
+    start))``); ``tonemapper``, one of ACES (default), Hable, Reinhard.
+
+    Without exposures, ``auto_exposure`` picks the range: "lit" (the default, :data:`FLIP_AUTO_EXPOSURE`
+    says why) FLIP's rule on the reference's lit pixels, from the largest luminance to their median, with
+    FLIP's exposure count bounded by :data:`FLIP_MAX_EXPOSURES`; "flip" FLIP's own (largest and median
+    luminance of all pixels, paper section 2.1), which for a mostly black reference reaches about +24
+    stops, so tiny errors on black pixels weigh heavily.
 
     The automatic exposure range needs a reference that is not (nearly) black: below a luminance of
     2^-22 everywhere this raises ``ValueError`` unless both exposures are given (the native library
-    would otherwise exit the process). With a median luminance of 0 (a mostly black reference) the
-    range reaches about +24 stops, so tiny errors on black pixels weigh heavily.
+    would otherwise exit the process).
     """
     parameters: dict[str, float | int | str] = {}
     if ppd is not None:
@@ -224,6 +256,8 @@ def flip_error(test: np.ndarray, reference: np.ndarray, *, ppd: float | None = N
     if str(tonemapper).lower() not in by_lower:
         raise ValueError(f"flip: unknown tonemapper {tonemapper!r}; valid tonemappers: {', '.join(FLIP_TONEMAPPERS)}")
     parameters["tonemapper"] = str(tonemapper).lower()
+    if auto_exposure not in FLIP_AUTO_EXPOSURES:
+        raise ValueError(f"flip: unknown auto_exposure {auto_exposure!r}; valid: {', '.join(FLIP_AUTO_EXPOSURES)}")
 
     t, r, bad = _prepare(test, reference)
     big = float(np.finfo(np.float32).max)
@@ -237,8 +271,44 @@ def flip_error(test: np.ndarray, reference: np.ndarray, *, ppd: float | None = N
                 f"flip: the reference is (nearly) black (largest luminance {y_max:.3g} < "
                 f"{_FLIP_MIN_REFERENCE_LUMINANCE:.3g}), so FLIP cannot choose its exposure range; "
                 "pass start_exposure and stop_exposure")
-    error_map, mean, _ = flip.evaluate(r32, t32, "HDR", applyMagma=False, parameters=parameters)
+        if auto_exposure == "lit":
+            parameters.update(_lit_exposures(luminance, parameters["tonemapper"], num_exposures))
+    with threadpool_limits(limits=FLIP_THREADS, user_api="openmp"):
+        error_map, mean, _ = flip.evaluate(r32, t32, "HDR", applyMagma=False, parameters=parameters)
     return _result(mean, np.asarray(error_map, dtype=np.float64)[..., 0], bad)
+
+
+def _lit_exposures(luminance: np.ndarray, tonemapper: str, num_exposures: int | None) -> dict[str, float | int]:
+    """FLIP's exposure range and count (paper section 2.1) with the median taken over the lit pixels:
+    start ``log2(x_max / Y_max)``, stop ``log2(x_max / median(Y > FLIP_LIT_LUMINANCE))``, ``x_max`` the
+    tone mapper's input that it maps to 0.85; ``max(2, ceil(stop - start))`` exposures, at most
+    :data:`FLIP_MAX_EXPOSURES`, unless ``num_exposures`` is given."""
+    x_max = _flip_x_max(tonemapper)
+    lit = luminance[luminance > FLIP_LIT_LUMINANCE]
+    start = math.log2(x_max / float(luminance.max()))
+    stop = math.log2(x_max / float(np.median(lit)))
+    count = num_exposures or min(max(2, math.ceil(stop - start)), FLIP_MAX_EXPOSURES)
+    return {"startExposure": start, "stopExposure": stop, "numExposures": int(count)}
+
+
+_FLIP_TONE_CURVES = {
+    "aces": (0.6 * 0.6 * 2.51, 0.6 * 0.03, 0.0, 0.6 * 0.6 * 2.43, 0.6 * 0.59, 0.14),
+    "hable": (0.231683, 0.013791, 0.0, 0.18, 0.3, 0.018),
+    "reinhard": (1.0, 0.0, 0.0, 1.0, 1.0, 0.0),
+}
+"""The tone curves FLIP uses, ``y = (a x^2 + b x + c) / (d x^2 + e x + f)`` as (a, b, c, d, e, f): the
+published ones (Narkowicz's ACES fit, with FLIP's exposure scale of 0.6; Hable's filmic curve; Reinhard's
+``x / (1 + x)``) in the form FLIP's paper and ``flip.h`` write them; tests/test_metrics.py checks the exposures
+they give against the library's own."""
+
+
+def _flip_x_max(tonemapper: str) -> float:
+    """The luminance that FLIP's ``tonemapper`` maps to 0.85, as FLIP computes it: the larger root of
+    ``(a - 0.85 d) x^2 + (b - 0.85 e) x + (c - 0.85 f) = 0``. (Asking the library, one FLIP call on a probe,
+    would cost a whole call: about 0.2 s on a busy two-core machine.)"""
+    a, b, c, d, e, f = _FLIP_TONE_CURVES[tonemapper]
+    qa, qb, qc = a - 0.85 * d, b - 0.85 * e, c - 0.85 * f
+    return (-qb + math.sqrt(qb * qb - 4.0 * qa * qc)) / (2.0 * qa)
 
 
 def ciede2000(test: np.ndarray, reference: np.ndarray) -> MetricResult:

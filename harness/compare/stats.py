@@ -400,10 +400,12 @@ def plot_convergence(path: Path, series: dict[str, tuple]) -> dict[str, Converge
     (:func:`convergence_slope`), and a dashed guide of slope -1/2 through the
     first series' first point. Series with too few usable points are drawn
     without a fit. Returns the fits by label."""
-    from harness.report.figures import plt  # Agg backend, set once there
+    from harness.report.figures import plain_log_ticks, plt, save  # Agg backend, set once there
 
     fits: dict[str, ConvergenceFit] = {}
     fig, ax = plt.subplots(figsize=(6.5, 4.5), dpi=100)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.93)  # fixed: one draw, no bbox_inches="tight"
+    ticks: set[float] = set()
     guide = None
     for label, (spp, error) in series.items():
         x, y = np.asarray(spp, dtype=np.float64), np.asarray(error, dtype=np.float64)
@@ -417,6 +419,7 @@ def plot_convergence(path: Path, series: dict[str, tuple]) -> dict[str, Converge
             fit = None
         text = f"{label} (slope {fit.slope:+.3f}, r² {fit.r2:.3f})" if fit else f"{label} (no fit)"
         (line,) = ax.plot(x[ok], y[ok], marker="o", label=text)
+        ticks.update(x[ok].tolist())
         if fit:
             fits[label] = fit
             ax.plot(x[ok], fit.predict(x[ok]), linestyle=":", color=line.get_color(), linewidth=1)
@@ -426,14 +429,26 @@ def plot_convergence(path: Path, series: dict[str, tuple]) -> dict[str, Converge
         ax.plot(*guide, linestyle="--", color="#888888", label="slope -1/2 (unbiased)")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    _spp_ticks(ax.xaxis, sorted(ticks))
+    plain_log_ticks(ax.yaxis)
     ax.set_xlabel("samples per pixel")
     ax.set_ylabel("error")
     ax.set_title("error against samples per pixel")
     ax.grid(True, which="major", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
+    save(fig, path)
     return fits
+
+
+def _spp_ticks(axis, spp: list[float]) -> None:
+    """Ticks at the sample counts measured, labelled as integers (when there are any): they are what the
+    reader compares, and a handful, where decade ticks would fall between them."""
+    from matplotlib.ticker import FixedFormatter, FixedLocator, NullLocator
+
+    if spp:
+        axis.set_major_locator(FixedLocator(spp))
+        axis.set_major_formatter(FixedFormatter([f"{v:g}" for v in spp]))
+        axis.set_minor_locator(NullLocator())
 
 
 def write_pvalue_map(path: Path, p_value: np.ndarray, alpha_pixel: float) -> None:
@@ -445,7 +460,7 @@ def write_pvalue_map(path: Path, p_value: np.ndarray, alpha_pixel: float) -> Non
     pixels) are drawn in the dark red "over" colour, NaN in magenta."""
     from matplotlib.colors import TwoSlopeNorm
 
-    from harness.report.figures import plt  # Agg backend, set once there
+    from harness.report.figures import plt, write_bar_map  # Agg backend, set once there
 
     p = np.asarray(p_value, dtype=np.float64)
     if p.ndim != 2:
@@ -462,15 +477,8 @@ def write_pvalue_map(path: Path, p_value: np.ndarray, alpha_pixel: float) -> Non
     score = np.where(p == 0.0, 2.0 * vmax, score)  # finite, so it takes the "over" colour, not the NaN one
     norm = TwoSlopeNorm(vmin=0.0, vcenter=threshold, vmax=vmax)
 
-    scale = max(1.0, 480 / max(p.shape[1], 1))
-    fig, ax = plt.subplots(figsize=(p.shape[1] * scale / 100 + 1.6, p.shape[0] * scale / 100 + 0.4), dpi=100)
-    ax.set_axis_off()
     cmap = plt.get_cmap("coolwarm").with_extremes(bad="#ff00ff", over="#5a0010")
-    image = ax.imshow(score, cmap=cmap, norm=norm, interpolation="nearest")
-    bar = fig.colorbar(image, ax=ax, label=f"-log10(p); black line: threshold {threshold:.2f}, fail above",
-                       fraction=0.05, pad=0.02, extend="max")
-    bar.ax.axhline(threshold, color="black", linewidth=2)
     failed = int(np.count_nonzero(p < alpha_pixel))
-    ax.set_title(f"p-value map: {failed} of {p.size} pixels below alpha_pixel = {alpha_pixel:.3g}", fontsize=8)
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
+    write_bar_map(path, cmap(norm(score), bytes=True), cmap, norm,
+                  f"-log10(p); black line: threshold {threshold:.2f}, fail above", over=True, marks=(threshold,),
+                  title=f"p-value map: {failed} of {p.size} pixels below alpha_pixel = {alpha_pixel:.3g}")

@@ -35,27 +35,51 @@ def two_sum(a, b):
     """s + e == a + b exactly (Knuth)."""
     s = a + b
     bb = s - a
-    return s, (a - (s - bb)) + (b - bb)
+    if np.ndim(s) == 0:
+        return s, (a - (s - bb)) + (b - bb)
+    # The same operations, into fresh temporaries (fewer allocations).
+    e = s - bb
+    np.subtract(a, e, out=e)
+    np.subtract(b, bb, out=bb)
+    e += bb
+    return s, e
 
 
 def fast_two_sum(a, b):
     """s + e == a + b exactly, given |a| >= |b| (Dekker)."""
     s = a + b
-    return s, b - (s - a)
+    if np.ndim(s) == 0:
+        return s, b - (s - a)
+    e = s - a
+    np.subtract(b, e, out=e)
+    return s, e
 
 
-def _split(a):
+def split(a):
+    """Dekker's splitting of a float64 into two 26-bit halves, ``hi + lo == a``. The product
+    routines below take it precomputed (``a_parts``) where an operand is reused: same values."""
     c = _SPLITTER * a
     hi = c - (c - a)
     return hi, a - hi
 
 
-def two_prod(a, b):
+def two_prod(a, b, a_parts=None, b_parts=None):
     """p + e == a * b exactly (Dekker), barring overflow and underflow."""
     p = a * b
-    ah, al = _split(a)
-    bh, bl = _split(b)
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+    ah, al = split(a) if a_parts is None else a_parts
+    bh, bl = split(b) if b_parts is None else b_parts
+    if np.ndim(p) == 0:
+        return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+    # ((ah bh - p) + ah bl + al bh) + al bl, left to right, into two temporaries.
+    e = ah * bh
+    e -= p
+    term = ah * bl
+    e += term
+    np.multiply(al, bh, out=term)
+    e += term
+    np.multiply(al, bl, out=term)
+    e += term
+    return p, e
 
 
 def from_float(a):
@@ -79,22 +103,24 @@ def sub(x, y):
     return add(x, neg(y))
 
 
-def mul(x, y):
-    """DWTimesDW1."""
-    ch, cl1 = two_prod(x[0], y[0])
+def mul(x, y, x_parts=None, y_parts=None):
+    """DWTimesDW1; ``x_parts``, ``y_parts``: :func:`split` of ``x[0]``, ``y[0]`` if already known."""
+    ch, cl1 = two_prod(x[0], y[0], x_parts, y_parts)
     cl3 = cl1 + (x[0] * y[1] + x[1] * y[0])
     return fast_two_sum(ch, cl3)
 
 
-def mul_fp(x, b):
-    """DWTimesFP1: a double-word times a float64."""
-    ch, cl1 = two_prod(x[0], b)
+def mul_fp(x, b, x_parts=None, b_parts=None):
+    """DWTimesFP1: a double-word times a float64 (``x_parts``, ``b_parts`` as in :func:`mul`)."""
+    ch, cl1 = two_prod(x[0], b, x_parts, b_parts)
     th, tl1 = fast_two_sum(ch, x[1] * b)
     return fast_two_sum(th, tl1 + cl1)
 
 
-def square(x):
-    return mul(x, x)
+def square(x, x_parts=None):
+    """``mul(x, x)``, splitting ``x[0]`` once."""
+    parts = split(x[0]) if x_parts is None else x_parts
+    return mul(x, x, parts, parts)
 
 
 def div(x, y):

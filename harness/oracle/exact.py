@@ -15,6 +15,16 @@ rational arithmetic (:mod:`harness.oracle.rational`). Double-word rather than
 rationals throughout because it is about 10^4 times faster, and rather than
 plain float64 because the discriminant's cancellation needs the extra bits.
 
+Per sphere the pass has two parts. The silhouette gap and centre distance
+need ``f``, ``|f x d|^2``, ``disc`` and ``|f|^2`` in double-word for every
+ray (:func:`_line_terms`); the rest (``b``, error bounds, roots, their
+certification) runs only on the rays that a float64 prefilter
+(:mod:`harness.oracle.prefilter`) cannot rule out: those whose line misses
+the sphere by more than a rigorous bound on the float64 error, or whose
+sphere lies certainly outside ``[tmin, tmax]``, and for which the
+double-word pass would certainly have decided the same. The results are
+bit-identical with and without it (``exact_intersect(..., prefilter=False)``).
+
 The discriminant is evaluated as ``disc = a r^2 - |f x d|^2`` (Lagrange's
 identity ``(f.d)^2 - (d.d)(f.f) = -|f x d|^2``), with ``f = o - c`` exact:
 it cancels only at a silhouette, where cancellation is the true condition of
@@ -29,11 +39,12 @@ non-finite centre or radius, or radius <= 0, is never hit (``valid_sphere``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from harness.oracle import double_word as dw
-from harness.oracle import rational
+from harness.oracle import prefilter, rational
 
 PADDING = 2.0
 """Factor on every first-order bound, covering the neglected second-order terms."""
@@ -51,8 +62,12 @@ class OracleResult:
     """(N,) float64: the exact root correctly rounded to float64; inf on a miss."""
     silhouette_gap: np.ndarray
     """(N, M) float64: distance of the sphere's centre from the ray's line minus
-    the radius (world units): negative where the line enters the sphere. Exact
-    to about 1e-25 relative; NaN for an invalid ray or sphere."""
+    the radius (world units): negative where the line enters the sphere; NaN
+    for an invalid ray or sphere. From the double-word discriminant, for every
+    pair: the error is a few float64 ulps of the gap plus at most about
+    1e-30 |o - c|^2 / (line distance + radius), so about 1e-31 of the scale at
+    a silhouette (measured: 4 ulps of the gap on random pairs, 5e-32
+    (|o - c| + r) on tangent rays)."""
     centre_distance: np.ndarray
     """(N, M) float64: |o - c|, the scale of the ambiguity band."""
     valid_ray: np.ndarray
@@ -95,49 +110,122 @@ def _dw_to_f32(x) -> np.ndarray:
     return np.where(fix, toward, r).astype(np.float32)
 
 
-def _sphere_pass(o, d, center, radius, tmin, tmax):
-    """Double-word solution for one sphere and all rays.
+_CYCLIC = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
+"""(i, j, k): component i of f x d is f_j d_k - f_k d_j."""
 
-    Returns (decided, hit, t_dw, rel_err, gap, centre_distance): ``decided``
-    where the bounds settle hit/miss and the root; ``t_dw`` and ``rel_err``
-    the chosen root and its relative error bound.
+
+class _RayTerms(NamedTuple):
+    """What depends on the ray only, computed once per block (:func:`_ray_terms`)."""
+
+    d: tuple
+    """The float64 direction components, one contiguous (N,) array per axis."""
+    d_parts: tuple
+    """Dekker splits of the direction components, per axis."""
+    a: tuple
+    """d.d in double-word."""
+    a_parts: tuple
+    """Dekker split of ``a[0]``."""
+
+
+class _LineTerms(NamedTuple):
+    """Double-word quantities of one sphere and many rays that the silhouette gap needs
+    (:func:`_line_terms`); the root pass reuses them."""
+
+    f: tuple
+    """o - c per axis, exact."""
+    f_parts: tuple
+    """Dekker splits of ``f[i][0]``."""
+    x: tuple
+    """(f x d)_i per axis."""
+    x2: tuple
+    """(f x d)_i^2 per axis."""
+    cross2: tuple
+    """|f x d|^2."""
+    r2: tuple
+    """r^2 (scalars), exact."""
+    a_r2: tuple
+    """(d.d) r^2."""
+    disc: tuple
+    """a r^2 - |f x d|^2."""
+    ff: tuple
+    """|f|^2."""
+
+
+def _ray_terms(d_cols: tuple) -> _RayTerms:
+    """``a = d.d`` in double-word and the splits that every sphere's products reuse. Splitting an
+    operand once instead of at every product gives the same values (the same operations), faster."""
+    d_parts = tuple(dw.split(di) for di in d_cols)
+    a = dw.add(dw.add(dw.two_prod(d_cols[0], d_cols[0], d_parts[0], d_parts[0]),
+                      dw.two_prod(d_cols[1], d_cols[1], d_parts[1], d_parts[1])),
+               dw.two_prod(d_cols[2], d_cols[2], d_parts[2], d_parts[2]))
+    return _RayTerms(d_cols, d_parts, a, dw.split(a[0]))
+
+
+def _line_terms(o_cols, ray: _RayTerms, center, radius) -> _LineTerms:
+    """The double-word terms of one sphere (float64 ``center``, ``radius``) for all rays
+    (``o_cols``: the origins' components, each contiguous)."""
+    d, d_parts = ray.d, ray.d_parts
+    f = [dw.two_sum(o_cols[i], -center[i]) for i in range(3)]  # exact
+    f_parts = [dw.split(fi[0]) for fi in f]
+    cross2 = dw.from_float(np.zeros(len(o_cols[0])))
+    xs, x2s = [], []
+    for i, j, k in _CYCLIC:
+        x = dw.sub(dw.mul_fp(f[j], d[k], f_parts[j], d_parts[k]), dw.mul_fp(f[k], d[j], f_parts[k], d_parts[j]))
+        x2 = dw.square(x)
+        cross2 = dw.add(cross2, x2)
+        xs.append(x)
+        x2s.append(x2)
+    r2 = dw.two_prod(radius, radius)  # scalars: the same IEEE operations as on arrays
+    a_r2 = dw.mul(ray.a, r2, ray.a_parts)
+    disc = dw.sub(a_r2, cross2)
+    ff = dw.add(dw.add(dw.square(f[0], f_parts[0]), dw.square(f[1], f_parts[1])), dw.square(f[2], f_parts[2]))
+    return _LineTerms(tuple(f), tuple(f_parts), tuple(xs), tuple(x2s), cross2, r2, a_r2, disc, ff)
+
+
+def _gap_and_distance(terms: _LineTerms, a_float, radius):
+    """Silhouette gap and centre distance (world units), float64, for every ray of ``terms``
+    (``a_float``: ``dw.to_float(d.d)``)."""
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        centre_distance = np.sqrt(dw.to_float(terms.ff))
+        line_distance = np.sqrt(dw.to_float(terms.cross2) / a_float)
+        gap = -dw.to_float(terms.disc) / (a_float * (line_distance + radius))
+    return gap, centre_distance
+
+
+def _sphere_pass(ray: _RayTerms, terms: _LineTerms, tmin, tmax):
+    """Double-word solution for one sphere and the rays of ``ray`` and ``terms``, with
+    rigorous error bounds.
+
+    Returns (decided, hit, t_dw, rel_err): ``decided`` where the bounds settle
+    hit/miss and the root; ``t_dw`` and ``rel_err`` the chosen root and its
+    relative error bound.
     """
-    f = [dw.two_sum(o[:, i], -center[i]) for i in range(3)]  # exact
+    f, d, a = terms.f, ray.d, ray.a
     f_abs = [np.abs(fi[0]) for fi in f]
-    d_abs = [np.abs(d[:, i]) for i in range(3)]
+    d_abs = [np.abs(di) for di in d]
 
-    a = dw.add(dw.add(dw.two_prod(d[:, 0], d[:, 0]), dw.two_prod(d[:, 1], d[:, 1])), dw.two_prod(d[:, 2], d[:, 2]))
     err_a = 2 * dw.ERR_ADD * _U2 * a[0]
 
-    prods = [dw.mul_fp(f[i], d[:, i]) for i in range(3)]
+    prods = [dw.mul_fp(f[i], d[i], terms.f_parts[i], ray.d_parts[i]) for i in range(3)]
     b = dw.add(dw.add(prods[0], prods[1]), prods[2])
     err_b = (dw.ERR_MUL_FP + 2 * dw.ERR_ADD) * _U2 * sum(f_abs[i] * d_abs[i] for i in range(3))
 
-    cross2 = dw.from_float(np.zeros(len(o)))
-    err_cross2 = np.zeros(len(o))
-    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-        x = dw.sub(dw.mul_fp(f[j], d[:, k]), dw.mul_fp(f[k], d[:, j]))
+    cross2 = terms.cross2
+    err_cross2 = np.zeros(len(d[0]))
+    for (i, j, k), x, x2 in zip(_CYCLIC, terms.x, terms.x2):
         e = (dw.ERR_MUL_FP + dw.ERR_ADD) * _U2 * (f_abs[j] * d_abs[k] + f_abs[k] * d_abs[j])
-        x2 = dw.square(x)
         err_cross2 += (2 * _abs(x) + e) * e + dw.ERR_MUL * _U2 * x2[0]
-        cross2 = dw.add(cross2, x2)
     err_cross2 += 2 * dw.ERR_ADD * _U2 * cross2[0]
 
-    r2 = dw.two_prod(np.full(len(o), radius), np.full(len(o), radius))
-    a_r2 = dw.mul(a, r2)
+    r2, a_r2, disc = terms.r2, terms.a_r2, terms.disc
     err_a_r2 = err_a * r2[0] + dw.ERR_MUL * _U2 * a_r2[0]
-    disc = dw.sub(a_r2, cross2)
     err_disc = PADDING * (err_a_r2 + err_cross2 + dw.ERR_ADD * _U2 * (a_r2[0] + cross2[0]))
 
-    ff = dw.add(dw.add(dw.square(f[0]), dw.square(f[1])), dw.square(f[2]))
+    ff = terms.ff
     c_prime = dw.sub(ff, r2)
     err_c = PADDING * ((dw.ERR_MUL + 2 * dw.ERR_ADD) * _U2 * ff[0] + dw.ERR_ADD * _U2 * (ff[0] + r2[0]))
 
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        centre_distance = np.sqrt(dw.to_float(ff))
-        line_distance = np.sqrt(dw.to_float(cross2) / dw.to_float(a))
-        gap = -dw.to_float(disc) / (dw.to_float(a) * (line_distance + radius))
-
         hit_sure = disc[0] - err_disc > 0
         miss_sure = disc[0] + err_disc < 0
         root = dw.sqrt((np.where(hit_sure, disc[0], 0.0), np.where(hit_sure, disc[1], 0.0)))
@@ -172,21 +260,28 @@ def _sphere_pass(o, d, center, radius, tmin, tmax):
     hit = hit_sure & root_decided & (choose0 | choose1)
     t = tuple(np.where(choose0, t0[i], t1[i]) for i in range(2))
     rel = np.where(choose0, rel0, rel1)
-    return decided, hit, t, rel, gap, centre_distance
+    return decided, hit, t, rel
 
 
 CHUNK = 1 << 14
 """Rays per block: numpy temporaries of this size stay in cache (about 3x faster than one block)."""
 
 
-def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: float) -> OracleResult:
+def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: float, *,
+                    prefilter: bool = True) -> OracleResult:
     """The exact answer for rays against spheres (the intersector contract's
     inputs, float32 or float64), its root correctly rounded to float32 and to
-    float64."""
+    float64.
+
+    ``prefilter``: skip the double-word root pass for the ray-sphere pairs that
+    float64 proves to have no root in range and that pass to be decided
+    (:mod:`harness.oracle.prefilter`); the result is bit-identical either way,
+    ``False`` exists to check that.
+    """
     n = len(origins)
     if n <= CHUNK:
-        return _exact_block(origins, directions, centers, radii, tmin, tmax)
-    parts = [_exact_block(origins[i:i + CHUNK], directions[i:i + CHUNK], centers, radii, tmin, tmax)
+        return _exact_block(origins, directions, centers, radii, tmin, tmax, prefilter)
+    parts = [_exact_block(origins[i:i + CHUNK], directions[i:i + CHUNK], centers, radii, tmin, tmax, prefilter)
              for i in range(0, n, CHUNK)]
     return OracleResult(
         *(np.concatenate([getattr(p, name) for p in parts])
@@ -194,7 +289,60 @@ def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: floa
         parts[0].valid_sphere, sum(p.fallback_rays for p in parts))
 
 
-def _exact_block(origins, directions, centers, radii, tmin, tmax) -> OracleResult:
+class _Best:
+    """Per ray, the closest certified hit so far (double-word root, its relative bound, sphere) and
+    whether the ray needs the rational fallback."""
+
+    def __init__(self, n: int):
+        self.t = (np.full(n, np.inf), np.zeros(n))
+        self.rel = np.zeros(n)
+        self.index = np.full(n, -1, dtype=np.int32)
+        self.undecided = np.zeros(n, dtype=bool)
+
+    def merge(self, rows, k: int, decided, hit, t, rel) -> None:
+        """Fold sphere ``k``'s pass over the rays ``rows`` (an index array or ``slice(None)``) in.
+        A certified hit whose enclosure overlaps the best one's is a near-tie: undecided."""
+        best_t = (self.t[0][rows], self.t[1][rows])
+        best_rel, best_index = self.rel[rows], self.index[rows]
+        with np.errstate(invalid="ignore"):
+            lo, hi = t[0] - rel * np.abs(t[0]), t[0] + rel * np.abs(t[0])
+            best_lo = best_t[0] - best_rel * np.abs(best_t[0])
+            best_hi = best_t[0] + best_rel * np.abs(best_t[0])
+        overlap = hit & (best_index >= 0) & ~((hi < best_lo) | (lo > best_hi))
+        self.undecided[rows] |= ~decided | overlap
+        better = hit & ~overlap & ((best_index < 0) | (hi < best_lo))
+        self.t[0][rows] = np.where(better, t[0], best_t[0])
+        self.t[1][rows] = np.where(better, t[1], best_t[1])
+        self.rel[rows] = np.where(better, rel, best_rel)
+        self.index[rows] = np.where(better, k, best_index)
+
+
+class _Prefilter:
+    """The per-block inputs of :func:`harness.oracle.prefilter.candidate_rays`."""
+
+    def __init__(self, o, d, o_cols, d_cols, valid_ray, c, r):
+        self.valid_ray = valid_ray
+        self.o_cols, self.d_cols = o_cols, d_cols
+        self.a = prefilter.direction_norm2(self.d_cols)
+        self.ray_tame = valid_ray & prefilter.tame(o) & prefilter.tame(d)
+        self.sphere_tame = prefilter.tame(np.column_stack([c, r]))
+
+    def rows(self, k: int, center, radius, tmin, tmax) -> np.ndarray:
+        """The valid rays that sphere ``k`` still needs the root pass for."""
+        rows = prefilter.candidate_rays(self.o_cols, self.d_cols, self.a, self.ray_tame, center, radius,
+                                        tmin, tmax, bool(self.sphere_tame[k]))
+        return rows[self.valid_ray[rows]]
+
+
+def _take(value, rows):
+    """``value`` (nested tuples of arrays and scalars) restricted to the rays ``rows``."""
+    if isinstance(value, tuple):
+        items = [_take(v, rows) for v in value]
+        return type(value)(*items) if hasattr(value, "_fields") else tuple(items)
+    return value[rows] if np.ndim(value) else value
+
+
+def _exact_block(origins, directions, centers, radii, tmin, tmax, use_prefilter: bool = True) -> OracleResult:
     o = np.asarray(origins, dtype=np.float64)
     d = np.asarray(directions, dtype=np.float64)
     c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
@@ -203,31 +351,31 @@ def _exact_block(origins, directions, centers, radii, tmin, tmax) -> OracleResul
     valid_ray = np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1) & (np.abs(d).max(axis=1) > 0)
     valid_sphere = np.isfinite(c).all(axis=1) & np.isfinite(r) & (r > 0)
 
-    best_t = (np.full(n, np.inf), np.zeros(n))
-    best_rel = np.zeros(n)
-    best_index = np.full(n, -1, dtype=np.int32)
-    undecided = np.zeros(n, dtype=bool)
+    best = _Best(n)
     gaps = np.full((n, m), np.nan)
     distances = np.full((n, m), np.nan)
     safe_o = np.where(valid_ray[:, None], o, 0.0)
     safe_d = np.where(valid_ray[:, None], d, 1.0)
+    # Component-major copies: every sphere reads each component many times, contiguous is faster.
+    o_cols, d_cols = np.ascontiguousarray(safe_o.T), np.ascontiguousarray(safe_d.T)
+    ray = _ray_terms(tuple(d_cols))
+    a_float = dw.to_float(ray.a)
+    filt = _Prefilter(safe_o, safe_d, o_cols, d_cols, valid_ray, c, r) if use_prefilter else None
     for k in np.flatnonzero(valid_sphere):
-        decided, hit, t, rel, gap, dist = _sphere_pass(safe_o, safe_d, c[k], r[k], tmin, tmax)
+        # The gap and centre distance of every pair, in double-word: the band of harness.compare needs them.
+        terms = _line_terms(o_cols, ray, c[k], r[k])
+        gap, dist = _gap_and_distance(terms, a_float, r[k])
         gaps[:, k] = np.where(valid_ray, gap, np.nan)
         distances[:, k] = np.where(valid_ray, dist, np.nan)
-        undecided |= ~decided
-        with np.errstate(invalid="ignore"):
-            lo, hi = t[0] - rel * np.abs(t[0]), t[0] + rel * np.abs(t[0])
-            best_lo = best_t[0] - best_rel * np.abs(best_t[0])
-            best_hi = best_t[0] + best_rel * np.abs(best_t[0])
-        overlap = hit & (best_index >= 0) & ~((hi < best_lo) | (lo > best_hi))
-        undecided |= overlap
-        better = hit & ~overlap & ((best_index < 0) | (hi < best_lo))
-        best_t = (np.where(better, t[0], best_t[0]), np.where(better, t[1], best_t[1]))
-        best_rel = np.where(better, rel, best_rel)
-        best_index = np.where(better, k, best_index).astype(np.int32)
-    undecided &= valid_ray
-    best_index = np.where(valid_ray, best_index, -1).astype(np.int32)
+        if filt is None:
+            best.merge(slice(None), k, *_sphere_pass(ray, terms, tmin, tmax))
+            continue
+        rows = filt.rows(k, c[k], r[k], tmin, tmax)
+        if rows.size:
+            best.merge(rows, k, *_sphere_pass(_take(ray, rows), _take(terms, rows), tmin, tmax))
+    undecided = best.undecided & valid_ray
+    best_index = np.where(valid_ray, best.index, -1).astype(np.int32)
+    best_t, best_rel = best.t, best.rel
 
     hit = best_index >= 0
     t32 = np.full(n, np.inf, dtype=np.float32)

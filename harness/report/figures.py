@@ -1,9 +1,20 @@
 """PNG figures of a scene result: sRGB images, error heatmaps with colour bars,
-the hit-class map with its legend."""
+the hit-class map with its legend; and the helpers the report's matplotlib
+plots share.
+
+Why they look as they do (measured on ``harness run``, all shipped scenes):
+the maps are composed in pixels (:func:`map_layout`, :mod:`harness.report.canvas`)
+instead of as matplotlib figures saved with ``bbox_inches="tight"``, which drew
+every figure twice and built an artist per colour-bar tick; and log axes are
+labelled in plain text (:class:`PlainLogFormatter`, ``1e-9``) instead of
+mathtext (``$10^{-9}$``), which pyparsing parsed on every draw. Together that
+was most of the time of writing the report."""
 
 from __future__ import annotations
 
+import math
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 with warnings.catch_warnings():
@@ -15,10 +26,21 @@ import matplotlib
 matplotlib.use("Agg")  # no display; must precede pyplot
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.colors import ListedColormap, LogNorm  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
+from matplotlib.colors import ListedColormap, LogNorm, Normalize  # noqa: E402
+from matplotlib.ticker import LogFormatter  # noqa: E402
 
 from harness.compare.hits import CLASSES  # noqa: E402
+from harness.report.canvas import (  # noqa: E402
+    BAR_WIDTH_PX,
+    LEGEND_ROW_PX,
+    MARGIN_PX,
+    SMALL_PX,
+    Canvas,
+    bar_side_px,
+    bar_ticks,
+    legend_side_px,
+    text_width,
+)
 
 CLASS_COLOURS = {
     0: "#000000",  # both miss
@@ -40,11 +62,113 @@ def write_srgb_png(path: Path, radiance: np.ndarray) -> None:
     plt.imsave(path, np.round(encoded * 255).astype(np.uint8))
 
 
-def _figure(width_px: int, height_px: int):
-    scale = max(1.0, 480 / max(width_px, 1))
-    fig, ax = plt.subplots(figsize=(width_px * scale / 100 + 1.6, height_px * scale / 100 + 0.4), dpi=100)
-    ax.set_axis_off()
-    return fig, ax
+IMAGE_TARGET_PX = 480
+"""A map is drawn at the integer scale that brings its longer side nearest this many pixels (at least 1x)."""
+TITLE_PX = 22
+"""Height of the title line above a map (8 pt text)."""
+
+
+@dataclass(frozen=True)
+class MapLayout:
+    """Pixel geometry of a map figure (origin top left), fixed from the image size before anything is drawn:
+    the map at an integer scale (every pixel an exact block), beside it a column for a colour bar or a legend,
+    an optional title line above. The figure's width is ``side_left`` plus what the column needs."""
+
+    scale: int
+    """Screen pixels per map pixel, each way."""
+    image: tuple[int, int, int, int]
+    """(left, top, width, height) of the map."""
+    column: tuple[int, int]
+    """(top, height) of the side column: the colour bar's extent; the map is centred on it."""
+    side_left: int
+    """Where the side column starts (one margin right of the map)."""
+
+    @property
+    def height(self) -> int:
+        return self.column[0] + self.column[1] + MARGIN_PX
+
+
+def map_layout(width_px: int, height_px: int, *, min_height: int = 0, title: bool = False) -> MapLayout:
+    """The layout of a ``width_px`` x ``height_px`` map whose side column is at least ``min_height`` px tall
+    (a colour bar's vertical label must fit), with a title line above when ``title``."""
+    scale = max(1, round(IMAGE_TARGET_PX / max(width_px, height_px, 1)))
+    shown_w, shown_h = width_px * scale, height_px * scale
+    top = TITLE_PX if title else MARGIN_PX
+    column_h = max(shown_h, min_height)
+    image = (MARGIN_PX, top + (column_h - shown_h) // 2, shown_w, shown_h)
+    return MapLayout(scale, image, (top, column_h), MARGIN_PX + shown_w)
+
+
+def write_bar_map(path: Path, rgba: np.ndarray, cmap, norm, label: str, *, title: str = "", over: bool = False,
+                  marks: tuple[float, ...] = ()) -> None:
+    """PNG of a coloured map ``rgba`` ((H, W, 4) uint8: ``cmap(norm(values), bytes=True)``) beside its colour
+    bar, labelled ``label``, with tick labels in plain text; ``title`` above, ``over`` and ``marks`` as in
+    :meth:`Canvas.colour_bar`. Composed by :mod:`harness.report.canvas`, one pass, no matplotlib figure."""
+    layout = map_layout(rgba.shape[1], rgba.shape[0], min_height=text_width(label) + 2 * MARGIN_PX,
+                        title=bool(title))
+    column_top, column_h = layout.column
+    ticks = bar_ticks(norm, column_h, plain_number)
+    canvas = Canvas(layout.side_left + bar_side_px(ticks), layout.height)
+    left, top, width, _ = layout.image
+    canvas.paste(left, top, rgba, layout.scale)
+    canvas.colour_bar((layout.side_left + MARGIN_PX, column_top, BAR_WIDTH_PX, column_h), cmap, norm, ticks, label,
+                      over=over, marks=marks)
+    if title:
+        canvas.text(left + width / 2, TITLE_PX / 2, title, size=SMALL_PX, anchor="mm")
+    canvas.save(path)
+
+
+def plain_number(value: float) -> str:
+    """A tick value in plain text: ``0.002``, ``40``, ``1e-9``, ``2.5e6`` (no zero-padded exponent)."""
+    if value == 0 or 1e-3 <= abs(value) < 1e4:
+        return f"{value:.4g}"
+    mantissa, exponent = f"{value:.3e}".split("e")
+    return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
+
+
+MAX_DECADE_LABELS = 7
+"""A log axis labels at most about this many decades (every second, third, ... beyond): plain-text labels
+are wider than mathtext's superscripts, and 13 decades on a 4-inch axis would overlap."""
+
+
+class PlainLogFormatter(LogFormatter):
+    """Log-axis tick labels in plain text (``1e-9``, ``3e-2``) where matplotlib's default writes mathtext
+    (``$10^{-9}$``): mathtext is parsed with pyparsing on every draw, which was a quarter of the report's
+    time, for the same information. Which ticks get a label is :class:`LogFormatter`'s choice, as before,
+    except that decades are thinned to :data:`MAX_DECADE_LABELS`."""
+
+    _stride = 1
+
+    def set_locs(self, locs=None):
+        super().set_locs(locs)
+        decades = [v for v in (locs if locs is not None else []) if _decade(v) is not None]
+        self._stride = max(1, math.ceil(len(decades) / MAX_DECADE_LABELS))
+
+    def __call__(self, x, pos=None):
+        if not super().__call__(x, pos):
+            return ""
+        decade = _decade(x)
+        return "" if decade is not None and decade % self._stride else plain_number(x)
+
+
+def _decade(value: float) -> int | None:
+    """k where ``value`` is +-10^k, else None."""
+    if value == 0 or not math.isfinite(value):
+        return None
+    k = round(math.log10(abs(value)))
+    return k if math.isclose(abs(value), 10.0**k, rel_tol=1e-9) else None
+
+
+def plain_log_ticks(axis) -> None:
+    """Plain-text labels on the major and minor ticks of a log (or symlog) ``axis``."""
+    axis.set_major_formatter(PlainLogFormatter())
+    axis.set_minor_formatter(PlainLogFormatter())
+
+
+def save(fig, path: Path) -> None:
+    """Write ``fig`` as PNG at its own size and dpi (one draw: no ``bbox_inches="tight"``) and free it."""
+    fig.savefig(path, dpi="figure")
+    plt.close(fig)
 
 
 def write_heatmap(path: Path, values: np.ndarray, label: str, *, floor: float = 1e-9) -> None:
@@ -54,24 +178,20 @@ def write_heatmap(path: Path, values: np.ndarray, label: str, *, floor: float = 
     finite = np.isfinite(values)
     shown = np.where(finite, np.maximum(values, floor), np.nan)
     top = float(np.nanmax(shown)) if finite.any() else floor
-    fig, ax = _figure(values.shape[1], values.shape[0])
     cmap = plt.get_cmap("magma").with_extremes(bad="#ff00ff")
-    image = ax.imshow(shown, cmap=cmap, norm=LogNorm(vmin=floor, vmax=max(top, floor * 10)),
-                      interpolation="nearest")
-    fig.colorbar(image, ax=ax, label=label, fraction=0.05, pad=0.02)
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
+    norm = LogNorm(vmin=floor, vmax=max(top, floor * 10))
+    write_bar_map(path, cmap(norm(shown), bytes=True), cmap, norm, label)
 
 
 def write_class_map(path: Path, ray_class: np.ndarray) -> None:
-    """One colour per hit class (see :data:`harness.compare.hits.CLASSES`), with counts."""
+    """One colour per hit class (see :data:`harness.compare.hits.CLASSES`), with a legend of the counts."""
     codes = sorted(CLASSES)
     cmap = ListedColormap([CLASS_COLOURS[c] for c in codes])
-    fig, ax = _figure(ray_class.shape[1], ray_class.shape[0])
-    ax.imshow(ray_class, cmap=cmap, vmin=-0.5, vmax=len(codes) - 0.5, interpolation="nearest")
-    counts = {c: int((ray_class == c).sum()) for c in codes}
-    handles = [Patch(facecolor=CLASS_COLOURS[c], edgecolor="#888", label=f"{CLASSES[c]}: {counts[c]}")
-               for c in codes]
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1), fontsize=8, frameon=False)
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
+    rgba = cmap(Normalize(vmin=-0.5, vmax=len(codes) - 0.5)(ray_class), bytes=True)
+    entries = [(CLASS_COLOURS[c], f"{CLASSES[c]}: {int((ray_class == c).sum())}") for c in codes]
+    layout = map_layout(ray_class.shape[1], ray_class.shape[0], min_height=len(entries) * LEGEND_ROW_PX)
+    canvas = Canvas(layout.side_left + legend_side_px(entries), layout.height)
+    left, top, _, _ = layout.image
+    canvas.paste(left, top, rgba, layout.scale)
+    canvas.legend(layout.side_left + MARGIN_PX, layout.column[0], entries)
+    canvas.save(path)

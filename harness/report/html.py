@@ -70,7 +70,7 @@ def scene_record(result: SceneResult) -> dict:
         "thresholds": result.thresholds,
         "provenance": result.provenance,
         "seconds": result.seconds,
-        "timings": result.timings,
+        "timings": dict(result.timings),  # a copy: the report adds its own time to the record's "report"
         "files": files,
     }
 
@@ -108,7 +108,10 @@ def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str,
                  timings: dict[str, float] | None = None) -> Path:
     """Write figures, ``results.json`` and the pages; return the index page.
     ``stability``: (result, violations, thresholds) of the stiff stage, if run.
-    ``sweep_dir``: a ``harness sweep`` run, copied into ``sweep/`` (self-contained)."""
+    ``sweep_dir``: a ``harness sweep`` run, copied into ``sweep/`` (self-contained).
+    ``timings``: the run's seconds by stage; its ``report`` stage, and each scene record's, get the time spent
+    here (see :func:`_add_report_time`)."""
+    started = time.perf_counter()
     results = sorted(results, key=lambda r: (_ORDER[r.status], r.name))
     records = [scene_record(r) for r in results]
     counts = {s: sum(r.status == s for r in results) for s in _ORDER}
@@ -124,7 +127,7 @@ def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str,
         "scenes": records,
         "stability": stability_summary,
         "sweep": None,
-        "timings": timings or {},
+        "timings": dict(timings or {}),
     }
     _copy_static(run_dir)
     if sweep_dir is not None:
@@ -138,16 +141,30 @@ def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str,
     for result, record in zip(results, records):
         if result.status == ERROR:
             continue
+        scene_started = time.perf_counter()
         scene_dir = run_dir / result.name
         scene_dir.mkdir(parents=True, exist_ok=True)
         record["files"].update(_write_figures(scene_dir, result))
         page = env.get_template("scene.html.j2").render(
             run=summary, scene=record, classes=CLASSES, class_counts=_class_counts(result))
         (scene_dir / "index.html").write_text(page)
-    _write_results(run_dir, summary)  # after the figures: it lists their files
+        _add_report_time(record, time.perf_counter() - scene_started)
+    _add_report_time(summary, time.perf_counter() - started)
+    _write_results(run_dir, summary)  # after the figures: it lists their files and the time they took
     index = run_dir / "index.html"
     index.write_text(env.get_template("index.html.j2").render(run=summary))
     return index
+
+
+def _add_report_time(record: dict, seconds: float) -> None:
+    """Count ``seconds`` of writing the report in ``record``'s ``report`` stage (and its ``seconds``, for a
+    scene, which stays the sum of its stages). A scene's record gets its figures and page (the EXRs are already
+    in, from :func:`harness.run.run_scene`); the run's gets everything :func:`write_report` does up to
+    ``results.json``. Left out, as no file can hold the time of writing itself: serialising ``results.json``
+    and rendering the index page, a few milliseconds."""
+    record["timings"]["report"] = record["timings"].get("report", 0.0) + seconds
+    if "seconds" in record:
+        record["seconds"] += seconds
 
 
 def _class_counts(result: SceneResult) -> dict[str, int]:

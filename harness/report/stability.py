@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.report.figures import plt
+from harness.report.figures import plain_log_ticks, plt, save
 from harness.stiff.families import FAMILIES
 from harness.stiff.measure import StabilityResult
 from harness.stiff.thresholds import CALIBRATE_COMMAND, Violation
@@ -37,6 +37,7 @@ def _far_plot(path: Path, result: StabilityResult) -> bool:
     if "far" not in result.families:
         return False
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
+    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.11, top=0.93)  # fixed: one draw, no bbox_inches="tight"
     for entrant in result.entrants:
         sweep = result.cell(entrant, "far").sweep
         x, y = np.array(sweep.parameter), np.array(sweep.rel_err_median, dtype=float)
@@ -45,13 +46,14 @@ def _far_plot(path: Path, result: StabilityResult) -> bool:
             ax.plot(x[ok], y[ok], marker="o", label=entrant)
     ax.set_xscale("log")
     ax.set_yscale("log")
+    plain_log_ticks(ax.xaxis)
+    plain_log_ticks(ax.yaxis)
     ax.set_xlabel(FAMILIES["far"].parameter)
     ax.set_ylabel("median relative t error (outside the band)")
     ax.set_title("far sphere: t error against distance / radius")
     ax.grid(True, which="major", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
+    save(fig, path)
     return True
 
 
@@ -60,6 +62,7 @@ def _rates_plot(path: Path, result: StabilityResult) -> None:
     cols = 4
     rows = math.ceil(len(families) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.8 * rows), dpi=90, squeeze=False)
+    fig.subplots_adjust(**_grid_margins(rows, 2.8 * rows))
     for ax, family in zip(axes.flat, families):
         for entrant in result.entrants:
             sweep = result.cell(entrant, family).sweep
@@ -68,6 +71,7 @@ def _rates_plot(path: Path, result: StabilityResult) -> None:
             ax.plot(x, rate, marker=".", label=entrant)
         if FAMILIES[family].log_scale:
             ax.set_xscale("symlog", linthresh=min((abs(v) for v in x if v), default=1.0))
+            plain_log_ticks(ax.xaxis)
         ax.set_title(family, fontsize=9)
         ax.set_xlabel(FAMILIES[family].parameter, fontsize=7)
         ax.set_ylabel("wrong rays %", fontsize=7)
@@ -77,9 +81,21 @@ def _rates_plot(path: Path, result: StabilityResult) -> None:
         ax.set_axis_off()
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=8)
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
+    save(fig, path)
+
+
+RATES_TOP_IN, RATES_BOTTOM_IN, RATES_ROW_GAP_IN = 0.3, 0.85, 0.75
+"""The rates plot's fixed layout, inches: a title line on top; the bottom row's tick labels, axis label and
+the legend's row; between rows, one row's tick labels and axis label and the next one's title. Fixed, so the
+figure draws once (``tight_layout`` and ``bbox_inches="tight"`` drew it three times)."""
+
+
+def _grid_margins(rows: int, height_in: float) -> dict[str, float]:
+    """``subplots_adjust`` arguments for ``rows`` rows of plots in a figure ``height_in`` tall."""
+    top, bottom = 1 - RATES_TOP_IN / height_in, RATES_BOTTOM_IN / height_in
+    axes_in = (height_in * (top - bottom) - RATES_ROW_GAP_IN * (rows - 1)) / rows
+    return {"left": 0.05, "right": 0.99, "top": top, "bottom": bottom, "wspace": 0.25,
+            "hspace": RATES_ROW_GAP_IN / axes_in}
 
 
 def write_stability(run_dir: Path, env, run: dict, record: dict, result: StabilityResult, root: str = "") -> Path:
