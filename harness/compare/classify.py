@@ -12,7 +12,8 @@ epsilon (2^-23 or 2^-52), a disagreement is *ambiguous*, not an error, when
 for the sphere of either answer
 
 * the exact ray passes within ``w`` of its silhouette (``|gap| <= w``, with
-  the oracle's exact ``gap`` = distance of the centre from the line minus r);
+  the oracle's ``gap`` = distance of the centre from the line minus r, to a
+  few ulps: :attr:`harness.oracle.exact.OracleResult.silhouette_gap`);
 * the origin lies within ``w`` of its surface (``| |o - c| - r | <= w``: an
   outward ray from a rounded surface point may have a genuine tiny root);
 * or two spheres' exact roots lie within ``w`` of each other along the ray.

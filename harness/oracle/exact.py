@@ -15,15 +15,21 @@ rational arithmetic (:mod:`harness.oracle.rational`). Double-word rather than
 rationals throughout because it is about 10^4 times faster, and rather than
 plain float64 because the discriminant's cancellation needs the extra bits.
 
-Per sphere the pass has two parts. The silhouette gap and centre distance
-need ``f``, ``|f x d|^2``, ``disc`` and ``|f|^2`` in double-word for every
-ray (:func:`_line_terms`); the rest (``b``, error bounds, roots, their
-certification) runs only on the rays that a float64 prefilter
-(:mod:`harness.oracle.prefilter`) cannot rule out: those whose line misses
-the sphere by more than a rigorous bound on the float64 error, or whose
-sphere lies certainly outside ``[tmin, tmax]``, and for which the
-double-word pass would certainly have decided the same. The results are
-bit-identical with and without it (``exact_intersect(..., prefilter=False)``).
+Per sphere, float64 comes first (:func:`harness.oracle.prefilter.pair_terms`:
+``f``, ``|f x d|^2``, ``|f|^2`` for every ray), then double-word only where
+float64 cannot answer. The silhouette gap and centre distance: from float64
+for the *far misses* (:mod:`harness.oracle.far_miss`: pairs whose float64 gap
+is proven within 32 u of the exact one), from the double-word ``|f x d|^2``,
+``disc`` and ``|f|^2`` (:func:`_line_terms`) for the others
+(``exact_intersect(..., far_gaps=False)``: for every pair, as before). The
+root pass (``b``, error bounds, roots, their certification) runs only on the
+rays that the float64 prefilter (:mod:`harness.oracle.prefilter`) cannot rule
+out: those whose line misses the sphere by more than a rigorous bound on the
+float64 error, or whose sphere lies certainly outside ``[tmin, tmax]``, and
+for which the double-word pass would certainly have decided the same. The
+results are bit-identical with and without it
+(``exact_intersect(..., prefilter=False)``); neither switch changes the
+index, the rounded roots or ``fallback_rays``.
 
 The discriminant is evaluated as ``disc = a r^2 - |f x d|^2`` (Lagrange's
 identity ``(f.d)^2 - (d.d)(f.f) = -|f x d|^2``), with ``f = o - c`` exact:
@@ -44,7 +50,7 @@ from typing import NamedTuple
 import numpy as np
 
 from harness.oracle import double_word as dw
-from harness.oracle import prefilter, rational
+from harness.oracle import far_miss, prefilter, rational
 
 PADDING = 2.0
 """Factor on every first-order bound, covering the neglected second-order terms."""
@@ -63,13 +69,27 @@ class OracleResult:
     silhouette_gap: np.ndarray
     """(N, M) float64: distance of the sphere's centre from the ray's line minus
     the radius (world units): negative where the line enters the sphere; NaN
-    for an invalid ray or sphere. From the double-word discriminant, for every
-    pair: the error is a few float64 ulps of the gap plus at most about
-    1e-30 |o - c|^2 / (line distance + radius), so about 1e-31 of the scale at
-    a silhouette (measured: 4 ulps of the gap on random pairs, 5e-32
-    (|o - c| + r) on tangent rays)."""
+    for an invalid ray or sphere. Two kinds of pairs:
+
+    * *far misses* (:mod:`harness.oracle.far_miss`: the line passes at least
+      about 1.25 r from the centre and ``|o - c| <= 10 gap``; most pairs of a
+      scene with many spheres) take the float64 ``sqrt(|f x d|^2 / d.d) - r``:
+      proven within ``GAP_BOUND_U`` = 32 u of the exact gap (u = 2^-53), so
+      fewer than 32 ulps (measured against mpmath: at most 6.7 u, 6 ulps, on
+      random and aimed far misses, float32 and float64, scales 1e-30..1e18);
+    * all others, silhouettes included, the double-word discriminant: the
+      error is a few float64 ulps of the gap plus at most about 1e-30 |o - c|^2
+      / (line distance + radius), so about 1e-31 of the scale at a silhouette
+      (measured: 4 u of the gap on random pairs, 1e-32 (|o - c| + r) on
+      tangent rays).
+
+    ``exact_intersect(..., far_gaps=False)`` gives the double-word value for
+    every pair."""
     centre_distance: np.ndarray
-    """(N, M) float64: |o - c|, the scale of the ambiguity band."""
+    """(N, M) float64: |o - c|, the scale of the ambiguity band; NaN for an
+    invalid ray or sphere. For far misses the float64 ``sqrt(f.f)``, proven
+    within 3.51 u (measured: 2.4 u); otherwise from the double-word ``f.f``,
+    within 1.5 u (measured: 1.4 u)."""
     valid_ray: np.ndarray
     valid_sphere: np.ndarray
     fallback_rays: int
@@ -268,7 +288,7 @@ CHUNK = 1 << 14
 
 
 def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: float, *,
-                    prefilter: bool = True) -> OracleResult:
+                    prefilter: bool = True, far_gaps: bool = True) -> OracleResult:
     """The exact answer for rays against spheres (the intersector contract's
     inputs, float32 or float64), its root correctly rounded to float32 and to
     float64.
@@ -277,15 +297,24 @@ def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: floa
     float64 proves to have no root in range and that pass to be decided
     (:mod:`harness.oracle.prefilter`); the result is bit-identical either way,
     ``False`` exists to check that.
+
+    ``far_gaps``: take ``silhouette_gap`` and ``centre_distance`` from float64
+    for the pairs that float64 proves to be far misses, with a gap within
+    ``GAP_BOUND_U`` u of itself (:mod:`harness.oracle.far_miss`); ``False``
+    gives the double-word values for every pair, as before. Neither switch
+    changes ``index``, the rounded roots or ``fallback_rays``.
     """
-    n = len(origins)
-    if n <= CHUNK:
-        return _exact_block(origins, directions, centers, radii, tmin, tmax, prefilter)
-    parts = [_exact_block(origins[i:i + CHUNK], directions[i:i + CHUNK], centers, radii, tmin, tmax, prefilter)
-             for i in range(0, n, CHUNK)]
+    n, m = len(origins), len(np.reshape(radii, -1))
+    gaps, distances = np.full((n, m), np.nan), np.full((n, m), np.nan)
+    parts = [_exact_block(origins[i:i + CHUNK], directions[i:i + CHUNK], centers, radii, tmin, tmax,
+                          gaps[i:i + CHUNK], distances[i:i + CHUNK], prefilter, far_gaps)
+             for i in range(0, max(n, 1), CHUNK)]
+    if len(parts) == 1:
+        return parts[0]
+    # The (N, M) arrays were filled in place, block by block: only the per-ray outputs are joined.
     return OracleResult(
-        *(np.concatenate([getattr(p, name) for p in parts])
-          for name in ("index", "t_float32", "t_float64", "silhouette_gap", "centre_distance", "valid_ray")),
+        *(np.concatenate([getattr(p, name) for p in parts]) for name in ("index", "t_float32", "t_float64")),
+        gaps, distances, np.concatenate([p.valid_ray for p in parts]),
         parts[0].valid_sphere, sum(p.fallback_rays for p in parts))
 
 
@@ -317,8 +346,9 @@ class _Best:
         self.index[rows] = np.where(better, k, best_index)
 
 
-class _Prefilter:
-    """The per-block inputs of :func:`harness.oracle.prefilter.candidate_rays`."""
+class _Float64Pass:
+    """Per block, the float64 work in front of the double-word pass: the terms of each pair
+    (:func:`harness.oracle.prefilter.pair_terms`), the prefilter's candidates and the far misses."""
 
     def __init__(self, o, d, o_cols, d_cols, valid_ray, c, r):
         self.valid_ray = valid_ray
@@ -327,11 +357,20 @@ class _Prefilter:
         self.ray_tame = valid_ray & prefilter.tame(o) & prefilter.tame(d)
         self.sphere_tame = prefilter.tame(np.column_stack([c, r]))
 
-    def rows(self, k: int, center, radius, tmin, tmax) -> np.ndarray:
-        """The valid rays that sphere ``k`` still needs the root pass for."""
-        rows = prefilter.candidate_rays(self.o_cols, self.d_cols, self.a, self.ray_tame, center, radius,
-                                        tmin, tmax, bool(self.sphere_tame[k]))
-        return rows[self.valid_ray[rows]]
+    def terms(self, center, radius) -> prefilter.PairTerms:
+        return prefilter.pair_terms(self.o_cols, self.d_cols, self.a, center, radius)
+
+    def root_rows(self, terms, k: int, radius, tmin, tmax) -> np.ndarray:
+        """(N,) bool: the valid rays that sphere ``k`` still needs the root pass for."""
+        if not self.sphere_tame[k]:
+            return self.valid_ray
+        need = np.zeros(len(self.valid_ray), dtype=bool)
+        need[prefilter.candidates(terms, self.d_cols, self.a, self.ray_tame, radius, tmin, tmax)] = True
+        return need & self.valid_ray
+
+    def far(self, terms, k: int, radius) -> far_miss.FarMiss:
+        pair_tame = self.ray_tame & self.sphere_tame[k]
+        return far_miss.far_misses(terms.cross2, self.a, terms.ff, radius, pair_tame)
 
 
 def _take(value, rows):
@@ -342,37 +381,72 @@ def _take(value, rows):
     return value[rows] if np.ndim(value) else value
 
 
-def _exact_block(origins, directions, centers, radii, tmin, tmax, use_prefilter: bool = True) -> OracleResult:
+def _double_word_pass(o_cols, ray: _RayTerms, a_float, center, radius, k: int, need_root, need_gap, gap, dist,
+                      best: _Best, tmin, tmax) -> None:
+    """Sphere ``k`` in double-word, on the rays that need it: the gap and centre distance where ``need_gap``
+    (written into ``gap``, ``dist``), the root pass where ``need_root`` (merged into ``best``). Every quantity is
+    elementwise, so computing it on a subset of the rays gives the same bits."""
+    need = need_root | need_gap
+    count = np.count_nonzero(need)
+    if count == 0:
+        return
+    # Gathering the ray terms (16 arrays) costs about as much as computing them for all: only below half.
+    everything = count > len(need) // 2
+    rows = slice(None) if everything else np.flatnonzero(need)
+    sub_ray = ray if everything else _take(ray, rows)
+    terms = _line_terms(o_cols[:, rows], sub_ray, center, radius)
+    gap_dw, dist_dw = _gap_and_distance(terms, a_float[rows], radius)
+    if everything:
+        np.copyto(gap, gap_dw, where=need_gap)
+        np.copyto(dist, dist_dw, where=need_gap)
+        root_rows = np.flatnonzero(need_root)
+    else:
+        gap_here = need_gap[rows]
+        gap[rows[gap_here]] = gap_dw[gap_here]
+        dist[rows[gap_here]] = dist_dw[gap_here]
+        root_rows = rows[need_root[rows]]
+    if root_rows.size == len(need):
+        best.merge(slice(None), k, *_sphere_pass(sub_ray, terms, tmin, tmax))
+    elif root_rows.size:
+        # Positions of the root rows within ``rows``: integer indices, taken once for every array.
+        at = root_rows if everything else np.flatnonzero(need_root[rows])
+        best.merge(root_rows, k, *_sphere_pass(_take(sub_ray, at), _take(terms, at), tmin, tmax))
+
+
+def _exact_block(origins, directions, centers, radii, tmin, tmax, gaps, distances, use_prefilter: bool = True,
+                 far_gaps: bool = True) -> OracleResult:
+    """One block of rays; ``gaps`` and ``distances`` are its rows of the (N, M) outputs, NaN-filled, written here."""
     o = np.asarray(origins, dtype=np.float64)
     d = np.asarray(directions, dtype=np.float64)
     c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
     r = np.asarray(radii, dtype=np.float64).reshape(-1)
-    n, m = len(o), len(r)
+    n = len(o)
     valid_ray = np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1) & (np.abs(d).max(axis=1) > 0)
     valid_sphere = np.isfinite(c).all(axis=1) & np.isfinite(r) & (r > 0)
 
     best = _Best(n)
-    gaps = np.full((n, m), np.nan)
-    distances = np.full((n, m), np.nan)
     safe_o = np.where(valid_ray[:, None], o, 0.0)
     safe_d = np.where(valid_ray[:, None], d, 1.0)
     # Component-major copies: every sphere reads each component many times, contiguous is faster.
     o_cols, d_cols = np.ascontiguousarray(safe_o.T), np.ascontiguousarray(safe_d.T)
     ray = _ray_terms(tuple(d_cols))
     a_float = dw.to_float(ray.a)
-    filt = _Prefilter(safe_o, safe_d, o_cols, d_cols, valid_ray, c, r) if use_prefilter else None
+    float64 = _Float64Pass(safe_o, safe_d, o_cols, d_cols, valid_ray, c, r) if use_prefilter or far_gaps else None
+    every_ray = np.ones(n, dtype=bool)
     for k in np.flatnonzero(valid_sphere):
-        # The gap and centre distance of every pair, in double-word: the band of harness.compare needs them.
-        terms = _line_terms(o_cols, ray, c[k], r[k])
-        gap, dist = _gap_and_distance(terms, a_float, r[k])
-        gaps[:, k] = np.where(valid_ray, gap, np.nan)
-        distances[:, k] = np.where(valid_ray, dist, np.nan)
-        if filt is None:
-            best.merge(slice(None), k, *_sphere_pass(ray, terms, tmin, tmax))
-            continue
-        rows = filt.rows(k, c[k], r[k], tmin, tmax)
-        if rows.size:
-            best.merge(rows, k, *_sphere_pass(_take(ray, rows), _take(terms, rows), tmin, tmax))
+        pair = float64.terms(c[k], r[k]) if float64 is not None else None
+        # Without the prefilter every ray takes the root pass, invalid ones too (masked below), as it always did.
+        need_root = float64.root_rows(pair, k, r[k], tmin, tmax) if use_prefilter else every_ray
+        # Each column is assembled contiguous and written once: scattered writes into the (N, M) outputs are slow.
+        gap, dist = np.full(n, np.nan), np.full(n, np.nan)
+        need_gap = valid_ray
+        if far_gaps:
+            far = float64.far(pair, k, r[k])
+            np.copyto(gap, far.gap, where=far.far)
+            np.copyto(dist, far.centre_distance, where=far.far)
+            need_gap = valid_ray & ~far.far
+        _double_word_pass(o_cols, ray, a_float, c[k], r[k], k, need_root, need_gap, gap, dist, best, tmin, tmax)
+        gaps[:, k], distances[:, k] = gap, dist
     undecided = best.undecided & valid_ray
     best_index = np.where(valid_ray, best.index, -1).astype(np.int32)
     best_t, best_rel = best.t, best.rel

@@ -8,8 +8,10 @@ returns, for one sphere, the rays that still need the root pass. A pair is
 skipped only when the double-word pass would certainly have come to the same
 conclusion ("no root of this sphere in ``[tmin, tmax]``, decided"), so every
 result of the oracle (index, rounded roots, and ``fallback_rays``) stays
-bit-identical. The silhouette gap and centre distance are not computed here:
-the oracle still computes them in double-word for every pair.
+bit-identical. The silhouette gap and centre distance are not decided here;
+:mod:`harness.oracle.far_miss` reuses the float64 terms of :func:`pair_terms`
+for the pairs that float64 gets within a few ulps, the others take them from
+double-word.
 
 Notation: capitals are exact values of the inputs (float32 or float64 taken
 as exact), lower case their float64 evaluations, ``u = 2^-53``,
@@ -93,6 +95,8 @@ distance ``kappa W`` from the range, so the pass decides "no root in range".
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 TAME_MIN = 2.0**-160
@@ -117,6 +121,35 @@ def direction_norm2(d_cols: np.ndarray) -> np.ndarray:
     return (d_cols[0] * d_cols[0] + d_cols[1] * d_cols[1]) + d_cols[2] * d_cols[2]
 
 
+class PairTerms(NamedTuple):
+    """The float64 terms of one sphere and many rays (:func:`pair_terms`), notation of the module docstring; the
+    far-miss gaps of :mod:`harness.oracle.far_miss` reuse ``cross2`` and ``ff``."""
+
+    f: list
+    """``fl(o_i - c_i)`` per axis."""
+    cross2: np.ndarray
+    """``fl(|f x d|^2)``."""
+    ff: np.ndarray
+    """``fl(|f|^2)``."""
+    r2: float
+    ar2: np.ndarray
+    """``fl(a fl(r r))``."""
+    scale_m: np.ndarray
+    """``m = fl(a fl(2 ff + r2))``."""
+
+
+def pair_terms(o_cols, d_cols, a, center, radius) -> PairTerms:
+    """:class:`PairTerms` of (3, N) float64 origins and directions (``a``: :func:`direction_norm2`) against one
+    sphere (float64 ``center``, ``radius``). Non-tame inputs may overflow here (silently): the tests that use these
+    terms leave such pairs out."""
+    with np.errstate(all="ignore"):
+        f = [o_cols[i] - center[i] for i in range(3)]
+        cross2 = _cross_norm2(f, d_cols)
+        ff = (f[0] * f[0] + f[1] * f[1]) + f[2] * f[2]
+        r2 = radius * radius
+        return PairTerms(f, cross2, ff, r2, a * r2, a * (2.0 * ff + r2))
+
+
 def candidate_rays(o_cols, d_cols, a, ray_tame, center, radius, tmin: float, tmax: float,
                    sphere_tame: bool) -> np.ndarray:
     """Indices of the rays whose pair with this sphere still needs the double-word root pass.
@@ -126,27 +159,22 @@ def candidate_rays(o_cols, d_cols, a, ray_tame, center, radius, tmin: float, tma
     of origins and directions; ``center``, ``radius``: float64 (a valid
     sphere); ``sphere_tame``: :func:`tame` of centre and radius.
     """
-    n = o_cols.shape[1]
     if not sphere_tame:
-        return np.arange(n)
+        return np.arange(o_cols.shape[1])
+    return candidates(pair_terms(o_cols, d_cols, a, center, radius), d_cols, a, ray_tame, radius, tmin, tmax)
+
+
+def candidates(terms: PairTerms, d_cols, a, ray_tame, radius, tmin: float, tmax: float) -> np.ndarray:
+    """:func:`candidate_rays` for a tame sphere whose :func:`pair_terms` are known: the distance test on every ray,
+    the range test on the rest."""
     with np.errstate(all="ignore"):  # only non-tame rays can overflow, and they are kept
-        return _candidates(o_cols, d_cols, a, ray_tame, center, radius, tmin, tmax)
-
-
-def _candidates(o_cols, d_cols, a, ray_tame, center, radius, tmin, tmax):
-    """:func:`candidate_rays` for a tame sphere: the distance test on every ray, the range test on the rest."""
-    f = [o_cols[i] - center[i] for i in range(3)]
-    cross2 = _cross_norm2(f, d_cols)
-    ff = (f[0] * f[0] + f[1] * f[1]) + f[2] * f[2]
-    r2 = radius * radius
-    ar2 = a * r2
-    scale_m = a * (2.0 * ff + r2)
-    line_misses = (cross2 - ar2 > DISTANCE_FACTOR * scale_m) & ray_tame
-    rest = np.flatnonzero(~line_misses)
-    if rest.size == 0:
-        return rest
-    out_of_range = _certainly_out_of_range([fi[rest] for fi in f], d_cols[:, rest], a[rest], ff[rest],
-                                           cross2[rest], ar2[rest], scale_m[rest], radius, r2, tmin, tmax)
+        line_misses = (terms.cross2 - terms.ar2 > DISTANCE_FACTOR * terms.scale_m) & ray_tame
+        rest = np.flatnonzero(~line_misses)
+        if rest.size == 0:
+            return rest
+        out_of_range = _certainly_out_of_range([fi[rest] for fi in terms.f], d_cols[:, rest], a[rest],
+                                               terms.ff[rest], terms.cross2[rest], terms.ar2[rest],
+                                               terms.scale_m[rest], radius, terms.r2, tmin, tmax)
     return rest[~(out_of_range & ray_tame[rest])]
 
 
