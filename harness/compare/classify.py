@@ -80,11 +80,10 @@ def ulp_distance(a: np.ndarray, b: np.ndarray, precision: str) -> np.ndarray:
     return np.where(np.isfinite(a) & np.isfinite(b), out, np.nan)
 
 
-def band_width(origins, centers, precision: str, band_ulps: float = DEFAULT_BAND_ULPS) -> np.ndarray:
-    """(N, M) ``w`` of the module docstring, world units."""
+def band_width(origins, centre_distance, precision: str, band_ulps: float = DEFAULT_BAND_ULPS) -> np.ndarray:
+    """(N, M) ``w`` of the module docstring, world units, from the oracle's (N, M) ``|o - c|``
+    (:attr:`OracleResult.centre_distance`: computed once there, not again per entrant)."""
     o = np.asarray(origins, dtype=np.float64)
-    c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
-    centre_distance = np.linalg.norm(o[:, None, :] - c[None, :, :], axis=2)
     return band_ulps * EPS[precision] * (centre_distance + np.linalg.norm(o, axis=1)[:, None])
 
 
@@ -129,7 +128,7 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
         label[np.flatnonzero(same)[wrong_root]] = WRONG_ROOT
     label[(entrant_hit & ~np.isfinite(t)) | np.isnan(t)] = NONFINITE
 
-    width = band_width(o, c, precision, band_ulps)
+    width = band_width(o, oracle.centre_distance, precision, band_ulps)
     near_edge = ((np.abs(oracle.silhouette_gap) <= width)
                  | (np.abs(oracle.centre_distance - r[None, :]) <= width))
     in_band = np.zeros(n, dtype=bool)
