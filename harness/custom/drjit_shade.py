@@ -31,9 +31,9 @@ counted as Mitsuba's ``max_depth``. The differences are of form, not of model:
 Arithmetic is float64 for shading and the intersector's precision for every
 ray the kernel traces (secondary and shadow rays rounded to float32 first, as
 the numpy shader hands them to the intersector), so a deterministic scene
-shades to within a few float64 ulps of the numpy shader (measured on the
-shipped scenes by ``tests/test_drjit_shade.py``; the sums associate
-differently, so the last bits may differ).
+shades to within a few float64 ulps of 1 of the numpy shader's radiance
+(measured on the shipped scenes by ``tests/test_drjit_shade.py``: at most
+5.6e-16; the sums associate differently, so the last bits may differ).
 """
 
 from __future__ import annotations
@@ -49,7 +49,8 @@ from harness.records import Hits, Surface
 from harness.scene import Scene
 
 _KINDS = ("none", "flat", "diffuse", "mirror", "dielectric")
-"""Material codes in the kernel; a miss (index -1) reads the "none" slot."""
+"""Material codes in the kernel (their index); a miss (index -1) reads the "none" slot."""
+NONE, FLAT, DIFFUSE, MIRROR, DIELECTRIC = range(len(_KINDS))
 
 
 def shade(scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, intersector,
@@ -160,15 +161,15 @@ class _Tracer:
         max_depth = self.scene.render.max_depth
         kind = dr.gather(m.Int32, self.kind, index)
         if self.env is not None:
-            radiance += dr.select(active & (kind == 0), beta * self.vec(*self.env), 0.0)
+            radiance += dr.select(active & (kind == NONE), beta * self.vec(*self.env), 0.0)
         if "flat" in self.types:
-            radiance += dr.select(active & (kind == 1), beta * self.flat(o, index), 0.0)
+            radiance += dr.select(active & (kind == FLAT), beta * self.flat(o, index), 0.0)
         more = active & (depth + 1 <= max_depth)  # light gathered at the end of segment k counts if k + 1 <= max_depth
         if self.lit_diffuse or self.specular:
             p, normal = self.surface(o, d, t, index)
         if self.lit_diffuse:
             albedo = self.vec(*self.table(self.colour, index))
-            radiance += dr.select(more & (kind == 2), beta * self.direct(d, p, normal, albedo, rng), 0.0)
+            radiance += dr.select(more & (kind == DIFFUSE), beta * self.direct(d, p, normal, albedo, rng), 0.0)
         if self.specular:
             o, d, weight, continues = self.scatter(d, p, normal, index, kind, rng)
             beta = beta * weight
@@ -247,14 +248,14 @@ class _Tracer:
         weight = self.vec(1.0, 1.0, 1.0)
         continues = m.Bool(False)
         if "mirror" in self.types:
-            mirror = kind == 3
+            mirror = kind == MIRROR
             reflected = d_unit - 2 * self.dot(d_unit, normal) * normal
             origin = dr.select(mirror, self.spawn(p, normal, reflected), origin)
             direction = dr.select(mirror, reflected, direction)
             weight = dr.select(mirror, self.vec(*self.table(self.colour, index)), weight)
             continues |= mirror
         if "dielectric" in self.types:
-            glass = kind == 4
+            glass = kind == DIELECTRIC
             entering = self.dot(d_unit, normal) < 0
             n_face = dr.select(entering, normal, -normal)
             ior = dr.gather(m.Float64, self.ior, index)
