@@ -66,6 +66,9 @@ def test_index_page(browser, report):
     assert rows.first.get_attribute("class") == "fail", "failures come first"
     assert "far_sphere" in rows.first.inner_text()
     assert "harness reference" in page.locator(".banner").inner_text()
+    stages = page.locator("h2:has-text('Time by stage') + table th")
+    assert stages.first.is_visible() and "report" in stages.all_inner_texts(), "the time by stage is on the page"
+    assert "Time by stage" not in page.title()
     assert problems == []
 
 
