@@ -23,7 +23,8 @@ MAX_RAYS_PER_PASS = 1 << 20
 each pass is one kernel launch, so larger is faster (measured up to 2^20)."""
 NUMPY_RAYS_PER_PASS = 1 << 17
 """The numpy shader's pass size: its arrays stay in cache (measured on the shipped Monte Carlo
-scenes, 2 cores: 2^17 rays per pass about 20 % faster than 2^20, and than one image per pass)."""
+scenes, 2 cores, noisy: 2^17 rays per pass as fast as 2^20 or up to 20 % faster, and faster than
+2^13 or one image per pass)."""
 
 
 def shader_for(intersector):
