@@ -570,13 +570,13 @@ def shading_entries(scene_names, repeats: int) -> list[dict]:
     rows = []
     for name in scene_names:
         scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
-        samples = scene.camera.width * scene.camera.height * (
-            scene.render.spp if plan_scene(scene).has("monte_carlo") else 1)
+        plan = plan_scene(scene)
+        samples = scene.camera.width * scene.camera.height * (scene.render.spp if plan.has("monte_carlo") else 1)
         calls = {entrant: (lambda i=resolve_intersector(entrant): render_custom(scene, i))
                  for entrant in SHADING_ENTRANTS}
         times = {entrant: statistics.median(t) for entrant, t in _interleaved(calls, repeats).items()}
         numpy_s, drjit_s = (times[e] for e in SHADING_ENTRANTS)
-        rows.append({"scene": name, "samples": samples, "stages": list(plan_scene(scene).stages),
+        rows.append({"scene": name, "samples": samples, "stages": list(plan.stages),
                      "seconds": times, "samples_per_s": {e: samples / t for e, t in times.items()},
                      "ratio": numpy_s / drjit_s})
     return rows

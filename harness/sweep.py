@@ -102,7 +102,7 @@ def sweep_monte_carlo(scene: Scene, intersectors: list[Intersector], variant: st
     """Pixel error against run time at the spp ladder: each custom renderer (an
     intersector with its shader, numpy's or Dr.Jit's) and Mitsuba."""
     from harness.compare.convergence import ladder, noise_corrected_rmse
-    from harness.custom.render import estimate
+    from harness.custom.render import estimate, needs_numpy_surface
     from harness.custom.shade import surface_at
     from harness.reference.render import load_scene_in_mitsuba, sample_on_rays
     from harness.store import load_reference
@@ -116,7 +116,7 @@ def sweep_monte_carlo(scene: Scene, intersectors: list[Intersector], variant: st
     def custom(intersector: Intersector):
         t, index = intersector(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
         hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
-        surface = surface_at(scene, rays, hits) if scene.needs_surface else None
+        surface = surface_at(scene, rays, hits) if needs_numpy_surface(scene, intersector) else None
         return lambda spp, seed: estimate(scene, intersector, rays, hits, surface, spp, seed)[0]
 
     renderers = {intersector.name: custom(intersector) for intersector in intersectors}

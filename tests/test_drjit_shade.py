@@ -35,13 +35,15 @@ def _shipped(name: str):
     return load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
 
 
+PLANS = {name: plan_scene(_shipped(name)) for name in SHIPPED_SCENES}
+
+
 def _deterministic_shaded() -> list[str]:
-    return [name for name in SHIPPED_SCENES
-            if plan_scene(_shipped(name)).has("shading") and not plan_scene(_shipped(name)).has("monte_carlo")]
+    return [name for name, plan in PLANS.items() if plan.has("shading") and not plan.has("monte_carlo")]
 
 
 def _sampled() -> list[str]:
-    return [name for name in SHIPPED_SCENES if plan_scene(_shipped(name)).has("monte_carlo")]
+    return [name for name, plan in PLANS.items() if plan.has("monte_carlo")]
 
 
 def test_the_drjit_intersectors_take_the_drjit_shader():
@@ -92,7 +94,6 @@ def _shading_operations(scene, kernels) -> int:
     intersector = DRJIT_INTERSECTORS["rtg-f32-drjit"]
     rays = primary_rays(scene.camera)
     hits = Hits(*intersector(rays.origins, rays.directions, *sphere_arrays(scene), rays.t_min, rays.t_max))
-    kernels()
     launched_before = len(kernels())
     drjit_shade.shade(scene, rays, hits, None, intersector, np.random.default_rng(0))
     launched = kernels()[launched_before:]

@@ -35,8 +35,7 @@ import math
 import mpmath
 import numpy as np
 import pytest
-from hypothesis import given, seed, settings
-from hypothesis import strategies as st
+from hypothesis import seed, settings
 
 import harness.oracle.far_miss as far_miss
 from harness.compare.classify import classify
@@ -49,7 +48,13 @@ from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.scene import load_scene
 from tests.conftest import SEED, SHIPPED_SCENES
 from tests.test_oracle import adversarial_cases, random_cases
-from tests.test_oracle_prefilter import DTYPES, MODES, PROPERTY, adversarial_batch, clipping_range
+from tests.test_oracle_prefilter import (
+    ADVERSARIAL_BATCHES,
+    ADVERSARIAL_BATCHES_EXHAUSTIVE,
+    PROPERTY,
+    adversarial_batch,
+    clipping_range,
+)
 
 U = 2.0**-53
 SAME = ("index", "t_float32", "t_float64", "valid_ray", "valid_sphere")
@@ -172,7 +177,7 @@ def _check_batch(dtype_name, scale_exp, d_exp, n_spheres, mode, batch_seed, n_ra
 
 @seed(SEED)
 @PROPERTY
-@given(DTYPES, st.integers(-30, 18), st.integers(-6, 6), st.integers(6, 24), MODES, st.integers(0, 2**32 - 1))
+@ADVERSARIAL_BATCHES
 def test_adversarial_batches(dtype_name, scale_exp, d_exp, n_spheres, mode, batch_seed):
     print(f"seed={SEED}")
     _check_batch(dtype_name, scale_exp, d_exp, n_spheres, mode, batch_seed, n_rays=80)
@@ -181,7 +186,7 @@ def test_adversarial_batches(dtype_name, scale_exp, d_exp, n_spheres, mode, batc
 @pytest.mark.slow
 @seed(SEED)
 @settings(PROPERTY, max_examples=600)
-@given(DTYPES, st.integers(-30, 18), st.integers(-6, 20), st.integers(6, 64), MODES, st.integers(0, 2**32 - 1))
+@ADVERSARIAL_BATCHES_EXHAUSTIVE
 def test_adversarial_batches_exhaustive(dtype_name, scale_exp, d_exp, n_spheres, mode, batch_seed):
     print(f"seed={SEED}")
     _check_batch(dtype_name, scale_exp, d_exp, n_spheres, mode, batch_seed, n_rays=200)

@@ -160,6 +160,12 @@ def clipping_range(rng, o, d, centers, radii, mode: str) -> tuple[float, float]:
 
 DTYPES = st.sampled_from(["float32", "float64"])
 MODES = st.sampled_from(["open", "tmin", "tmax", "both"])
+ADVERSARIAL_BATCHES = given(DTYPES, st.integers(-30, 18), st.integers(-6, 6), st.integers(6, 24), MODES,
+                            st.integers(0, 2**32 - 1))
+"""Draws (dtype name, scale exponent, |d| exponent, spheres, clipping mode, batch seed) of an adversarial batch."""
+ADVERSARIAL_BATCHES_EXHAUSTIVE = given(DTYPES, st.integers(-30, 18), st.integers(-6, 20), st.integers(6, 64), MODES,
+                                       st.integers(0, 2**32 - 1))
+"""The same over a wider range of directions and sphere counts (the slow tests)."""
 
 
 def _check_batch(dtype_name, scale_exp, d_exp, n_spheres, mode, batch_seed, n_rays):
@@ -178,7 +184,7 @@ PROPERTY = settings(max_examples=40, deadline=None, database=None,
 
 @seed(SEED)
 @PROPERTY
-@given(DTYPES, st.integers(-30, 18), st.integers(-6, 6), st.integers(6, 24), MODES, st.integers(0, 2**32 - 1))
+@ADVERSARIAL_BATCHES
 def test_identical_on_adversarial_batches(dtype_name, scale_exp, d_exp, n_spheres, mode, batch_seed):
     print(f"seed={SEED}")
     _check_batch(dtype_name, scale_exp, d_exp, n_spheres, mode, batch_seed, n_rays=80)
@@ -187,7 +193,7 @@ def test_identical_on_adversarial_batches(dtype_name, scale_exp, d_exp, n_sphere
 @pytest.mark.slow
 @seed(SEED)
 @settings(PROPERTY, max_examples=600)
-@given(DTYPES, st.integers(-30, 18), st.integers(-6, 20), st.integers(6, 64), MODES, st.integers(0, 2**32 - 1))
+@ADVERSARIAL_BATCHES_EXHAUSTIVE
 def test_identical_on_adversarial_batches_exhaustive(dtype_name, scale_exp, d_exp, n_spheres, mode, batch_seed):
     print(f"seed={SEED}")
     _check_batch(dtype_name, scale_exp, d_exp, n_spheres, mode, batch_seed, n_rays=200)

@@ -80,7 +80,7 @@ def sample_pixel_area(scene: Scene, intersector, spp: int, seed: int) -> tuple[n
                     batch[0].t_min, batch[0].t_max)
         t, index = intersector(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
         hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
-        surface = surface_at(scene, rays, hits) if _needs_numpy_surface(scene, intersector) else None
+        surface = surface_at(scene, rays, hits) if needs_numpy_surface(scene, intersector) else None
         return shader(scene, rays, hits, surface, intersector, rng)
 
     return _accumulate(camera.width * camera.height, spp, draw, _rays_per_pass(intersector))
@@ -92,7 +92,7 @@ def sample_radiance(scene, rays: Rays, hits: Hits, surface: Surface | None, inte
     radiance samples at ``rays``."""
     rng = np.random.default_rng([seed, spp])
     shader = shader_for(intersector)
-    if not _needs_numpy_surface(scene, intersector):
+    if not needs_numpy_surface(scene, intersector):
         surface = None
 
     def draw(k: int) -> np.ndarray:
@@ -105,7 +105,7 @@ def sample_radiance(scene, rays: Rays, hits: Hits, surface: Surface | None, inte
     return _accumulate(len(rays), spp, draw, _rays_per_pass(intersector))
 
 
-def _needs_numpy_surface(scene: Scene, intersector) -> bool:
+def needs_numpy_surface(scene: Scene, intersector) -> bool:
     """The numpy shader takes hit points and normals; the Dr.Jit one computes its own."""
     return scene.needs_surface and not drjit_backend.is_drjit(intersector)
 

@@ -90,7 +90,3 @@ def check(result: StabilityResult, thresholds: dict) -> list[Violation]:
         if "ulp_p99_max" in limits and not cell.ulp_p99 <= limits["ulp_p99_max"]:
             violations.append(Violation(entrant, family, "ulp_p99", cell.ulp_p99, limits["ulp_p99_max"]))
     return violations
-
-
-def has_thresholds(entrant: str, thresholds: dict) -> bool:
-    return entrant in thresholds
