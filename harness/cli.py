@@ -9,6 +9,7 @@ installed Mitsuba renders it differently).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shlex
 import signal
@@ -19,19 +20,19 @@ from pathlib import Path
 
 from harness.errors import HarnessError, InputError
 from harness.progress import Progress
+from harness.results import EXIT_FAIL, EXIT_INPUT, EXIT_PASS, EXIT_STALE
 
 _STARTED = time.perf_counter()
 """Set when the CLI module loads, before the deferred heavy imports (numpy and the
 harness modules that ``harness run`` needs): the start of its "import" stage."""
 
-EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
 SWEEP_LATEST = "sweep-latest"
 
 DEFAULT_REPORTS_DIR = Path("reports")
 
 
 def _scenes_option(parser: argparse.ArgumentParser) -> None:
-    from harness.run import DEFAULT_SCENES_DIR
+    from harness.scene_folder import DEFAULT_SCENES_DIR
 
     parser.add_argument("names", nargs="*", metavar="NAME", help="scene names (default: all)")
     parser.add_argument("--scenes", type=Path, default=DEFAULT_SCENES_DIR, metavar="DIR",
@@ -99,9 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("scenes", help="list the scenes with the stages each needs")
     p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
 
-    from harness import bench
-
-    bench.add_parser(sub)
+    _bench_parser(sub)
     sub.add_parser("intersectors", help="list the registered intersectors")
     return parser
 
@@ -117,17 +116,17 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def cmd_run(args) -> int:
-    from harness.custom.intersect import DEFAULT_INTERSECTOR
-    from harness.custom.plugin import resolve_intersector
+    from harness import results
+    from harness.entrants import DEFAULT_INTERSECTOR, resolve
     from harness.report.junit import junit_xml
-    from harness.run import load_scenes, scene_paths
+    from harness.scene_folder import load_scenes, scene_paths
     from harness.suite import run_suite, shard_of
 
     import_seconds = time.perf_counter() - _STARTED  # interpreter start excluded; the imports are most of it
     scenes = load_scenes(scene_paths(args.scenes, args.names))
     if args.shard:
         scenes = shard_of(scenes, *_parse_shard(args.shard))
-    intersector = resolve_intersector(args.intersector or DEFAULT_INTERSECTOR)
+    intersector = resolve(args.intersector or DEFAULT_INTERSECTOR)
     sweep = args.reports / SWEEP_LATEST
     suite = run_suite(scenes, intersector, args.reports, command=_command(), stiff=not args.no_stiff,
                       refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
@@ -136,17 +135,13 @@ def cmd_run(args) -> int:
     for result in suite.results:
         print(result.summary_line())
     if suite.stability:
-        print(_stiff_line(*suite.stability))
+        print(suite.stability.line())
     if args.json:
-        _copy_out(suite.run_dir / "results.json", args.json)
+        _write_out(args.json, results.dumps(suite.summary))
     if args.junit:
-        _write_out(args.junit, junit_xml(suite.results_json()))
+        _write_out(args.junit, junit_xml(suite.summary))
     print(f"report: {suite.index}")
-    if suite.unreadable:
-        return EXIT_INPUT
-    if suite.stale:
-        return EXIT_STALE
-    return EXIT_FAIL if suite.failed else EXIT_PASS
+    return suite.exit_code
 
 
 def _parse_shard(text: str) -> tuple[int, int]:
@@ -160,24 +155,21 @@ def _parse_shard(text: str) -> tuple[int, int]:
 
 
 def cmd_merge(args) -> int:
+    from harness import results
     from harness.report.junit import junit_xml
     from harness.report.merge import merge_runs
-    from harness.run import new_run_dir, point_latest
 
-    run_dir = new_run_dir(args.reports)
+    run_dir = results.new_run_dir(args.reports)
     summary, index = merge_runs(args.runs, run_dir)
-    point_latest(args.reports, run_dir)
+    results.point_latest(args.reports, run_dir)
     for scene in summary["scenes"]:
         print(f"{scene['name']}: {scene['status'].upper()}")
     if args.json:
-        _copy_out(run_dir / "results.json", args.json)
+        _write_out(args.json, results.dumps(summary))
     if args.junit:
         _write_out(args.junit, junit_xml(summary))
     print(f"report: {index}")
-    statuses = {s["status"] for s in summary["scenes"]}
-    if "error" in statuses:
-        return EXIT_INPUT
-    return EXIT_FAIL if summary["verdict"] == "fail" else EXIT_PASS
+    return results.exit_code(summary)
 
 
 def _command() -> str:
@@ -193,29 +185,13 @@ def _write_out(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _copy_out(source: Path, path: Path) -> None:
-    _write_out(path, source.read_text())
-
-
-def _stiff_line(result, violations, thresholds) -> str:
-    gated = [e for e in result.entrants if e in thresholds]
-    if violations:
-        return f"stiff: FAIL ({len(violations)} outside thresholds; first: {violations[0].line()})"
-    if not gated:
-        return f"stiff: MEASURED ({', '.join(result.entrants)}: no calibrated thresholds)"
-    return f"stiff: PASS ({len(result.families)} families within thresholds for {', '.join(gated)})"
-
-
 def cmd_stiff(args) -> int:
-    from harness.custom.drjit_backend import DRJIT_INTERSECTORS
-    from harness.custom.intersect import INTERSECTORS
-    from harness.custom.plugin import resolve_intersector
-    from harness.reference.entrants import MITSUBA_ENTRANTS
+    from harness.entrants import registry, resolve
     from harness.report.html import write_stiff_report
-    from harness.run import new_run_dir, point_latest
+    from harness.results import new_run_dir, point_latest
     from harness.stiff.families import FAMILIES
+    from harness.stiff.measure import stiff_stage
     from harness.stiff.thresholds import load_thresholds, write_thresholds
-    from harness.suite import stiff_stage
 
     for family in args.family or []:
         if family not in FAMILIES:
@@ -224,49 +200,47 @@ def cmd_stiff(args) -> int:
         raise InputError(f"--rays: must be >= 1, got {args.rays}")
     if args.calibrate and (args.intersector or args.family or args.rays or args.seed is not None):
         raise InputError("--calibrate measures the defaults: give it no --intersector, --family, --rays or --seed")
-    names = args.intersector or [*INTERSECTORS, *DRJIT_INTERSECTORS, *MITSUBA_ENTRANTS]
-    entrants = [resolve_intersector(name) for name in names]
-    result, violations, thresholds = stiff_stage(entrants, args.family, args.seed, args.rays,
-                                                 on_progress=Progress("stiff families"))
+    entrants = [resolve(name) for name in args.intersector or registry()]
+    outcome = stiff_stage(entrants, args.family, args.seed, args.rays, on_progress=Progress("stiff families"))
     if args.calibrate:
-        path = write_thresholds(result)
-        print(f"wrote {path}")
-        violations, thresholds = [], load_thresholds()
+        print(f"wrote {write_thresholds(outcome.result)}")
+        outcome = dataclasses.replace(outcome, violations=[], thresholds=load_thresholds())
+    result = outcome.result
     for entrant in result.entrants:
         cells = [result.cell(entrant, f) for f in result.families]
         wrong = {c.family: c.wrong for c in cells if c.wrong}
         print(f"{entrant}: {sum(wrong.values())} wrong rays of {sum(c.rays for c in cells)}"
               + (f" ({', '.join(f'{k} {v}' for k, v in wrong.items())})" if wrong else ""))
-    for violation in violations:
+    for violation in outcome.violations:
         print(f"outside thresholds: {violation.line()}")
     run_dir = new_run_dir(args.reports)
-    page = write_stiff_report(run_dir, result, violations, thresholds, command=_command())
+    page = write_stiff_report(run_dir, outcome, command=_command())
     point_latest(args.reports, run_dir)
     print(f"report: {page}")
-    return EXIT_FAIL if violations else EXIT_PASS
+    return EXIT_FAIL if outcome.failed else EXIT_PASS
 
 
 def cmd_sweep(args) -> int:
     from harness.custom.drjit_backend import DRJIT_SUFFIX, default_device, unavailable_reason
-    from harness.custom.intersect import DEFAULT_INTERSECTOR, INTERSECTORS
-    from harness.custom.plugin import resolve_intersector
+    from harness.entrants import DEFAULT_INTERSECTOR, registry, resolve
     from harness.plan import plan_scene
     from harness.reference.mitsuba_env import choose_variant
     from harness.report.sweep_page import write_sweep_report
-    from harness.run import load_scenes, new_run_dir, point_latest, scene_paths
+    from harness.results import new_run_dir, point_latest
+    from harness.scene_folder import load_scenes, scene_paths
     from harness.sweep import suite_points, sweep_monte_carlo, sweep_scene
 
     if args.repeats < 1:
         raise InputError(f"--repeats: must be >= 1, got {args.repeats}")
     scenes = load_scenes(scene_paths(args.scenes, args.names))
-    entrants = [resolve_intersector(n) for n in args.intersector or [*INTERSECTORS, "mitsuba-llvm", "mitsuba-scalar"]]
+    entrants = [resolve(n) for n in args.intersector or [*registry("numpy"), "mitsuba-llvm", "mitsuba-scalar"]]
     progress = Progress("sweep")
     points = []
     variant = choose_variant().variant
     # The default intersector with each shader: numpy's, and Dr.Jit's where it runs.
-    shaders = [resolve_intersector(DEFAULT_INTERSECTOR)]
+    shaders = [resolve(DEFAULT_INTERSECTOR)]
     if unavailable_reason(default_device()) is None:
-        shaders.append(resolve_intersector(DEFAULT_INTERSECTOR + DRJIT_SUFFIX))
+        shaders.append(resolve(DEFAULT_INTERSECTOR + DRJIT_SUFFIX))
     for done, scene in enumerate(scenes):
         progress(done, len(scenes), scene.name)
         points += sweep_scene(scene, entrants, repeats=args.repeats)
@@ -289,7 +263,7 @@ def cmd_reference(args) -> int:
     from harness.reference.mitsuba_env import choose_variant
     from harness.reference.render import render_reference
     from harness.reference.workflow import diff_references
-    from harness.run import load_scenes, scene_paths
+    from harness.scene_folder import load_scenes, scene_paths
     from harness.store import read_render, reference_path, write_render
 
     writes = not args.check
@@ -337,25 +311,21 @@ def cmd_reference(args) -> int:
 
 def cmd_export(args) -> int:
     from harness.reference.scene_spec import scene_spec, to_xml
-    from harness.run import DEFAULT_SCENES_DIR, load_scenes, scene_paths
+    from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
 
     (scene,) = load_scenes(scene_paths(args.scenes or DEFAULT_SCENES_DIR, [args.name]))
     xml = to_xml(scene_spec(scene))
     if args.output is None:
         sys.stdout.write(xml)
         return EXIT_PASS
-    output = args.output
-    output.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=output.parent, prefix=f".{output.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(xml)
-    os.replace(tmp, output)
-    print(f"{scene.name}: wrote {output}")
+    _write_out(args.output, xml)
+    print(f"{scene.name}: wrote {args.output}")
     return EXIT_PASS
 
 
 def cmd_selftest(args) -> int:
-    from harness.run import DEFAULT_SCENES_DIR, load_scenes, new_run_dir, scene_paths
+    from harness.results import new_run_dir
+    from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
     from harness.selftest import FAULTS, run_selftest
 
     names = sorted({f.scene for f in FAULTS})
@@ -370,7 +340,7 @@ def cmd_selftest(args) -> int:
 
 def cmd_scenes(args) -> int:
     from harness.plan import plan_scene
-    from harness.run import DEFAULT_SCENES_DIR, load_scenes, scene_paths
+    from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
 
     scenes = load_scenes(scene_paths(args.scenes or DEFAULT_SCENES_DIR))
     width = max(len(s.name) for s in scenes)
@@ -382,18 +352,92 @@ def cmd_scenes(args) -> int:
     return EXIT_PASS
 
 
-def cmd_bench(args) -> int:
-    from harness import bench
+# --- harness bench ---------------------------------------------------------------------------------
 
-    return bench.run(args)
+def _bench_parser(subparsers) -> None:
+    from harness.bench.workload import DEFAULT_SEED, QUICK_RAYS
+
+    p = subparsers.add_parser("bench", help="throughput of every intersector backend, Mitsuba, the oracle "
+                                            "and the memory bound on the same rays")
+    p.add_argument("--rays", type=int, default=None, metavar="N", help=f"rays per sphere count (default 2^20; "
+                                                                       f"--quick: 2^{QUICK_RAYS.bit_length() - 1})")
+    p.add_argument("--spheres", type=int, nargs="+", default=None, metavar="M",
+                   help="sphere counts (default: 1 8 64 256; --quick: 1 8)")
+    p.add_argument("--repeats", type=int, default=None, metavar="K",
+                   help="timed calls per entry, the median is kept (default 5; --quick: 1)")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    p.add_argument("--quick", action="store_true", help="a small smoke run: 2^14 rays, 1 and 8 spheres, 1 repeat")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="folder for the plot and the JSON (default: reports/bench-<UTC time>/)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="the JSON (default: DIR/bench.json)")
+
+
+def _bench_options(args) -> tuple[int, list[int], int]:
+    from harness.bench.workload import (
+        DEFAULT_RAYS,
+        DEFAULT_REPEATS,
+        DEFAULT_SPHERES,
+        QUICK_RAYS,
+        QUICK_REPEATS,
+        QUICK_SPHERES,
+    )
+
+    rays = args.rays if args.rays is not None else (QUICK_RAYS if args.quick else DEFAULT_RAYS)
+    spheres = args.spheres if args.spheres is not None else list(QUICK_SPHERES if args.quick else DEFAULT_SPHERES)
+    repeats = args.repeats if args.repeats is not None else (QUICK_REPEATS if args.quick else DEFAULT_REPEATS)
+    if rays < 1:
+        raise InputError(f"--rays: must be >= 1, got {rays}")
+    if not spheres or min(spheres) < 1:
+        raise InputError(f"--spheres: every count must be >= 1, got {spheres}")
+    if repeats < 1:
+        raise InputError(f"--repeats: must be >= 1, got {repeats}")
+    return rays, spheres, repeats
+
+
+def cmd_bench(args) -> int:
+    """``harness bench``: measure, print the tables, write the JSON and the plot. Returns 0."""
+    import json
+
+    from harness.bench import format_tables, plot, run_bench
+    from harness.bench.measure import QUICK_SHADING_SCENES, SHADING_SCENES
+    from harness.bench.timing import ORACLE_CALL_SECONDS, SLOW_CALL_SECONDS
+
+    rays, spheres, repeats = _bench_options(args)
+    out_dir = args.out if args.out is not None else _bench_out_dir(DEFAULT_REPORTS_DIR)
+    json_path = args.json if args.json is not None else out_dir / "bench.json"
+    print(f"harness bench: {rays} rays per sphere count {' '.join(map(str, spheres))}, median of >= {repeats} calls "
+          f"after a warm-up, seed {args.seed}; numpy and the oracle on a prefix of the rays sized to "
+          f"~{SLOW_CALL_SECONDS:g} s / ~{ORACLE_CALL_SECONDS:g} s a call", flush=True)
+    shading_scenes = QUICK_SHADING_SCENES if args.quick else SHADING_SCENES
+    record = run_bench(rays, spheres, repeats, args.seed, shading_scenes=shading_scenes,
+                       log=lambda s: print(f"  measuring {s}", flush=True))
+    print(f"machine: {record['machine']}; Dr.Jit device {record['config']['drjit_device']}; "
+          f"measured in {record['seconds']:.0f} s")
+    print(format_tables(record))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figure = out_dir / "throughput.png"
+    plot(record, figure)
+    record["figure"] = str(figure)
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    json_path.write_text(json.dumps(record, indent=1))
+    print(f"\nplot: {figure}\njson: {json_path}")
+    return EXIT_PASS
+
+
+def _bench_out_dir(reports: Path) -> Path:
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    path = reports / f"bench-{stamp}"
+    k = 1
+    while path.exists():
+        path = reports / f"bench-{stamp}-{k}"
+        k += 1
+    return path
 
 
 def cmd_intersectors(args) -> int:
-    from harness.custom.drjit_backend import DRJIT_INTERSECTORS
-    from harness.custom.intersect import DEFAULT_INTERSECTOR, INTERSECTORS
-    from harness.reference.entrants import MITSUBA_ENTRANTS
+    from harness.entrants import DEFAULT_INTERSECTOR, registry
 
-    everyone = {**INTERSECTORS, **DRJIT_INTERSECTORS, **MITSUBA_ENTRANTS}
+    everyone = registry()
     width = max(len(n) for n in everyone)
     for name, intersector in everyone.items():
         mark = " (default)" if name == DEFAULT_INTERSECTOR else ""

@@ -34,10 +34,10 @@ def harness_gate(request, tmp_path_factory):
     """A callable ``gate(intersect, scenes=None, *, name=None, stiff=True)``
     that runs the scenes against ``intersect`` and fails the test if the gate fails.
     Returns the run's ``results.json`` record on success."""
-    from harness.custom.intersect import Intersector
-    from harness.custom.plugin import checked
+    from harness.entrants import Intersector, checked
     from harness.errors import HarnessError
-    from harness.run import DEFAULT_SCENES_DIR, load_scenes, scene_paths
+    from harness.results import EXIT_PASS, json_safe
+    from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
     from harness.suite import run_suite
 
     reports_option = request.config.getoption("--harness-reports")
@@ -54,13 +54,12 @@ def harness_gate(request, tmp_path_factory):
                               refresh_command=f"harness reference --update --scenes {scenes_dir}")
         except HarnessError as e:
             pytest.fail(f"harness gate could not run {label}: {e}", pytrace=False)
-        if suite.unreadable or suite.stale or suite.failed:
+        if suite.exit_code != EXIT_PASS:
             lines = [r.summary_line() for r in suite.failing]
-            if suite.stability and suite.stability[1]:
-                lines.append(f"stiff: {len(suite.stability[1])} outside thresholds, first: "
-                             f"{suite.stability[1][0].line()}")
+            if suite.stability and suite.stability.failed:
+                lines.append(suite.stability.line())
             pytest.fail(f"harness gate failed for {label}:\n  " + "\n  ".join(lines)
                         + f"\nreport: {suite.index}", pytrace=False)
-        return suite.results_json()
+        return json_safe(suite.summary)
 
     return gate

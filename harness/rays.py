@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harness.records import Query
 from harness.scene import Camera
 
 PRIMARY_T_MIN = 1.0
@@ -36,6 +37,10 @@ class Rays:
 
     def __len__(self) -> int:
         return len(self.origins)
+
+    def against(self, centers: np.ndarray, radii: np.ndarray) -> Query:
+        """These rays against the spheres ``centers``, ``radii``, over ``[t_min, t_max]``."""
+        return Query(self.origins, self.directions, centers, radii, self.t_min, self.t_max)
 
 
 def camera_frame(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -14,6 +14,36 @@ import numpy as np
 MISS = -1
 """Sphere index of a ray that hits nothing."""
 
+CORRECT, FALSE_HIT, FALSE_MISS, WRONG_SPHERE, WRONG_ROOT, NONFINITE, AMBIGUOUS = range(7)
+LABELS = ("correct", "false hit", "false miss", "wrong sphere", "wrong root", "non-finite", "ambiguous")
+"""Per-ray verdicts of one entrant against the exact oracle, by code (:mod:`harness.compare.classify`
+decides them; the stiff cells and the report count them)."""
+ERRORS = (FALSE_HIT, FALSE_MISS, WRONG_SPHERE, WRONG_ROOT, NONFINITE)
+"""The verdicts that are errors (``ambiguous`` is not: the answer lies within the band)."""
+
+
+@dataclass(frozen=True)
+class Query:
+    """What an entrant is asked, in the intersector contract's terms (:mod:`harness.entrants`): rays
+    (``origins``, ``directions``: float32 (N, 3), directions not normalized), spheres (``centers`` float32
+    (M, 3), ``radii`` float32 (M,)) and the parametric interval ``[tmin, tmax]``. The scene comparison, the
+    sweep and the stiff families all judge answers to one of these."""
+
+    origins: np.ndarray
+    directions: np.ndarray
+    centers: np.ndarray
+    radii: np.ndarray
+    tmin: float
+    tmax: float
+
+    def __len__(self) -> int:
+        return len(self.origins)
+
+    def answer(self, intersector) -> "Hits":
+        """``intersector``'s closest hits for this query."""
+        t, index = intersector(self.origins, self.directions, self.centers, self.radii, self.tmin, self.tmax)
+        return Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
+
 
 @dataclass(frozen=True)
 class Hits:

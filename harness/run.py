@@ -7,112 +7,35 @@ Nothing here prints or exits: :mod:`harness.cli` does.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from harness import gate
 from harness.compare import metrics as metrics_registry
-from harness.compare.convergence import ladder, noise_corrected_rmse
 from harness.compare.hits import compare_hits
 from harness.compare.images import compare_images
 from harness.compare.stats import convergence_slope, expected_slope, z_test
-from harness.custom.intersect import Intersector
-from harness.custom.render import estimate, render_custom
-from harness.errors import InputError, ReferenceStoreError, StaleReference
+from harness.custom.render import CustomRenderer
+from harness.entrants import Intersector
+from harness.errors import ReferenceStoreError, StaleReference
+from harness.estimators import ladder, noise_corrected_rmse
 from harness.plan import plan_scene
 from harness.rays import primary_rays
-from harness.scene import Scene, load_scene
+from harness.results import ERROR, SceneResult, status_of
+from harness.scene import Scene
 from harness.store import load_reference, reference_path, write_render
 
-SCENE_FILE = "scene.toml"
-DEFAULT_SCENES_DIR = Path(__file__).resolve().parent.parent / "reference_scenes"
 
-PASS, FAIL, ERROR = "pass", "fail", "error"
-XFAIL, XPASS = "xfail", "xpass"
-"""A scene's ``[expect]`` says the intersector should fail it: failing is then
-``xfail`` (expected, not a gate failure) and passing is ``xpass`` (a gate
-failure: the expectation is out of date)."""
-FAILING = (FAIL, XPASS)
-
-
-def status_of(passed: bool, expected: str) -> str:
-    if expected == "fail":
-        return XPASS if passed else XFAIL
-    return PASS if passed else FAIL
-
-
-def format_number(value: float) -> str:
-    """Counts as integers, everything else to three significant digits."""
-    if isinstance(value, float) and value.is_integer() and abs(value) < 1e15:
-        return str(int(value))
-    return f"{value:.3g}" if isinstance(value, float) else str(value)
-
-
-def scene_paths(scenes_dir: Path, names: list[str] | None = None) -> list[Path]:
-    """``scene.toml`` of the named scenes (default: all) in ``scenes_dir``, sorted."""
-    scenes_dir = Path(scenes_dir)
-    if not scenes_dir.is_dir():
-        raise InputError(f"{scenes_dir}: --scenes: no such folder")
-    available = sorted(p.parent.name for p in scenes_dir.glob(f"*/{SCENE_FILE}"))
-    if not names:
-        if not available:
-            raise InputError(f"{scenes_dir}: --scenes: no */{SCENE_FILE} in this folder")
-        return [scenes_dir / n / SCENE_FILE for n in available]
-    unknown = [n for n in names if n not in available]
-    if unknown:
-        raise InputError(f"{scenes_dir}: no scene named {', '.join(map(repr, unknown))} "
-                         f"(available: {', '.join(available) or 'none'})")
-    return [scenes_dir / n / SCENE_FILE for n in dict.fromkeys(names)]
-
-
-def load_scenes(paths: list[Path]) -> list[Scene]:
-    """Every scene, validated before anything is run or written."""
-    return [load_scene(p) for p in paths]
-
-
-@dataclass
-class SceneResult:
-    name: str
-    description: str
-    status: str
-    verdict: gate.Verdict = field(default_factory=gate.Verdict)
-    metrics: dict[str, dict[str, float]] = field(default_factory=dict)
-    provenance: dict[str, str] = field(default_factory=dict)
-    error: str = ""
-    fix: str = ""
-    seconds: float = 0.0
-    thresholds: dict[str, float] = field(default_factory=dict)
-    stages: tuple[str, ...] = ()
-    timings: dict[str, float] = field(default_factory=dict)
-    """Wall seconds per stage: reference (loading it), rays, custom, oracle, compare,
-    convergence (the custom renders of the convergence study), report (writing the EXRs here; the
-    scene's record in results.json adds its figures and page, see harness.report.html)."""
-    stale: bool = False
-    """The error is a stale reference (exit code 3), not a missing or unreadable one."""
-    maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
-    """Per-pixel arrays for the report (images, error and class maps)."""
-
-    def summary_line(self) -> str:
-        if self.status == ERROR:
-            return f"{self.name}: ERROR {self.error}"
-        worst = self.verdict.worst
-        if worst is None:
-            return f"{self.name}: {self.status.upper()}"
-        if self.status == XPASS:
-            return f"{self.name}: XPASS (expected to fail, passed: update [expect] in the scene file)"
-        op = "<=" if worst.passed else ">"
-        return (f"{self.name}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
-                f"{format_number(worst.value)} {op} {format_number(worst.limit)})")
-
-
-def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneResult:
+def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
+              renderer: CustomRenderer | None = None) -> SceneResult:
     """Compare ``intersector`` with the stored reference of ``scene``; write the
-    custom render and a copy of the reference into ``out_dir``."""
+    custom render and a copy of the reference into ``out_dir``. ``renderer``: the
+    custom side (default: ``intersector`` with its shader; the self-test passes
+    its faults here)."""
+    renderer = renderer or CustomRenderer(intersector)
     clock = StageClock()
     try:
         with clock("reference"):
@@ -124,7 +47,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneRes
     with clock("rays"):
         rays = primary_rays(scene.camera)
     with clock("custom"):
-        custom = render_custom(scene, intersector, rays)
+        custom = renderer.render(scene, rays)
     with clock("compare"):
         hits = compare_hits(scene, rays, custom, reference, clock=clock)
     shape = (scene.camera.height, scene.camera.width)
@@ -139,7 +62,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneRes
         if plan.has("monte_carlo"):
             metrics["monte_carlo"], maps["p_value"], maps["alpha_pixel"] = _monte_carlo_stage(scene, custom, reference)
             with clock("convergence"):
-                slopes, maps["convergence"] = _convergence(scene, intersector, rays, custom, reference, provenance)
+                slopes, maps["convergence"] = _convergence(scene, renderer, rays, custom, reference, provenance)
             metrics["monte_carlo"].update(slopes)
         else:
             specular = np.isin(np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"])[
@@ -159,7 +82,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path) -> SceneRes
         write_render(out_dir / "custom.exr", custom, shape, {"intersector": intersector.name, "spp": str(custom.spp)})
         shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
     return SceneResult(
-        scene.name, scene.description, status_of(verdict.passed, scene.expected(intersector.name)),
+        scene.name, scene.description, status_of(verdict.passed, scene.expected(intersector)),
         verdict, metrics, provenance, seconds=clock.total, thresholds=scene.gate,
         stages=plan.stages, maps=maps, timings=clock.seconds)
 
@@ -218,15 +141,15 @@ def _monte_carlo_stage(scene: Scene, custom, reference):
     return values, result.p_value, result.alpha_pixel
 
 
-def _convergence(scene: Scene, intersector, rays, custom, reference, provenance) -> tuple[dict, dict]:
+def _convergence(scene: Scene, renderer: CustomRenderer, rays, custom, reference, provenance) -> tuple[dict, dict]:
     """Custom error against spp (rendered now) and Mitsuba's (stored with the
     reference), with their fitted log-log slopes."""
     ref_mean = reference.radiance.reshape(-1, 3).astype(np.float64)
     ref_var = reference.variance.reshape(-1, 3).astype(np.float64)
     series = {"custom": {}, "Mitsuba": {int(k): v for k, v in json.loads(provenance.get("convergence", "{}")).items()}}
     for k, samples in enumerate(ladder(scene.render.spp)):
-        mean = custom.radiance.reshape(-1, 3) if samples == custom.spp else estimate(
-            scene, intersector, rays, custom.hits, custom.surface, samples, seed=100 + k)[0]
+        mean = custom.radiance.reshape(-1, 3) if samples == custom.spp else renderer.estimate(
+            scene, rays, custom.hits, custom.surface, samples, seed=100 + k)[0]
         series["custom"][samples] = noise_corrected_rmse(mean, ref_mean, ref_var, reference.spp)
     values = {}
     for label, points in series.items():
@@ -253,30 +176,3 @@ def image_metrics(custom: np.ndarray, reference: np.ndarray, plan) -> dict[str, 
         except ValueError:  # FLIP refuses an all-black reference without exposures
             values[name] = float("nan")
     return values
-
-
-def new_run_dir(reports_dir: Path) -> Path:
-    """``reports/<UTC time>-<pid>``: two runs at once never share a folder."""
-    reports_dir.mkdir(parents=True, exist_ok=True)
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    base = f"{stamp}-{os.getpid()}"
-    for k in range(1000):
-        path = reports_dir / (base if k == 0 else f"{base}-{k}")
-        try:
-            path.mkdir()
-            return path
-        except FileExistsError:
-            continue
-    raise RuntimeError(f"cannot create a run folder in {reports_dir}")
-
-
-def point_latest(reports_dir: Path, run_dir: Path, name: str = "latest") -> Path:
-    """Make ``reports/<name>`` (default ``latest``) a relative symlink to ``run_dir``, atomically."""
-    latest = reports_dir / name
-    tmp = reports_dir / f".{name}-{os.getpid()}"
-    tmp.unlink(missing_ok=True)
-    os.symlink(run_dir.name, tmp)
-    os.replace(tmp, latest)
-    return latest
-
-

@@ -17,9 +17,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from harness import gate
-from harness.custom.drjit_backend import DRJIT_SUFFIX
-from harness.custom.intersect import INTERSECTORS
 from harness.errors import SceneError
 from harness.stiff.families import FAMILIES
 
@@ -132,20 +132,27 @@ class Scene:
     gate: dict[str, float]
     """Every threshold of :data:`harness.gate.THRESHOLDS`, scene overrides applied."""
     expect: dict[str, str] = field(default_factory=dict)
-    """Expected verdict ('pass' or 'fail') per registered intersector, from ``[expect]``:
-    a stiff scene records which formulations it is known to defeat."""
+    """Expected verdict ('pass' or 'fail') per entrant name, from ``[expect]``: a stiff scene records which
+    formulations it is known to defeat. The names are data here; :func:`harness.scene_folder.load_scenes`
+    checks them against the entrant registry."""
     render: RenderSettings = field(default_factory=RenderSettings)
     stiff: tuple[str, ...] = ()
     """Stiff families (harness.stiff.families) this scene stands for; marks it stiff."""
 
-    def expected(self, intersector: str) -> str:
-        """The expected verdict of ``intersector`` here ('pass' unless ``[expect]``
-        says otherwise). A Dr.Jit intersector ``NAME-drjit`` computes what its numpy
-        twin ``NAME`` computes (bit for bit but for float32 subnormals:
-        :mod:`harness.custom.drjit_backend`), so it inherits the twin's expectation
-        unless it is named itself."""
-        twin = intersector.removesuffix(DRJIT_SUFFIX)
-        return self.expect.get(intersector, self.expect.get(twin, "pass"))
+    def expected(self, entrant) -> str:
+        """The expected verdict of ``entrant`` (an :class:`harness.entrants.Intersector`) here: 'pass' unless
+        ``[expect]`` says otherwise under one of its :attr:`~harness.entrants.Intersector.expectation_names`
+        (its own, then, for a Dr.Jit intersector, its numpy twin's), the first one present deciding."""
+        for name in entrant.expectation_names:
+            if name in self.expect:
+                return self.expect[name]
+        return "pass"
+
+    def sphere_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Sphere centres (M, 3) and radii (M,) as float32: what every entrant and the oracle are given."""
+        centers = np.array([s.center for s in self.spheres], dtype=np.float32).reshape(-1, 3)
+        radii = np.array([s.radius for s in self.spheres], dtype=np.float32)
+        return centers, radii
 
     def material_types(self) -> set[str]:
         return {self.material_of(i).type for i in range(len(self.spheres))}
@@ -328,7 +335,6 @@ def parse_scene(data: dict, path: Path) -> Scene:
 
 
 def _parse_expect(r: _Reader) -> dict[str, str]:
-    r.check_keys(set(), set(INTERSECTORS) | {name + DRJIT_SUFFIX for name in INTERSECTORS})
     expect = {}
     for name in r.table:
         verdict = r.string(name)

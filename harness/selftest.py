@@ -2,26 +2,29 @@
 scenes and with the stage it must fail.
 
 Intersector faults are plugin functions (the contract of
-:mod:`harness.custom.intersect`) built on the float64 RTG intersector, which
-passes every shipped scene; shader faults patch one piece of the custom
-renderer for the duration of the run. A fault that passes is a bug in the
-harness. ``harness selftest`` runs them all; the test suite runs it too.
+:mod:`harness.entrants`) built on the float64 RTG intersector, which passes
+every shipped scene; renderer faults replace one piece of the custom renderer
+(:class:`harness.custom.render.CustomRenderer`: its shader, or one part of
+:class:`harness.custom.shade.NumpyShader`, or its camera rays), passed in to
+the run, never patched in. A fault that passes is a bug in the harness.
+``harness selftest`` runs them all; the test suite runs it too.
 """
 
 from __future__ import annotations
 
-import contextlib
+import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
-from unittest import mock
 
 import numpy as np
 
 from harness.custom import shade
-from harness.custom.intersect import INTERSECTORS, Intersector
+from harness.custom.intersect import INTERSECTORS
+from harness.custom.render import CustomRenderer
+from harness.entrants import Intersector
 from harness.rays import rays_through
-from harness.run import FAIL, SceneResult, run_scene
+from harness.results import FAIL, SceneResult
+from harness.run import run_scene
 from harness.scene import Scene
 
 GOOD = INTERSECTORS["rtg-f64"]
@@ -34,7 +37,8 @@ class Fault:
     scene: str
     stage: str
     intersector: Intersector = GOOD
-    patch: Callable[[], contextlib.AbstractContextManager] = contextlib.nullcontext
+    renderer: CustomRenderer | None = None
+    """The custom side with the fault in it (default: ``intersector`` with its shader)."""
 
 
 def _intersector(name: str, function) -> Intersector:
@@ -92,51 +96,47 @@ def _wrong_index(origins, directions, centers, radii, tmin, tmax):
     return t, np.where(swap, (index + 1) % len(radii), index).astype(np.int32)
 
 
-def _patch_attr(target, name, value):
-    return lambda: mock.patch.object(target, name, value)
+class _CornerRays(CustomRenderer):
+    """Primary rays through the pixels' top-left corners instead of their centres."""
 
-
-def _half_pixel_shift():
-    import harness.run as run_module
-    original = run_module.render_custom
-
-    def shifted(scene, intersector, rays=None, **kw):
+    def render(self, scene, rays=None, **kw):
         corner = rays_through(scene.camera, np.zeros((scene.camera.width * scene.camera.height, 2)))
-        return original(scene, intersector, corner, **kw)
-    return mock.patch.object(run_module, "render_custom", shifted)
+        return super().render(scene, corner, **kw)
 
 
-def _swap_channels():
-    original = shade.shade
-
-    def swapped(*args, **kw):
-        return original(*args, **kw)[:, ::-1]
-    return mock.patch("harness.custom.render.shade", swapped)
+def _swapped_channels(*args, **kw):
+    return shade.shade(*args, **kw)[:, ::-1]
 
 
-def _shadows_past_light():
-    original = shade._Shader._visible
+class _LinearFalloff(shade.NumpyShader):
+    falloff = staticmethod(lambda distance2: 1.0 / np.sqrt(distance2))
 
+
+class _NoShadowOffset(shade.NumpyShader):
+    ray_epsilon = 0.0
+
+
+class _ShadowsPastLight(shade.NumpyShader):
     def visible(self, origins, directions, tmax):
-        return original(self, origins, directions, np.inf)
-    return mock.patch.object(shade._Shader, "_visible", visible)
+        return super().visible(origins, directions, np.inf)
 
 
-def _wrong_fresnel():
-    original = shade.fresnel_dielectric
-
-    def schlick_wrong(cos_i, eta):
-        f, cos_t = original(cos_i, eta)
-        return np.where(f < 1, 1 - f, f), cos_t  # reflect where it should refract
-    return mock.patch.object(shade, "fresnel_dielectric", schlick_wrong)
+def _one_minus_fresnel(cos_i, eta):
+    f, cos_t = shade.fresnel_dielectric(cos_i, eta)
+    return np.where(f < 1, 1 - f, f), cos_t  # reflect where it should refract
 
 
-def _mirror_reflectance_ignored():
-    original = shade._Shader._mirror
+class _WrongFresnel(shade.NumpyShader):
+    fresnel = staticmethod(_one_minus_fresnel)
 
+
+class _MirrorReflectanceIgnored(shade.NumpyShader):
     def mirror(self, d, p, n, reflectance, ior, depth):
-        return original(self, d, p, n, np.ones_like(reflectance), ior, depth)
-    return mock.patch.object(shade._Shader, "_mirror", mirror)
+        return super().mirror(d, p, n, np.ones_like(reflectance), ior, depth)
+
+
+def _shader(shader_class: type[shade.NumpyShader]) -> CustomRenderer:
+    return CustomRenderer(GOOD, functools.partial(shade.shade, shader_class=shader_class))
 
 
 FAULTS: tuple[Fault, ...] = (
@@ -151,17 +151,18 @@ FAULTS: tuple[Fault, ...] = (
     Fault("tangent-dropped", "near-tangent rays (disc < 1e-3 b^2) dropped", "far_sphere", "hits",
           _intersector("tangent-dropped", _per_sphere(_drop_tangent))),
     Fault("half-pixel", "primary rays through pixel corners, not centres", "close_wide_camera", "hits",
-          patch=_half_pixel_shift),
+          renderer=_CornerRays(GOOD)),
     Fault("falloff-1/d", "point-light falloff 1/d instead of 1/d^2", "diffuse_shadows_ground", "shading",
-          patch=_patch_attr(shade, "point_light_falloff", lambda d2: 1.0 / np.sqrt(d2))),
+          renderer=_shader(_LinearFalloff)),
     Fault("no-shadow-offset", "shadow rays start on the surface (acne)", "far_sphere", "shading",
-          patch=_patch_attr(shade, "RAY_EPSILON", 0.0)),
+          renderer=_shader(_NoShadowOffset)),
     Fault("shadow-past-light", "shadow rays run past the light", "camera_inside_sphere", "shading",
-          patch=_shadows_past_light),
-    Fault("swapped-channels", "red and blue swapped", "diffuse_shadows_ground", "shading", patch=_swap_channels),
-    Fault("wrong-fresnel", "1 - F instead of F", "glass_ball", "monte_carlo", patch=_wrong_fresnel),
+          renderer=_shader(_ShadowsPastLight)),
+    Fault("swapped-channels", "red and blue swapped", "diffuse_shadows_ground", "shading",
+          renderer=CustomRenderer(GOOD, _swapped_channels)),
+    Fault("wrong-fresnel", "1 - F instead of F", "glass_ball", "monte_carlo", renderer=_shader(_WrongFresnel)),
     Fault("mirror-reflectance", "mirror reflectance ignored (1 instead of 0.9)", "mirror_ball", "secondary",
-          patch=_mirror_reflectance_ignored),
+          renderer=_shader(_MirrorReflectanceIgnored)),
 )
 
 
@@ -186,8 +187,7 @@ def run_selftest(scenes: dict[str, Scene], out_dir: Path, faults=FAULTS, on_prog
     for done, fault in enumerate(faults):
         if on_progress:
             on_progress(done, len(faults), fault.name)
-        with fault.patch():
-            result = run_scene(scenes[fault.scene], fault.intersector, out_dir / fault.name)
+        result = run_scene(scenes[fault.scene], fault.intersector, out_dir / fault.name, renderer=fault.renderer)
         outcomes.append(Outcome(fault, result))
     if on_progress:
         on_progress(len(faults), len(faults), "done")

@@ -1,64 +1,44 @@
-"""A whole run: scenes -> results -> stiff stage -> report -> exit code. Shared
+"""A whole run: scenes -> results -> stiff stage -> report -> verdict. Shared
 by ``harness run`` and the pytest plugin; prints nothing."""
 
 from __future__ import annotations
 
-import json
 import time
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from harness.custom.intersect import Intersector
-from harness.run import ERROR, FAILING, SceneResult, new_run_dir, point_latest, run_scene
+from harness import results as results_layer
+from harness.entrants import Intersector
+from harness.results import ERROR, FAILING, SceneResult, StiffOutcome, new_run_dir, point_latest
+from harness.run import run_scene
 from harness.scene import Scene
+from harness.stiff.measure import stiff_stage
 
 
 @dataclass(frozen=True)
 class SuiteResult:
     results: list[SceneResult]
-    stability: tuple | None
-    """(StabilityResult, violations, thresholds) of the stiff stage, if it ran."""
+    stability: StiffOutcome | None
+    """The stiff stage, if it ran."""
     run_dir: Path
     index: Path
+    summary: dict
+    """The run's ``results.json`` content (:func:`harness.results.run_summary`), as written."""
 
     @property
-    def unreadable(self) -> bool:
-        """A reference is missing or unreadable."""
-        return any(r.status == ERROR and not r.stale for r in self.results)
-
-    @property
-    def stale(self) -> bool:
-        return any(r.stale for r in self.results)
-
-    @property
-    def failed(self) -> bool:
-        """A scene fails its gate (or passes unexpectedly), or the stiff stage leaves its thresholds."""
-        return any(r.status in FAILING for r in self.results) or bool(self.stability and self.stability[1])
+    def exit_code(self) -> int:
+        return results_layer.exit_code(self.summary)
 
     @property
     def failing(self) -> list[SceneResult]:
         return [r for r in self.results if r.status in FAILING or r.status == ERROR]
-
-    def results_json(self) -> dict:
-        return json.loads((self.run_dir / "results.json").read_text())
 
 
 def shard_of(scenes: list[Scene], k: int, n: int) -> list[Scene]:
     """The K-th of N shares (1-based): a scene belongs to share ``crc32(name) % N + 1``,
     so adding a scene moves no other scene between shards."""
     return [s for s in scenes if zlib.crc32(s.name.encode()) % n + 1 == k]
-
-
-def stiff_stage(entrants, families=None, seed=None, rays=None, on_progress=None):
-    """Entrants through the stiff families, checked against their calibrated thresholds."""
-    from harness.stiff.measure import DEFAULT_RAYS, DEFAULT_SEED, measure
-    from harness.stiff.thresholds import check, load_thresholds
-
-    result = measure(entrants, families, seed=DEFAULT_SEED if seed is None else seed,
-                     n_rays=DEFAULT_RAYS if rays is None else rays, on_progress=on_progress)
-    thresholds = load_thresholds()
-    return result, check(result, thresholds), thresholds
 
 
 def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, *, command: str,
@@ -88,9 +68,11 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
         for stage, seconds in result.timings.items():
             timings[stage] = timings.get(stage, 0.0) + seconds
     timings["stiff"] = time.perf_counter() - started
+    summary = results_layer.run_summary(
+        [results_layer.scene_record(r) for r in results], command=command, intersector=intersector.name,
+        refresh_command=refresh_command, stability=results_layer.stiff_record(stability) if stability else None,
+        timings=timings)
     # write_report adds its own time (figures, pages) to the "report" stage, which holds the EXRs so far.
-    index = write_report(run_dir, results, intersector=intersector.name, command=command,
-                         refresh_command=refresh_command, stability=stability, sweep_dir=sweep_dir,
-                         timings=timings)
+    index = write_report(run_dir, results, summary, stability=stability, sweep_dir=sweep_dir)
     point_latest(reports_dir, run_dir)
-    return SuiteResult(results, stability, run_dir, index)
+    return SuiteResult(results, stability, run_dir, index, summary)

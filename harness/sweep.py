@@ -14,41 +14,22 @@ time: the custom renderer (the default intersector with the numpy shader, and
 with the Dr.Jit shader where Dr.Jit runs) and Mitsuba (its plan's
 integrator on the same rays, ``llvm_ad_rgb``) at the convergence study's spp
 ladder, the error being the noise-corrected RMSE against the stored
-high-spp reference (:mod:`harness.compare.convergence`).
+high-spp reference (:func:`harness.estimators.noise_corrected_rmse`).
 """
 
 from __future__ import annotations
 
 import statistics
 import time
-from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from harness.compare.classify import classify
-from harness.compare.hits import precision_of
-from harness.custom.intersect import Intersector
-from harness.custom.shade import sphere_arrays
-from harness.oracle import exact_intersect
+from harness.compare.judge import judge, oracle_for
+from harness.entrants import Intersector
+from harness.estimators import ladder, noise_corrected_rmse
 from harness.rays import primary_rays
-from harness.records import Hits
+from harness.results import SweepPoint
 from harness.scene import Scene
-
-
-@dataclass
-class SweepPoint:
-    scene: str
-    entrant: str
-    seconds: float
-    """Median wall time of the closest-hit search over the scene's rays."""
-    t_rel_err_p99: float
-    wrong_fraction: float
-    rays: int
-    pareto: bool = False
-    metric: str = "hits"
-    """"hits": the closest-hit search, error against the oracle; "pixels": a Monte
-    Carlo render at ``spp``, error = noise-corrected RMSE against the reference."""
-    spp: int = 0
 
 
 def pareto_front(points: list[tuple[float, float]]) -> list[bool]:
@@ -72,26 +53,15 @@ def _time(fn, repeats: int) -> tuple[float, object]:
 
 
 def sweep_scene(scene: Scene, entrants: list[Intersector], *, repeats: int = 3) -> list[SweepPoint]:
-    rays = primary_rays(scene.camera)
-    centers, radii = sphere_arrays(scene)
-    oracle = exact_intersect(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
+    query = primary_rays(scene.camera).against(*scene.sphere_arrays())
+    oracle = oracle_for(query)
     points = []
     for entrant in entrants:
-
-        def search():
-            t, index = entrant(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
-            return Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
-
-        search()  # warm up: JIT compilation and caches are not what is measured
-        seconds, hits = _time(search, repeats)
-        judged = classify(hits.t_param, hits.index, oracle, rays.origins, rays.directions, centers, radii,
-                          rays.t_min, precision=precision_of(hits.t_param))
-        same = (hits.index == oracle.index) & (oracle.index >= 0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rel = np.abs(hits.t_param[same].astype(np.float64) - oracle.t_float64[same]) / oracle.t_float64[same]
-        points.append(SweepPoint(scene.name, entrant.name, seconds,
-                                 float(np.percentile(rel, 99)) if rel.size else 0.0,
-                                 float(judged.wrong.mean()), len(rays)))
+        query.answer(entrant)  # warm up: JIT compilation and caches are not what is measured
+        seconds, hits = _time(lambda: query.answer(entrant), repeats)
+        judged = judge(query, hits, oracle)
+        points.append(SweepPoint(scene.name, entrant.name, seconds, judged.t_rel_err_p99,
+                                 float(judged.wrong.mean()), len(query)))
     for point, on_front in zip(points, pareto_front([(p.seconds, _error_key(p)) for p in points])):
         point.pareto = on_front
     return points
@@ -101,8 +71,7 @@ def sweep_monte_carlo(scene: Scene, intersectors: list[Intersector], variant: st
                       repeats: int = 1) -> list[SweepPoint]:
     """Pixel error against run time at the spp ladder: each custom renderer (an
     intersector with its shader, numpy's or Dr.Jit's) and Mitsuba."""
-    from harness.compare.convergence import ladder, noise_corrected_rmse
-    from harness.custom.render import estimate, needs_numpy_surface
+    from harness.custom.render import CustomRenderer, needs_numpy_surface
     from harness.custom.shade import surface_at
     from harness.reference.render import load_scene_in_mitsuba, sample_on_rays
     from harness.store import load_reference
@@ -111,13 +80,13 @@ def sweep_monte_carlo(scene: Scene, intersectors: list[Intersector], variant: st
     ref_mean = reference.radiance.reshape(-1, 3).astype(np.float64)
     ref_var = reference.variance.reshape(-1, 3).astype(np.float64)
     rays = primary_rays(scene.camera)
-    centers, radii = sphere_arrays(scene)
+    query = rays.against(*scene.sphere_arrays())
 
     def custom(intersector: Intersector):
-        t, index = intersector(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
-        hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
+        hits = query.answer(intersector)
         surface = surface_at(scene, rays, hits) if needs_numpy_surface(scene, intersector) else None
-        return lambda spp, seed: estimate(scene, intersector, rays, hits, surface, spp, seed)[0]
+        renderer = CustomRenderer(intersector)
+        return lambda spp, seed: renderer.estimate(scene, rays, hits, surface, spp, seed)[0]
 
     renderers = {intersector.name: custom(intersector) for intersector in intersectors}
     if variant:
@@ -154,7 +123,3 @@ def suite_points(points: list[SweepPoint]) -> list[SweepPoint]:
     for point, on_front in zip(suite, pareto_front([(p.seconds, _error_key(p)) for p in suite])):
         point.pareto = on_front
     return suite
-
-
-def records(points: list[SweepPoint]) -> list[dict]:
-    return [asdict(p) for p in points]

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
+from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 
 SHIPPED_SCENES = sorted(p.parent.name for p in DEFAULT_SCENES_DIR.glob(f"*/{SCENE_FILE}"))
 SEED = int(os.environ.get("HARNESS_TEST_SEED", "20261213"))

@@ -11,7 +11,7 @@ from harness.compare.classify import classify, ulp_distance
 from harness.custom import drjit_backend
 from harness.custom.drjit_backend import DRJIT_INTERSECTORS, DrJitIntersector, unavailable_reason
 from harness.custom.intersect import FORMULATIONS, INTERSECTORS, ray_intersect
-from harness.custom.plugin import resolve_intersector
+from harness.entrants import resolve
 from harness.errors import InputError
 from harness.oracle import exact_intersect
 from harness.stiff.families import FAMILIES, generate
@@ -139,7 +139,7 @@ def test_drjit_registry():
     assert DRJIT_NAMES == sorted(f"{f}-{p}-drjit" for f in ("naive", "stable", "rtg") for p in ("f32", "f64"))
     assert not set(DRJIT_NAMES) & set(INTERSECTORS), "INTERSECTORS stays numpy-only"
     for name in DRJIT_NAMES:
-        assert resolve_intersector(name) is DRJIT_INTERSECTORS[name]
+        assert resolve(name) is DRJIT_INTERSECTORS[name]
 
 
 def one(name, o, d, spheres=UNIT, tmin=0.0, tmax=np.inf):

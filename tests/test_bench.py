@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import numpy as np
 import pytest
 
-from harness import bench
+from harness import cli
+from harness.bench import measure as bench
+from harness.bench.workload import workload
 from harness.custom.drjit_backend import unavailable_reason
 from harness.errors import InputError
 
@@ -17,30 +18,28 @@ needs_llvm = pytest.mark.skipif(unavailable_reason("llvm") is not None,
 
 
 def parse(argv):
-    parser = argparse.ArgumentParser(prog="harness")
-    bench.add_parser(parser.add_subparsers(dest="command", required=True))
-    return parser.parse_args(["bench", *argv])
+    return cli.build_parser().parse_args(["bench", *argv])
 
 
 def test_options_and_defaults():
     args = parse([])
-    assert bench._options(args) == (1 << 20, [1, 8, 64, 256], 5)
-    assert bench._options(parse(["--quick"])) == (1 << 14, [1, 8], 1)
-    assert bench._options(parse(["--quick", "--rays", "100", "--spheres", "3"])) == (100, [3], 1)
+    assert cli._bench_options(args) == (1 << 20, [1, 8, 64, 256], 5)
+    assert cli._bench_options(parse(["--quick"])) == (1 << 14, [1, 8], 1)
+    assert cli._bench_options(parse(["--quick", "--rays", "100", "--spheres", "3"])) == (100, [3], 1)
     for bad in (["--rays", "0"], ["--spheres", "0"], ["--repeats", "0"]):
         with pytest.raises(InputError):
-            bench._options(parse(bad))
+            cli._bench_options(parse(bad))
 
 
 def test_workload_is_seeded_and_mostly_hits():
     from harness.custom.intersect import INTERSECTORS
 
-    a, b = bench.workload(4096, 8, seed=3), bench.workload(4096, 8, seed=3)
+    a, b = workload(4096, 8, seed=3), workload(4096, 8, seed=3)
     for name in ("origins", "directions", "centers", "radii"):
         assert np.array_equal(getattr(a, name), getattr(b, name))
         assert getattr(a, name).dtype == np.float32
     for m in (1, 8):
-        w = bench.workload(4096, m)
+        w = workload(4096, m)
         _, index = INTERSECTORS["rtg-f32"](w.origins, w.directions, w.centers, w.radii, 0.0, np.inf)
         assert 0.3 < np.mean(index >= 0) < 0.9
 
@@ -48,7 +47,7 @@ def test_workload_is_seeded_and_mostly_hits():
 @needs_llvm
 def test_quick_run_writes_every_entry(tmp_path, capsys):
     out, json_path = tmp_path / "bench", tmp_path / "bench.json"
-    assert bench.run(parse(["--quick", "--out", str(out), "--json", str(json_path)])) == 0
+    assert cli.main(["bench", "--quick", "--out", str(out), "--json", str(json_path)]) == 0
     printed = capsys.readouterr().out
     record = json.loads(json_path.read_text())
     assert (out / "throughput.png").stat().st_size > 0 and record["figure"] == str(out / "throughput.png")

@@ -14,12 +14,13 @@ from harness.custom.drjit_backend import DRJIT_INTERSECTORS, unavailable_reason
 from harness.custom.intersect import INTERSECTORS
 from harness.custom.render import render_custom, shader_for
 from harness.custom.shade import shade as numpy_shade
-from harness.custom.shade import sphere_arrays
 from harness.plan import plan_scene
 from harness.rays import primary_rays
 from harness.records import Hits
-from harness.run import DEFAULT_SCENES_DIR, PASS, SCENE_FILE, run_scene
+from harness.results import PASS
+from harness.run import run_scene
 from harness.scene import load_scene, parse_scene
+from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from tests.conftest import SHIPPED_SCENES
 
 pytestmark = pytest.mark.skipif(unavailable_reason("llvm") is not None,
@@ -93,7 +94,7 @@ def _shading_operations(scene, kernels) -> int:
     """Operations in the kernel of one shading call on the camera rays (rays and hits given)."""
     intersector = DRJIT_INTERSECTORS["rtg-f32-drjit"]
     rays = primary_rays(scene.camera)
-    hits = Hits(*intersector(rays.origins, rays.directions, *sphere_arrays(scene), rays.t_min, rays.t_max))
+    hits = Hits(*intersector(rays.origins, rays.directions, *scene.sphere_arrays(), rays.t_min, rays.t_max))
     launched_before = len(kernels())
     drjit_shade.shade(scene, rays, hits, None, intersector, np.random.default_rng(0))
     launched = kernels()[launched_before:]

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from harness.cli import main
-from harness.run import DEFAULT_SCENES_DIR
 from harness.scene import load_scene
+from harness.scene_folder import DEFAULT_SCENES_DIR
 from harness.store import REFERENCE_NAME, read_render
 from tests.conftest import MINIMAL_SCENE, SHIPPED_SCENES, write_scene
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.custom.intersect import DEFAULT_INTERSECTOR, FORMULATIONS, INTERSECTORS, ray_intersect
+from harness.custom.intersect import FORMULATIONS, INTERSECTORS, ray_intersect
+from harness.entrants import DEFAULT_INTERSECTOR
 
 NAMES = sorted(INTERSECTORS)
 UNIT = (np.zeros((1, 3), np.float32), np.ones(1, np.float32))  # unit sphere at the origin

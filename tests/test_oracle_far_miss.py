@@ -39,13 +39,12 @@ from hypothesis import seed, settings
 
 import harness.oracle.far_miss as far_miss
 from harness.compare.classify import classify
-from harness.compare.hits import precision_of
+from harness.compare.judge import precision_of
 from harness.custom.intersect import INTERSECTORS
-from harness.custom.shade import sphere_arrays
 from harness.oracle import exact_intersect, prefilter
 from harness.rays import primary_rays
-from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.scene import load_scene
+from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from tests.conftest import SEED, SHIPPED_SCENES
 from tests.test_oracle import adversarial_cases, random_cases
 from tests.test_oracle_prefilter import (
@@ -148,7 +147,7 @@ def test_many_spheres_scene():
     """The shipped scene that motivated it (every other ray): most pairs are far misses."""
     scene = load_scene(DEFAULT_SCENES_DIR / "many_spheres" / SCENE_FILE)
     rays = primary_rays(scene.camera)
-    c, r = sphere_arrays(scene)
+    c, r = scene.sphere_arrays()
     o, d = rays.origins[::2], rays.directions[::2]
     assert check_against_double_word(o, d, c, r, rays.t_min, rays.t_max) > 0.8 * len(o) * len(r)
 
@@ -254,7 +253,7 @@ def test_classification_unchanged_on_shipped_scenes(scene_name):
     scene = load_scene(DEFAULT_SCENES_DIR / scene_name / SCENE_FILE)
     rays = primary_rays(scene.camera)
     o, d = rays.origins[::2], rays.directions[::2]
-    c, r = sphere_arrays(scene)
+    c, r = scene.sphere_arrays()
     args = (o, d, c, r, rays.t_min, rays.t_max)
     fast, slow = exact_intersect(*args), exact_intersect(*args, far_gaps=False)
     for name, entrant in INTERSECTORS.items():

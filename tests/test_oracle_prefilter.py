@@ -22,11 +22,10 @@ from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
 import harness.oracle.prefilter as prefilter
-from harness.custom.shade import sphere_arrays
 from harness.oracle import exact_intersect, rational
 from harness.rays import primary_rays
-from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.scene import load_scene
+from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from tests.conftest import SEED
 from tests.test_oracle import adversarial_cases, random_cases
 
@@ -87,7 +86,7 @@ def test_many_spheres_scene():
     """The scene that motivated the prefilter: 120 spheres, its own camera rays (every third)."""
     scene = load_scene(DEFAULT_SCENES_DIR / "many_spheres" / SCENE_FILE)
     rays = primary_rays(scene.camera)
-    centers, radii = sphere_arrays(scene)
+    centers, radii = scene.sphere_arrays()
     assert_identical(rays.origins[::3], rays.directions[::3], centers, radii, rays.t_min, rays.t_max)
 
 
@@ -279,7 +278,7 @@ def test_prefilter_skips_most_pairs_of_many_spheres():
     """Of 120 spheres a camera ray can touch only a few: most pairs must skip the root pass."""
     scene = load_scene(DEFAULT_SCENES_DIR / "many_spheres" / SCENE_FILE)
     rays = primary_rays(scene.camera)
-    c, r = sphere_arrays(scene)
+    c, r = scene.sphere_arrays()
     o, d = rays.origins[::37], rays.directions[::37]
     skipped = len(_skipped_pairs(o, d, c, r, rays.t_min, rays.t_max))
     assert skipped > 0.9 * len(o) * len(r), skipped

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.custom.plugin import resolve_intersector
+from harness.entrants import resolve
 from harness.errors import PluginError
 
 PLUGIN_FILE = Path(__file__).parent / "plugins" / "faulty.py"
@@ -17,14 +17,14 @@ RAYS = (np.float32([[0, 0, 5], [0, 3, 5]]), np.float32([[0, 0, -1], [0, 0, -1]])
 
 @pytest.mark.parametrize("spec", ["tests.plugins.faulty:correct", f"{PLUGIN_FILE}:correct"])
 def test_loads_by_module_or_file(spec):
-    intersector = resolve_intersector(spec)
+    intersector = resolve(spec)
     t, index = intersector(*RAYS)
     assert t.tolist() == [4.0, np.inf] and index.tolist() == [0, -1]
     assert intersector.name == spec
 
 
 def test_registered_names_resolve():
-    assert resolve_intersector("naive-f64").name == "naive-f64"
+    assert resolve("naive-f64").name == "naive-f64"
 
 
 @pytest.mark.parametrize("spec,message", [
@@ -36,7 +36,7 @@ def test_registered_names_resolve():
 ])
 def test_load_errors(spec, message):
     with pytest.raises(PluginError, match=message):
-        resolve_intersector(spec)
+        resolve(spec)
 
 
 @pytest.mark.parametrize("function,message", [
@@ -45,6 +45,6 @@ def test_load_errors(spec, message):
     ("raises", "raised ValueError: boom"),
 ])
 def test_contract_errors(function, message):
-    intersector = resolve_intersector(f"tests.plugins.faulty:{function}")
+    intersector = resolve(f"tests.plugins.faulty:{function}")
     with pytest.raises(PluginError, match=message):
         intersector(*RAYS)

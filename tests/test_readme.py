@@ -30,3 +30,14 @@ def test_plugin_example_passes_the_shipped_scenes(tmp_path, monkeypatch, capsys)
     monkeypatch.chdir(tmp_path)
     assert main(["run", "--intersector", "my_tracer:intersect", "--reports", str(tmp_path / "r")]) == 0, \
         capsys.readouterr().out
+
+
+def test_layout_names_every_module():
+    """The README's layout section names every module of the package (and names no module that is gone)."""
+    layout = README.split("## Layout", 1)[1].split("```", 2)[1]
+    root = Path(__file__).parent.parent / "harness"
+    named = set(re.findall(r"^\s+(\w+\.py|\w+/)", layout, re.M))
+    modules = {p.name for p in root.rglob("*.py") if p.name != "__init__.py"} | {
+        p.name + "/" for p in root.iterdir() if p.is_dir() and (p / "__init__.py").is_file()}
+    assert modules <= named, f"not in the README's layout: {sorted(modules - named)}"
+    assert named - {"templates/", "harness/"} <= modules | {"templates/"}, sorted(named - modules)

@@ -151,15 +151,14 @@ def _sides(scene_dir):
 
 def _exact(name):
     """The exact oracle's (index, t_float64), (H, W), as the harness computes them."""
-    from harness.custom.shade import sphere_arrays
     from harness.oracle import exact_intersect
     from harness.rays import primary_rays
-    from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
     from harness.scene import load_scene
+    from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 
     scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
     rays = primary_rays(scene.camera)
-    oracle = exact_intersect(rays.origins, rays.directions, *sphere_arrays(scene), rays.t_min, rays.t_max)
+    oracle = exact_intersect(rays.origins, rays.directions, *scene.sphere_arrays(), rays.t_min, rays.t_max)
     shape = (scene.camera.height, scene.camera.width)
     return oracle.index.reshape(shape), oracle.t_float64.reshape(shape)
 

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import pytest
 
+from harness.entrants import registry
 from harness.errors import SceneError
 from harness.gate import DEFAULTS
-from harness.run import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.scene import load_scene
+from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE, load_scenes
 from tests.conftest import MINIMAL_SCENE, SHIPPED_SCENES, write_scene
 
 
@@ -126,8 +127,15 @@ def test_missing_file(tmp_path):
 def test_a_drjit_intersector_inherits_its_numpy_twins_expectation(tmp_path):
     text = MINIMAL_SCENE + '\n[expect]\nrtg-f32 = "fail"\nnaive-f32 = "fail"\nnaive-f32-drjit = "pass"\n'
     scene = load_scene(write_scene(tmp_path, text))
-    assert scene.expected("rtg-f32-drjit") == "fail"
-    assert scene.expected("naive-f32-drjit") == "pass"  # named itself
-    assert scene.expected("rtg-f64-drjit") == scene.expected("rtg-f64") == "pass"
-    with pytest.raises(SceneError, match="rtg-f32-cuda"):
-        load_scene(write_scene(tmp_path / "other", MINIMAL_SCENE + '\n[expect]\nrtg-f32-cuda = "fail"\n'))
+    entrants = registry()
+    assert scene.expected(entrants["rtg-f32-drjit"]) == "fail"
+    assert scene.expected(entrants["naive-f32-drjit"]) == "pass"  # named itself
+    assert scene.expected(entrants["rtg-f64-drjit"]) == scene.expected(entrants["rtg-f64"]) == "pass"
+    assert scene.expected(entrants["mitsuba-llvm"]) == "pass"
+
+
+def test_expectation_names_are_checked_against_the_registry_when_loaded(tmp_path):
+    path = write_scene(tmp_path / "other", MINIMAL_SCENE + '\n[expect]\nrtg-f32-cuda = "fail"\n')
+    assert load_scene(path).expect == {"rtg-f32-cuda": "fail"}  # data in the scene model
+    with pytest.raises(SceneError, match="expect.rtg-f32-cuda: unknown key"):
+        load_scenes([path])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from harness.cli import main
-from harness.run import DEFAULT_SCENES_DIR, load_scenes, scene_paths
+from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
 from harness.suite import shard_of
 from tests.conftest import stable_results
 

@@ -10,17 +10,14 @@ import pytest
 
 from harness.compare.stats import (
     ConvergenceFit,
-    RunningMeanVar,
     ZTestResult,
     convergence_slope,
     expected_slope,
-    mean_var_of_samples,
-    moments_to_mean_var,
-    plot_convergence,
     sidak_alpha,
-    write_pvalue_map,
     z_test,
 )
+from harness.estimators import RunningMeanVar, mean_var_of_samples, moments_to_mean_var
+from harness.report.figures import plot_convergence, write_pvalue_map
 
 SEED = 20261213
 SHAPE = (48, 64, 3)

@@ -8,7 +8,7 @@ import pytest
 
 from harness.cli import main
 from harness.custom.intersect import INTERSECTORS
-from harness.custom.plugin import resolve_intersector
+from harness.entrants import resolve
 from harness.reference.entrants import MITSUBA_ENTRANTS
 from harness.stiff.families import FAMILIES
 from harness.stiff.measure import DEFAULT_RAYS, DEFAULT_SEED, measure
@@ -85,4 +85,4 @@ def test_cli_bad_options_exit_2(tmp_path, capsys, args, message):
 
 
 def test_mitsuba_entrants_resolve_by_name():
-    assert resolve_intersector("mitsuba-llvm").name == "mitsuba-llvm"
+    assert resolve("mitsuba-llvm").name == "mitsuba-llvm"

@@ -16,7 +16,8 @@ for the sphere of either answer
   few ulps: :attr:`harness.oracle.exact.OracleResult.silhouette_gap`);
 * the origin lies within ``w`` of its surface (``| |o - c| - r | <= w``: an
   outward ray from a rounded surface point may have a genuine tiny root);
-* or two spheres' exact roots lie within ``w`` of each other along the ray.
+* or two spheres' exact roots lie within ``w`` of each other along the ray
+  (the roots from :func:`harness.oracle.sphere_roots`).
 
 Only the topology (which sphere, which root) is judged here; the accuracy of
 ``t`` is its error in ulps of the entrant's precision against the correctly
@@ -29,12 +30,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.custom.intersect import FORMULATIONS, ray_intersect
-from harness.oracle import OracleResult
-
-CORRECT, FALSE_HIT, FALSE_MISS, WRONG_SPHERE, WRONG_ROOT, NONFINITE, AMBIGUOUS = range(7)
-LABELS = ("correct", "false hit", "false miss", "wrong sphere", "wrong root", "non-finite", "ambiguous")
-ERRORS = (FALSE_HIT, FALSE_MISS, WRONG_SPHERE, WRONG_ROOT, NONFINITE)
+from harness.oracle import OracleResult, sphere_roots
+from harness.records import (  # noqa: F401  (the verdict vocabulary, re-exported for the judge's users)
+    AMBIGUOUS,
+    CORRECT,
+    ERRORS,
+    FALSE_HIT,
+    FALSE_MISS,
+    LABELS,
+    NONFINITE,
+    WRONG_ROOT,
+    WRONG_SPHERE,
+)
 
 DEFAULT_BAND_ULPS = 8.0
 """Width of the band in ulps of the coordinates: Mitsuba's and the RTG form's
@@ -87,17 +94,6 @@ def band_width(origins, centre_distance, precision: str, band_ulps: float = DEFA
     return band_ulps * EPS[precision] * (centre_distance + np.linalg.norm(o, axis=1)[:, None])
 
 
-def _roots64(origins, directions, centers, radii, tmin):
-    """Float64 near root per sphere (N, M): good enough to tell two spheres' roots apart."""
-    o = np.asarray(origins, dtype=np.float64)
-    d = np.asarray(directions, dtype=np.float64)
-    out = np.full((len(o), len(radii)), np.inf)
-    for k, (c, r) in enumerate(zip(np.asarray(centers, dtype=np.float64), np.asarray(radii, dtype=np.float64))):
-        if np.isfinite(c).all() and np.isfinite(r) and r > 0:
-            out[:, k] = ray_intersect(o, d, c, r, tmin, np.inf, formulation=FORMULATIONS["rtg"], dtype=np.float64)
-    return out
-
-
 def classify(t, index, oracle: OracleResult, origins, directions, centers, radii, tmin: float, *,
              precision: str, band_ulps: float = DEFAULT_BAND_ULPS) -> Classification:
     """Judge one entrant's ``(t, index)`` against ``oracle`` (computed for the
@@ -140,9 +136,9 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
     both = (index[disputed] >= 0) & (exact_index[disputed] >= 0) & (index[disputed] != exact_index[disputed])
     if both.any():
         sub = disputed[both]
-        roots = _roots64(o[sub], d[sub], c, r, tmin)
-        rows_sub = np.arange(sub.size)
-        t_a, t_b = roots[rows_sub, index[sub]], roots[rows_sub, exact_index[sub]]
+        # Exact roots of the two spheres along the ray, from the oracle (never the entrant's own code).
+        t_a = sphere_roots(o[sub], d[sub], c, r, tmin, index[sub])
+        t_b = sphere_roots(o[sub], d[sub], c, r, tmin, exact_index[sub])
         tie_width = np.maximum(width[sub, index[sub]], width[sub, exact_index[sub]])
         ambiguous[both] |= np.abs(t_a - t_b) * np.linalg.norm(d[sub], axis=1) <= tie_width
     label[disputed[ambiguous]] = AMBIGUOUS

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness.compare.classify import AMBIGUOUS as LABEL_AMBIGUOUS
-from harness.compare.classify import Classification, classify
-from harness.custom.shade import sphere_arrays
-from harness.oracle import OracleResult, exact_intersect
+from harness.compare.classify import Classification
+from harness.compare.judge import judge, oracle_for, p99, statistic
+from harness.oracle import OracleResult
 from harness.rays import Rays
-from harness.records import Render
+from harness.records import Hits, Render
 from harness.scene import Scene
 
 AGREE_MISS, AGREE_HIT, CUSTOM_WRONG, REFERENCE_WRONG, BOTH_WRONG, AMBIGUOUS = range(6)
@@ -48,10 +48,6 @@ class HitComparison:
     metrics: dict[str, float]
 
 
-def precision_of(t: np.ndarray) -> str:
-    return "f32" if np.asarray(t).dtype == np.float32 else "f64"
-
-
 def arbitrate(custom: Classification, reference: Classification, same_answer: np.ndarray,
               reference_hit: np.ndarray) -> np.ndarray:
     """One class per ray from the two sides' verdicts against the oracle."""
@@ -69,28 +65,24 @@ def arbitrate(custom: Classification, reference: Classification, same_answer: np
 def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, clock=None) -> HitComparison:
     """``clock``: an optional :class:`harness.run.StageClock` that times the oracle apart."""
     band_ulps = scene.gate["ambiguity_band_ulps"]
-    centers, radii = sphere_arrays(scene)
-    args = (rays.origins, rays.directions, centers, radii, rays.t_min)
+    query = rays.against(*scene.sphere_arrays())
     if clock is not None:
         clock.start("oracle")
-    oracle = exact_intersect(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
+    oracle = oracle_for(query)
     if clock is not None:
         clock.stop()
-    custom_precision = precision_of(custom.hits.t_param)
-    judged_custom = classify(custom.hits.t_param, custom.hits.index, oracle, *args,
-                             precision=custom_precision, band_ulps=band_ulps)
-    judged_reference = classify(reference.hits.t_param.astype(np.float32), reference.hits.index, oracle, *args,
-                                precision=REFERENCE_PRECISION, band_ulps=band_ulps)
+    judged = judge(query, custom.hits, oracle, band_ulps=band_ulps)
+    judged_custom = judged.classification
+    judged_reference = judge(query, Hits(reference.hits.t_param.astype(np.float32), reference.hits.index), oracle,
+                             precision=REFERENCE_PRECISION, band_ulps=band_ulps).classification
     same_answer = custom.hits.index == reference.hits.index
     ray_class = arbitrate(judged_custom, judged_reference, same_answer, reference.hits.hit)
 
     t_c = np.asarray(custom.hits.t_param, dtype=np.float64)
     t_r = np.asarray(reference.hits.t_param, dtype=np.float64)
-    exact_sphere = custom.hits.hit & (custom.hits.index == oracle.index)
-    t_rel_err = np.zeros(len(rays))
+    exact_sphere = judged.same_sphere
+    t_rel_err = np.where(exact_sphere, judged.rel_err, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        t_rel_err[exact_sphere] = np.abs(t_c[exact_sphere] - oracle.t_float64[exact_sphere]) / np.abs(
-            oracle.t_float64[exact_sphere])
         both_same = same_answer & custom.hits.hit
         vs_reference = np.abs(t_c[both_same] - t_r[both_same]) / np.abs(t_r[both_same])
 
@@ -108,27 +100,18 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, cl
         "ambiguous_fraction": float((ray_class == AMBIGUOUS).sum() / count),
         "oracle_fallback_rays": oracle.fallback_rays,
         "nonfinite_t": int((custom.hits.hit & ~np.isfinite(t_c)).sum()),
-        "t_rel_err_max": _reduce(np.max, errs),
-        "t_rel_err_p99": _reduce(lambda e: np.percentile(e, 99), errs),
-        "t_rel_err_mean": _reduce(np.mean, errs),
-        "t_ulp_err_max": _reduce(np.max, judged_custom.ulp_error[exact_sphere]),
-        "t_ulp_err_median": _reduce(np.median, judged_custom.ulp_error[exact_sphere]),
-        "reference_t_ulp_err_max": _reduce(np.nanmax, judged_reference.ulp_error),
-        "t_rel_err_vs_reference_max": _reduce(np.max, vs_reference),
+        "t_rel_err_max": statistic(np.max, errs),
+        "t_rel_err_p99": p99(errs),
+        "t_rel_err_mean": statistic(np.mean, errs),
+        "t_ulp_err_max": statistic(np.max, judged_custom.ulp_error[exact_sphere]),
+        "t_ulp_err_median": statistic(np.median, judged_custom.ulp_error[exact_sphere]),
+        "reference_t_ulp_err_max": statistic(np.nanmax, judged_reference.ulp_error),
+        "t_rel_err_vs_reference_max": statistic(np.max, vs_reference),
     }
     metrics.update({f"custom {k}": v for k, v in judged_custom.counts().items() if k != "correct"})
     metrics.update({f"Mitsuba {k}": v for k, v in judged_reference.counts().items() if k != "correct"})
     if custom.surface is not None and reference.surface is not None:
         n_c, n_r = custom.surface.n_world[both_same], reference.surface.n_world[both_same]
         angle = np.arctan2(np.linalg.norm(np.cross(n_c, n_r), axis=1), np.einsum("ij,ij->i", n_c, n_r))
-        metrics["normal_err_max_rad"] = _reduce(np.max, angle)
+        metrics["normal_err_max_rad"] = statistic(np.max, angle)
     return HitComparison(ray_class, t_rel_err, judged_custom, judged_reference, oracle, metrics)
-
-
-def _reduce(fn, values: np.ndarray) -> float:
-    """A statistic that lets NaN through (a NaN must fail the gate), 0 when empty."""
-    values = np.asarray(values)
-    if values.size == 0 or (fn is np.nanmax and np.isnan(values).all()):
-        return 0.0
-    return float(fn(values))
-

@@ -10,15 +10,14 @@ noise explains*:
   the pixels, the image passing when enough pixels pass, modelled on
   Mitsuba 3's own render tests (``src/render/tests/test_renders.py``) and on
   ``mitsuba.python.testing.RenderingRegressionTest``;
-- :func:`moments_to_mean_var`, :func:`mean_var_of_samples` and
-  :class:`RunningMeanVar`: the per-pixel mean and per-sample variance the test
-  needs, from Mitsuba's ``moment`` integrator or from the custom renderer's
-  samples;
+- the per-pixel mean and per-sample variance the test needs come from
+  :mod:`harness.estimators`;
 - :func:`convergence_slope`: the log-log slope of an error against the sample
   count (about -1/2 for the RMSE of an unbiased estimator; a plateau, slope
-  near 0, means bias);
-- :func:`plot_convergence` and :func:`write_pvalue_map`: the figures that
-  leave the evidence.
+  near 0, means bias).
+
+The figures that leave the evidence (the convergence plot, the p-value map)
+are drawn by :mod:`harness.report.figures`.
 
 Units: means are in the image's units (linear radiance); variances are
 *per-sample* variances, in radiance squared; ``z`` is dimensionless (standard
@@ -33,10 +32,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
+
+from harness.estimators import check_same_shapes, check_spp
 
 MITSUBA_VARIANCE_FLOOR = 1e-4
 """Floor of the per-sample variance (radiance^2) in Mitsuba's z statistic,
@@ -51,21 +50,6 @@ MITSUBA_PASS_FRACTION = 0.9975
 expected_slope = -0.5
 """Log-log slope of the RMSE of an unbiased Monte Carlo estimator against the
 sample count: RMSE = sigma / sqrt(spp)."""
-
-
-def _shapes_differ(**arrays: np.ndarray) -> None:
-    shapes = {name: np.shape(a) for name, a in arrays.items()}
-    if len(set(shapes.values())) > 1:
-        listed = ", ".join(f"{name} {shape}" for name, shape in shapes.items())
-        raise ValueError(f"shapes differ: {listed}")
-
-
-def _check_spp(name: str, spp: int, minimum: int) -> int:
-    if isinstance(spp, bool) or not isinstance(spp, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer sample count, got {spp!r}")
-    if spp < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {spp}")
-    return int(spp)
 
 
 def _erfc(x: np.ndarray) -> np.ndarray:
@@ -185,11 +169,11 @@ def z_test(test_mean: np.ndarray, test_var: np.ndarray, test_spp: int,
     Raises ``ValueError`` on shape mismatches (naming the shapes), on sample
     counts below 1, or on levels outside their ranges.
     """
-    _shapes_differ(test_mean=test_mean, test_var=test_var, ref_mean=ref_mean, ref_var=ref_var)
+    check_same_shapes(test_mean=test_mean, test_var=test_var, ref_mean=ref_mean, ref_var=ref_var)
     if np.ndim(test_mean) != 3:
         raise ValueError(f"expected (H, W, C) images, got test_mean {np.shape(test_mean)}")
-    test_spp = _check_spp("test_spp", test_spp, 1)
-    ref_spp = _check_spp("ref_spp", ref_spp, 1)
+    test_spp = check_spp("test_spp", test_spp, 1)
+    ref_spp = check_spp("ref_spp", ref_spp, 1)
     if not 0.0 <= pass_fraction <= 1.0:
         raise ValueError(f"pass_fraction must be in [0, 1], got {pass_fraction}")
     if not (variance_floor > 0.0 and math.isfinite(variance_floor)):
@@ -219,124 +203,6 @@ def z_test(test_mean: np.ndarray, test_var: np.ndarray, test_spp: int,
     return ZTestResult(z=z, p_value=p_value, alpha_pixel=alpha_pixel, failed=failed,
                        pass_share=pass_share, passed=bool(pass_share >= pass_fraction),
                        pass_fraction=float(pass_fraction), nonfinite=nonfinite)
-
-
-# --------------------------------------------------------------------------- mean and variance
-
-
-class MeanVar(NamedTuple):
-    """Per-pixel sample mean and unbiased per-sample variance (ddof = 1)."""
-
-    mean: np.ndarray
-    var: np.ndarray
-
-
-def mean_var_from_sums(total: np.ndarray, total_sq: np.ndarray, count: int) -> MeanVar:
-    """Mean and unbiased per-sample variance of ``count`` samples from their
-    running sum and sum of squares (float64), as both renderers accumulate them:
-    ``mean = S1 / n``, ``var = max(S2 / n - mean^2, 0) * n / (n - 1)`` (0 for one sample)."""
-    mean = total / count
-    variance = np.clip(total_sq / count - mean**2, 0, None) * (count / (count - 1) if count > 1 else 0.0)
-    return MeanVar(mean, variance)
-
-
-def moments_to_mean_var(first_moment: np.ndarray, second_moment: np.ndarray, spp: int) -> MeanVar:
-    """Mean and unbiased per-sample variance from the first and second raw
-    moments per pixel, as Mitsuba's ``moment`` integrator writes them (its
-    output channels are the inner integrator's ``E[x]`` then ``E[x^2]``; with
-    RGB, ``img[..., 0:3]`` and ``img[..., 3:6]``)::
-
-        mean = m1
-        var  = (m2 - m1^2) * spp / (spp - 1),   clipped at 0
-
-    the sample variance with Bessel's correction (``numpy.var(ddof=1)``).
-    ``RenderingRegressionTest.render_reference`` uses ``m2 - m1^2`` without the
-    factor, negligible at its 8192 spp. Units: ``mean`` as the image,
-    ``var`` its square. The factor assumes equal sample weights (a box
-    reconstruction filter, every sample in its own pixel); wider filters weight
-    samples unequally and the effective count is smaller. Inputs are taken to
-    float64, but ``m2 - m1^2`` cancels where the variance is small against
-    ``m1^2``, so moments stored in float32 carry a variance error of about
-    ``6e-8 m1^2``. Clipping removes the negative values that cancellation
-    leaves; NaN stays NaN (and fails :func:`z_test`).
-
-    Raises ``ValueError`` if the shapes differ or ``spp < 2``.
-    """
-    _shapes_differ(first_moment=first_moment, second_moment=second_moment)
-    spp = _check_spp("spp", spp, 2)
-    m1 = np.asarray(first_moment, dtype=np.float64)
-    m2 = np.asarray(second_moment, dtype=np.float64)
-    var = np.clip((m2 - m1 * m1) * (spp / (spp - 1)), 0.0, None)
-    return MeanVar(m1.copy(), var)
-
-
-def mean_var_of_samples(samples: np.ndarray) -> MeanVar:
-    """Per-pixel mean and unbiased per-sample variance (``ddof = 1``) of
-    ``samples`` of shape (spp, H, W, C), one image per sample, as the custom
-    renderer produces them. Computed in float64 with NumPy's two-pass
-    ``mean``/``var``. Raises ``ValueError`` unless ``samples`` has 4 axes and
-    at least 2 samples."""
-    s = np.asarray(samples, dtype=np.float64)
-    if s.ndim != 4:
-        raise ValueError(f"samples must be (spp, H, W, C), got {s.shape}")
-    if s.shape[0] < 2:
-        raise ValueError(f"need at least 2 samples per pixel for a variance, got samples {s.shape}")
-    return MeanVar(s.mean(axis=0), s.var(axis=0, ddof=1))
-
-
-class RunningMeanVar:
-    """Streaming per-pixel mean and variance over batches of samples, for a
-    renderer that cannot hold all its samples at once.
-
-    Each batch (k, H, W, C) is reduced to its count, mean and sum of squared
-    deviations ``M2`` and merged with the running totals by the pairwise update
-    of Chan, Golub and LeVeque (1979), Welford's (1962) update generalised to
-    batches::
-
-        delta = mean_b - mean_a,  n = n_a + n_b
-        mean  = mean_a + delta n_b / n
-        M2    = M2_a + M2_b + delta^2 n_a n_b / n
-
-    which avoids the cancellation of ``E[x^2] - E[x]^2``. The variance is
-    ``M2 / (n - 1)``, per sample, in the image's units squared.
-    """
-
-    def __init__(self) -> None:
-        self.count = 0
-        self._mean: np.ndarray | None = None
-        self._m2: np.ndarray | None = None
-
-    def add(self, samples: np.ndarray) -> None:
-        """Add a batch (k, H, W, C), or one sample (H, W, C). Raises
-        ``ValueError`` if its image shape differs from earlier batches'."""
-        s = np.asarray(samples, dtype=np.float64)
-        if s.ndim == 3:
-            s = s[np.newaxis]
-        if s.ndim != 4:
-            raise ValueError(f"samples must be (k, H, W, C) or (H, W, C), got {np.shape(samples)}")
-        if self._mean is not None and s.shape[1:] != self._mean.shape:
-            raise ValueError(f"shapes differ: batch image {s.shape[1:]}, earlier {self._mean.shape}")
-        n_b = s.shape[0]
-        if n_b == 0:
-            return
-        mean_b = s.mean(axis=0)
-        m2_b = ((s - mean_b) ** 2).sum(axis=0)
-        if self._mean is None:
-            self.count, self._mean, self._m2 = n_b, mean_b, m2_b
-            return
-        n_a = self.count
-        n = n_a + n_b
-        delta = mean_b - self._mean
-        self._mean = self._mean + delta * (n_b / n)
-        self._m2 = self._m2 + m2_b + delta * delta * (n_a * n_b / n)
-        self.count = n
-
-    def result(self) -> MeanVar:
-        """Mean and unbiased per-sample variance so far. Raises ``ValueError``
-        with fewer than 2 samples."""
-        if self._mean is None or self.count < 2:
-            raise ValueError(f"need at least 2 samples for a variance, have {self.count}")
-        return MeanVar(self._mean.copy(), self._m2 / (self.count - 1))
 
 
 # --------------------------------------------------------------------------- convergence
@@ -389,96 +255,3 @@ def convergence_slope(spp, error) -> ConvergenceFit:
     ss_res, ss_tot = float(np.sum(residual ** 2)), float(np.sum((ly - my) ** 2))
     r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else (1.0 if ss_res == 0 else 0.0)
     return ConvergenceFit(slope=slope, intercept=intercept, r2=float(r2))
-
-
-# --------------------------------------------------------------------------- figures
-
-
-def plot_convergence(path: Path, series: dict[str, tuple]) -> dict[str, ConvergenceFit]:
-    """PNG of error against spp on log-log axes: one line per entry of
-    ``series`` (label -> (spp, error)), each labelled with its fitted slope
-    (:func:`convergence_slope`), and a dashed guide of slope -1/2 through the
-    first series' first point. Series with too few usable points are drawn
-    without a fit. Returns the fits by label."""
-    from harness.report.figures import plain_log_ticks, plt, save  # Agg backend, set once there
-
-    fits: dict[str, ConvergenceFit] = {}
-    fig, ax = plt.subplots(figsize=(6.5, 4.5), dpi=100)
-    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.93)  # fixed: one draw, no bbox_inches="tight"
-    ticks: set[float] = set()
-    guide = None
-    for label, (spp, error) in series.items():
-        x, y = np.asarray(spp, dtype=np.float64), np.asarray(error, dtype=np.float64)
-        if x.shape != y.shape:
-            plt.close(fig)
-            raise ValueError(f"series {label!r}: shapes differ: spp {x.shape}, error {y.shape}")
-        ok = np.isfinite(x) & (x > 0) & np.isfinite(y) & (y > 0)
-        try:
-            fit = convergence_slope(x, y)
-        except ValueError:
-            fit = None
-        text = f"{label} (slope {fit.slope:+.3f}, r² {fit.r2:.3f})" if fit else f"{label} (no fit)"
-        (line,) = ax.plot(x[ok], y[ok], marker="o", label=text)
-        ticks.update(x[ok].tolist())
-        if fit:
-            fits[label] = fit
-            ax.plot(x[ok], fit.predict(x[ok]), linestyle=":", color=line.get_color(), linewidth=1)
-        if guide is None and ok.any():
-            guide = (x[ok], y[ok][0] * (x[ok] / x[ok][0]) ** expected_slope)
-    if guide is not None:
-        ax.plot(*guide, linestyle="--", color="#888888", label="slope -1/2 (unbiased)")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    _spp_ticks(ax.xaxis, sorted(ticks))
-    plain_log_ticks(ax.yaxis)
-    ax.set_xlabel("samples per pixel")
-    ax.set_ylabel("error")
-    ax.set_title("error against samples per pixel")
-    ax.grid(True, which="major", alpha=0.3)
-    ax.legend(fontsize=8)
-    save(fig, path)
-    return fits
-
-
-def _spp_ticks(axis, spp: list[float]) -> None:
-    """Ticks at the sample counts measured, labelled as integers (when there are any): they are what the
-    reader compares, and a handful, where decade ticks would fall between them."""
-    from matplotlib.ticker import FixedFormatter, FixedLocator, NullLocator
-
-    if spp:
-        axis.set_major_locator(FixedLocator(spp))
-        axis.set_major_formatter(FixedFormatter([f"{v:g}" for v in spp]))
-        axis.set_minor_locator(NullLocator())
-
-
-def write_pvalue_map(path: Path, p_value: np.ndarray, alpha_pixel: float) -> None:
-    """PNG heat map of ``-log10(p)`` per pixel (``p_value`` (H, W), from
-    :attr:`ZTestResult.p_value`) with a colour bar. The diverging colour map is
-    centred on the threshold ``-log10(alpha_pixel)``, marked on the colour bar:
-    pixels above it (red) fail, below (blue) pass. The scale ends at the
-    smallest positive p-value; zero p-values (erfc underflow, non-finite
-    pixels) are drawn in the dark red "over" colour, NaN in magenta."""
-    from matplotlib.colors import TwoSlopeNorm
-
-    from harness.report.figures import plt, write_bar_map  # Agg backend, set once there
-
-    p = np.asarray(p_value, dtype=np.float64)
-    if p.ndim != 2:
-        raise ValueError(f"p_value must be (H, W), got {p.shape}")
-    if not 0.0 < alpha_pixel < 1.0:
-        raise ValueError(f"alpha_pixel must be in (0, 1), got {alpha_pixel}")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        score = -np.log10(np.clip(p, 0.0, 1.0))
-    threshold = -math.log10(alpha_pixel)
-    # The scale ends at the largest p > 0; p = 0 (underflow, non-finite pixels) shows in the "over" colour.
-    positive = np.isfinite(p) & (p > 0)
-    top = float(score[positive].max()) if positive.any() else 0.0
-    vmax = max(top, 2.0 * threshold)
-    score = np.where(p == 0.0, 2.0 * vmax, score)  # finite, so it takes the "over" colour, not the NaN one
-    norm = TwoSlopeNorm(vmin=0.0, vcenter=threshold, vmax=vmax)
-
-    cmap = plt.get_cmap("coolwarm").with_extremes(bad="#ff00ff", over="#5a0010")
-    failed = int(np.count_nonzero(p < alpha_pixel))
-    write_bar_map(path, cmap(norm(score), bytes=True), cmap, norm,
-                  f"-log10(p); black line: threshold {threshold:.2f}, fail above", over=True, marks=(threshold,),
-                  title=f"p-value map: {failed} of {p.size} pixels below alpha_pixel = {alpha_pixel:.3g}")

@@ -63,7 +63,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness import llvm
-from harness.custom.intersect import FORMULATIONS, Formulation, Intersector, closest_hit, usable_spheres
+from harness.custom.intersect import FORMULATIONS, Formulation, closest_hit, usable_spheres
+from harness.entrants import Intersector
 from harness.errors import InputError
 from harness.records import MISS
 
@@ -288,7 +289,8 @@ def _make(formulation: Formulation, precision: str) -> Intersector:
     intersect.__name__ = intersect.__qualname__ = name.replace("-", "_")
     intersect.__doc__ = f"{formulation.summary}, {np.dtype(DTYPES[precision]).name}, one Dr.Jit kernel."
     intersect.kernel = kernel
-    return Intersector(name, intersect, f"{formulation.summary}, {np.dtype(DTYPES[precision]).name}, Dr.Jit kernel")
+    return Intersector(name, intersect, f"{formulation.summary}, {np.dtype(DTYPES[precision]).name}, Dr.Jit kernel",
+                       kind="drjit", expect_as=(name.removesuffix(DRJIT_SUFFIX),))
 
 
 DRJIT_INTERSECTORS: dict[str, Intersector] = {

@@ -77,7 +77,7 @@ class _Tracer:
         self.scene, self.kernel, self.xp, self.n = scene, kernel, xp, n
         self.dr = xp.dr
         self.m = importlib.import_module(f"drjit.{xp.device}")
-        centers, radii = numpy_shade.sphere_arrays(scene)
+        centers, radii = scene.sphere_arrays()
         self.spheres = xp.spheres(centers, radii)
         self.miss_slot = len(scene.spheres)
         for tmax in (float("inf"), 1.0 - numpy_shade.SHADOW_EPSILON):  # made before a loop may need them

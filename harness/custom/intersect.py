@@ -19,13 +19,9 @@ float64 throughout:
     ``disc = a (r^2 - |f - (b'/a) d|^2)``, which does not cancel for a distant
     sphere, with the q-form roots.
 
-Every registered intersector, and every plugin, has one contract::
-
-    intersect(origins, directions, centers, radii, tmin, tmax) -> (t, index)
-
-``origins``/``directions`` float32 (N, 3), ``centers`` float32 (M, 3),
-``radii`` float32 (M,), ``tmin``/``tmax`` Python floats; ``t`` (N,) parametric
-distances (``inf`` on a miss) and ``index`` (N,) sphere indices (-1 on a miss).
+Every registered intersector, and every plugin, has the one contract of
+:mod:`harness.entrants` (``intersect(origins, directions, centers, radii, tmin,
+tmax) -> (t, index)``); the six here are the registry's ``numpy`` group.
 Rays with a NaN or infinite component miss (every comparison with NaN is false).
 
 One formula source, several backends. Each formulation below is written once,
@@ -46,10 +42,8 @@ from typing import Callable, Iterator
 import numpy as np
 
 from harness.custom.backends import NUMPY_BACKENDS, ArrayBackend, NumpyBackend
+from harness.entrants import Intersector
 from harness.records import MISS
-
-IntersectFn = Callable[..., tuple[np.ndarray, np.ndarray]]
-
 
 # --- the formulas, written once against the array interface -------------------------------------
 # ``f``, ``d``: 3-tuples of component arrays; ``radius``, the centre's components: ``xp.scalar``s.
@@ -159,6 +153,34 @@ def closest_hit(xp: ArrayBackend, formulation: Formulation, o, d, spheres, n: in
     return closest_t, closest_index
 
 
+KERNEL_PARTS = ("terms", "discriminant", "roots")
+
+
+def partial_kernel(xp: ArrayBackend, formulation: Formulation, o, d, spheres, part: str):
+    """The arithmetic of :func:`closest_hit` up to ``part`` of :data:`KERNEL_PARTS`, one value per ray
+    summed over ``spheres`` so that nothing is left out: ``terms`` (``f``, ``a``, ``b'``, ``c'``),
+    ``discriminant``, ``roots`` (the square root and divisions). The hook ``harness bench`` times the parts
+    of a Dr.Jit kernel with (what each adds to the kernel); it is not an intersector."""
+    if part not in KERNEL_PARTS:
+        raise ValueError(f"unknown kernel part {part!r} (parts: {', '.join(KERNEL_PARTS)})")
+    total = None
+    for _, center, radius in spheres:
+        f = (o[0] - center[0], o[1] - center[1], o[2] - center[2])
+        a, b_half, c = _quadratic_terms(f, d, radius)
+        if part == "terms":
+            value = a + b_half + c
+        else:
+            disc = formulation.discriminant(xp, a, b_half, c, f, d, radius)
+            if part == "discriminant":
+                value = disc
+            else:
+                real = disc >= 0
+                t0, t1 = formulation.roots(xp, a, b_half, c, xp.where(real, disc, xp.nan))
+                value = t0 + t1
+        total = value if total is None else total + value
+    return total
+
+
 # --- the numpy backend: the registered intersectors ----------------------------------------------
 
 def _numpy_backend(dtype) -> NumpyBackend:
@@ -199,18 +221,6 @@ def find_intersection(origins, directions, centers, radii, tmin, tmax, *,
         return closest_hit(xp, formulation, o, d, spheres, len(o[0]), tmin, tmax)
 
 
-@dataclass(frozen=True)
-class Intersector:
-    """A named intersector with the plugin contract (see the module docstring)."""
-
-    name: str
-    function: IntersectFn
-    summary: str
-
-    def __call__(self, origins, directions, centers, radii, tmin, tmax):
-        return self.function(origins, directions, centers, radii, tmin, tmax)
-
-
 def _make(formulation: Formulation, precision: str) -> Intersector:
     dtype = PRECISIONS[precision]
 
@@ -220,10 +230,9 @@ def _make(formulation: Formulation, precision: str) -> Intersector:
 
     name = f"{formulation.name}-{precision}"
     intersect.__name__ = intersect.__qualname__ = name.replace("-", "_")
-    return Intersector(name, intersect, f"{formulation.summary}, {np.dtype(dtype).name}")
+    return Intersector(name, intersect, f"{formulation.summary}, {np.dtype(dtype).name}", kind="numpy")
 
 
 INTERSECTORS: dict[str, Intersector] = {
     i.name: i for i in (_make(f, p) for f in FORMULATIONS.values() for p in PRECISIONS)
 }
-DEFAULT_INTERSECTOR = "rtg-f32"

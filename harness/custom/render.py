@@ -7,16 +7,23 @@ normals without lights or bounces, no radiance without a shading stage, and
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Callable
+
 import numpy as np
 
-from harness.compare.stats import mean_var_from_sums
 from harness.custom import drjit_backend
-from harness.custom.intersect import Intersector
-from harness.custom.shade import shade, sphere_arrays, surface_at
+from harness.custom.shade import shade, surface_at
+from harness.entrants import Intersector
+from harness.estimators import mean_var_from_sums
 from harness.plan import plan_scene
 from harness.rays import Rays, primary_rays, rays_through
 from harness.records import Hits, Render, Surface
 from harness.scene import Scene
+
+ShadeFn = Callable[..., np.ndarray]
+"""``shade(scene, rays, hits, surface, intersect, rng=None) -> radiance`` (N, 3): :func:`harness.custom.shade.shade`
+or :func:`harness.custom.drjit_shade.shade`, or a variant of them."""
 
 MAX_RAYS_PER_PASS = 1 << 20
 """Monte Carlo samples are shaded in passes of at most this many rays (memory), on Dr.Jit:
@@ -27,7 +34,7 @@ scenes, 2 cores, noisy: 2^17 rays per pass as fast as 2^20 or up to 20 % faster,
 2^13 or one image per pass)."""
 
 
-def shader_for(intersector):
+def shader_for(intersector) -> ShadeFn:
     """The shader that goes with ``intersector``: the Dr.Jit one
     (:mod:`harness.custom.drjit_shade`, one kernel) for a ``*-drjit`` intersector,
     numpy's (:mod:`harness.custom.shade`) for every other."""
@@ -37,72 +44,84 @@ def shader_for(intersector):
     return shade
 
 
+@dataclass(frozen=True)
+class CustomRenderer:
+    """The subject under test, end to end: ``intersector`` for every ray (camera, shadow, secondary) and
+    ``shader`` for the colour (default: :func:`shader_for` the intersector). Both are arguments, so a variant
+    (the self-test's faults) is passed in, never patched in."""
+
+    intersector: Intersector
+    shader: ShadeFn | None = None
+
+    @property
+    def shade(self) -> ShadeFn:
+        return self.shader or shader_for(self.intersector)
+
+    def render(self, scene: Scene, rays: Rays | None = None, *, spp: int | None = None, seed: int = 0) -> Render:
+        """Render ``scene`` on ``rays`` (default: the harness's primary rays)."""
+        plan = plan_scene(scene)
+        rays = primary_rays(scene.camera) if rays is None else rays
+        hits = rays.against(*scene.sphere_arrays()).answer(self.intersector)
+        surface = surface_at(scene, rays, hits) if scene.needs_surface else None
+        shape = (scene.camera.height, scene.camera.width, 3)
+        if not plan.has("shading"):
+            return Render(hits, surface, None)
+        if not plan.has("monte_carlo"):
+            radiance = self.shade(scene, rays, hits, surface, self.intersector)
+            return Render(hits, surface, radiance.reshape(shape))
+        spp = scene.render.spp if spp is None else spp
+        mean, variance = self.estimate(scene, rays, hits, surface, spp, seed)
+        return Render(hits, surface, mean.reshape(shape), variance.reshape(shape), spp)
+
+    def estimate(self, scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, spp: int,
+                 seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """The Monte Carlo estimate the scene's plan calls for: over each pixel's
+        area when antialiased, else at its centre (``rays``, ``hits``)."""
+        if scene.render.antialias:
+            return self.sample_pixel_area(scene, spp, seed)
+        return self.sample_radiance(scene, rays, hits, surface, spp, seed)
+
+    def sample_pixel_area(self, scene: Scene, spp: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """Box-filtered pixels: ``spp`` rays per pixel through uniform random points
+        of its area, each traced and shaded; per-pixel mean and per-sample variance."""
+        rng = np.random.default_rng([seed, spp, 1])
+        camera = scene.camera
+        spheres = scene.sphere_arrays()
+        shader, intersector = self.shade, self.intersector
+
+        def draw(k: int) -> np.ndarray:
+            batch = [rays_through(camera, rng.random((camera.width * camera.height, 2))) for _ in range(k)]
+            rays = Rays(np.concatenate([r.origins for r in batch]), np.concatenate([r.directions for r in batch]),
+                        batch[0].t_min, batch[0].t_max)
+            hits = rays.against(*spheres).answer(intersector)
+            surface = surface_at(scene, rays, hits) if needs_numpy_surface(scene, intersector) else None
+            return shader(scene, rays, hits, surface, intersector, rng)
+
+        return _accumulate(camera.width * camera.height, spp, draw, _rays_per_pass(intersector))
+
+    def sample_radiance(self, scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, spp: int,
+                        seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per-ray mean and unbiased per-sample variance of ``spp`` independent
+        radiance samples at ``rays``."""
+        rng = np.random.default_rng([seed, spp])
+        shader, intersector = self.shade, self.intersector
+        if not needs_numpy_surface(scene, intersector):
+            surface = None
+
+        def draw(k: int) -> np.ndarray:
+            tiled = Rays(np.tile(rays.origins, (k, 1)), np.tile(rays.directions, (k, 1)), rays.t_min, rays.t_max)
+            tiled_hits = Hits(np.tile(hits.t_param, k), np.tile(hits.index, k))
+            tiled_surface = None if surface is None else Surface(np.tile(surface.p_world, (k, 1)),
+                                                                 np.tile(surface.n_world, (k, 1)))
+            return shader(scene, tiled, tiled_hits, tiled_surface, intersector, rng)
+
+        return _accumulate(len(rays), spp, draw, _rays_per_pass(intersector))
+
+
 def render_custom(scene: Scene, intersector: Intersector, rays: Rays | None = None, *,
                   spp: int | None = None, seed: int = 0) -> Render:
-    """Render ``scene`` with ``intersector`` on the harness's primary rays."""
-    plan = plan_scene(scene)
-    rays = primary_rays(scene.camera) if rays is None else rays
-    centers, radii = sphere_arrays(scene)
-    t_param, index = intersector(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
-    hits = Hits(np.asarray(t_param), np.asarray(index, dtype=np.int32))
-    surface = surface_at(scene, rays, hits) if scene.needs_surface else None
-    shape = (scene.camera.height, scene.camera.width, 3)
-    if not plan.has("shading"):
-        return Render(hits, surface, None)
-    if not plan.has("monte_carlo"):
-        radiance = shader_for(intersector)(scene, rays, hits, surface, intersector)
-        return Render(hits, surface, radiance.reshape(shape))
-    spp = scene.render.spp if spp is None else spp
-    mean, variance = estimate(scene, intersector, rays, hits, surface, spp, seed)
-    return Render(hits, surface, mean.reshape(shape), variance.reshape(shape), spp)
-
-
-def estimate(scene: Scene, intersector, rays: Rays, hits: Hits, surface: Surface | None, spp: int,
-             seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """The Monte Carlo estimate the scene's plan calls for: over each pixel's
-    area when antialiased, else at its centre (``rays``, ``hits``)."""
-    if scene.render.antialias:
-        return sample_pixel_area(scene, intersector, spp, seed)
-    return sample_radiance(scene, rays, hits, surface, intersector, spp, seed)
-
-
-def sample_pixel_area(scene: Scene, intersector, spp: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Box-filtered pixels: ``spp`` rays per pixel through uniform random points
-    of its area, each traced and shaded; per-pixel mean and per-sample variance."""
-    rng = np.random.default_rng([seed, spp, 1])
-    camera = scene.camera
-    centers, radii = sphere_arrays(scene)
-    shader = shader_for(intersector)
-
-    def draw(k: int) -> np.ndarray:
-        batch = [rays_through(camera, rng.random((camera.width * camera.height, 2))) for _ in range(k)]
-        rays = Rays(np.concatenate([r.origins for r in batch]), np.concatenate([r.directions for r in batch]),
-                    batch[0].t_min, batch[0].t_max)
-        t, index = intersector(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
-        hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
-        surface = surface_at(scene, rays, hits) if needs_numpy_surface(scene, intersector) else None
-        return shader(scene, rays, hits, surface, intersector, rng)
-
-    return _accumulate(camera.width * camera.height, spp, draw, _rays_per_pass(intersector))
-
-
-def sample_radiance(scene, rays: Rays, hits: Hits, surface: Surface | None, intersector, spp: int,
-                    seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per-ray mean and unbiased per-sample variance of ``spp`` independent
-    radiance samples at ``rays``."""
-    rng = np.random.default_rng([seed, spp])
-    shader = shader_for(intersector)
-    if not needs_numpy_surface(scene, intersector):
-        surface = None
-
-    def draw(k: int) -> np.ndarray:
-        tiled = Rays(np.tile(rays.origins, (k, 1)), np.tile(rays.directions, (k, 1)), rays.t_min, rays.t_max)
-        tiled_hits = Hits(np.tile(hits.t_param, k), np.tile(hits.index, k))
-        tiled_surface = None if surface is None else Surface(np.tile(surface.p_world, (k, 1)),
-                                                             np.tile(surface.n_world, (k, 1)))
-        return shader(scene, tiled, tiled_hits, tiled_surface, intersector, rng)
-
-    return _accumulate(len(rays), spp, draw, _rays_per_pass(intersector))
+    """Render ``scene`` with ``intersector`` and its shader on ``rays`` (default: the harness's primary rays)."""
+    return CustomRenderer(intersector).render(scene, rays, spp=spp, seed=seed)
 
 
 def needs_numpy_surface(scene: Scene, intersector) -> bool:

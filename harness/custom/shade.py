@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.custom.intersect import IntersectFn
+from harness.entrants import IntersectFn
 from harness.rays import Rays
 from harness.records import Hits, Surface
 from harness.scene import Scene
@@ -47,18 +47,11 @@ def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", x, y)
 
 
-def sphere_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """Sphere centres (M, 3) and radii (M,) as float32, the intersector's input."""
-    centers = np.array([s.center for s in scene.spheres], dtype=np.float32).reshape(-1, 3)
-    radii = np.array([s.radius for s in scene.spheres], dtype=np.float32)
-    return centers, radii
-
-
 def surface_at(scene: Scene, rays: Rays, hits: Hits) -> Surface:
     """Hit point ``p = o + t d`` and outward normal ``(p - c) / r``, normalized,
     in float64 from the intersector's ``t``; zero where a ray misses."""
     hit = hits.hit
-    centers, radii = sphere_arrays(scene)
+    centers, radii = scene.sphere_arrays()
     p_world = np.zeros((len(rays), 3))
     n_world = np.zeros((len(rays), 3))
     idx = hits.index[hit]
@@ -70,11 +63,12 @@ def surface_at(scene: Scene, rays: Rays, hits: Hits) -> Surface:
 
 
 def shade(scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, intersect: IntersectFn,
-          rng: np.random.Generator | None = None) -> np.ndarray:
+          rng: np.random.Generator | None = None, *, shader_class: type[NumpyShader] | None = None) -> np.ndarray:
     """Radiance (N, 3) float64 along each ray: one sample where the scene needs
     sampling (``rng`` required), else the exact value. ``surface`` is needed only
-    when :attr:`Scene.needs_surface`."""
-    return _Shader(scene, intersect, rng).radiance(rays, hits, surface, depth=1)
+    when :attr:`Scene.needs_surface`. ``shader_class``: :class:`NumpyShader` or a
+    subclass with some of its parts replaced (the self-test's faults)."""
+    return (shader_class or NumpyShader)(scene, intersect, rng).radiance(rays, hits, surface, depth=1)
 
 
 def point_light_falloff(distance2: np.ndarray) -> np.ndarray:
@@ -84,13 +78,6 @@ def point_light_falloff(distance2: np.ndarray) -> np.ndarray:
 
 def _face_forward(n: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.where(_dot(n, d)[:, None] > 0, -n, n)
-
-
-def _spawn(p: np.ndarray, n: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Mitsuba's ``spawn_ray`` origin: off the surface on the side ``d`` leaves to."""
-    offset = (1 + np.abs(p).max(axis=1, keepdims=True)) * RAY_EPSILON
-    side = np.where(_dot(n, d)[:, None] >= 0, 1.0, -1.0)
-    return p + side * n * offset
 
 
 def fresnel_dielectric(cos_i, eta, xp=np):
@@ -119,10 +106,19 @@ def _cosine_directions(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return local[:, :1] * t + local[:, 1:2] * b + local[:, 2:] * n
 
 
-class _Shader:
+class NumpyShader:
+    """The shader of the module docstring, on numpy arrays. Its parts are the seams a variant replaces in a
+    subclass (:mod:`harness.selftest` plants its faults so): :attr:`falloff` (a point light's),
+    :attr:`ray_epsilon` (the spawn offset's scale), :attr:`fresnel`, :meth:`visible` (a shadow ray's test)
+    and :meth:`mirror`."""
+
+    falloff = staticmethod(point_light_falloff)
+    ray_epsilon = RAY_EPSILON
+    fresnel = staticmethod(fresnel_dielectric)
+
     def __init__(self, scene: Scene, intersect: IntersectFn, rng):
         self.scene, self.intersect, self.rng = scene, intersect, rng
-        self.centers, self.radii = sphere_arrays(scene)
+        self.centers, self.radii = scene.sphere_arrays()
         materials = [scene.material_of(i) for i in range(len(scene.spheres))]
         self.kinds = np.array([m.type for m in materials] + ["none"])
         self.colours = np.array([m.color for m in materials] + [(0.0, 0.0, 0.0)])
@@ -137,7 +133,14 @@ class _Shader:
         hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
         return rays, hits, surface_at(self.scene, rays, hits)
 
-    def _visible(self, origins: np.ndarray, directions: np.ndarray, tmax: float) -> np.ndarray:
+    def spawn(self, p: np.ndarray, n: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Mitsuba's ``spawn_ray`` origin: off the surface on the side ``d`` leaves to."""
+        offset = (1 + np.abs(p).max(axis=1, keepdims=True)) * self.ray_epsilon
+        side = np.where(_dot(n, d)[:, None] >= 0, 1.0, -1.0)
+        return p + side * n * offset
+
+    def visible(self, origins: np.ndarray, directions: np.ndarray, tmax: float) -> np.ndarray:
+        """Whether each shadow ray reaches ``tmax`` unblocked, traced by the intersector under test."""
         _, blocker = self.intersect(origins.astype(np.float32), directions.astype(np.float32),
                                     self.centers, self.radii, 0.0, tmax)
         return np.asarray(blocker) < 0
@@ -157,7 +160,7 @@ class _Shader:
         if depth + 1 > self.max_depth:
             return radiance
         d = rays.directions.astype(np.float64)
-        for name, shader in (("diffuse", self._diffuse), ("mirror", self._mirror), ("dielectric", self._dielectric)):
+        for name, shader in (("diffuse", self._diffuse), ("mirror", self.mirror), ("dielectric", self._dielectric)):
             rows = np.flatnonzero(kind == name)
             if rows.size and (name != "diffuse" or self.scene.lights):
                 radiance[rows] = shader(d[rows], surface.p_world[rows], surface.n_world[rows],
@@ -166,19 +169,19 @@ class _Shader:
 
     def _diffuse(self, d, p, n, albedo, _ior, depth) -> np.ndarray:
         n_face = _face_forward(n, d)
-        origins = _spawn(p, n_face, n_face)
+        origins = self.spawn(p, n_face, n_face)
         radiance = np.zeros_like(p)
         for light in self.scene.lights:
             if light.type == "constant":
                 directions = _cosine_directions(n_face, self.rng)
-                visible = self._visible(origins, directions, np.inf)
+                visible = self.visible(origins, directions, np.inf)
                 radiance[visible] += albedo[visible] * np.asarray(light.radiance)
                 continue
             if light.type == "point":
                 to_light = np.asarray(light.position) - p
                 distance2 = _dot(to_light, to_light)
                 cos_theta = _dot(n_face, to_light) / np.sqrt(distance2)
-                scale = np.asarray(light.intensity)[None, :] * point_light_falloff(distance2)[:, None]
+                scale = np.asarray(light.intensity)[None, :] * self.falloff(distance2)[:, None]
             else:
                 to_light = np.broadcast_to(-np.asarray(light.direction), p.shape)
                 cos_theta = _dot(n_face, to_light)
@@ -189,9 +192,9 @@ class _Shader:
             if light.type == "point":
                 # Unnormalized, so the light is at t = 1 (Mitsuba's spawn_ray_to).
                 shadow_dirs = np.asarray(light.position) - origins[lit].astype(np.float32).astype(np.float64)
-                visible = lit[self._visible(origins[lit], shadow_dirs, 1.0 - SHADOW_EPSILON)]
+                visible = lit[self.visible(origins[lit], shadow_dirs, 1.0 - SHADOW_EPSILON)]
             else:
-                visible = lit[self._visible(origins[lit], to_light[lit], np.inf)]
+                visible = lit[self.visible(origins[lit], to_light[lit], np.inf)]
             radiance[visible] += albedo[visible] / np.pi * scale[visible] * cos_theta[visible, None]
         return radiance
 
@@ -199,10 +202,10 @@ class _Shader:
         rays, hits, surface = self._trace(origins, directions)
         return self.radiance(rays, hits, surface, depth + 1)
 
-    def _mirror(self, d, p, n, reflectance, _ior, depth) -> np.ndarray:
+    def mirror(self, d, p, n, reflectance, _ior, depth) -> np.ndarray:
         d_unit = d / np.linalg.norm(d, axis=1, keepdims=True)
         reflected = d_unit - 2 * _dot(d_unit, n)[:, None] * n
-        return reflectance * self._continue(_spawn(p, n, reflected), reflected, depth)
+        return reflectance * self._continue(self.spawn(p, n, reflected), reflected, depth)
 
     def _dielectric(self, d, p, n, _colour, ior, depth) -> np.ndarray:
         d_unit = d / np.linalg.norm(d, axis=1, keepdims=True)
@@ -210,9 +213,9 @@ class _Shader:
         n_face = np.where(entering[:, None], n, -n)
         eta = np.where(entering, ior, 1 / ior)
         cos_i = -_dot(d_unit, n_face)
-        fresnel, cos_t = fresnel_dielectric(cos_i, eta)
+        fresnel, cos_t = self.fresnel(cos_i, eta)
         reflect = self.rng.random(len(d)) < fresnel
         reflected = d_unit + 2 * cos_i[:, None] * n_face
         refracted = d_unit / eta[:, None] + (cos_i / eta - cos_t)[:, None] * n_face
         directions = np.where(reflect[:, None], reflected, refracted)
-        return self._continue(_spawn(p, n_face, directions), directions, depth)
+        return self._continue(self.spawn(p, n_face, directions), directions, depth)

@@ -318,6 +318,20 @@ def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: floa
         parts[0].valid_sphere, sum(p.fallback_rays for p in parts))
 
 
+def sphere_roots(origins, directions, centers, radii, tmin: float, spheres) -> np.ndarray:
+    """(N,) float64: for each ray ``i``, the exact nearest root ``t >= tmin`` of sphere ``spheres[i]``
+    alone (the other spheres ignored), correctly rounded to float64; ``inf`` where it has none or the sphere
+    is invalid. What the judge needs to tell two spheres' roots apart along a ray
+    (:func:`harness.compare.classify.classify`) without calling an entrant's code."""
+    spheres = np.asarray(spheres, dtype=np.int64)
+    c, r = np.asarray(centers).reshape(-1, 3), np.asarray(radii).reshape(-1)
+    out = np.full(len(spheres), np.inf)
+    for k in np.unique(spheres):
+        rows = np.flatnonzero(spheres == k)
+        out[rows] = exact_intersect(origins[rows], directions[rows], c[k:k + 1], r[k:k + 1], tmin, np.inf).t_float64
+    return out
+
+
 class _Best:
     """Per ray, the closest certified hit so far (double-word root, its relative bound, sphere) and
     whether the ray needs the rational fallback."""

@@ -1,5 +1,5 @@
 """Mitsuba 3 as intersector *entrants*: ``scene.ray_intersect`` behind exactly the
-project's intersector contract (see :mod:`harness.custom.intersect`)::
+project's intersector contract (see :mod:`harness.entrants`)::
 
     intersect(origins, directions, centers, radii, tmin, tmax) -> (t, index)
 
@@ -96,7 +96,7 @@ from typing import Callable
 import numpy as np
 
 from harness import llvm
-from harness.custom.intersect import Intersector
+from harness.entrants import Intersector
 from harness.errors import InputError
 from harness.records import MISS
 from harness.reference.mitsuba_env import load_mitsuba
@@ -123,7 +123,7 @@ def _llvm_unavailable_reason() -> str | None:
     return None
 
 
-def _activate(name: str, variant: str):
+def activate_variant(name: str, variant: str):
     """Mitsuba with ``variant`` active, and the variant that was active before (or None)."""
     if variant.startswith("llvm"):
         reason = _llvm_unavailable_reason()
@@ -141,7 +141,8 @@ def _activate(name: str, variant: str):
         raise InputError(f"{name}: {e}") from None
 
 
-def _restore(mi, previous: str | None) -> None:
+def restore_variant(mi, previous: str | None) -> None:
+    """Make ``previous`` (from :func:`activate_variant`) the active variant again."""
     if previous is not None and mi.variant() != previous:
         mi.set_variant(previous)
 
@@ -151,7 +152,10 @@ def representable_spheres(centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
     return np.isfinite(centers).all(axis=1) & np.isfinite(radii) & (radii > 0)
 
 
-def _scene(mi, variant: str, centers: np.ndarray, radii: np.ndarray):
+def sphere_scene(mi, variant: str, centers: np.ndarray, radii: np.ndarray):
+    """Mitsuba's scene of the representable spheres (ids ``sphere_{k:03d}``) in ``variant`` (active), its
+    shapes and their sphere indices; cached per (variant, centres, radii). ``harness bench`` times Mitsuba
+    on these scenes too."""
     key = (variant, centers.tobytes(), radii.tobytes())
     cached = _scene_cache.get(key)
     if cached is not None:
@@ -267,20 +271,20 @@ def _make(name: str, variant: str, normalize: bool, summary: str) -> Intersector
         o, d = _as_rays(name, origins, directions)
         c, r = _as_spheres(name, centers, radii)
         tmin, tmax = float(tmin), float(tmax)
-        mi, previous = _activate(name, variant)
+        mi, previous = activate_variant(name, variant)
         try:
             if len(o) == 0:  # a zero-sized Dr.Jit array aborts the process
                 return np.zeros(0, dtype=np.float32), np.zeros(0, dtype=np.int32)
-            mi_scene, shapes, shape_index = _scene(mi, variant, c, r)
+            mi_scene, shapes, shape_index = sphere_scene(mi, variant, c, r)
             start, direction, maxt, length = _hand_over(o, d, tmin, tmax, normalize)
             valid, index, t_dist = trace(mi, shapes, shape_index, mi_scene, start, direction, maxt)
         finally:
-            _restore(mi, previous)
+            restore_variant(mi, previous)
         return _convert_back(valid, index, t_dist, length, tmin)
 
     intersect.__name__ = intersect.__qualname__ = name.replace("-", "_")
     intersect.__doc__ = f"{summary} (see harness.reference.entrants)."
-    return Intersector(name, intersect, summary)
+    return Intersector(name, intersect, summary, kind="mitsuba")
 
 
 MITSUBA_ENTRANTS: dict[str, Intersector] = {

@@ -16,8 +16,7 @@ import json
 import numpy as np
 
 from harness import __version__
-from harness.compare.convergence import ladder, noise_corrected_rmse
-from harness.compare.stats import mean_var_from_sums
+from harness.estimators import ladder, mean_var_from_sums, noise_corrected_rmse
 from harness.plan import plan_scene
 from harness.rays import Rays, primary_rays
 from harness.records import MISS, Hits, Render, Surface

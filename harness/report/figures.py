@@ -30,6 +30,7 @@ from matplotlib.colors import ListedColormap, LogNorm, Normalize  # noqa: E402
 from matplotlib.ticker import LogFormatter  # noqa: E402
 
 from harness.compare.hits import CLASSES  # noqa: E402
+from harness.compare.stats import ConvergenceFit, convergence_slope, expected_slope  # noqa: E402
 from harness.report.canvas import (  # noqa: E402
     BAR_WIDTH_PX,
     LEGEND_ROW_PX,
@@ -195,3 +196,91 @@ def write_class_map(path: Path, ray_class: np.ndarray) -> None:
     canvas.paste(left, top, rgba, layout.scale)
     canvas.legend(layout.side_left + MARGIN_PX, layout.column[0], entries)
     canvas.save(path)
+
+
+# --- the Monte Carlo figures ---------------------------------------------------------------------
+
+def plot_convergence(path: Path, series: dict[str, tuple]) -> dict[str, ConvergenceFit]:
+    """PNG of error against spp on log-log axes: one line per entry of
+    ``series`` (label -> (spp, error)), each labelled with its fitted slope
+    (:func:`harness.compare.stats.convergence_slope`), and a dashed guide of slope -1/2 through the
+    first series' first point. Series with too few usable points are drawn
+    without a fit. Returns the fits by label."""
+    fits: dict[str, ConvergenceFit] = {}
+    fig, ax = plt.subplots(figsize=(6.5, 4.5), dpi=100)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.93)  # fixed: one draw, no bbox_inches="tight"
+    ticks: set[float] = set()
+    guide = None
+    for label, (spp, error) in series.items():
+        x, y = np.asarray(spp, dtype=np.float64), np.asarray(error, dtype=np.float64)
+        if x.shape != y.shape:
+            plt.close(fig)
+            raise ValueError(f"series {label!r}: shapes differ: spp {x.shape}, error {y.shape}")
+        ok = np.isfinite(x) & (x > 0) & np.isfinite(y) & (y > 0)
+        try:
+            fit = convergence_slope(x, y)
+        except ValueError:
+            fit = None
+        text = f"{label} (slope {fit.slope:+.3f}, r² {fit.r2:.3f})" if fit else f"{label} (no fit)"
+        (line,) = ax.plot(x[ok], y[ok], marker="o", label=text)
+        ticks.update(x[ok].tolist())
+        if fit:
+            fits[label] = fit
+            ax.plot(x[ok], fit.predict(x[ok]), linestyle=":", color=line.get_color(), linewidth=1)
+        if guide is None and ok.any():
+            guide = (x[ok], y[ok][0] * (x[ok] / x[ok][0]) ** expected_slope)
+    if guide is not None:
+        ax.plot(*guide, linestyle="--", color="#888888", label="slope -1/2 (unbiased)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    _spp_ticks(ax.xaxis, sorted(ticks))
+    plain_log_ticks(ax.yaxis)
+    ax.set_xlabel("samples per pixel")
+    ax.set_ylabel("error")
+    ax.set_title("error against samples per pixel")
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=8)
+    save(fig, path)
+    return fits
+
+
+def _spp_ticks(axis, spp: list[float]) -> None:
+    """Ticks at the sample counts measured, labelled as integers (when there are any): they are what the
+    reader compares, and a handful, where decade ticks would fall between them."""
+    from matplotlib.ticker import FixedFormatter, FixedLocator, NullLocator
+
+    if spp:
+        axis.set_major_locator(FixedLocator(spp))
+        axis.set_major_formatter(FixedFormatter([f"{v:g}" for v in spp]))
+        axis.set_minor_locator(NullLocator())
+
+
+def write_pvalue_map(path: Path, p_value: np.ndarray, alpha_pixel: float) -> None:
+    """PNG heat map of ``-log10(p)`` per pixel (``p_value`` (H, W), from
+    :attr:`harness.compare.stats.ZTestResult.p_value`) with a colour bar. The diverging colour map is
+    centred on the threshold ``-log10(alpha_pixel)``, marked on the colour bar:
+    pixels above it (red) fail, below (blue) pass. The scale ends at the
+    smallest positive p-value; zero p-values (erfc underflow, non-finite
+    pixels) are drawn in the dark red "over" colour, NaN in magenta."""
+    from matplotlib.colors import TwoSlopeNorm
+
+    p = np.asarray(p_value, dtype=np.float64)
+    if p.ndim != 2:
+        raise ValueError(f"p_value must be (H, W), got {p.shape}")
+    if not 0.0 < alpha_pixel < 1.0:
+        raise ValueError(f"alpha_pixel must be in (0, 1), got {alpha_pixel}")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        score = -np.log10(np.clip(p, 0.0, 1.0))
+    threshold = -math.log10(alpha_pixel)
+    # The scale ends at the largest p > 0; p = 0 (underflow, non-finite pixels) shows in the "over" colour.
+    positive = np.isfinite(p) & (p > 0)
+    top = float(score[positive].max()) if positive.any() else 0.0
+    vmax = max(top, 2.0 * threshold)
+    score = np.where(p == 0.0, 2.0 * vmax, score)  # finite, so it takes the "over" colour, not the NaN one
+    norm = TwoSlopeNorm(vmin=0.0, vcenter=threshold, vmax=vmax)
+
+    cmap = plt.get_cmap("coolwarm").with_extremes(bad="#ff00ff", over="#5a0010")
+    failed = int(np.count_nonzero(p < alpha_pixel))
+    write_bar_map(path, cmap(norm(score), bytes=True), cmap, norm,
+                  f"-log10(p); black line: threshold {threshold:.2f}, fail above", over=True, marks=(threshold,),
+                  title=f"p-value map: {failed} of {p.size} pixels below alpha_pixel = {alpha_pixel:.3g}")

@@ -8,7 +8,6 @@ Self-contained: every path is relative, nothing is fetched, it opens from
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import time
 from importlib import resources
@@ -16,20 +15,17 @@ from pathlib import Path
 
 import jinja2
 
-from harness import __version__
+from harness import results as results_layer
 from harness.compare.hits import CLASSES
-from harness.compare.stats import plot_convergence, write_pvalue_map
-from harness.gate import BY_KEY
-from harness.report.figures import write_class_map, write_heatmap, write_srgb_png
-from harness.report.stability import stability_record, write_stability
+from harness.report.figures import plot_convergence, write_class_map, write_heatmap, write_pvalue_map, write_srgb_png
+from harness.report.stability import write_stability
 from harness.report.viewer_data import FILE_NAME as VIEWER_DATA
 from harness.report.viewer_data import write_viewer_data
-from harness.run import ERROR, FAIL, PASS, XFAIL, XPASS, SceneResult, format_number
-
-_ORDER = {ERROR: 0, FAIL: 1, XPASS: 2, XFAIL: 3, PASS: 4}
+from harness.results import ERROR, SceneResult, StiffOutcome, format_number
 
 
-def _env() -> jinja2.Environment:
+def environment() -> jinja2.Environment:
+    """The templates' Jinja2 environment: autoescape on, undefined names are errors."""
     env = jinja2.Environment(
         loader=jinja2.PackageLoader("harness.report", "templates"),
         autoescape=jinja2.select_autoescape(["html", "j2"]),
@@ -39,106 +35,52 @@ def _env() -> jinja2.Environment:
     return env
 
 
-def _json_safe(value):
-    """JSON has no NaN or infinity: write them as strings, never drop them."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    return value
-
-
-def scene_record(result: SceneResult) -> dict:
-    files = {} if result.status == ERROR else {
-        "page": f"{result.name}/index.html", "custom_exr": "custom.exr", "reference_exr": "reference.exr"}
-    return {
-        "name": result.name,
-        "description": result.description,
-        "status": result.status,
-        "stages": list(result.stages),
-        "error": result.error,
-        "fix": result.fix,
-        "failed_stages": list(result.verdict.failed_stages),
-        "checks": [
-            {"stage": c.stage, "metric": c.metric, "value": c.value, "limit": c.limit,
-             "key": c.key, "passed": c.passed, "reason": BY_KEY[c.key].reason}
-            for c in result.verdict.checks
-        ],
-        "metrics": result.metrics,
-        "thresholds": result.thresholds,
-        "provenance": result.provenance,
-        "seconds": result.seconds,
-        "timings": dict(result.timings),  # a copy: the report adds its own time to the record's "report"
-        "files": files,
-    }
-
-
-def _write_results(run_dir: Path, summary: dict) -> None:
-    (run_dir / "results.json").write_text(json.dumps(_json_safe(summary), indent=2, allow_nan=False) + "\n")
-
-
 STATIC_FILES = ("style.css", "index.js", "viewer.js", "viewer.css")
 """Shipped with the package, copied into every run folder: the pages are self-contained."""
 
 
-def _copy_static(run_dir: Path) -> None:
+def copy_static(run_dir: Path) -> None:
     static = resources.files("harness.report") / "static"
     for name in STATIC_FILES:
         shutil.copyfile(static / name, run_dir / name)
 
 
-def _header(command: str) -> dict:
-    return {"harness_version": __version__, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "command": command}
+def write_index(run_dir: Path, summary: dict, env: jinja2.Environment | None = None) -> Path:
+    """The run's ``index.html`` from its ``results.json`` content."""
+    index = run_dir / "index.html"
+    index.write_text((env or environment()).get_template("index.html.j2").render(run=summary))
+    return index
 
 
-def write_stiff_report(run_dir: Path, result, violations, thresholds, *, command: str) -> Path:
+def write_stiff_report(run_dir: Path, outcome: StiffOutcome, *, command: str) -> Path:
     """The report of ``harness stiff``: ``stability.html`` and ``results.json``."""
-    record = stability_record(result, violations, thresholds)
-    summary = {**_header(command), "verdict": record["verdict"], "stability": record}
-    _write_results(run_dir, summary)
-    _copy_static(run_dir)
-    return write_stability(run_dir, _env(), summary, record, result)
+    record = results_layer.stiff_record(outcome)
+    summary = {**results_layer.header(command), "verdict": record["verdict"], "stability": record}
+    results_layer.write_results(run_dir, summary)
+    copy_static(run_dir)
+    return write_stability(run_dir, environment(), summary, record, outcome.result)
 
 
-def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str, command: str,
-                 refresh_command: str, stability=None, sweep_dir: Path | None = None,
-                 timings: dict[str, float] | None = None) -> Path:
-    """Write figures, ``results.json`` and the pages; return the index page.
-    ``stability``: (result, violations, thresholds) of the stiff stage, if run.
-    ``sweep_dir``: a ``harness sweep`` run, copied into ``sweep/`` (self-contained).
-    ``timings``: the run's seconds by stage; its ``report`` stage, and each scene record's, get the time spent
-    here (see :func:`_add_report_time`)."""
+def write_report(run_dir: Path, results: list[SceneResult], summary: dict, *, stability: StiffOutcome | None = None,
+                 sweep_dir: Path | None = None) -> Path:
+    """Write figures, ``results.json`` and the pages of a run whose ``results.json`` content is ``summary``
+    (:func:`harness.results.run_summary` of ``results``); return the index page. The figures' file names and the
+    time spent here (see :func:`_add_report_time`) are added to ``summary`` and its scene records, in place.
+    ``stability``: the stiff stage, if run. ``sweep_dir``: a ``harness sweep`` run, copied into ``sweep/``
+    (self-contained)."""
     started = time.perf_counter()
-    results = sorted(results, key=lambda r: (_ORDER[r.status], r.name))
-    records = [scene_record(r) for r in results]
-    counts = {s: sum(r.status == s for r in results) for s in _ORDER}
-    stability_summary = stability_record(*stability) if stability else None
-    stiff_failed = bool(stability_summary and stability_summary["verdict"] == FAIL)
-    verdict = ERROR if counts[ERROR] else (FAIL if counts[FAIL] + counts[XPASS] or stiff_failed else PASS)
-    summary = {
-        **_header(command),
-        "intersector": intersector,
-        "verdict": verdict,
-        "counts": counts,
-        "refresh_command": refresh_command,
-        "scenes": records,
-        "stability": stability_summary,
-        "sweep": None,
-        "timings": dict(timings or {}),
-    }
-    _copy_static(run_dir)
+    by_name = {r.name: r for r in results}
+    copy_static(run_dir)
     if sweep_dir is not None:
         shutil.copytree(Path(sweep_dir).resolve(), run_dir / "sweep")
-        sweep_record = json.loads((run_dir / "sweep" / "results.json").read_text())
+        sweep_record = json.loads((run_dir / "sweep" / results_layer.RESULTS_FILE).read_text())
         summary["sweep"] = {"page": "sweep/sweep.html", "chart": "sweep/sweep_suite.png",
                             "created_utc": sweep_record["created_utc"]}
-    env = _env()
+    env = environment()
     if stability:
-        write_stability(run_dir, env, summary, stability_summary, stability[0])
-    for result, record in zip(results, records):
+        write_stability(run_dir, env, summary, summary["stability"], stability.result)
+    for record in summary["scenes"]:
+        result = by_name[record["name"]]
         if result.status == ERROR:
             continue
         scene_started = time.perf_counter()
@@ -150,10 +92,8 @@ def write_report(run_dir: Path, results: list[SceneResult], *, intersector: str,
         (scene_dir / "index.html").write_text(page)
         _add_report_time(record, time.perf_counter() - scene_started)
     _add_report_time(summary, time.perf_counter() - started)
-    _write_results(run_dir, summary)  # after the figures: it lists their files and the time they took
-    index = run_dir / "index.html"
-    index.write_text(env.get_template("index.html.j2").render(run=summary))
-    return index
+    results_layer.write_results(run_dir, summary)  # after the figures: it lists their files and the time they took
+    return write_index(run_dir, summary, env)
 
 
 def _add_report_time(record: dict, seconds: float) -> None:

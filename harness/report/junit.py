@@ -1,11 +1,11 @@
-"""JUnit XML from ``results.json``: one test case per scene and stage, a failure
+"""JUnit XML from a run's ``results.json`` content (in memory): one test case per scene and stage, a failure
 naming the metric, its value and its threshold (what CI systems display)."""
 
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from harness.run import format_number
+from harness.results import ERROR, XFAIL, XPASS, format_number
 
 
 def junit_xml(results: dict) -> str:
@@ -17,15 +17,15 @@ def junit_xml(results: dict) -> str:
             case = ET.SubElement(suite, "testcase", classname=f"harness.{scene['name']}", name=stage,
                                  time=f"{scene['seconds'] / len(stages):.3f}")
             counts["tests"] += 1
-            if scene["status"] == "error":
+            if scene["status"] == ERROR:
                 ET.SubElement(case, "error", message=scene["error"]).text = scene["fix"]
                 counts["errors"] += 1
                 continue
             failing = [c for c in scene["checks"] if c["stage"] == stage and not c["passed"]]
-            if scene["status"] == "xfail" and failing:
+            if scene["status"] == XFAIL and failing:
                 ET.SubElement(case, "skipped", message="expected to fail ([expect] in the scene file)")
                 counts["skipped"] += 1
-            elif scene["status"] == "xpass" and stage == stages[0]:
+            elif scene["status"] == XPASS and stage == stages[0]:
                 ET.SubElement(case, "failure", message="passed although [expect] says it fails: update the scene")
                 counts["failures"] += 1
             elif failing:

@@ -3,24 +3,13 @@ into one report and one verdict, as if one run had done all the scenes."""
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 
+from harness import results as results_layer
 from harness.errors import InputError
-from harness.run import ERROR, FAIL, PASS, XFAIL, XPASS
-
-_ORDER = {ERROR: 0, FAIL: 1, XPASS: 2, XFAIL: 3, PASS: 4}
-
-
-def load_shard(path: Path) -> dict:
-    results = path / "results.json"
-    if not results.is_file():
-        raise InputError(f"{path}: not a run folder (no results.json)")
-    try:
-        return json.loads(results.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(f"{results}: invalid JSON ({e})") from None
+from harness.report.html import copy_static, write_index
+from harness.results import FAIL, PASS
 
 
 def merge_summaries(shards: list[dict]) -> dict:
@@ -32,18 +21,18 @@ def merge_summaries(shards: list[dict]) -> dict:
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:
         raise InputError(f"scenes in more than one shard: {', '.join(duplicates)}")
-    scenes.sort(key=lambda r: (_ORDER[r["status"]], r["name"]))
-    counts = {status: sum(r["status"] == status for r in scenes) for status in _ORDER}
+    scenes = results_layer.sort_records(scenes)
     stability = _merge_stability([s["stability"] for s in shards if s.get("stability")])
     stiff_failed = bool(stability and stability["verdict"] == FAIL)
-    verdict = ERROR if counts[ERROR] else (FAIL if counts[FAIL] + counts[XPASS] or stiff_failed else PASS)
     first = shards[0]
     timings: dict[str, float] = {}
     for shard in shards:  # machine time of all shards together
         for stage, seconds in shard.get("timings", {}).items():
             timings[stage] = timings.get(stage, 0.0) + seconds
-    return {**{k: first[k] for k in ("harness_version", "created_utc", "command", "refresh_command")},
-            "intersector": first["intersector"], "verdict": verdict, "counts": counts, "scenes": scenes,
+    return {**{k: first[k] for k in ("schema", "harness_version", "created_utc", "command", "refresh_command")},
+            "intersector": first["intersector"],
+            "verdict": results_layer.run_verdict((s["status"] for s in scenes), stiff_failed),
+            "counts": results_layer.status_counts(scenes), "scenes": scenes,
             "stability": stability, "sweep": None, "timings": timings, "shards": len(shards)}
 
 
@@ -63,9 +52,7 @@ def _merge_stability(parts: list[dict]) -> dict | None:
 def merge_runs(shard_dirs: list[Path], run_dir: Path) -> tuple[dict, Path]:
     """Copy the shards' scene folders into ``run_dir`` and write the joined
     ``results.json`` and index page; return the summary and the index path."""
-    from harness.report.html import _copy_static, _env, _write_results
-
-    shards = [load_shard(Path(d)) for d in shard_dirs]
+    shards = [results_layer.read_results(Path(d)) for d in shard_dirs]
     summary = merge_summaries(shards)
     for directory, shard in zip(shard_dirs, shards):
         for scene in shard.get("scenes", []):
@@ -76,8 +63,6 @@ def merge_runs(shard_dirs: list[Path], run_dir: Path) -> tuple[dict, Path]:
             shutil.copyfile(extra, run_dir / extra.name)
         if (Path(directory) / "stability.html").is_file() and not (run_dir / "stability.html").exists():
             shutil.copyfile(Path(directory) / "stability.html", run_dir / "stability.html")
-    _write_results(run_dir, summary)
-    _copy_static(run_dir)
-    index = run_dir / "index.html"
-    index.write_text(_env().get_template("index.html.j2").render(run=summary))
-    return summary, index
+    results_layer.write_results(run_dir, summary)
+    copy_static(run_dir)
+    return summary, write_index(run_dir, summary)

@@ -1,5 +1,5 @@
-"""The stability page: entrants x stiff families, with plots, and its record
-in ``results.json``."""
+"""The stability page: entrants x stiff families, with plots (its record in ``results.json`` is
+:func:`harness.results.stiff_record`)."""
 
 from __future__ import annotations
 
@@ -10,27 +10,10 @@ import numpy as np
 
 from harness.report.figures import plain_log_ticks, plt, save
 from harness.stiff.families import FAMILIES
-from harness.stiff.measure import StabilityResult
-from harness.stiff.thresholds import CALIBRATE_COMMAND, Violation
+from harness.stiff.stability import StabilityResult
 
 FAR_PLOT = "stiff_far_rel_err.png"
 RATES_PLOT = "stiff_wrong_rates.png"
-
-
-def stability_record(result: StabilityResult, violations: list[Violation], thresholds: dict) -> dict:
-    return {
-        "seed": result.seed,
-        "rays_per_family": result.rays_per_family,
-        "families": {name: {"parameter": FAMILIES[name].parameter, "description": FAMILIES[name].description}
-                     for name in result.families},
-        "entrants": result.entrants,
-        "verdict": "fail" if violations else "pass",
-        "violations": [v.__dict__ for v in violations],
-        "calibrate_command": CALIBRATE_COMMAND,
-        "gated_entrants": [e for e in result.entrants if e in thresholds],
-        "seconds": result.seconds,
-        "cells": [cell.record() for cell in result.cells.values()],
-    }
 
 
 def _far_plot(path: Path, result: StabilityResult) -> bool:

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from harness import results as results_layer
 from harness.report.figures import plt
-from harness.sweep import SweepPoint
+from harness.report.html import copy_static, environment
+from harness.results import SweepPoint
 
 
 def _error(p: SweepPoint, floor: float) -> float:
@@ -39,9 +41,6 @@ def plot_points(path: Path, points: list[SweepPoint], title: str) -> None:
 
 def write_sweep_report(run_dir: Path, points: list[SweepPoint], suite: list[SweepPoint], *, command: str,
                        repeats: int) -> Path:
-    from harness.report.html import _copy_static, _env, _header, _write_results
-    from harness.sweep import records
-
     scenes = list(dict.fromkeys(p.scene for p in points))
     plots = {}
     for name in scenes:
@@ -53,12 +52,12 @@ def write_sweep_report(run_dir: Path, points: list[SweepPoint], suite: list[Swee
             plot_points(run_dir / plots[f"{name} (pixels)"], pixel_points,
                         f"{name}: Monte Carlo, error against spp cost")
     plot_points(run_dir / "sweep_suite.png", suite, "suite: total time, worst error")
-    summary = {**_header(command), "verdict": "measured", "sweep": {
-        "repeats": repeats, "points": records(points), "suite": records(suite)}}
-    _write_results(run_dir, summary)
-    _copy_static(run_dir)
-    page = _env().get_template("sweep.html.j2").render(
-        run=summary, scenes=list(plots), plots=plots, points=records(points), suite=records(suite), root="")
+    summary = results_layer.sweep_summary(points, suite, command=command, repeats=repeats)
+    results_layer.write_results(run_dir, summary)
+    copy_static(run_dir)
+    page = environment().get_template("sweep.html.j2").render(
+        run=summary, scenes=list(plots), plots=plots, points=summary["sweep"]["points"],
+        suite=summary["sweep"]["suite"], root="")
     path = run_dir / "sweep.html"
     path.write_text(page)
     return path

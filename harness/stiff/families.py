@@ -76,6 +76,8 @@ from typing import Callable
 
 import numpy as np
 
+from harness.records import Query
+
 MITSUBA_RAY_EPSILON = 1500 * 2.0**-24
 """Mitsuba 3's ``math::RayEpsilon<float>`` (``1500 * Epsilon``, ``Epsilon = 2^-24``)."""
 
@@ -140,6 +142,10 @@ class Case:
     @property
     def n_rays(self) -> int:
         return len(self.origins)
+
+    @property
+    def query(self) -> Query:
+        return Query(self.origins, self.directions, self.centers, self.radii, self.tmin, self.tmax)
 
 
 @dataclass(frozen=True)

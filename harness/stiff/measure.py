@@ -1,8 +1,8 @@
 """Stability measurement: entrants x stiff families, judged by the exact oracle.
 
 For every case of every family (:mod:`harness.stiff.families`) the oracle is
-computed once; each entrant's answer is classified against it
-(:mod:`harness.compare.classify`). A cell (entrant, family) keeps the counts
+computed once; each entrant's answer is judged against it
+(:func:`harness.compare.judge.judge`). A cell (entrant, family) keeps the counts
 of each class, the ulp error statistics of ``t`` on the rays where entrant and
 oracle hit the same sphere, and the same per sweep value, for the plots.
 """
@@ -10,98 +10,30 @@ oracle hit the same sphere, and the same per sweep value, for the plots.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from harness.compare.classify import ERRORS, FALSE_HIT, FALSE_MISS, LABELS, classify
-from harness.compare.hits import precision_of
-from harness.custom.intersect import Intersector
+from harness.compare.judge import Judgement, judge, oracle_for
+from harness.entrants import Intersector
 from harness.errors import PluginError
-from harness.oracle import exact_intersect
+from harness.records import LABELS
+from harness.results import StiffOutcome
 from harness.stiff.families import FAMILIES, Case, generate
+from harness.stiff.stability import Cell, StabilityResult
+from harness.stiff.thresholds import check, load_thresholds
 
 DEFAULT_RAYS = 10_000
 DEFAULT_SEED = 0
 
 
-@dataclass
-class Sweep:
-    """Per sweep value of one cell."""
-
-    parameter: list[float] = field(default_factory=list)
-    rays: list[int] = field(default_factory=list)
-    wrong: list[int] = field(default_factory=list)
-    """Rays classified as errors (outside the band)."""
-    ambiguous: list[int] = field(default_factory=list)
-    rel_err_median: list[float] = field(default_factory=list)
-    """Median relative t error against the exact root (same sphere), NaN if none."""
-    rel_err_max: list[float] = field(default_factory=list)
-
-
-@dataclass
-class Cell:
-    entrant: str
-    family: str
-    precision: str
-    rays: int = 0
-    counts: dict[str, int] = field(default_factory=dict)
-    in_band: int = 0
-    """Rays inside the ambiguity band (counted apart; left out of the ulp statistics)."""
-    ulp_median: float = float("nan")
-    ulp_p99: float = float("nan")
-    ulp_max: float = float("nan")
-    """Ulp error statistics of t, over rays hitting the exact sphere outside the band."""
-    crashed: str = ""
-    """The exception an entrant raised on a case, if any (then its rays count as wrong)."""
-    sweep: Sweep = field(default_factory=Sweep)
-
-    @property
-    def wrong(self) -> int:
-        return sum(self.counts.get(LABELS[c], 0) for c in ERRORS)
-
-    @property
-    def wrong_fraction(self) -> float:
-        return self.wrong / self.rays if self.rays else 0.0
-
-    def percent(self, label: str) -> float:
-        return 100.0 * self.counts.get(label, 0) / self.rays if self.rays else 0.0
-
-    def record(self) -> dict:
-        out = asdict(self)
-        out["wrong"] = self.wrong
-        out["false_hit_percent"] = self.percent(LABELS[FALSE_HIT])
-        out["false_miss_percent"] = self.percent(LABELS[FALSE_MISS])
-        return out
-
-
-@dataclass
-class StabilityResult:
-    seed: int
-    rays_per_family: int
-    families: list[str]
-    entrants: list[str]
-    cells: dict[tuple[str, str], Cell]
-    seconds: dict[str, float]
-
-    def cell(self, entrant: str, family: str) -> Cell:
-        return self.cells[(entrant, family)]
-
-
-def _judge_case(entrant: Intersector, case: Case, oracle):
+def _judge_case(entrant: Intersector, case: Case, oracle) -> tuple[Judgement | None, str]:
+    """``entrant``'s answer to ``case`` judged, or None and the error of a plugin that broke its contract."""
+    query = case.query
     try:
-        t, index = entrant(case.origins, case.directions, case.centers, case.radii, case.tmin, case.tmax)
+        hits = query.answer(entrant)
     except PluginError as e:
         return None, str(e)
-    t, index = np.asarray(t), np.asarray(index)
-    precision = precision_of(t)
-    judged = classify(t, index, oracle, case.origins, case.directions, case.centers, case.radii, case.tmin,
-                      precision=precision)
-    same = np.isfinite(judged.ulp_error) & ~judged.in_band
-    exact = oracle.t_float64[same]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rel = np.abs(t[same].astype(np.float64) - exact) / np.abs(exact)
-    return (judged, rel, precision), ""
+    return judge(query, hits, oracle), ""
 
 
 def measure(entrants: list[Intersector], families: list[str] | None = None, *,
@@ -117,7 +49,7 @@ def measure(entrants: list[Intersector], families: list[str] | None = None, *,
             on_progress(done, len(families), family)
         for case in generate(family, seed=seed, n_rays=n_rays):
             start = time.perf_counter()
-            oracle = exact_intersect(case.origins, case.directions, case.centers, case.radii, case.tmin, case.tmax)
+            oracle = oracle_for(case.query)
             seconds["oracle"] += time.perf_counter() - start
             for entrant in entrants:
                 cell = cells.setdefault((entrant.name, family), Cell(entrant.name, family, ""))
@@ -137,7 +69,7 @@ def measure(entrants: list[Intersector], families: list[str] | None = None, *,
                     sweep.rel_err_median.append(float("nan"))
                     sweep.rel_err_max.append(float("nan"))
                     continue
-                classification, rel, cell.precision = judged
+                classification, rel, cell.precision = judged.classification, judged.accurate_rel_err, judged.precision
                 for label, count in classification.counts().items():
                     cell.counts[label] = cell.counts.get(label, 0) + count
                 sweep.wrong.append(int(classification.wrong.sum()))
@@ -156,3 +88,12 @@ def measure(entrants: list[Intersector], families: list[str] | None = None, *,
             cell.ulp_median, cell.ulp_p99, cell.ulp_max = (
                 float(np.median(values)), float(np.percentile(values, 99)), float(values.max()))
     return StabilityResult(seed, n_rays, families, [e.name for e in entrants], cells, seconds)
+
+
+def stiff_stage(entrants: list[Intersector], families: list[str] | None = None, seed: int | None = None,
+                rays: int | None = None, on_progress=None) -> StiffOutcome:
+    """Entrants through the stiff families, checked against their calibrated thresholds."""
+    result = measure(entrants, families, seed=DEFAULT_SEED if seed is None else seed,
+                     n_rays=DEFAULT_RAYS if rays is None else rays, on_progress=on_progress)
+    thresholds = load_thresholds()
+    return StiffOutcome(result, check(result, thresholds), thresholds)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from harness.errors import InputError
-from harness.stiff.measure import StabilityResult
+from harness.stiff.stability import StabilityResult
 
 THRESHOLDS_FILE = Path(__file__).with_name("thresholds.toml")
 CALIBRATE_COMMAND = "harness stiff --calibrate"

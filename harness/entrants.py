@@ -1,0 +1,178 @@
+"""Entrants: everything that answers the intersector contract, in one registry.
+
+The contract, for every registered intersector and every plugin::
+
+    intersect(origins, directions, centers, radii, tmin, tmax) -> (t, index)
+
+``origins``/``directions`` float32 (N, 3), directions not normalized;
+``centers`` float32 (M, 3); ``radii`` float32 (M,); ``tmin``/``tmax`` Python
+floats. ``t`` (N,) float, the parametric distance along the given direction
+(``p = o + t d``), ``inf`` on a miss; ``index`` (N,) integer sphere index, -1
+on a miss. Rays with a NaN or infinite component miss.
+
+The registry (:func:`registry`) maps every name to its :class:`Intersector`:
+the numpy formulations (:mod:`harness.custom.intersect`), their Dr.Jit twins
+(:mod:`harness.custom.drjit_backend`) and Mitsuba's entrants
+(:mod:`harness.reference.entrants`). Its :data:`PROVIDERS` name those modules
+as data, as packaging entry points do, and import them when the registry is
+first asked; so this module sits below the renderers and imports none of
+them, and Dr.Jit or Mitsuba load only when an entrant of theirs is called.
+:func:`resolve` is the one resolver of every command: a registered name, or
+``MODULE:FUNCTION`` for a plugin, which :func:`checked` wraps so that every
+call checks the contract.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from harness.errors import PluginError, SceneError
+
+IntersectFn = Callable[..., tuple[np.ndarray, np.ndarray]]
+
+DEFAULT_INTERSECTOR = "rtg-f32"
+
+
+@dataclass(frozen=True)
+class Intersector:
+    """A named entrant with the contract of the module docstring."""
+
+    name: str
+    function: IntersectFn
+    summary: str
+    kind: str = "plugin"
+    """Where it comes from: ``numpy``, ``drjit``, ``mitsuba`` (the registry's groups) or ``plugin``."""
+    expect_as: tuple[str, ...] = ()
+    """Further names whose ``[expect]`` entry in a scene file applies to it when it has none of its own: a
+    Dr.Jit intersector computes what its numpy twin computes (:mod:`harness.custom.drjit_backend`)."""
+
+    def __call__(self, origins, directions, centers, radii, tmin, tmax):
+        return self.function(origins, directions, centers, radii, tmin, tmax)
+
+    @property
+    def expectation_names(self) -> tuple[str, ...]:
+        """The ``[expect]`` keys that speak for this entrant, the first present one deciding."""
+        return (self.name, *self.expect_as)
+
+
+# --- the registry -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Provider:
+    """A group of registered entrants: ``module.attribute`` is a ``{name: Intersector}`` mapping."""
+
+    group: str
+    module: str
+    attribute: str
+
+    def load(self) -> dict[str, Intersector]:
+        return getattr(importlib.import_module(self.module), self.attribute)
+
+
+PROVIDERS = (
+    Provider("numpy", "harness.custom.intersect", "INTERSECTORS"),
+    Provider("drjit", "harness.custom.drjit_backend", "DRJIT_INTERSECTORS"),
+    Provider("mitsuba", "harness.reference.entrants", "MITSUBA_ENTRANTS"),
+)
+"""In listing order. Importing these modules loads neither Dr.Jit nor Mitsuba."""
+
+
+def registry(*groups: str) -> dict[str, Intersector]:
+    """Every registered entrant by name (or those of the named ``groups``), in :data:`PROVIDERS` order."""
+    unknown = set(groups) - {p.group for p in PROVIDERS}
+    if unknown:
+        raise ValueError(f"unknown entrant groups {sorted(unknown)}")
+    out: dict[str, Intersector] = {}
+    for provider in PROVIDERS:
+        if not groups or provider.group in groups:
+            out.update(provider.load())
+    return out
+
+
+def resolve(spec: str) -> Intersector:
+    """A registered entrant by name, or a plugin ``MODULE:FUNCTION``.
+
+    ``MODULE`` is a dotted module name found on ``sys.path`` or in the current
+    directory, or a path to a ``.py`` file; it is imported only here."""
+    registered = registry()
+    if spec in registered:
+        return registered[spec]
+    if ":" not in spec:
+        raise PluginError(f"unknown intersector {spec!r} (registered: {', '.join(registered)}; "
+                          "or MODULE:FUNCTION for a plugin)")
+    module_name, _, function_name = spec.rpartition(":")
+    module = _import(module_name, spec)
+    function = getattr(module, function_name, None)
+    if not callable(function):
+        raise PluginError(f"plugin {spec!r}: module {module_name!r} has no function {function_name!r}")
+    return Intersector(spec, checked(function, spec), f"plugin {spec}")
+
+
+def check_expectations(path: Path, expect: dict[str, str]) -> None:
+    """Every key of a scene's ``[expect]`` table names a registered entrant (a :class:`SceneError` naming
+    the file and the key otherwise)."""
+    registered = registry()
+    for name in sorted(expect):
+        if name not in registered:
+            raise SceneError(path, f"expect.{name}", f"unknown key (allowed: {', '.join(sorted(registered))})")
+
+
+def expected_verdict(expect: dict[str, str], intersector: Intersector) -> str:
+    """``intersector``'s expected verdict from a scene's ``[expect]`` table: 'pass' unless it says otherwise."""
+    for name in intersector.expectation_names:
+        if name in expect:
+            return expect[name]
+    return "pass"
+
+
+# --- plugins ----------------------------------------------------------------------------------------
+
+def _import(module_name: str, spec: str):
+    try:
+        if module_name.endswith(".py"):
+            path = Path(module_name)
+            if not path.is_file():
+                raise PluginError(f"plugin {spec!r}: no such file {module_name!r}")
+            module_spec = importlib.util.spec_from_file_location(path.stem, path)
+            module = importlib.util.module_from_spec(module_spec)
+            module_spec.loader.exec_module(module)
+            return module
+        if "" not in sys.path and str(Path.cwd()) not in sys.path:
+            sys.path.insert(0, str(Path.cwd()))
+        return importlib.import_module(module_name)
+    except PluginError:
+        raise
+    except Exception as e:  # a user's module may raise anything while importing
+        raise PluginError(f"plugin {spec!r}: cannot import {module_name!r}: {type(e).__name__}: {e}") from None
+
+
+def checked(function, spec: str) -> IntersectFn:
+    """Wrap a plugin so that a broken contract is a :class:`PluginError`."""
+
+    def intersect(origins, directions, centers, radii, tmin, tmax):
+        n = len(origins)
+        try:
+            result = function(origins, directions, centers, radii, float(tmin), float(tmax))
+        except Exception as e:
+            raise PluginError(f"plugin {spec!r} raised {type(e).__name__}: {e}") from None
+        if not (isinstance(result, tuple) and len(result) == 2):
+            raise PluginError(f"plugin {spec!r} must return a tuple (t, index), got {type(result).__name__}")
+        t, index = (np.asarray(x) for x in result)
+        if t.shape != (n,) or not np.issubdtype(t.dtype, np.floating):
+            raise PluginError(f"plugin {spec!r}: t must be a float array of shape ({n},), "
+                              f"got {t.dtype} {t.shape}")
+        if index.shape != (n,) or not np.issubdtype(index.dtype, np.integer):
+            raise PluginError(f"plugin {spec!r}: index must be an integer array of shape ({n},), "
+                              f"got {index.dtype} {index.shape}")
+        if np.any((index < -1) | (index >= len(radii))):
+            raise PluginError(f"plugin {spec!r}: index must lie in [-1, {len(radii) - 1}]")
+        return t, index.astype(np.int32)
+
+    return intersect

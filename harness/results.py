@@ -1,0 +1,315 @@
+"""The results layer: what a run found, in one vocabulary, and ``results.json``.
+
+Everything above the judge speaks this module's language: the statuses of a
+scene, :class:`SceneResult`, the stiff stage's :class:`StiffOutcome`, the run's
+verdict and exit code (:func:`run_verdict`, :func:`exit_code`: computed here
+only), the ``results.json`` schema (built by :func:`scene_record` and
+:func:`run_summary`, written by :func:`write_results`, read back by
+:func:`read_results`, all with :data:`SCHEMA_VERSION`), number formatting,
+and the run folders (:func:`new_run_dir`, :func:`point_latest`).
+
+The report, merge, JUnit, the suite and the CLI use it; it imports no renderer,
+no judge and no report.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from harness import __version__, gate
+from harness.errors import InputError
+from harness.stiff.families import FAMILIES
+from harness.stiff.stability import StabilityResult
+from harness.stiff.thresholds import CALIBRATE_COMMAND, Violation
+
+SCHEMA_VERSION = 1
+"""Version of the ``results.json`` layout; :func:`read_results` refuses any other."""
+RESULTS_FILE = "results.json"
+
+PASS, FAIL, ERROR = "pass", "fail", "error"
+XFAIL, XPASS = "xfail", "xpass"
+"""A scene's ``[expect]`` says the intersector should fail it: failing is then
+``xfail`` (expected, not a gate failure) and passing is ``xpass`` (a gate
+failure: the expectation is out of date)."""
+FAILING = (FAIL, XPASS)
+STATUS_ORDER = (ERROR, FAIL, XPASS, XFAIL, PASS)
+"""Worst first: the order of the report's rows and of the status counts."""
+
+EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
+"""The documented exit codes (README): every scene passes; a scene fails its gate (or passes against its
+``[expect]``), or the stiff stage leaves its thresholds; bad input or a missing or unreadable reference;
+a stale reference."""
+
+
+def status_of(passed: bool, expected: str) -> str:
+    if expected == "fail":
+        return XPASS if passed else XFAIL
+    return PASS if passed else FAIL
+
+
+def format_number(value: float) -> str:
+    """Counts as integers, everything else to three significant digits."""
+    if isinstance(value, float) and value.is_integer() and abs(value) < 1e15:
+        return str(int(value))
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
+
+
+# --- what a run found -----------------------------------------------------------------------------
+
+@dataclass
+class SceneResult:
+    name: str
+    description: str
+    status: str
+    verdict: gate.Verdict = field(default_factory=gate.Verdict)
+    metrics: dict[str, dict[str, float]] = field(default_factory=dict)
+    provenance: dict[str, str] = field(default_factory=dict)
+    error: str = ""
+    fix: str = ""
+    seconds: float = 0.0
+    thresholds: dict[str, float] = field(default_factory=dict)
+    stages: tuple[str, ...] = ()
+    timings: dict[str, float] = field(default_factory=dict)
+    """Wall seconds per stage: reference (loading it), rays, custom, oracle, compare,
+    convergence (the custom renders of the convergence study), report (writing the EXRs here; the
+    scene's record in results.json adds its figures and page, see harness.report.html)."""
+    stale: bool = False
+    """The error is a stale reference (exit code 3), not a missing or unreadable one."""
+    maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    """Per-pixel arrays for the report (images, error and class maps)."""
+
+    def summary_line(self) -> str:
+        if self.status == ERROR:
+            return f"{self.name}: ERROR {self.error}"
+        worst = self.verdict.worst
+        if worst is None:
+            return f"{self.name}: {self.status.upper()}"
+        if self.status == XPASS:
+            return f"{self.name}: XPASS (expected to fail, passed: update [expect] in the scene file)"
+        op = "<=" if worst.passed else ">"
+        return (f"{self.name}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
+                f"{format_number(worst.value)} {op} {format_number(worst.limit)})")
+
+
+@dataclass(frozen=True)
+class StiffOutcome:
+    """The stiff stage: the measurement, the cells outside their thresholds, and the thresholds used."""
+
+    result: StabilityResult
+    violations: list[Violation]
+    thresholds: dict
+
+    @property
+    def failed(self) -> bool:
+        return bool(self.violations)
+
+    @property
+    def gated_entrants(self) -> list[str]:
+        return [e for e in self.result.entrants if e in self.thresholds]
+
+    def line(self) -> str:
+        """One console line: the verdict, the first violation or who was gated."""
+        if self.violations:
+            return f"stiff: FAIL ({len(self.violations)} outside thresholds; first: {self.violations[0].line()})"
+        if not self.gated_entrants:
+            return f"stiff: MEASURED ({', '.join(self.result.entrants)}: no calibrated thresholds)"
+        return (f"stiff: PASS ({len(self.result.families)} families within thresholds for "
+                f"{', '.join(self.gated_entrants)})")
+
+
+@dataclass
+class SweepPoint:
+    """One entrant on one scene (or, as ``scene = "suite"``, over all of them) in ``harness sweep``."""
+
+    scene: str
+    entrant: str
+    seconds: float
+    """Median wall time of the closest-hit search over the scene's rays."""
+    t_rel_err_p99: float
+    wrong_fraction: float
+    rays: int
+    pareto: bool = False
+    metric: str = "hits"
+    """"hits": the closest-hit search, error against the oracle; "pixels": a Monte
+    Carlo render at ``spp``, error = noise-corrected RMSE against the reference."""
+    spp: int = 0
+
+
+# --- the verdict -----------------------------------------------------------------------------------
+
+def run_verdict(statuses, stiff_failed: bool = False) -> str:
+    """The run's verdict from its scenes' statuses: ``error`` if a scene could not be judged, ``fail`` if one
+    fails its gate or passes unexpectedly or the stiff stage failed, else ``pass``."""
+    statuses = list(statuses)
+    if ERROR in statuses:
+        return ERROR
+    return FAIL if stiff_failed or any(s in FAILING for s in statuses) else PASS
+
+
+def exit_code(summary: dict) -> int:
+    """The exit code of a run (or merged shards) from its ``results.json`` content: a missing or unreadable
+    reference first, then a stale one, then the gate."""
+    scenes = summary.get("scenes", [])
+    if any(s["status"] == ERROR and not s.get("stale") for s in scenes):
+        return EXIT_INPUT
+    if any(s.get("stale") for s in scenes):
+        return EXIT_STALE
+    return EXIT_FAIL if summary["verdict"] == FAIL else EXIT_PASS
+
+
+# --- results.json -----------------------------------------------------------------------------------
+
+def header(command: str) -> dict:
+    """What every ``results.json`` starts with."""
+    return {"schema": SCHEMA_VERSION, "harness_version": __version__,
+            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": command}
+
+
+def scene_record(result: SceneResult) -> dict:
+    files = {} if result.status == ERROR else {
+        "page": f"{result.name}/index.html", "custom_exr": "custom.exr", "reference_exr": "reference.exr"}
+    return {
+        "name": result.name,
+        "description": result.description,
+        "status": result.status,
+        "stale": result.stale,
+        "stages": list(result.stages),
+        "error": result.error,
+        "fix": result.fix,
+        "failed_stages": list(result.verdict.failed_stages),
+        "checks": [
+            {"stage": c.stage, "metric": c.metric, "value": c.value, "limit": c.limit,
+             "key": c.key, "passed": c.passed, "reason": gate.BY_KEY[c.key].reason}
+            for c in result.verdict.checks
+        ],
+        "metrics": result.metrics,
+        "thresholds": result.thresholds,
+        "provenance": result.provenance,
+        "seconds": result.seconds,
+        "timings": dict(result.timings),  # a copy: the report adds its own time to the record's "report"
+        "files": files,
+    }
+
+
+def stiff_record(outcome: StiffOutcome) -> dict:
+    result = outcome.result
+    return {
+        "seed": result.seed,
+        "rays_per_family": result.rays_per_family,
+        "families": {name: {"parameter": FAMILIES[name].parameter, "description": FAMILIES[name].description}
+                     for name in result.families},
+        "entrants": result.entrants,
+        "verdict": FAIL if outcome.failed else PASS,
+        "violations": [v.__dict__ for v in outcome.violations],
+        "calibrate_command": CALIBRATE_COMMAND,
+        "gated_entrants": outcome.gated_entrants,
+        "seconds": result.seconds,
+        "cells": [cell.record() for cell in result.cells.values()],
+    }
+
+
+def sort_records(records: list[dict]) -> list[dict]:
+    """Scene records worst first, then by name (the report's order)."""
+    return sorted(records, key=lambda r: (STATUS_ORDER.index(r["status"]), r["name"]))
+
+
+def status_counts(records: list[dict]) -> dict[str, int]:
+    return {s: sum(r["status"] == s for r in records) for s in STATUS_ORDER}
+
+
+def run_summary(records: list[dict], *, command: str, intersector: str, refresh_command: str,
+                stability: dict | None = None, timings: dict[str, float] | None = None) -> dict:
+    """The content of a run's ``results.json`` from its scene records (:func:`scene_record`) and the stiff
+    stage's record (:func:`stiff_record`), with the verdict."""
+    records = sort_records(records)
+    stiff_failed = bool(stability and stability["verdict"] == FAIL)
+    return {
+        **header(command),
+        "intersector": intersector,
+        "verdict": run_verdict((r["status"] for r in records), stiff_failed),
+        "counts": status_counts(records),
+        "refresh_command": refresh_command,
+        "scenes": records,
+        "stability": stability,
+        "sweep": None,
+        "timings": dict(timings or {}),
+    }
+
+
+def sweep_summary(points: list[SweepPoint], suite: list[SweepPoint], *, command: str, repeats: int) -> dict:
+    """The content of a ``harness sweep`` run's ``results.json``."""
+    return {**header(command), "verdict": "measured", "sweep": {
+        "repeats": repeats, "points": [asdict(p) for p in points], "suite": [asdict(p) for p in suite]}}
+
+
+def json_safe(value):
+    """JSON has no NaN or infinity: write them as strings, never drop them; tuples become lists."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
+
+
+def dumps(summary: dict) -> str:
+    """The text of ``results.json``."""
+    return json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
+
+
+def write_results(run_dir: Path, summary: dict) -> Path:
+    path = Path(run_dir) / RESULTS_FILE
+    path.write_text(dumps(summary))
+    return path
+
+
+def read_results(run_dir: Path) -> dict:
+    """A run folder's ``results.json``; an :class:`InputError` naming the file when it is missing, not JSON,
+    or of another schema version."""
+    path = Path(run_dir) / RESULTS_FILE
+    if not path.is_file():
+        raise InputError(f"{run_dir}: not a run folder (no {RESULTS_FILE})")
+    try:
+        summary = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: invalid JSON ({e})") from None
+    if not isinstance(summary, dict) or summary.get("schema") != SCHEMA_VERSION:
+        found = summary.get("schema") if isinstance(summary, dict) else None
+        raise InputError(f"{path}: schema: expected {SCHEMA_VERSION}, got {found!r} "
+                         "(written by another version of the harness: run it again)")
+    return summary
+
+
+# --- run folders ------------------------------------------------------------------------------------
+
+def new_run_dir(reports_dir: Path) -> Path:
+    """``reports/<UTC time>-<pid>``: two runs at once never share a folder."""
+    reports_dir.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    base = f"{stamp}-{os.getpid()}"
+    for k in range(1000):
+        path = reports_dir / (base if k == 0 else f"{base}-{k}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+    raise RuntimeError(f"cannot create a run folder in {reports_dir}")
+
+
+def point_latest(reports_dir: Path, run_dir: Path, name: str = "latest") -> Path:
+    """Make ``reports/<name>`` (default ``latest``) a relative symlink to ``run_dir``, atomically."""
+    latest = reports_dir / name
+    tmp = reports_dir / f".{name}-{os.getpid()}"
+    tmp.unlink(missing_ok=True)
+    os.symlink(run_dir.name, tmp)
+    os.replace(tmp, latest)
+    return latest

@@ -1,0 +1,40 @@
+"""A folder of scenes, ``<folder>/<name>/scene.toml``: which scenes it holds, and all of them loaded and
+checked before anything runs or is written."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from harness import entrants
+from harness.errors import InputError
+from harness.scene import Scene, load_scene
+
+SCENE_FILE = "scene.toml"
+DEFAULT_SCENES_DIR = Path(__file__).resolve().parent.parent / "reference_scenes"
+"""The shipped scenes, with their stored Mitsuba references."""
+
+
+def scene_paths(scenes_dir: Path, names: list[str] | None = None) -> list[Path]:
+    """``scene.toml`` of the named scenes (default: all) in ``scenes_dir``, sorted."""
+    scenes_dir = Path(scenes_dir)
+    if not scenes_dir.is_dir():
+        raise InputError(f"{scenes_dir}: --scenes: no such folder")
+    available = sorted(p.parent.name for p in scenes_dir.glob(f"*/{SCENE_FILE}"))
+    if not names:
+        if not available:
+            raise InputError(f"{scenes_dir}: --scenes: no */{SCENE_FILE} in this folder")
+        return [scenes_dir / n / SCENE_FILE for n in available]
+    unknown = [n for n in names if n not in available]
+    if unknown:
+        raise InputError(f"{scenes_dir}: no scene named {', '.join(map(repr, unknown))} "
+                         f"(available: {', '.join(available) or 'none'})")
+    return [scenes_dir / n / SCENE_FILE for n in dict.fromkeys(names)]
+
+
+def load_scenes(paths: list[Path]) -> list[Scene]:
+    """Every scene, validated (its ``[expect]`` names against the entrant registry too) before anything is
+    run or written."""
+    scenes = [load_scene(p) for p in paths]
+    for scene in scenes:
+        entrants.check_expectations(scene.path, scene.expect)
+    return scenes
