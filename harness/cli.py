@@ -49,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="registered intersector (see `harness intersectors`) or a plugin function")
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR",
                    help="where run folders go (default: reports/)")
+    p.add_argument("--precision", choices=("f32", "f64"), default=None,
+                   help="judge plugin intersectors as float32 or float64 (default: their PRECISION attribute, "
+                        "else the dtype of the t they return)")
     p.add_argument("--no-stiff", action="store_true",
                    help="skip the stiff stage (the stiff families that stiff scenes name)")
     p.add_argument("--junit", type=Path, default=None, metavar="FILE",
@@ -67,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
                    help="an entrant (repeat for several; default: every registered one and Mitsuba's)")
     p.add_argument("--family", action="append", default=None, metavar="NAME", help="a family (default: all)")
+    p.add_argument("--precision", choices=("f32", "f64"), default=None,
+                   help="judge plugin intersectors as float32 or float64 (default: their PRECISION attribute, "
+                        "else the dtype of the t they return)")
     p.add_argument("--rays", type=int, default=None, metavar="N", help="rays per family (default: 10000)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
@@ -78,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
                    help="an entrant (repeat; default: every registered one, mitsuba-llvm and mitsuba-scalar)")
     p.add_argument("--repeats", type=int, default=3, help="runs per measurement; the median is kept")
+    p.add_argument("--precision", choices=("f32", "f64"), default=None,
+                   help="judge plugin intersectors as float32 or float64 (default: their PRECISION attribute, "
+                        "else the dtype of the t they return)")
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
 
     p = sub.add_parser("reference", help="render and store Mitsuba references (refused when CI is set)")
@@ -126,7 +135,7 @@ def cmd_run(args) -> int:
     scenes = load_scenes(scene_paths(args.scenes, args.names))
     if args.shard:
         scenes = shard_of(scenes, *_parse_shard(args.shard))
-    intersector = resolve(args.intersector or DEFAULT_INTERSECTOR)
+    intersector = resolve(args.intersector or DEFAULT_INTERSECTOR, args.precision)
     sweep = args.reports / SWEEP_LATEST
     suite = run_suite(scenes, intersector, args.reports, command=_command(), stiff=not args.no_stiff,
                       refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
@@ -200,7 +209,7 @@ def cmd_stiff(args) -> int:
         raise InputError(f"--rays: must be >= 1, got {args.rays}")
     if args.calibrate and (args.intersector or args.family or args.rays or args.seed is not None):
         raise InputError("--calibrate measures the defaults: give it no --intersector, --family, --rays or --seed")
-    entrants = [resolve(name) for name in args.intersector or registry()]
+    entrants = [resolve(name, args.precision) for name in args.intersector or registry()]
     outcome = stiff_stage(entrants, args.family, args.seed, args.rays, on_progress=Progress("stiff families"))
     if args.calibrate:
         print(f"wrote {write_thresholds(outcome.result)}")
@@ -233,7 +242,8 @@ def cmd_sweep(args) -> int:
     if args.repeats < 1:
         raise InputError(f"--repeats: must be >= 1, got {args.repeats}")
     scenes = load_scenes(scene_paths(args.scenes, args.names))
-    entrants = [resolve(n) for n in args.intersector or [*registry("numpy"), "mitsuba-llvm", "mitsuba-scalar"]]
+    entrants = [resolve(n, args.precision)
+                for n in args.intersector or [*registry("numpy"), "mitsuba-llvm", "mitsuba-scalar"]]
     progress = Progress("sweep")
     points = []
     variant = choose_variant().variant

@@ -34,6 +34,8 @@ from typing import Callable
 import numpy as np
 
 from harness.errors import PluginError, SceneError
+from harness.gate import PRECISIONS
+from harness.records import t_precision
 
 IntersectFn = Callable[..., tuple[np.ndarray, np.ndarray]]
 
@@ -52,6 +54,14 @@ class Intersector:
     expect_as: tuple[str, ...] = ()
     """Further names whose ``[expect]`` entry in a scene file applies to it when it has none of its own: a
     Dr.Jit intersector computes what its numpy twin computes (:mod:`harness.custom.drjit_backend`)."""
+    precision: str | None = None
+    """Its precision class, ``f32`` or ``f64`` (:data:`harness.gate.PRECISIONS`): the ulps and the limits it
+    is judged by. Declared (registered entrants; a plugin's ``PRECISION``, module or function attribute;
+    ``--precision``), else None: the dtype of the ``t`` it returns decides."""
+
+    def precision_of(self, t) -> str:
+        """The class its answer ``t`` is judged in: the declared one, else :func:`harness.records.t_precision`."""
+        return self.precision or t_precision(t)
 
     def __call__(self, origins, directions, centers, radii, tmin, tmax):
         return self.function(origins, directions, centers, radii, tmin, tmax)
@@ -96,11 +106,15 @@ def registry(*groups: str) -> dict[str, Intersector]:
     return out
 
 
-def resolve(spec: str) -> Intersector:
+def resolve(spec: str, precision: str | None = None) -> Intersector:
     """A registered entrant by name, or a plugin ``MODULE:FUNCTION``.
 
     ``MODULE`` is a dotted module name found on ``sys.path`` or in the current
-    directory, or a path to a ``.py`` file; it is imported only here."""
+    directory, or a path to a ``.py`` file; it is imported only here. A plugin's
+    precision class: ``precision`` (the command line's ``--precision``), else the
+    function's or the module's ``PRECISION`` attribute, else its ``t`` dtype."""
+    if precision is not None and precision not in PRECISIONS:
+        raise PluginError(f"--precision: must be one of {', '.join(PRECISIONS)}, got {precision!r}")
     registered = registry()
     if spec in registered:
         return registered[spec]
@@ -112,7 +126,10 @@ def resolve(spec: str) -> Intersector:
     function = getattr(module, function_name, None)
     if not callable(function):
         raise PluginError(f"plugin {spec!r}: module {module_name!r} has no function {function_name!r}")
-    return Intersector(spec, checked(function, spec), f"plugin {spec}")
+    declared = precision or getattr(function, "PRECISION", None) or getattr(module, "PRECISION", None)
+    if declared is not None and declared not in PRECISIONS:
+        raise PluginError(f"plugin {spec!r}: PRECISION must be one of {', '.join(PRECISIONS)}, got {declared!r}")
+    return Intersector(spec, checked(function, spec), f"plugin {spec}", precision=declared)
 
 
 def check_expectations(path: Path, expect: dict[str, str]) -> None:
@@ -122,6 +139,14 @@ def check_expectations(path: Path, expect: dict[str, str]) -> None:
     for name in sorted(expect):
         if name not in registered:
             raise SceneError(path, f"expect.{name}", f"unknown key (allowed: {', '.join(sorted(registered))})")
+
+
+def check_names(path: Path, key: str, names, also=()) -> None:
+    """Every one of ``names`` (a scene file's ``key``) is a registered entrant or one of ``also``."""
+    allowed = [*registry(), *also]
+    for name in names:
+        if name not in allowed:
+            raise SceneError(path, key, f"unknown entrant {name!r} (registered: {', '.join(allowed)})")
 
 
 def expected_verdict(expect: dict[str, str], intersector: Intersector) -> str:

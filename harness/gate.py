@@ -1,7 +1,10 @@
 """Thresholds and verdicts.
 
-Every threshold is data: a default here with the reason beside it, which a
-scene overrides in its ``[gate]`` table. Two kinds:
+Every threshold is data: a default here with the reason beside it, per
+precision class (``f32``, ``f64``: the entrant's, see
+:attr:`harness.entrants.Intersector.precision`), which a scene overrides in its
+``[gate]`` table (both classes) or ``[gate.f32]`` / ``[gate.f64]`` (one). Two
+kinds:
 
 * a *tolerance* parameterises a comparison (how close is "equal");
 * a *limit* bounds one metric that :mod:`harness.compare` computes; a scene
@@ -13,6 +16,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+PRECISIONS = ("f32", "f64")
+"""The precision classes: an entrant is judged in the ulps, and by the limits, of one of them."""
+
 
 @dataclass(frozen=True)
 class Threshold:
@@ -22,6 +28,15 @@ class Threshold:
     stage: str = ""
     metric: str = ""
     """For a limit, the metric it bounds; empty for a tolerance."""
+    f64: float | None = None
+    """float64's default where it differs from ``default`` (float32's), with ``f64_reason``."""
+    f64_reason: str = ""
+
+    def default_for(self, precision: str) -> float:
+        return self.f64 if precision == "f64" and self.f64 is not None else self.default
+
+    def reason_for(self, precision: str) -> str:
+        return self.f64_reason if precision == "f64" and self.f64_reason else self.reason
 
 
 THRESHOLDS: tuple[Threshold, ...] = (
@@ -33,30 +48,49 @@ THRESHOLDS: tuple[Threshold, ...] = (
         "ambiguous, not an error (see harness/compare/classify.py)",
         stage="hits"),
     Threshold(
+        "silhouette_ulps_max", 32,
+        "a hit/miss disagreement beyond the band is a silhouette choice when the exact ray passes within 32 ulps "
+        "of the disputed silhouette: pbrt-v4's interval test, conservative by design, misses rays up to about 19 "
+        "ulps inside; textbook float32 coefficients miss rays about 1500 ulps inside a sphere 1000 radii away "
+        "(pbrt-v3 #265); in ulps of |o - c| + |o|, so the limit does not depend on the image size",
+        stage="hits", metric="silhouette_ulps"),
+    Threshold(
         "custom_wrong_max", 0,
-        "outside the band the exact oracle's answer (hit or miss, which sphere, which root) "
-        "is the only right one",
+        "outside the band and the silhouette limit the exact oracle's answer (hit or miss, which sphere, which "
+        "root) is the only right one",
         stage="hits", metric="custom_wrong"),
     Threshold(
-        "ambiguous_fraction_max", 1e-3,
-        "rays inside the ambiguity band that disagree are few (a thin curve in the image); "
-        "more than 0.1 % of the pixels means a systematic silhouette error",
-        stage="hits", metric="ambiguous_fraction"),
+        "contract_violations_max", 0,
+        "the contract (README: 'Your own intersector') admits no hit outside [tmin, tmax], no NaN or infinite t "
+        "on a hit and no finite t on a miss, whatever the geometry",
+        stage="hits", metric="contract_violations"),
     Threshold(
         "t_rel_err_p99_max", 1e-5,
         "float32 formulations are within a few ulps (1e-7..1e-6) of the exact root on most "
         "rays; the textbook quadratic at 1000 radii is off by about 5e-5 on all of them",
-        stage="hits", metric="t_rel_err_p99"),
+        stage="hits", metric="t_rel_err_p99",
+        f64=1e-9,
+        f64_reason="float64 forms are within 1e-15..1e-11 of the exact root on the shipped scenes (the textbook "
+                   "quadratic at distance/radius 1e4: 5e-12); 1e-9 leaves a margin of 200 and fails a 1e-7 "
+                   "bias, which float32's limit would pass"),
     Threshold(
         "t_rel_err_max", 1e-3,
         "grazing rays are ill-conditioned (a radius-100 ground seen at a low angle: 1e-5 in "
         "float32), so the worst ray against the exact root gets a loose bound",
-        stage="hits", metric="t_rel_err_max"),
+        stage="hits", metric="t_rel_err_max",
+        f64=1e-8,
+        f64_reason="the worst float64 ray on the shipped scenes: 1.2e-10 (the textbook quadratic, a grazing ray "
+                   "at distance/radius 1e4); 1e-8 leaves a margin of about 80"),
     Threshold(
         "normal_err_max_rad", 1e-3,
-        "normals follow from the hit point; a float32 hit point at 1000 units is good to about "
-        "1e-4 of the radius, so 1e-3 rad leaves a margin of ten",
-        stage="hits", metric="normal_err_max_rad"),
+        "worst angle between the entrant's normal and the exact one at the exact hit point; normals follow "
+        "from the hit point, and a float32 hit point at 1000 units is good to about 1e-4 of the radius, so "
+        "1e-3 rad leaves a margin of ten (measured worst for the RTG form and Mitsuba on the shipped scenes: "
+        "8e-5)",
+        stage="hits", metric="normal_err_max_rad",
+        f64=1e-7,
+        f64_reason="the worst float64 normal on the shipped scenes: 4.9e-9 rad (the textbook quadratic on "
+                   "far_sphere, 1000 radii away); 1e-7 leaves a margin of twenty"),
     Threshold(
         "pixel_abs_tol", 1e-4,
         "Mitsuba's pixel-centre render matches an independent float64 shader to about 2e-7; "
@@ -93,19 +127,21 @@ THRESHOLDS: tuple[Threshold, ...] = (
 )
 
 BY_KEY: dict[str, Threshold] = {t.key: t for t in THRESHOLDS}
-DEFAULTS: dict[str, float] = {t.key: t.default for t in THRESHOLDS}
+DEFAULTS: dict[str, dict[str, float]] = {p: {t.key: t.default_for(p) for t in THRESHOLDS} for p in PRECISIONS}
+"""Every threshold's default, per precision class."""
 LIMITS: tuple[Threshold, ...] = tuple(t for t in THRESHOLDS if t.metric)
 
 
 @dataclass(frozen=True)
 class Check:
-    """One metric against its limit."""
+    """One metric against its limit, with the limit's reason."""
 
     stage: str
     metric: str
     value: float
     limit: float
     key: str
+    reason: str = ""
 
     @property
     def passed(self) -> bool:
@@ -138,10 +174,15 @@ class Verdict:
         return max(self.checks, key=lambda c: c.severity, default=None)
 
 
-def evaluate(metrics: dict[str, float], thresholds: dict[str, float]) -> Verdict:
-    """Check every metric that has a limit. A metric that was not computed (the
-    scene does not need its stage) is simply absent."""
+def evaluate(metrics: dict[str, float], thresholds: dict[str, float], precision: str = "f32",
+             reasons: dict[str, str] | None = None) -> Verdict:
+    """Check every metric that has a limit, against ``thresholds`` (one precision class's, scene overrides
+    applied). A metric that was not computed (the scene does not need its stage) is simply absent.
+    ``reasons``: a key's reason where it is not the default's (a limit the scene sets relative to sound
+    forms: :mod:`harness.compare.reach`)."""
+    reasons = reasons or {}
     return Verdict(tuple(
-        Check(t.stage, t.metric, float(metrics[t.metric]), float(thresholds[t.key]), t.key)
+        Check(t.stage, t.metric, float(metrics[t.metric]), float(thresholds[t.key]), t.key,
+              reasons.get(t.key, t.reason_for(precision)))
         for t in LIMITS if t.metric in metrics
     ))

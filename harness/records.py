@@ -14,12 +14,20 @@ import numpy as np
 MISS = -1
 """Sphere index of a ray that hits nothing."""
 
-CORRECT, FALSE_HIT, FALSE_MISS, WRONG_SPHERE, WRONG_ROOT, NONFINITE, AMBIGUOUS = range(7)
-LABELS = ("correct", "false hit", "false miss", "wrong sphere", "wrong root", "non-finite", "ambiguous")
+CORRECT, FALSE_HIT, FALSE_MISS, WRONG_SPHERE, WRONG_ROOT, NONFINITE, AMBIGUOUS, SILHOUETTE, OUT_OF_CONTRACT = range(9)
+LABELS = ("correct", "false hit", "false miss", "wrong sphere", "wrong root", "non-finite", "ambiguous",
+          "silhouette", "out of contract")
 """Per-ray verdicts of one entrant against the exact oracle, by code (:mod:`harness.compare.classify`
 decides them; the stiff cells and the report count them)."""
-ERRORS = (FALSE_HIT, FALSE_MISS, WRONG_SPHERE, WRONG_ROOT, NONFINITE)
-"""The verdicts that are errors (``ambiguous`` is not: the answer lies within the band)."""
+ERRORS = (FALSE_HIT, FALSE_MISS, WRONG_SPHERE, WRONG_ROOT, NONFINITE, OUT_OF_CONTRACT)
+"""The verdicts that are errors (``ambiguous`` and ``silhouette`` are not: the answer lies within the
+band, or within the silhouette limit of a silhouette)."""
+
+
+def t_precision(t) -> str:
+    """The precision class an answer's ``t`` is judged in when its entrant declares none: float32 ``t`` is
+    'f32', any other 'f64'."""
+    return "f32" if np.asarray(t).dtype == np.float32 else "f64"
 
 
 @dataclass(frozen=True)

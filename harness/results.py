@@ -75,6 +75,9 @@ class SceneResult:
     fix: str = ""
     seconds: float = 0.0
     thresholds: dict[str, float] = field(default_factory=dict)
+    """The thresholds it was judged by: its precision class's, the scene's overrides applied."""
+    precision: str = "f32"
+    """The entrant's precision class (:attr:`harness.entrants.Intersector.precision`)."""
     stages: tuple[str, ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
     """Wall seconds per stage: reference (loading it), rays, custom, oracle, compare,
@@ -82,6 +85,10 @@ class SceneResult:
     scene's record in results.json adds its figures and page, see harness.report.html)."""
     stale: bool = False
     """The error is a stale reference (exit code 3), not a missing or unreadable one."""
+    diagnoses: list[dict] = field(default_factory=list)
+    """What the entrant's errors say (:class:`harness.compare.diagnose.Diagnosis` records)."""
+    examples: list[dict] = field(default_factory=list)
+    """The first rays of each error class: ray, pixel, returned and exact values."""
     maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     """Per-pixel arrays for the report (images, error and class maps)."""
 
@@ -94,8 +101,9 @@ class SceneResult:
         if self.status == XPASS:
             return f"{self.name}: XPASS (expected to fail, passed: update [expect] in the scene file)"
         op = "<=" if worst.passed else ">"
+        diagnosis = f"; diagnosis: {self.diagnoses[0]['text']}" if self.diagnoses and not worst.passed else ""
         return (f"{self.name}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
-                f"{format_number(worst.value)} {op} {format_number(worst.limit)})")
+                f"{format_number(worst.value)} {op} {format_number(worst.limit)}{diagnosis})")
 
 
 @dataclass(frozen=True)
@@ -180,16 +188,19 @@ def scene_record(result: SceneResult) -> dict:
         "description": result.description,
         "status": result.status,
         "stale": result.stale,
+        "precision": result.precision,
         "stages": list(result.stages),
         "error": result.error,
         "fix": result.fix,
         "failed_stages": list(result.verdict.failed_stages),
         "checks": [
             {"stage": c.stage, "metric": c.metric, "value": c.value, "limit": c.limit,
-             "key": c.key, "passed": c.passed, "reason": gate.BY_KEY[c.key].reason}
+             "key": c.key, "passed": c.passed, "reason": c.reason}
             for c in result.verdict.checks
         ],
         "metrics": result.metrics,
+        "diagnoses": result.diagnoses,
+        "examples": result.examples,
         "thresholds": result.thresholds,
         "provenance": result.provenance,
         "seconds": result.seconds,

@@ -17,15 +17,16 @@ from harness import gate
 from harness.compare import metrics as metrics_registry
 from harness.compare.hits import compare_hits
 from harness.compare.images import compare_images
+from harness.compare.reach import peer_limits
 from harness.compare.stats import convergence_slope, expected_slope, z_test
 from harness.custom.render import CustomRenderer
-from harness.entrants import Intersector
+from harness.entrants import Intersector, resolve
 from harness.errors import ReferenceStoreError, StaleReference
 from harness.estimators import ladder, noise_corrected_rmse
 from harness.plan import plan_scene
 from harness.rays import primary_rays
 from harness.results import ERROR, SceneResult, status_of
-from harness.scene import Scene
+from harness.scene import REFERENCE_PEER, OutOfReach, Scene
 from harness.store import load_reference, reference_path, write_render
 
 
@@ -41,15 +42,24 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         with clock("reference"):
             reference, provenance = load_reference(scene)
     except ReferenceStoreError as e:
-        return SceneResult(scene.name, scene.description, ERROR, error=str(e), fix=e.fix,
-                           thresholds=scene.gate, stale=isinstance(e, StaleReference))
+        precision = intersector.precision or "f32"
+        return SceneResult(scene.name, scene.description, ERROR, error=str(e), fix=e.fix, precision=precision,
+                           thresholds=scene.gates[precision], stale=isinstance(e, StaleReference))
     plan = plan_scene(scene)
     with clock("rays"):
         rays = primary_rays(scene.camera)
     with clock("custom"):
         custom = renderer.render(scene, rays)
+    precision = intersector.precision_of(custom.hits.t_param)
+    thresholds = scene.gates[precision]
     with clock("compare"):
-        hits = compare_hits(scene, rays, custom, reference, clock=clock)
+        hits = compare_hits(scene, rays, custom, reference, precision=precision, thresholds=thresholds, clock=clock)
+        reasons = {}
+        if precision in scene.reach:
+            limits, reasons, peers = _peer_limits(scene, rays, scene.reach[precision], hits.oracle, reference)
+            thresholds = {**thresholds, **limits}
+            hits.metrics.update({f"peer {metric} {name}": v for metric, by_peer in peers.items()
+                                 for name, v in by_peer.items()})
     shape = (scene.camera.height, scene.camera.width)
     ray_class = hits.ray_class.reshape(shape)
     metrics = {"hits": hits.metrics}
@@ -60,7 +70,8 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         clock.start("compare")
         maps.update(custom=custom.radiance, reference=reference.radiance)
         if plan.has("monte_carlo"):
-            metrics["monte_carlo"], maps["p_value"], maps["alpha_pixel"] = _monte_carlo_stage(scene, custom, reference)
+            metrics["monte_carlo"], maps["p_value"], maps["alpha_pixel"] = _monte_carlo_stage(
+                custom, reference, thresholds["mc_alpha"])
             with clock("convergence"):
                 slopes, maps["convergence"] = _convergence(scene, renderer, rays, custom, reference, provenance)
             metrics["monte_carlo"].update(slopes)
@@ -69,13 +80,14 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
                 reference.hits.index], ("mirror", "dielectric")).reshape(shape)
             disagree = (custom.hits.index != reference.hits.index).reshape(shape)
             pixels = compare_images(custom.radiance, reference.radiance, hit_disagree=disagree,
-                                    abs_tol=scene.gate["pixel_abs_tol"], rel_tol=scene.gate["pixel_rel_tol"],
+                                    abs_tol=thresholds["pixel_abs_tol"], rel_tol=thresholds["pixel_rel_tol"],
                                     secondary=specular if plan.has("secondary") else None)
             metrics["shading"] = pixels.metrics
             maps.update(abs_err=pixels.abs_err, over_tolerance=pixels.over_tolerance)
         metrics["image metrics"] = image_metrics(custom.radiance, reference.radiance, plan)
         clock.stop()
-    verdict = gate.evaluate({k: v for stage in metrics.values() for k, v in stage.items()}, scene.gate)
+    verdict = gate.evaluate({k: v for stage in metrics.values() for k, v in stage.items()}, thresholds, precision,
+                            reasons)
 
     with clock("report"):
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -83,8 +95,18 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
     return SceneResult(
         scene.name, scene.description, status_of(verdict.passed, scene.expected(intersector)),
-        verdict, metrics, provenance, seconds=clock.total, thresholds=scene.gate,
-        stages=plan.stages, maps=maps, timings=clock.seconds)
+        verdict, metrics, provenance, seconds=clock.total, thresholds=thresholds, precision=precision,
+        stages=plan.stages, timings=clock.seconds, diagnoses=[d.record() for d in hits.diagnoses],
+        examples=hits.examples, maps=maps)
+
+
+def _peer_limits(scene: Scene, rays, reach: OutOfReach, oracle, reference):
+    """The limits of :func:`harness.compare.reach.peer_limits` from the peers' answers on ``rays``: the
+    registered formulations traced now, Mitsuba's from the stored reference."""
+    query = rays.against(*scene.sphere_arrays())
+    peer_hits = {name: reference.hits if name == REFERENCE_PEER else query.answer(resolve(name))
+                 for name in reach.peers}
+    return peer_limits(reach, query, oracle, peer_hits)
 
 
 class StageClock:
@@ -124,7 +146,7 @@ class StageClock:
         return sum(self.seconds.values())
 
 
-def _monte_carlo_stage(scene: Scene, custom, reference):
+def _monte_carlo_stage(custom, reference, alpha: float):
     """Per-pixel z-test of two Monte Carlo means, Sidak-corrected (harness.compare.stats).
 
     The custom side's per-sample variance comes from few samples: on a pixel
@@ -134,7 +156,7 @@ def _monte_carlo_stage(scene: Scene, custom, reference):
     (from ``reference_spp`` samples) stands in: a conservative bound."""
     test_var = np.maximum(custom.variance, reference.variance)
     result = z_test(custom.radiance, test_var, custom.spp, reference.radiance, reference.variance,
-                    reference.spp, alpha=scene.gate["mc_alpha"])
+                    reference.spp, alpha=alpha)
     values = result.metrics()
     values["mc_fail_fraction"] = 1.0 - values["pass_share"]
     values.update(custom_spp=custom.spp, reference_spp=reference.spp)

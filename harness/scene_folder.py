@@ -7,7 +7,8 @@ from pathlib import Path
 
 from harness import entrants
 from harness.errors import InputError
-from harness.scene import Scene, load_scene
+from harness.scene import REFERENCE_PEER, Scene
+from harness.scene_file import load_scene
 
 SCENE_FILE = "scene.toml"
 DEFAULT_SCENES_DIR = Path(__file__).resolve().parent.parent / "reference_scenes"
@@ -37,4 +38,6 @@ def load_scenes(paths: list[Path]) -> list[Scene]:
     scenes = [load_scene(p) for p in paths]
     for scene in scenes:
         entrants.check_expectations(scene.path, scene.expect)
+        for precision, reach in scene.reach.items():
+            entrants.check_names(scene.path, f"reach.{precision}.peers", reach.peers, also=(REFERENCE_PEER,))
     return scenes

@@ -59,7 +59,7 @@ def sweep_scene(scene: Scene, entrants: list[Intersector], *, repeats: int = 3) 
     for entrant in entrants:
         query.answer(entrant)  # warm up: JIT compilation and caches are not what is measured
         seconds, hits = _time(lambda: query.answer(entrant), repeats)
-        judged = judge(query, hits, oracle)
+        judged = judge(query, hits, oracle, precision=entrant.precision_of(hits.t_param))
         points.append(SweepPoint(scene.name, entrant.name, seconds, judged.t_rel_err_p99,
                                  float(judged.wrong.mean()), len(query)))
     for point, on_front in zip(points, pareto_front([(p.seconds, _error_key(p)) for p in points])):

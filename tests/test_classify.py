@@ -10,6 +10,8 @@ from harness.compare.classify import (
     FALSE_HIT,
     FALSE_MISS,
     NONFINITE,
+    OUT_OF_CONTRACT,
+    SILHOUETTE,
     WRONG_ROOT,
     WRONG_SPHERE,
     classify,
@@ -64,7 +66,8 @@ def test_far_sphere_textbook_float32_has_false_hits_and_misses(rng):
         t, index = INTERSECTORS[name](o, d, c, r, 0.0, np.inf)
         counts[name] = _judge(t, index, o, d, c, r)
     naive, rtg = counts["naive-f32"], counts["rtg-f32"]
-    assert naive.counts()["false hit"] + naive.counts()["false miss"] > 20
+    disagree = naive.counts()["false hit"] + naive.counts()["false miss"] + naive.counts()["silhouette"]
+    assert disagree > 20 and np.nanmax(np.abs(naive.silhouette_ulps)) > 8  # beyond the band
     assert rtg.wrong.sum() == 0
     assert np.nanmax(rtg.ulp_error) <= 8 < np.nanmedian(naive.ulp_error)
 
@@ -77,3 +80,50 @@ def test_far_root_is_a_wrong_root(rng):
     labels = _judge(t, index, o, d, c, r, "f64").label
     hit = index >= 0
     assert (labels[hit] == WRONG_ROOT).mean() > 0.99
+
+
+def test_contract_violations_are_their_own_class():
+    """Hits outside [tmin, tmax] and a finite t on a miss are out of contract, whatever the geometry."""
+    o = np.float32([[0, 0, 5]] * 4)
+    d = np.float32([[0, 0, -1]] * 4)
+    c, r = np.zeros((1, 3), np.float32), np.ones(1, np.float32)
+    oracle = exact_intersect(o, d, c, r, 1.0, 5.0)
+    t = np.float32([4, 0.5, 6, 3])      # right; below tmin; beyond tmax; a miss with a finite t
+    index = np.int32([0, 0, 0, -1])
+    result = classify(t, index, oracle, o, d, c, r, 1.0, 5.0, precision="f32")
+    assert result.label.tolist() == [CORRECT, OUT_OF_CONTRACT, OUT_OF_CONTRACT, OUT_OF_CONTRACT]
+    assert result.wrong.tolist() == [False, True, True, True]
+
+
+def test_silhouette_distance_is_measured_in_ulps_and_limited():
+    """Rays aimed just inside a unit sphere's silhouette, 1000 units away, all missed: within 8 ulps of
+    |o - c| + |o| they are ambiguous, within the silhouette limit a 'silhouette', deeper a false miss; the
+    recorded distance is negative (inside) and matches the aim."""
+    unit = 2.0**-23 * 2000  # |o - c| + |o| = 2000
+    depth_ulps = np.array([4.0, 20.0, 200.0])
+    n = len(depth_ulps)
+    o = np.float32([[0, 0, 1000]] * n)
+    y = 1 - depth_ulps * unit  # the exact line passes at this distance from the centre
+    d = (np.stack([np.zeros(n), y, -np.full(n, 1000.0)], axis=1)).astype(np.float32)
+    c, r = np.zeros((1, 3), np.float32), np.ones(1, np.float32)
+    oracle = exact_intersect(o, d, c, r, 0.0, np.inf)
+    assert (oracle.index == 0).all()
+    result = classify(np.full(n, np.inf, np.float32), np.full(n, -1, np.int32), oracle, o, d, c, r, 0.0,
+                      precision="f32", band_ulps=8, silhouette_ulps=32)
+    assert result.label.tolist() == [AMBIGUOUS, SILHOUETTE, FALSE_MISS]
+    assert np.isnan(result.silhouette_ulps[0])  # ambiguous: not a silhouette disagreement
+    assert -24 < result.silhouette_ulps[1] < -16 and -240 < result.silhouette_ulps[2] < -160
+
+
+def test_float64_ulp_distance_is_exact():
+    """Float64 bit patterns reach 2^62: counted in integers, not rounded through float64 (which loses up to
+    512 ulps, and reported 1023-ulp errors for exact float64 answers)."""
+    x = np.float64([1e300, 3.0, -2.5])
+    for k in (1, 2, 17, 1000):
+        y = x.copy()
+        for _ in range(k):
+            y = np.nextafter(y, np.inf)
+        assert ulp_distance(x, y, "f64").tolist() == [k] * 3
+    assert ulp_distance(np.float64([-0.0]), np.float64([0.0]), "f64").tolist() == [0]
+    tiny = np.nextafter(0.0, 1.0)
+    assert ulp_distance(np.float64([-tiny]), np.float64([tiny]), "f64").tolist() == [2]

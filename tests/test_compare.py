@@ -19,8 +19,8 @@ from harness.compare.hits import (
 from harness.compare.images import compare_images
 from harness.plan import STAGES
 from harness.rays import Rays
-from harness.records import Hits, Render, Surface
-from harness.scene import parse_scene
+from harness.records import Hits, Render, Surface, t_precision
+from harness.scene_file import parse_scene
 from tests.conftest import MINIMAL_SCENE
 
 
@@ -37,6 +37,11 @@ def _render(t, index):
     return Render(Hits(t, index), Surface(np.zeros((len(t), 3)), n), np.zeros((1, len(t), 3), np.float32))
 
 
+def _compare(scene, rays, custom, reference):
+    precision = t_precision(custom.hits.t_param)
+    return compare_hits(scene, rays, custom, reference, precision=precision, thresholds=scene.gates[precision])
+
+
 def test_three_way_arbitration(tmp_path):
     scene = _scene(tmp_path, [([0.0, 0.0, 0.0], 1.0), ([0.0, 0.0, -3.0], 1.0)])
     origins = np.float32([[0, 0, 5]] * 6 + [[-5, 1, 0]])
@@ -45,7 +50,7 @@ def test_three_way_arbitration(tmp_path):
     # exact answers: sphere 0 at t = 4 for the first four and the sixth; a miss; tangent at t = 5
     custom = _render([4, 4, np.inf, np.inf, np.inf, 7, np.inf], [0, 0, -1, -1, -1, 1, -1])
     reference = _render([4, np.inf, 4, np.inf, np.inf, 7, 5], [0, -1, 0, -1, -1, 1, 0])
-    result = compare_hits(scene, rays, custom, reference)
+    result = _compare(scene, rays, custom, reference)
     assert result.ray_class.tolist() == [AGREE_HIT, REFERENCE_WRONG, CUSTOM_WRONG, BOTH_WRONG, AGREE_MISS,
                                          BOTH_WRONG, AMBIGUOUS]
     m = result.metrics
@@ -57,7 +62,7 @@ def test_t_error_is_measured_against_the_exact_root(tmp_path):
     scene = _scene(tmp_path, [([0.0, 0.0, 0.0], 1.0)])
     rays = Rays(np.float32([[0, 0, 5]] * 2), np.float32([[0, 0, -1]] * 2), 0.0, np.inf)
     custom = _render([4.004, 4], [0, 0])
-    result = compare_hits(scene, rays, custom, _render([4.004, 4.004], [0, 0]))
+    result = _compare(scene, rays, custom, _render([4.004, 4.004], [0, 0]))
     assert np.isclose(result.metrics["t_rel_err_max"], 1e-3)
     assert result.metrics["t_rel_err_vs_reference_max"] > 0
 
@@ -78,13 +83,24 @@ def test_image_metrics_and_nonfinite():
 
 
 def test_gate_verdict_and_worst():
-    thresholds = dict(gate.DEFAULTS)
+    thresholds = dict(gate.DEFAULTS["f32"])
     ok = gate.evaluate({"custom_wrong": 0, "t_rel_err_p99": 1e-7}, thresholds)
     assert ok.passed and ok.failed_stages == ()
     bad = gate.evaluate({"custom_wrong": 3, "t_rel_err_p99": 2e-5, "pixel_fail_fraction": float("nan")}, thresholds)
     assert not bad.passed
     assert set(bad.failed_stages) == {"hits", "shading"}
     assert bad.worst.severity == float("inf")
+
+
+def test_limits_and_reasons_are_per_precision():
+    """A float64 entrant is held to float64's limits, with float64's reasons: a 1e-7 relative t error passes
+    float32's limit and fails float64's."""
+    metrics = {"t_rel_err_p99": 1e-7}
+    f32 = gate.evaluate(metrics, gate.DEFAULTS["f32"], "f32")
+    f64 = gate.evaluate(metrics, gate.DEFAULTS["f64"], "f64")
+    assert f32.passed and not f64.passed
+    assert f32.checks[0].reason == gate.BY_KEY["t_rel_err_p99_max"].reason
+    assert f64.checks[0].reason == gate.BY_KEY["t_rel_err_p99_max"].f64_reason != f32.checks[0].reason
 
 
 def test_every_threshold_has_a_reason():

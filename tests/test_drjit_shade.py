@@ -19,7 +19,7 @@ from harness.rays import primary_rays
 from harness.records import Hits
 from harness.results import PASS
 from harness.run import run_scene
-from harness.scene import load_scene, parse_scene
+from harness.scene_file import load_scene, parse_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from tests.conftest import SHIPPED_SCENES
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from harness.cli import main
-from harness.scene import load_scene
+from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR
 from harness.store import REFERENCE_NAME, read_render
 from tests.conftest import MINIMAL_SCENE, SHIPPED_SCENES, write_scene
@@ -218,7 +218,7 @@ def test_junit_and_json_outputs(tmp_path, capsys):
     assert set(cases) == {("harness.far_sphere", s) for s in ("hits", "shading", "shadows")} | {
         ("harness.single_flat_sphere", "hits")}
     failure = cases[("harness.far_sphere", "hits")].find("failure")
-    assert "custom_wrong = " in failure.get("message") and "> 0 (gate.custom_wrong_max)" in failure.get("message")
+    assert "t_rel_err_p99 = " in failure.get("message") and "> 1e-05 (gate.t_rel_err_p99_max)" in failure.get("message")
     assert cases[("harness.single_flat_sphere", "hits")].find("failure") is None
     assert suite.get("failures") == "2" and suite.get("tests") == "4"
     assert json.loads(results.read_text())["verdict"] == "fail"

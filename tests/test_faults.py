@@ -13,7 +13,7 @@ from harness.custom.intersect import INTERSECTORS
 from harness.custom.render import CustomRenderer
 from harness.results import FAIL, PASS
 from harness.run import run_scene
-from harness.scene import load_scene
+from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 
 GOOD = INTERSECTORS["rtg-f32"]

@@ -43,7 +43,7 @@ from harness.compare.judge import precision_of
 from harness.custom.intersect import INTERSECTORS
 from harness.oracle import exact_intersect, prefilter
 from harness.rays import primary_rays
-from harness.scene import load_scene
+from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from tests.conftest import SEED, SHIPPED_SCENES
 from tests.test_oracle import adversarial_cases, random_cases

@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 import harness.oracle.prefilter as prefilter
 from harness.oracle import exact_intersect, rational
 from harness.rays import primary_rays
-from harness.scene import load_scene
+from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from tests.conftest import SEED
 from tests.test_oracle import adversarial_cases, random_cases

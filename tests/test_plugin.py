@@ -48,3 +48,39 @@ def test_contract_errors(function, message):
     intersector = resolve(f"tests.plugins.faulty:{function}")
     with pytest.raises(PluginError, match=message):
         intersector(*RAYS)
+
+
+def test_precision_is_declared_or_taken_from_t(tmp_path, monkeypatch):
+    """The precision class: --precision first, then the function's or the module's PRECISION, then t's dtype."""
+    module = tmp_path / "declared.py"
+    module.write_text("import numpy as np\nPRECISION = 'f32'\n"
+                      "def f(o, d, c, r, tmin, tmax):\n    return np.full(len(o), np.inf), np.full(len(o), -1)\n"
+                      "def g(o, d, c, r, tmin, tmax):\n    return f(o, d, c, r, tmin, tmax)\ng.PRECISION = 'f64'\n")
+    assert resolve(f"{module}:f").precision == "f32"
+    assert resolve(f"{module}:g").precision == "f64"
+    assert resolve(f"{module}:f", precision="f64").precision == "f64"
+    undeclared = resolve("tests.plugins.faulty:correct")
+    assert undeclared.precision is None
+    assert undeclared.precision_of(np.zeros(1, np.float32)) == "f32"
+    assert undeclared.precision_of(np.zeros(1)) == "f64"
+    assert resolve("rtg-f32").precision == "f32" and resolve("mitsuba-llvm").precision == "f32"
+    (tmp_path / "bad.py").write_text("PRECISION = 'f16'\ndef f(*a):\n    pass\n")
+    with pytest.raises(PluginError, match="PRECISION must be one of f32, f64"):
+        resolve(f"{tmp_path / 'bad.py'}:f")
+
+
+def test_a_declared_precision_sets_the_limits(tmp_path, capsys):
+    """A float32 routine that returns float64 t is judged as float64 unless it says otherwise: the same code
+    fails far_sphere's float64 limits and passes its float32 ones when declared."""
+    from harness.cli import main
+
+    plugin = tmp_path / "widened.py"
+    plugin.write_text("from harness.custom.intersect import INTERSECTORS\n"
+                      "def intersect(o, d, c, r, tmin, tmax):\n"
+                      "    t, i = INTERSECTORS['rtg-f32'](o, d, c, r, tmin, tmax)\n"
+                      "    return t.astype('float64'), i\n")
+    args = ["run", "far_sphere", "--intersector", f"{plugin}:intersect", "--reports", str(tmp_path / "r"),
+            "--no-stiff"]
+    assert main(args) == 1
+    assert "> 1e-07)" in capsys.readouterr().out  # float64's normal limit
+    assert main([*args, "--precision", "f32"]) == 0, capsys.readouterr().out

@@ -9,7 +9,7 @@ import pytest
 
 from harness.rays import PRIMARY_T_MIN, primary_rays
 from harness.reference.render import load_scene_in_mitsuba
-from harness.scene import parse_scene
+from harness.scene_file import parse_scene
 from tests.conftest import MINIMAL_SCENE
 
 

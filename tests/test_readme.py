@@ -19,9 +19,12 @@ def test_quick_start_is_two_commands():
 
 def test_gate_table_matches_defaults():
     for t in THRESHOLDS:
-        row = re.search(rf"^\| `{t.key}` \| `([^`]+)` \|", README, re.M)
+        row = re.search(rf"^\| `{t.key}` \| `([^`]+)` \| `([^`]+)` \|", README, re.M)
         assert row, f"README gate table lacks {t.key}"
-        assert eval(row.group(1).replace("^", "**")) == t.default, t.key
+        assert eval(row.group(1)) == t.default_for("f32"), t.key
+        assert eval(row.group(2)) == t.default_for("f64"), t.key
+    keys = re.findall(r"^\| `(\w+)` \| `", README.split("## The gate", 1)[1].split("##", 1)[0], re.M)
+    assert keys == [t.key for t in THRESHOLDS]
 
 
 def test_plugin_example_passes_the_shipped_scenes(tmp_path, monkeypatch, capsys):

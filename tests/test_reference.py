@@ -10,7 +10,7 @@ from harness.cli import main
 from harness.plan import plan_scene
 from harness.reference.render import SEED, SPP, load_scene_in_mitsuba, render_reference
 from harness.reference.scene_spec import scene_spec, to_xml
-from harness.scene import load_scene
+from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.store import load_reference
 from tests.conftest import SHIPPED_SCENES

@@ -153,7 +153,7 @@ def _exact(name):
     """The exact oracle's (index, t_float64), (H, W), as the harness computes them."""
     from harness.oracle import exact_intersect
     from harness.rays import primary_rays
-    from harness.scene import load_scene
+    from harness.scene_file import load_scene
     from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 
     scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)

@@ -8,7 +8,7 @@ import pytest
 from harness.entrants import registry
 from harness.errors import SceneError
 from harness.gate import DEFAULTS
-from harness.scene import load_scene
+from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE, load_scenes
 from tests.conftest import MINIMAL_SCENE, SHIPPED_SCENES, write_scene
 
@@ -18,7 +18,8 @@ def test_shipped_scene_loads(name):
     scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
     assert scene.name == name
     assert scene.description
-    assert set(scene.gate) == set(DEFAULTS)
+    assert set(scene.gates) == set(DEFAULTS)
+    assert all(set(scene.gates[p]) == set(DEFAULTS[p]) for p in DEFAULTS)
 
 
 def test_at_least_five_shipped_scenes():
@@ -35,8 +36,22 @@ def test_minimal_scene_values(tmp_path):
 
 def test_gate_override(tmp_path):
     scene = load_scene(write_scene(tmp_path / "g", MINIMAL_SCENE + "\n[gate]\nt_rel_err_max = 0.5\n"))
-    assert scene.gate["t_rel_err_max"] == 0.5
-    assert scene.gate["pixel_abs_tol"] == DEFAULTS["pixel_abs_tol"]
+    for precision in ("f32", "f64"):
+        assert scene.gates[precision]["t_rel_err_max"] == 0.5
+        assert scene.gates[precision]["pixel_abs_tol"] == DEFAULTS[precision]["pixel_abs_tol"]
+
+
+def test_gate_override_per_precision(tmp_path):
+    text = MINIMAL_SCENE + "\n[gate]\nt_rel_err_max = 0.5\n[gate.f64]\nt_rel_err_max = 1e-9\nnormal_err_max_rad = 1\n"
+    scene = load_scene(write_scene(tmp_path / "g", text))
+    assert scene.gates["f32"]["t_rel_err_max"] == 0.5 and scene.gates["f64"]["t_rel_err_max"] == 1e-9
+    assert scene.gates["f64"]["normal_err_max_rad"] == 1
+    assert scene.gates["f32"]["normal_err_max_rad"] == DEFAULTS["f32"]["normal_err_max_rad"]
+    assert DEFAULTS["f64"]["t_rel_err_p99_max"] < DEFAULTS["f32"]["t_rel_err_p99_max"]
+    with pytest.raises(SceneError, match=r"gate\.f16: unknown key"):
+        load_scene(write_scene(tmp_path / "h", MINIMAL_SCENE + "\n[gate.f16]\nt_rel_err_max = 1\n"))
+    with pytest.raises(SceneError, match=r"gate\.f64\.foo: unknown key"):
+        load_scene(write_scene(tmp_path / "i", MINIMAL_SCENE + "\n[gate.f64]\nfoo = 1\n"))
 
 
 def test_content_hash_ignores_description_and_gate(tmp_path):

@@ -12,7 +12,7 @@ from harness.custom.render import render_custom
 from harness.custom.shade import shade, surface_at
 from harness.rays import Rays
 from harness.records import Hits
-from harness.scene import parse_scene
+from harness.scene_file import parse_scene
 from tests.conftest import MINIMAL_SCENE
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from harness.errors import MissingReference, ReferenceStoreError, StaleReference
 from harness.records import Hits, Render, Surface
-from harness.scene import load_scene
+from harness.scene_file import load_scene
 from harness.store import PROVENANCE_KEYS, load_reference, read_render, reference_path, write_render
 from tests.conftest import MINIMAL_SCENE, write_scene
 

@@ -238,7 +238,7 @@ def shading_entries(scene_names, repeats: int) -> list[dict]:
     from harness.custom.render import render_custom
     from harness.entrants import resolve
     from harness.plan import plan_scene
-    from harness.scene import load_scene
+    from harness.scene_file import load_scene
     from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 
     rows = []

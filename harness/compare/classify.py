@@ -2,14 +2,18 @@
 
 Classes: ``correct``, ``false hit`` (hits, the exact ray misses), ``false
 miss``, ``wrong sphere``, ``wrong root`` (the right sphere, but nearer to its
-other root than to the exact one), ``non-finite`` (NaN or inf ``t`` with a
-hit, or a NaN ``t`` anywhere) and ``ambiguous``.
+other root than to the exact one, the two roots lying apart), ``non-finite``
+(NaN or inf ``t`` with a hit, or a NaN ``t`` anywhere), ``out of contract`` (a
+hit whose finite ``t`` lies outside ``[tmin, tmax]``, or a miss whose ``t`` is
+not ``inf``: what the intersector contract of :mod:`harness.entrants` rules
+out), ``ambiguous`` and ``silhouette``. The last two are not errors.
 
-The ambiguity band. Float32 (or float64) inputs put a ray-sphere answer in
-doubt within a few ulps of the coordinates involved. With
-``w = band_ulps * eps * (|o - c| + |o|)``, ``eps`` the entrant's machine
-epsilon (2^-23 or 2^-52), a disagreement is *ambiguous*, not an error, when
-for the sphere of either answer
+Units: an *ulp* here is ``eps * (|o - c| + |o|)`` world units, ``eps`` the
+entrant's machine epsilon (2^-23 or 2^-52): the rounding scale of the ray's and
+the sphere's coordinates, which is what puts a ray-sphere answer in doubt.
+
+The ambiguity band. With ``w = band_ulps`` ulps, a disagreement is
+*ambiguous*, not an error, when for the sphere of either answer
 
 * the exact ray passes within ``w`` of its silhouette (``|gap| <= w``, with
   the oracle's ``gap`` = distance of the centre from the line minus r, to a
@@ -19,9 +23,18 @@ for the sphere of either answer
 * or two spheres' exact roots lie within ``w`` of each other along the ray
   (the roots from :func:`harness.oracle.sphere_roots`).
 
-Only the topology (which sphere, which root) is judged here; the accuracy of
-``t`` is its error in ulps of the entrant's precision against the correctly
-rounded exact root.
+The silhouette limit. Every hit/miss disagreement (a false hit, a false miss,
+or a wrong sphere where one of the two is missed) records how far the exact
+ray passes from the disputed sphere's silhouette, in ulps
+(:attr:`Classification.silhouette_ulps`: negative inside, positive outside),
+whatever the image size. Beyond the band but within ``silhouette_ulps`` it is
+a ``silhouette`` disagreement: a conservative form's choice (pbrt-v4's interval
+test misses rays up to about 19 ulps inside by design), counted apart; deeper,
+it stays a false hit or miss.
+
+Only the topology (which sphere, which root) and the contract are judged
+here; the accuracy of ``t`` is its error in ulps of the entrant's precision
+against the correctly rounded exact root.
 """
 
 from __future__ import annotations
@@ -39,6 +52,8 @@ from harness.records import (  # noqa: F401  (the verdict vocabulary, re-exporte
     FALSE_MISS,
     LABELS,
     NONFINITE,
+    OUT_OF_CONTRACT,
+    SILHOUETTE,
     WRONG_ROOT,
     WRONG_SPHERE,
 )
@@ -46,6 +61,8 @@ from harness.records import (  # noqa: F401  (the verdict vocabulary, re-exporte
 DEFAULT_BAND_ULPS = 8.0
 """Width of the band in ulps of the coordinates: Mitsuba's and the RTG form's
 silhouette error is about 2 ulps of |o - c|; 8 leaves a margin of four."""
+DEFAULT_SILHOUETTE_ULPS = 32.0
+"""The silhouette limit (``harness.gate``'s ``silhouette_ulps_max``)."""
 
 EPS = {"f32": 2.0**-23, "f64": 2.0**-52}
 
@@ -61,6 +78,10 @@ class Classification:
     """(N,) bool: the ray is inside the ambiguity band of the sphere of either
     answer, whether or not the answers differ. Its ``t`` is ill-conditioned
     (grazing, or a root next to the origin), so accuracy statistics leave it out."""
+    silhouette_ulps: np.ndarray
+    """(N,) float64 for the hit/miss disagreements labelled false hit, false miss or silhouette: how far the
+    exact ray passes from the disputed sphere's silhouette, in ulps (module docstring), negative inside;
+    NaN elsewhere."""
 
     def counts(self) -> dict[str, int]:
         return {name: int((self.label == code).sum()) for code, name in enumerate(LABELS)}
@@ -72,7 +93,9 @@ class Classification:
 
 def ulp_distance(a: np.ndarray, b: np.ndarray, precision: str) -> np.ndarray:
     """Number of representable ``precision`` floats between ``a`` and ``b``
-    (both rounded to it): 0 for equal values; NaN if either is not finite."""
+    (both rounded to it): 0 for equal values; NaN if either is not finite.
+    Exact (integer arithmetic) up to 2^62, which float64 bit patterns reach:
+    converting them to float64 first would round the count by up to 512."""
     dtype, itype = (np.float32, np.int32) if precision == "f32" else (np.float64, np.int64)
     a = np.asarray(a, dtype=dtype)
     b = np.asarray(b, dtype=dtype)
@@ -80,24 +103,33 @@ def ulp_distance(a: np.ndarray, b: np.ndarray, precision: str) -> np.ndarray:
     def ordered(x):
         bits = x.view(itype).astype(np.int64)
         # Map the sign-magnitude bit pattern to a monotone integer line.
-        return np.where(bits < 0, np.iinfo(itype).min - bits, bits).astype(np.float64)
+        return np.where(bits < 0, np.iinfo(itype).min - bits, bits)
 
-    with np.errstate(invalid="ignore"):
-        out = np.abs(ordered(a) - ordered(b))
+    oa, ob = ordered(a), ordered(b)
+    approx = np.abs(oa.astype(np.float64) - ob.astype(np.float64))
+    with np.errstate(over="ignore"):
+        exact = np.abs(oa - ob).astype(np.float64)  # wraps only where approx >= 2^63
+    out = np.where(approx < 2.0**62, exact, approx)
     return np.where(np.isfinite(a) & np.isfinite(b), out, np.nan)
 
 
-def band_width(origins, centre_distance, precision: str, band_ulps: float = DEFAULT_BAND_ULPS) -> np.ndarray:
-    """(N, M) ``w`` of the module docstring, world units, from the oracle's (N, M) ``|o - c|``
-    (:attr:`OracleResult.centre_distance`: computed once there, not again per entrant)."""
+def ulp_unit(origins, centre_distance, precision: str) -> np.ndarray:
+    """(N, M) one ulp of the module docstring in world units, ``eps (|o - c| + |o|)``, from the oracle's
+    (N, M) ``|o - c|`` (:attr:`OracleResult.centre_distance`: computed once there, not again per entrant)."""
     o = np.asarray(origins, dtype=np.float64)
-    return band_ulps * EPS[precision] * (centre_distance + np.linalg.norm(o, axis=1)[:, None])
+    return EPS[precision] * (centre_distance + np.linalg.norm(o, axis=1)[:, None])
 
 
-def classify(t, index, oracle: OracleResult, origins, directions, centers, radii, tmin: float, *,
-             precision: str, band_ulps: float = DEFAULT_BAND_ULPS) -> Classification:
-    """Judge one entrant's ``(t, index)`` against ``oracle`` (computed for the
-    same rays with the same ``precision``)."""
+def band_width(origins, centre_distance, precision: str, band_ulps: float = DEFAULT_BAND_ULPS) -> np.ndarray:
+    """(N, M) ``w`` of the module docstring, world units."""
+    return band_ulps * ulp_unit(origins, centre_distance, precision)
+
+
+def classify(t, index, oracle: OracleResult, origins, directions, centers, radii, tmin: float,
+             tmax: float = np.inf, *, precision: str, band_ulps: float = DEFAULT_BAND_ULPS,
+             silhouette_ulps: float = DEFAULT_SILHOUETTE_ULPS) -> Classification:
+    """Judge one entrant's ``(t, index)`` for rays searched over ``[tmin, tmax]`` against ``oracle`` (computed
+    for the same rays with the same ``precision``)."""
     t = np.asarray(t, dtype=np.float64)
     index = np.asarray(index, dtype=np.int64)
     n = len(t)
@@ -114,24 +146,32 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
     d = np.asarray(directions, dtype=np.float64)
     c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
     r = np.asarray(radii, dtype=np.float64).reshape(-1)
+    unit = ulp_unit(o, oracle.centre_distance, precision)
+    width = band_ulps * unit
     if same.any():
-        # The other root of the same sphere: -2 b'/a - t_near (Vieta), in float64.
+        # The other root of the same sphere: -2 b'/a - t_near (Vieta), in float64. Nearer to it than to the
+        # exact root is the wrong root, unless the two lie within the band of each other (a grazing ray).
+        rows = np.flatnonzero(same)
         k = exact_index[same]
         f = o[same] - c[k]
         centre = -np.einsum("ij,ij->i", f, d[same]) / np.einsum("ij,ij->i", d[same], d[same])
+        length = np.linalg.norm(d[same], axis=1)
         other = 2 * centre - oracle.t_float64[same]
-        wrong_root = np.abs(t[same] - other) < np.abs(t[same] - oracle.t_float64[same])
-        label[np.flatnonzero(same)[wrong_root]] = WRONG_ROOT
+        wrong_root = ((np.abs(t[same] - other) < np.abs(t[same] - oracle.t_float64[same]))
+                      & (np.abs(other - oracle.t_float64[same]) * length > width[rows, k]))
+        label[rows[wrong_root]] = WRONG_ROOT
+    with np.errstate(invalid="ignore"):
+        outside = entrant_hit & np.isfinite(t) & ~((t >= tmin) & (t <= tmax))
+    label[outside | (~entrant_hit & (t != np.inf))] = OUT_OF_CONTRACT
     label[(entrant_hit & ~np.isfinite(t)) | np.isnan(t)] = NONFINITE
 
-    width = band_width(o, oracle.centre_distance, precision, band_ulps)
     near_edge = ((np.abs(oracle.silhouette_gap) <= width)
                  | (np.abs(oracle.centre_distance - r[None, :]) <= width))
     in_band = np.zeros(n, dtype=bool)
     for which in (index, exact_index):
         ok = which >= 0
         in_band[ok] |= near_edge[np.flatnonzero(ok), which[ok]]
-    disputed = np.flatnonzero(np.isin(label, ERRORS) & (label != NONFINITE))
+    disputed = np.flatnonzero(np.isin(label, ERRORS) & (label != NONFINITE) & (label != OUT_OF_CONTRACT))
     ambiguous = in_band[disputed]
     both = (index[disputed] >= 0) & (exact_index[disputed] >= 0) & (index[disputed] != exact_index[disputed])
     if both.any():
@@ -144,6 +184,26 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
     label[disputed[ambiguous]] = AMBIGUOUS
     in_band[disputed[ambiguous]] = True
 
+    silhouette = _silhouette_ulps(label, index, exact_index, oracle.silhouette_gap, unit)
+    shallow = np.isin(label, (FALSE_HIT, FALSE_MISS, WRONG_SPHERE)) & (np.abs(silhouette) <= silhouette_ulps)
+    label[shallow] = SILHOUETTE
+    silhouette[~np.isin(label, (FALSE_HIT, FALSE_MISS, SILHOUETTE))] = np.nan
+
     ulp = np.full(n, np.nan)
     ulp[same] = ulp_distance(t[same], oracle.t_rounded(precision)[same], precision)
-    return Classification(label, ulp, in_band)
+    return Classification(label, ulp, in_band, silhouette)
+
+
+def _silhouette_ulps(label, index, exact_index, gap, unit) -> np.ndarray:
+    """(N,) signed distance of the exact ray from the disputed sphere's silhouette, in ulps: the entrant's
+    sphere for a false hit, the oracle's for a false miss, the nearer of the two silhouettes for a wrong
+    sphere; NaN for every other ray."""
+    out = np.full(len(label), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for code, which in ((FALSE_HIT, index), (FALSE_MISS, exact_index)):
+            rows = np.flatnonzero(label == code)
+            out[rows] = gap[rows, which[rows]] / unit[rows, which[rows]]
+        rows = np.flatnonzero(label == WRONG_SPHERE)
+        mine, theirs = (gap[rows, w[rows]] / unit[rows, w[rows]] for w in (index, exact_index))
+        out[rows] = np.where(np.abs(mine) <= np.abs(theirs), mine, theirs)
+    return out

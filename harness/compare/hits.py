@@ -5,8 +5,13 @@ Each side is classified against the oracle (:mod:`harness.compare.classify`);
 then each ray gets one class of :data:`CLASSES`. Where the two sides disagree
 the oracle decides who is wrong: ``custom wrong``, ``reference wrong`` (Mitsuba
 is wrong, which never fails a scene), ``both wrong``, or ``ambiguous`` (within
-the band, where float inputs can tip the answer either way). The custom side is
-also judged where both agree: agreeing on a wrong answer is still wrong.
+the band, where float inputs can tip the answer either way, or within the
+silhouette limit). The custom side is also judged where both agree: agreeing on
+a wrong answer is still wrong. Each side is judged in its own precision class.
+
+Normals are judged against the exact normal at the exact hit point
+(``(o + t_exact d - c) / r`` in float64), not against Mitsuba's float32 one, so
+that a float64 entrant is measured, not Mitsuba.
 """
 
 from __future__ import annotations
@@ -16,8 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness.compare.classify import AMBIGUOUS as LABEL_AMBIGUOUS
-from harness.compare.classify import Classification
-from harness.compare.judge import judge, oracle_for, p99, statistic
+from harness.compare.classify import NONFINITE, OUT_OF_CONTRACT, SILHOUETTE, Classification
+from harness.compare.diagnose import Diagnosis, diagnose, examples
+from harness.compare.judge import Judgement, judge, oracle_for, p99, statistic
 from harness.oracle import OracleResult
 from harness.rays import Rays
 from harness.records import Hits, Render
@@ -30,7 +36,7 @@ CLASSES = {
     CUSTOM_WRONG: "custom wrong",
     REFERENCE_WRONG: "Mitsuba wrong",
     BOTH_WRONG: "both wrong",
-    AMBIGUOUS: "ambiguous (within the band)",
+    AMBIGUOUS: "ambiguous (band or silhouette)",
 }
 REFERENCE_PRECISION = "f32"
 """Mitsuba's llvm and scalar variants return float32 ``t``."""
@@ -46,6 +52,10 @@ class HitComparison:
     reference: Classification
     oracle: OracleResult
     metrics: dict[str, float]
+    diagnoses: list[Diagnosis]
+    """What the custom side's errors say (:mod:`harness.compare.diagnose`)."""
+    examples: list[dict]
+    """The custom side's first rays of each error class, with the pixel (``row``, ``col``) each belongs to."""
 
 
 def arbitrate(custom: Classification, reference: Classification, same_answer: np.ndarray,
@@ -54,7 +64,8 @@ def arbitrate(custom: Classification, reference: Classification, same_answer: np
     c_wrong, r_wrong = custom.wrong, reference.wrong
     ray_class = np.where(reference_hit, AGREE_HIT, AGREE_MISS).astype(np.int8)
     # Neither side wrong, yet they differ (or one is judged ambiguous): within the band.
-    either_ambiguous = (custom.label == LABEL_AMBIGUOUS) | (reference.label == LABEL_AMBIGUOUS)
+    either_ambiguous = (np.isin(custom.label, (LABEL_AMBIGUOUS, SILHOUETTE))
+                        | np.isin(reference.label, (LABEL_AMBIGUOUS, SILHOUETTE)))
     ray_class[~same_answer | either_ambiguous] = AMBIGUOUS
     ray_class[c_wrong & ~r_wrong] = CUSTOM_WRONG
     ray_class[~c_wrong & r_wrong] = REFERENCE_WRONG
@@ -62,19 +73,22 @@ def arbitrate(custom: Classification, reference: Classification, same_answer: np
     return ray_class
 
 
-def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, clock=None) -> HitComparison:
-    """``clock``: an optional :class:`harness.run.StageClock` that times the oracle apart."""
-    band_ulps = scene.gate["ambiguity_band_ulps"]
+def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *, precision: str,
+                 thresholds: dict[str, float], clock=None) -> HitComparison:
+    """Judge both sides' hits on ``rays``: the custom side in ``precision`` with ``thresholds`` (that class's,
+    the scene's overrides applied), Mitsuba in float32. ``clock``: an optional :class:`harness.run.StageClock`
+    that times the oracle apart."""
+    tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"], "silhouette_ulps": thresholds["silhouette_ulps_max"]}
     query = rays.against(*scene.sphere_arrays())
     if clock is not None:
         clock.start("oracle")
     oracle = oracle_for(query)
     if clock is not None:
         clock.stop()
-    judged = judge(query, custom.hits, oracle, band_ulps=band_ulps)
+    judged = judge(query, custom.hits, oracle, precision=precision, **tolerances)
     judged_custom = judged.classification
     judged_reference = judge(query, Hits(reference.hits.t_param.astype(np.float32), reference.hits.index), oracle,
-                             precision=REFERENCE_PRECISION, band_ulps=band_ulps).classification
+                             precision=REFERENCE_PRECISION, **tolerances).classification
     same_answer = custom.hits.index == reference.hits.index
     ray_class = arbitrate(judged_custom, judged_reference, same_answer, reference.hits.hit)
 
@@ -88,16 +102,19 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, cl
 
     count = len(rays)
     errs = t_rel_err[exact_sphere]
+    contract = np.isin(judged_custom.label, (NONFINITE, OUT_OF_CONTRACT))
     metrics = {
         "rays": count,
         "hits_exact": int((oracle.index >= 0).sum()),
         "hits_custom": int(custom.hits.hit.sum()),
         "hits_reference": int(reference.hits.hit.sum()),
-        "custom_wrong": int(judged_custom.wrong.sum()),
+        "custom_wrong": int((judged_custom.wrong & ~contract).sum()),
+        "contract_violations": int(contract.sum()),
         "reference_wrong": int(judged_reference.wrong.sum()),
         "both_wrong": int((ray_class == BOTH_WRONG).sum()),
         "ambiguous": int((ray_class == AMBIGUOUS).sum()),
         "ambiguous_fraction": float((ray_class == AMBIGUOUS).sum() / count),
+        "silhouette_ulps": statistic(np.nanmax, np.abs(judged_custom.silhouette_ulps)),
         "oracle_fallback_rays": oracle.fallback_rays,
         "nonfinite_t": int((custom.hits.hit & ~np.isfinite(t_c)).sum()),
         "t_rel_err_max": statistic(np.max, errs),
@@ -110,8 +127,35 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, cl
     }
     metrics.update({f"custom {k}": v for k, v in judged_custom.counts().items() if k != "correct"})
     metrics.update({f"Mitsuba {k}": v for k, v in judged_reference.counts().items() if k != "correct"})
-    if custom.surface is not None and reference.surface is not None:
-        n_c, n_r = custom.surface.n_world[both_same], reference.surface.n_world[both_same]
-        angle = np.arctan2(np.linalg.norm(np.cross(n_c, n_r), axis=1), np.einsum("ij,ij->i", n_c, n_r))
-        metrics["normal_err_max_rad"] = statistic(np.max, angle)
-    return HitComparison(ray_class, t_rel_err, judged_custom, judged_reference, oracle, metrics)
+    if custom.surface is not None:
+        metrics["normal_err_max_rad"] = statistic(np.max, normal_errors(query, judged, oracle, custom.surface.n_world))
+        if reference.surface is not None:
+            metrics["normal_err_vs_reference_max_rad"] = statistic(
+                np.max, _angle(custom.surface.n_world[both_same], reference.surface.n_world[both_same]))
+    first = examples(query, judged, oracle)
+    for example in first:
+        example["row"], example["col"] = divmod(example["ray"], scene.camera.width)
+    return HitComparison(ray_class, t_rel_err, judged_custom, judged_reference, oracle, metrics,
+                         diagnose(query, judged, oracle), first)
+
+
+def exact_normals(query, oracle: OracleResult, rows: np.ndarray) -> np.ndarray:
+    """(len(rows), 3) outward unit normals at the exact hit points of ``rows`` (rays the oracle hits):
+    ``(o + t_exact d - c) / r``, in float64 from the correctly rounded root."""
+    o = query.origins[rows].astype(np.float64)
+    d = query.directions[rows].astype(np.float64)
+    k = oracle.index[rows]
+    c = np.asarray(query.centers, dtype=np.float64)[k]
+    n = o + oracle.t_float64[rows, None] * d - c
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def normal_errors(query, judged: Judgement, oracle: OracleResult, n_world: np.ndarray) -> np.ndarray:
+    """Angles (rad) between the entrant's normals ``n_world`` (N, 3) and the exact ones, on the rays where it
+    hits the exact sphere."""
+    rows = np.flatnonzero(judged.same_sphere)
+    return _angle(np.asarray(n_world, dtype=np.float64)[rows], exact_normals(query, oracle, rows))
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))

@@ -15,14 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.compare.classify import DEFAULT_BAND_ULPS, Classification, classify
+from harness.compare.classify import DEFAULT_BAND_ULPS, DEFAULT_SILHOUETTE_ULPS, Classification, classify
 from harness.oracle import OracleResult, exact_intersect
 from harness.records import Hits, Query
-
-
-def precision_of(t: np.ndarray) -> str:
-    """'f32' for float32 ``t``, else 'f64': the precision an answer is judged in (its ulps, its band)."""
-    return "f32" if np.asarray(t).dtype == np.float32 else "f64"
+from harness.records import t_precision as precision_of
 
 
 def oracle_for(query: Query) -> OracleResult:
@@ -76,12 +72,13 @@ class Judgement:
 
 
 def judge(query: Query, hits: Hits, oracle: OracleResult, *, precision: str | None = None,
-          band_ulps: float = DEFAULT_BAND_ULPS) -> Judgement:
+          band_ulps: float = DEFAULT_BAND_ULPS, silhouette_ulps: float = DEFAULT_SILHOUETTE_ULPS) -> Judgement:
     """Judge ``hits``, an entrant's answer to ``query``, against ``oracle`` (:func:`oracle_for` of the same
-    query). ``precision``: the entrant's ('f32' or 'f64'; default: that of its ``t``)."""
+    query). ``precision``: the entrant's class ('f32' or 'f64'; default: that of its ``t``)."""
     precision = precision or precision_of(hits.t_param)
     classification = classify(hits.t_param, hits.index, oracle, query.origins, query.directions, query.centers,
-                              query.radii, query.tmin, precision=precision, band_ulps=band_ulps)
+                              query.radii, query.tmin, query.tmax, precision=precision, band_ulps=band_ulps,
+                              silhouette_ulps=silhouette_ulps)
     index = np.asarray(hits.index)
     same = (index >= 0) & (index == oracle.index)
     rel_err = np.full(len(index), np.nan)

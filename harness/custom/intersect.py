@@ -230,7 +230,8 @@ def _make(formulation: Formulation, precision: str) -> Intersector:
 
     name = f"{formulation.name}-{precision}"
     intersect.__name__ = intersect.__qualname__ = name.replace("-", "_")
-    return Intersector(name, intersect, f"{formulation.summary}, {np.dtype(dtype).name}", kind="numpy")
+    return Intersector(name, intersect, f"{formulation.summary}, {np.dtype(dtype).name}", kind="numpy",
+                       precision=precision)
 
 
 INTERSECTORS: dict[str, Intersector] = {

@@ -284,7 +284,7 @@ def _make(name: str, variant: str, normalize: bool, summary: str) -> Intersector
 
     intersect.__name__ = intersect.__qualname__ = name.replace("-", "_")
     intersect.__doc__ = f"{summary} (see harness.reference.entrants)."
-    return Intersector(name, intersect, summary, kind="mitsuba")
+    return Intersector(name, intersect, summary, kind="mitsuba", precision="f32")
 
 
 MITSUBA_ENTRANTS: dict[str, Intersector] = {

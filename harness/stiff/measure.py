@@ -33,7 +33,7 @@ def _judge_case(entrant: Intersector, case: Case, oracle) -> tuple[Judgement | N
         hits = query.answer(entrant)
     except PluginError as e:
         return None, str(e)
-    return judge(query, hits, oracle), ""
+    return judge(query, hits, oracle, precision=entrant.precision_of(hits.t_param)), ""
 
 
 def measure(entrants: list[Intersector], families: list[str] | None = None, *,

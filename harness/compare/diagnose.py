@@ -1,0 +1,103 @@
+"""What a judged answer's errors say about the code behind it: named diagnoses of recognisable convention
+errors, and the first examples of each error class (ray, returned values, exact values) for the report.
+
+The diagnoses, each with the rays it rests on:
+
+``behind origin``      hits with ``t < 0``: the near root taken without checking it against ``tmin``;
+``below tmin``         hits with ``0 <= t < tmin``: roots below ``tmin`` accepted (``tmin`` ignored, or taken
+                       as 0);
+``beyond tmax``        hits with ``t > tmax``;
+``finite t on a miss`` a miss must return ``t = inf``;
+``non-finite t``       NaN or infinite ``t`` on a hit, or NaN anywhere;
+``t is a distance``    on the rays that hit the right sphere, ``t / t_exact`` is ``|d|`` (not 1) on most of
+                       them: ``t`` is measured along the normalized direction, where the contract wants the
+                       parametric ``t`` of ``p = o + t d``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness.compare.judge import Judgement
+from harness.oracle import OracleResult
+from harness.records import ERRORS, LABELS, NONFINITE, Query
+
+DISTANCE_SHARE = 0.9
+"""'t is a distance' when ``t / t_exact`` is ``|d|`` within 1e-3 on this share of the right-sphere hits (and
+``|d|`` is not 1 there): a parametric ``t`` can match ``|d| t_exact`` only by accident."""
+EXAMPLES_PER_CLASS = 3
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    name: str
+    rays: int
+    text: str
+
+    def record(self) -> dict:
+        return {"name": self.name, "rays": self.rays, "text": self.text}
+
+
+def diagnose(query: Query, judged: Judgement, oracle: OracleResult) -> list[Diagnosis]:
+    """The diagnoses of the module docstring that ``judged`` (an answer to ``query``) shows."""
+    t = np.asarray(judged.hits.t_param, dtype=np.float64)
+    hit = np.asarray(judged.hits.index) >= 0
+    out: list[Diagnosis] = []
+
+    def add(name: str, mask: np.ndarray, text: str) -> None:
+        count = int(np.count_nonzero(mask))
+        if count:
+            out.append(Diagnosis(name, count, text.format(n=count)))
+
+    with np.errstate(invalid="ignore"):
+        add("behind origin", hit & (t < 0), "{n} hits lie behind the ray origin (t < 0): the near root is taken "
+            "without checking it against tmin")
+        if query.tmin > 0:
+            add("below tmin", hit & (t >= 0) & (t < query.tmin), "{n} hits lie in [0, tmin): roots below "
+                f"tmin = {query.tmin:g} are accepted (tmin ignored, or taken as 0)")
+        add("beyond tmax", hit & (t > query.tmax), f"{{n}} hits lie beyond tmax = {query.tmax:g}")
+        add("finite t on a miss", ~hit & np.isfinite(t), "{n} misses return a finite t (a miss returns t = inf)")
+    add("non-finite t", np.isin(judged.classification.label, (NONFINITE,)), "{n} rays return NaN, or an "
+        "infinite t with a hit")
+    distance = _t_is_distance(query, judged, oracle)
+    if distance is not None:
+        out.append(distance)
+    return out
+
+
+def _t_is_distance(query: Query, judged: Judgement, oracle: OracleResult) -> Diagnosis | None:
+    rows = np.flatnonzero(judged.same_sphere & np.isfinite(judged.rel_err))
+    if rows.size == 0:
+        return None
+    length = np.linalg.norm(np.asarray(query.directions, dtype=np.float64)[rows], axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.asarray(judged.hits.t_param, dtype=np.float64)[rows] / oracle.t_float64[rows]
+    telling = np.abs(length - 1) > 1e-3
+    if np.count_nonzero(telling) < max(1, DISTANCE_SHARE * rows.size):
+        return None
+    matches = np.count_nonzero(telling & (np.abs(ratio / length - 1) < 1e-3))
+    if matches < DISTANCE_SHARE * rows.size:
+        return None
+    return Diagnosis("t is a distance", int(matches),
+                     f"on {matches} of {rows.size} hits on the right sphere t = |d| t_exact: t is measured along the "
+                     "normalized direction; return the parametric t = t_distance / |d| (p = o + t d)")
+
+
+def examples(query: Query, judged: Judgement, oracle: OracleResult, *,
+             per_class: int = EXAMPLES_PER_CLASS) -> list[dict]:
+    """The first ``per_class`` rays of each error class: the ray (its index, origin, direction), what the
+    entrant returned and what the oracle says."""
+    label = judged.classification.label
+    out = []
+    for code in ERRORS:
+        for i in np.flatnonzero(label == code)[:per_class]:
+            out.append({
+                "class": LABELS[code], "ray": int(i),
+                "origin": [float(x) for x in query.origins[i]], "direction": [float(x) for x in query.directions[i]],
+                "t": float(judged.hits.t_param[i]), "index": int(judged.hits.index[i]),
+                "exact_t": float(oracle.t_float64[i]), "exact_index": int(oracle.index[i]),
+                "silhouette_ulps": float(judged.classification.silhouette_ulps[i]),
+            })
+    return out

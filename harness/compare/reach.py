@@ -1,0 +1,47 @@
+"""Limits relative to sound forms, where a scene's conditioning puts a metric out of reach of a precision
+class (the scene's ``[reach.<precision>]``, :class:`harness.scene.OutOfReach`).
+
+A radius-1e6 ground seen from 1 unit above leaves every float32 form percent-level wrong in ``t``: the
+quadratic's terms are about 1e12 where the roots are 1 to 1000, and float32 keeps 7 digits. A fixed float32
+limit there fails every float32 entrant however well it is written; no limit at all passes any. So there the
+entrant is judged against what the sound forms of its class (``peers``: the registered formulations and
+Mitsuba's own answer) achieve on the very same rays: the limit is ``margin`` times the worst of them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from harness.compare.judge import judge, statistic
+from harness.gate import BY_KEY, LIMITS
+from harness.oracle import OracleResult
+from harness.records import Hits, Query
+from harness.scene import OutOfReach
+
+KEY_OF = {t.metric: t.key for t in LIMITS}
+
+
+def peer_value(metric: str, query: Query, hits: Hits, oracle: OracleResult, precision: str) -> float:
+    """``metric`` (one of :data:`harness.scene.REACH_METRICS`) of one answer, as the gate measures it."""
+    judged = judge(query, hits, oracle, precision=precision)
+    if metric == "t_rel_err_p99":
+        return judged.t_rel_err_p99
+    return statistic(np.max, judged.rel_err[judged.same_sphere])
+
+
+def peer_limits(reach: OutOfReach, query: Query, oracle: OracleResult,
+                peer_hits: dict[str, Hits]) -> tuple[dict[str, float], dict[str, str], dict[str, dict[str, float]]]:
+    """For each metric ``reach`` names: its limit (``margin`` times the worst peer on these rays) and the
+    reason, by threshold key; and the peers' values, by metric."""
+    label = {"f32": "float32", "f64": "float64"}[reach.precision]
+    limits, reasons, values = {}, {}, {}
+    for metric in reach.metrics:
+        measured = {name: peer_value(metric, query, hits, oracle, reach.precision) for name, hits in peer_hits.items()}
+        key = KEY_OF[metric]
+        limits[key] = reach.margin * max(measured.values())
+        values[metric] = measured
+        reasons[key] = (f"out of reach of every {label} form here ({reach.reason}; the default limit, "
+                        f"{BY_KEY[key].default_for(reach.precision):g}, is not met by any), so judged against the "
+                        f"sound {label} forms on the same rays: {reach.margin:g} x the worst of "
+                        + ", ".join(f"{name} {value:.3g}" for name, value in measured.items()))
+    return limits, reasons, values

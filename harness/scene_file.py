@@ -1,0 +1,372 @@
+"""Scene files: ``reference_scenes/<name>/scene.toml`` -> frozen :class:`~harness.scene.Scene`.
+
+The schema is documented in the README. Validation is strict: a missing or
+unknown key, a wrong type, a non-finite number or an inconsistent scene raises
+:class:`~harness.errors.SceneError`, whose one-line message names the file and
+the key (``sphere[1].radius``, ``material.red.albedo``, ``camera.fov``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from harness import gate
+from harness.errors import SceneError
+from harness.scene import (
+    MAX_PIXELS,
+    NAME_RE,
+    REACH_METRICS,
+    RGB,
+    Camera,
+    ConstantLight,
+    DirectionalLight,
+    Light,
+    Material,
+    OutOfReach,
+    PointLight,
+    RenderSettings,
+    Scene,
+    Sphere,
+    Vec3,
+)
+from harness.stiff.families import FAMILIES
+
+MATERIAL_KEYS = {"flat": "color", "diffuse": "albedo", "mirror": "reflectance", "dielectric": "ior"}
+LIGHT_KEYS = {"point": ("position", "intensity"), "directional": ("direction", "irradiance"),
+              "constant": ("radiance",)}
+CAMERA_TYPES = ("perspective", "orthographic")
+
+
+class _Reader:
+    """Typed access to one TOML table; every error names file and key."""
+
+    def __init__(self, path: Path, table: Any, prefix: str):
+        self.path, self.prefix = path, prefix
+        if not isinstance(table, dict):
+            raise SceneError(path, prefix, f"must be a table, got {_type_name(table)}")
+        self.table = table
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def fail(self, name: str, reason: str) -> SceneError:
+        return SceneError(self.path, self.key(name), reason)
+
+    def check_keys(self, required: set[str], optional: set[str] = frozenset()) -> None:
+        for name in sorted(required - self.table.keys()):
+            raise self.fail(name, "missing required key")
+        for name in sorted(self.table.keys() - required - optional):
+            allowed = ", ".join(sorted(required | optional))
+            raise self.fail(name, f"unknown key (allowed: {allowed})")
+
+    def raw(self, name: str, default: Any = None) -> Any:
+        return self.table.get(name, default)
+
+    def number(self, name: str, default: float | None = None) -> float:
+        value = self.table.get(name, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(name, f"must be a number, got {_type_name(value)}")
+        if not math.isfinite(value):
+            raise self.fail(name, f"must be finite, got {value}")
+        return float(value)
+
+    def integer(self, name: str) -> int:
+        value = self.table.get(name)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(name, f"must be an integer, got {_type_name(value)}")
+        return value
+
+    def string(self, name: str, default: str | None = None) -> str:
+        value = self.table.get(name, default)
+        if not isinstance(value, str):
+            raise self.fail(name, f"must be a string, got {_type_name(value)}")
+        return value
+
+    def vec3(self, name: str) -> Vec3:
+        value = self.table.get(name)
+        if (not isinstance(value, list) or len(value) != 3
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
+            raise self.fail(name, f"must be a list of 3 numbers, got {_describe(value)}")
+        if not all(math.isfinite(v) for v in value):
+            raise self.fail(name, f"must be finite, got {value}")
+        return (float(value[0]), float(value[1]), float(value[2]))
+
+    def rgb(self, name: str) -> RGB:
+        """A colour: one number (grey) or three."""
+        if isinstance(self.table.get(name), list):
+            value = self.vec3(name)
+        else:
+            v = self.number(name)
+            value = (v, v, v)
+        if min(value) < 0:
+            raise self.fail(name, f"must be >= 0, got {list(value)}")
+        return value
+
+
+def _type_name(value: Any) -> str:
+    return {bool: "a boolean", str: "a string", list: "a list", dict: "a table",
+            int: "an integer", float: "a number", type(None): "nothing"}.get(type(value), type(value).__name__)
+
+
+def _describe(value: Any) -> str:
+    return f"a list of {len(value)}" if isinstance(value, list) else _type_name(value)
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a ``scene.toml``; the scene's name is its folder's name."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise SceneError(path, "(file)", "no such file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(path, "(syntax)", f"invalid TOML: {e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise SceneError(path, "(file)", f"cannot read: {e}") from None
+    return parse_scene(data, path)
+
+
+def _check_name(path: Path, key: str, name: str, what: str) -> None:
+    if not NAME_RE.fullmatch(name) or ".." in name:
+        raise SceneError(path, key, f"{what} {name!r} must be 1-64 ASCII letters, digits, '_', '.' or '-' "
+                                    "(no path separators, no '..')")
+
+
+def parse_scene(data: dict, path: Path) -> Scene:
+    _check_name(path, "(scene name)", path.parent.name, "the scene's folder name")
+    top = _Reader(path, data, "")
+    top.check_keys({"description", "camera", "sphere", "material"},
+                   {"light", "gate", "expect", "render", "stiff", "reach"})
+    description = top.string("description")
+    if any(ord(ch) < 32 for ch in description):
+        raise top.fail("description", "must be one line of text (no control characters)")
+
+    camera = _parse_camera(_Reader(path, data["camera"], "camera"))
+
+    if not isinstance(data["material"], dict) or not data["material"]:
+        raise top.fail("material", "must be a table of named materials ([material.NAME])")
+    for name in data["material"]:
+        _check_name(path, f"material.{name}", name, "a material name")
+    materials = {name: _parse_material(_Reader(path, table, f"material.{name}"), name)
+                 for name, table in data["material"].items()}
+
+    spheres = tuple(_parse_sphere(_Reader(path, t, f"sphere[{i}]"), materials)
+                    for i, t in enumerate(_array_of_tables(top, "sphere", required=True)))
+    lights = tuple(_parse_light(_Reader(path, t, f"light[{i}]"))
+                   for i, t in enumerate(_array_of_tables(top, "light")))
+
+    gates = _parse_gate(_Reader(path, data.get("gate", {}), "gate"))
+    expect = _parse_expect(_Reader(path, data.get("expect", {}), "expect"))
+    render = _parse_render(_Reader(path, data.get("render", {}), "render"))
+    reach_reader = _Reader(path, data.get("reach", {}), "reach")
+    reach_reader.check_keys(set(), set(gate.PRECISIONS))
+    reach = {p: _parse_reach(_Reader(path, reach_reader.table[p], f"reach.{p}"), p) for p in reach_reader.table}
+    scene = Scene(path.parent.name, path, description, camera, spheres, materials, lights, gates, expect,
+                  render, _parse_stiff(top), reach)
+    _check_consistency(scene)
+    return scene
+
+
+def _parse_gate(r: _Reader) -> dict[str, dict[str, float]]:
+    """``[gate]`` (every precision class) and ``[gate.f32]`` / ``[gate.f64]`` (one) over the defaults."""
+    r.check_keys(set(), set(gate.BY_KEY) | set(gate.PRECISIONS))
+    gates = {p: dict(gate.DEFAULTS[p]) for p in gate.PRECISIONS}
+    overrides = {p: _thresholds(_Reader(r.path, r.table.get(p, {}), r.key(p))) for p in gate.PRECISIONS}
+    shared = _thresholds(r, skip=gate.PRECISIONS)
+    for p in gate.PRECISIONS:
+        gates[p].update(shared)
+        gates[p].update(overrides[p])
+    return gates
+
+
+def _thresholds(r: _Reader, skip=()) -> dict[str, float]:
+    r.check_keys(set(), set(gate.BY_KEY) | set(skip))
+    values = {}
+    for key in r.table:
+        if key in skip:
+            continue
+        value = r.number(key)
+        if value < 0:
+            raise r.fail(key, f"must be >= 0, got {value}")
+        values[key] = value
+    return values
+
+
+def _parse_reach(r: _Reader, precision: str) -> OutOfReach:
+    r.check_keys({"metrics", "peers", "margin", "reason", "evidence"})
+    names = {}
+    for key in ("metrics", "peers"):
+        value = r.raw(key)
+        if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+            raise r.fail(key, "must be a non-empty list of names")
+        names[key] = tuple(value)
+    for metric in names["metrics"]:
+        if metric not in REACH_METRICS:
+            raise r.fail("metrics", f"unknown metric {metric!r} (allowed: {', '.join(REACH_METRICS)})")
+    margin = r.number("margin")
+    if margin < 1:
+        raise r.fail("margin", f"must be >= 1, got {margin}")
+    evidence_reader = _Reader(r.path, r.raw("evidence"), r.key("evidence"))
+    evidence_reader.check_keys(set(names["metrics"]))
+    evidence = {}
+    for metric in names["metrics"]:
+        values = _Reader(r.path, evidence_reader.table[metric], evidence_reader.key(metric))
+        evidence[metric] = {name: values.number(name) for name in values.table}
+    return OutOfReach(precision, names["metrics"], names["peers"], margin, r.string("reason"), evidence)
+
+
+def _parse_expect(r: _Reader) -> dict[str, str]:
+    expect = {}
+    for name in r.table:
+        verdict = r.string(name)
+        if verdict not in ("pass", "fail"):
+            raise r.fail(name, f"must be 'pass' or 'fail', got {verdict!r}")
+        expect[name] = verdict
+    return expect
+
+
+def _array_of_tables(top: _Reader, name: str, required: bool = False) -> list:
+    value = top.raw(name, [])
+    if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):
+        raise top.fail(name, f"must be an array of tables ([[{name}]])")
+    if required and not value:
+        raise top.fail(name, "needs at least one entry")
+    return value
+
+
+def _parse_camera(r: _Reader) -> Camera:
+    kind = r.string("type", "perspective")
+    if kind not in CAMERA_TYPES:
+        raise r.fail("type", f"unknown camera type {kind!r} (allowed: {', '.join(CAMERA_TYPES)})")
+    common = {"eye", "look_at", "up", "width", "height"}
+    if kind == "perspective":
+        r.check_keys(common | {"fov"}, {"fov_axis", "near_clip", "type"})
+        fov, view_width = r.number("fov"), 0.0
+        if not 0 < fov < 180:
+            raise r.fail("fov", f"must be in (0, 180) degrees, got {fov}")
+    else:
+        r.check_keys(common | {"view_width"}, {"near_clip", "type"})
+        fov, view_width = 0.0, r.number("view_width")
+        if view_width <= 0:
+            raise r.fail("view_width", f"must be > 0, got {view_width}")
+    eye, look_at, up = r.vec3("eye"), r.vec3("look_at"), r.vec3("up")
+    fov_axis = r.string("fov_axis", "x")
+    if fov_axis not in ("x", "y"):
+        raise r.fail("fov_axis", f"must be 'x' or 'y', got {fov_axis!r}")
+    width, height = r.integer("width"), r.integer("height")
+    for name, value in (("width", width), ("height", height)):
+        if value <= 0:
+            raise r.fail(name, f"must be > 0, got {value}")
+    if width * height > MAX_PIXELS:
+        raise r.fail("width", f"{width} x {height} pixels exceeds the limit of {MAX_PIXELS}")
+    near_clip = r.number("near_clip", 1.0)
+    if near_clip <= 0:
+        raise r.fail("near_clip", f"must be > 0, got {near_clip}")
+    forward = [b - a for a, b in zip(eye, look_at)]
+    if math.hypot(*forward) == 0:
+        raise r.fail("look_at", "must differ from eye")
+    cross = (up[1] * forward[2] - up[2] * forward[1],
+             up[2] * forward[0] - up[0] * forward[2],
+             up[0] * forward[1] - up[1] * forward[0])
+    if math.hypot(*cross) <= 1e-9 * math.hypot(*up) * math.hypot(*forward):
+        raise r.fail("up", "must not be parallel to the view direction (look_at - eye)")
+    return Camera(eye, look_at, up, fov, fov_axis, width, height, near_clip, kind, view_width)
+
+
+def _parse_material(r: _Reader, name: str) -> Material:
+    kind = r.raw("type")
+    if kind not in MATERIAL_KEYS:
+        raise r.fail("type", f"unknown material type {kind!r} (allowed: {', '.join(MATERIAL_KEYS)})")
+    key = MATERIAL_KEYS[kind]
+    if kind == "dielectric":
+        r.check_keys({"type", "ior"})
+        ior = r.number("ior")
+        if not 1 <= ior <= 4:
+            raise r.fail("ior", f"must be in [1, 4], got {ior}")
+        return Material(name, kind, (1.0, 1.0, 1.0), ior)
+    if kind == "mirror":
+        r.check_keys({"type"}, {key})
+        colour = r.rgb(key) if key in r.table else (1.0, 1.0, 1.0)
+    else:
+        r.check_keys({"type", key})
+        colour = r.rgb(key)
+    if kind in ("diffuse", "mirror") and max(colour) > 1:
+        raise r.fail(key, f"must be <= 1, got {list(colour)}")
+    return Material(name, kind, colour)
+
+
+def _parse_sphere(r: _Reader, materials: dict[str, Material]) -> Sphere:
+    r.check_keys({"center", "radius", "material"})
+    center, radius, material = r.vec3("center"), r.number("radius"), r.string("material")
+    if radius <= 0:
+        raise r.fail("radius", f"must be > 0, got {radius}")
+    if material not in materials:
+        raise r.fail("material", f"unknown material {material!r} (defined: {', '.join(sorted(materials))})")
+    return Sphere(center, radius, material)
+
+
+def _parse_light(r: _Reader) -> Light:
+    kind = r.raw("type")
+    if kind not in LIGHT_KEYS:
+        raise r.fail("type", f"unknown light type {kind!r} (allowed: {', '.join(LIGHT_KEYS)})")
+    r.check_keys({"type", *LIGHT_KEYS[kind]})
+    if kind == "point":
+        return PointLight(r.vec3("position"), r.rgb("intensity"))
+    if kind == "constant":
+        return ConstantLight(r.rgb("radiance"))
+    direction = r.vec3("direction")
+    length = math.hypot(*direction)
+    if length == 0:
+        raise r.fail("direction", "must not be zero")
+    return DirectionalLight(tuple(v / length for v in direction), r.rgb("irradiance"))
+
+
+def _parse_render(r: _Reader) -> RenderSettings:
+    r.check_keys(set(), {"max_depth", "spp", "reference_spp", "antialias"})
+    defaults = RenderSettings()
+    values = {}
+    if "antialias" in r.table:
+        if not isinstance(r.table["antialias"], bool):
+            raise r.fail("antialias", f"must be true or false, got {_type_name(r.table['antialias'])}")
+        values["antialias"] = r.table["antialias"]
+    for key in ("max_depth", "spp", "reference_spp"):
+        if key in r.table:
+            value = r.integer(key)
+            if value < 1:
+                raise r.fail(key, f"must be >= 1, got {value}")
+            values[key] = value
+    return RenderSettings(**{**asdict(defaults), **values})
+
+
+def _parse_stiff(top: _Reader) -> tuple[str, ...]:
+    value = top.raw("stiff", [])
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise top.fail("stiff", "must be a list of stiff family names")
+    for name in value:
+        if name not in FAMILIES:
+            raise top.fail("stiff", f"unknown family {name!r} (families: {', '.join(FAMILIES)})")
+    return tuple(value)
+
+
+def _check_consistency(scene: Scene) -> None:
+    """Refuse scenes that the two sides would render differently by design."""
+    used = [scene.material_of(i) for i in range(len(scene.spheres))]
+    flat = next((m for m in used if m.type == "flat"), None)
+    if flat is not None and scene.has_diffuse:
+        raise SceneError(
+            scene.path, f"material.{flat.name}",
+            "a flat material cannot share a scene with diffuse ones: Mitsuba models flat colour "
+            "as an area emitter, which would light the diffuse spheres")
+    specular = next((m for m in used if m.type in ("mirror", "dielectric")), None)
+    if specular is not None and scene.has_diffuse:
+        raise SceneError(
+            scene.path, f"material.{specular.name}",
+            "a mirror or dielectric cannot share a scene with diffuse spheres: Mitsuba's path "
+            "tracer would add diffuse interreflection, which the custom Whitted shader leaves out")
+    if len(scene.lights_of("constant")) > 1:
+        raise SceneError(scene.path, "light", "at most one constant environment")

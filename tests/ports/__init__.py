@@ -1,0 +1,1 @@
+"""Faithful ports of published ray-sphere routines, as plugin intersectors (see each module's docstring)."""
