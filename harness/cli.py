@@ -78,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
     p.add_argument("--calibrate", action="store_true",
                    help="measure the default entrants and rewrite harness/stiff/thresholds.toml")
+    p.add_argument("--junit", type=Path, default=None, metavar="FILE",
+                   help="also write JUnit XML: one test case per entrant and family")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write results.json here")
 
     p = sub.add_parser("sweep", help="error against run time of every entrant on the scenes")
     _scenes_option(p)
@@ -195,8 +198,10 @@ def _write_out(path: Path, text: str) -> None:
 
 
 def cmd_stiff(args) -> int:
+    from harness import results as results_layer
     from harness.entrants import registry, resolve
     from harness.report.html import write_stiff_report
+    from harness.report.junit import junit_xml
     from harness.results import new_run_dir, point_latest
     from harness.stiff.families import FAMILIES
     from harness.stiff.measure import stiff_stage
@@ -218,13 +223,22 @@ def cmd_stiff(args) -> int:
     for entrant in result.entrants:
         cells = [result.cell(entrant, f) for f in result.families]
         wrong = {c.family: c.wrong for c in cells if c.wrong}
-        print(f"{entrant}: {sum(wrong.values())} wrong rays of {sum(c.rays for c in cells)}"
+        precision = {"f32": "float32", "f64": "float64"}.get(cells[0].precision, "?") if cells else "?"
+        print(f"{entrant} ({precision}): {sum(wrong.values())} wrong rays of {sum(c.rays for c in cells)}"
               + (f" ({', '.join(f'{k} {v}' for k, v in wrong.items())})" if wrong else ""))
+    for violation in outcome.envelope_violations:
+        print(violation.line())
     for violation in outcome.violations:
         print(f"outside thresholds: {violation.line()}")
+    print(outcome.line())
     run_dir = new_run_dir(args.reports)
-    page = write_stiff_report(run_dir, outcome, command=_command())
+    summary = results_layer.stiff_summary(outcome, command=_command())
+    page = write_stiff_report(run_dir, outcome, summary)
     point_latest(args.reports, run_dir)
+    if args.json:
+        _write_out(args.json, results_layer.dumps(summary))
+    if args.junit:
+        _write_out(args.junit, junit_xml(summary))
     print(f"report: {page}")
     return EXIT_FAIL if outcome.failed else EXIT_PASS
 

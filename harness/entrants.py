@@ -59,6 +59,11 @@ class Intersector:
     is judged by. Declared (registered entrants; a plugin's ``PRECISION``, module or function attribute;
     ``--precision``), else None: the dtype of the ``t`` it returns decides."""
 
+    handles_invalid: bool = False
+    """It claims the documented outcome for invalid input (NaN, infinite or zero rays, degenerate spheres: a
+    miss), so the stiff ``invalid`` family gates it. Registered entrants do; a plugin says so with a
+    ``HANDLES_INVALID = True`` attribute on its function or module."""
+
     def precision_of(self, t) -> str:
         """The class its answer ``t`` is judged in: the declared one, else :func:`harness.records.t_precision`."""
         return self.precision or t_precision(t)
@@ -129,7 +134,9 @@ def resolve(spec: str, precision: str | None = None) -> Intersector:
     declared = precision or getattr(function, "PRECISION", None) or getattr(module, "PRECISION", None)
     if declared is not None and declared not in PRECISIONS:
         raise PluginError(f"plugin {spec!r}: PRECISION must be one of {', '.join(PRECISIONS)}, got {declared!r}")
-    return Intersector(spec, checked(function, spec), f"plugin {spec}", precision=declared)
+    handles_invalid = bool(getattr(function, "HANDLES_INVALID", getattr(module, "HANDLES_INVALID", False)))
+    return Intersector(spec, checked(function, spec), f"plugin {spec}", precision=declared,
+                       handles_invalid=handles_invalid)
 
 
 def check_expectations(path: Path, expect: dict[str, str]) -> None:

@@ -92,6 +92,17 @@ THRESHOLDS: tuple[Threshold, ...] = (
         f64_reason="the worst float64 normal on the shipped scenes: 4.9e-9 rad (the textbook quadratic on "
                    "far_sphere, 1000 radii away); 1e-7 leaves a margin of twenty"),
     Threshold(
+        "shadow_wrong_max", 0,
+        "a shadow ray asks only whether anything lies in [0, tmax]: outside the band the exact answer is the "
+        "only right one; a false occlusion is a dark spot, a leak light through an occluder, and a blocker "
+        "beyond tmax (a search that ignores it) is out of contract",
+        stage="shadows", metric="shadow_wrong"),
+    Threshold(
+        "secondary_wrong_max", 0,
+        "a reflected or refracted ray is judged like a primary one: outside the band and the silhouette limit "
+        "a wrong bounce (hit or miss, sphere, root, contract) is an error",
+        stage="secondary", metric="secondary_wrong"),
+    Threshold(
         "pixel_abs_tol", 1e-4,
         "Mitsuba's pixel-centre render matches an independent float64 shader to about 2e-7; "
         "1e-4 allows float32 hit points",

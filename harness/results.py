@@ -25,6 +25,7 @@ import numpy as np
 
 from harness import __version__, gate
 from harness.errors import InputError
+from harness.stiff.envelopes import EnvelopeViolation
 from harness.stiff.families import FAMILIES
 from harness.stiff.stability import StabilityResult
 from harness.stiff.thresholds import CALIBRATE_COMMAND, Violation
@@ -112,24 +113,32 @@ class StiffOutcome:
 
     result: StabilityResult
     violations: list[Violation]
+    """Calibrated entrants' cells outside their thresholds (harness/stiff/thresholds.toml)."""
     thresholds: dict
+    envelope_violations: list[EnvelopeViolation] = field(default_factory=list)
+    """Entrants outside their precision class's required envelope (harness/stiff/envelopes.toml)."""
+    envelopes: dict = field(default_factory=dict)
+    """entrant -> family -> its envelope (:func:`harness.stiff.envelopes.envelope_records`)."""
 
     @property
     def failed(self) -> bool:
-        return bool(self.violations)
+        return bool(self.violations or self.envelope_violations)
 
     @property
     def gated_entrants(self) -> list[str]:
         return [e for e in self.result.entrants if e in self.thresholds]
 
     def line(self) -> str:
-        """One console line: the verdict, the first violation or who was gated."""
+        """One console line: the verdict and the first violation, or what was checked."""
+        families = len(self.result.families)
+        if self.envelope_violations:
+            return (f"stiff: FAIL ({len(self.envelope_violations)} outside the required envelopes; first: "
+                    f"{self.envelope_violations[0].line()})")
         if self.violations:
             return f"stiff: FAIL ({len(self.violations)} outside thresholds; first: {self.violations[0].line()})"
-        if not self.gated_entrants:
-            return f"stiff: MEASURED ({', '.join(self.result.entrants)}: no calibrated thresholds)"
-        return (f"stiff: PASS ({len(self.result.families)} families within thresholds for "
-                f"{', '.join(self.gated_entrants)})")
+        calibrated = f"; calibrated thresholds for {', '.join(self.gated_entrants)}" if self.gated_entrants else ""
+        return (f"stiff: PASS ({families} families within the required envelopes for "
+                f"{', '.join(self.result.entrants)}{calibrated})")
 
 
 @dataclass
@@ -193,6 +202,7 @@ def scene_record(result: SceneResult) -> dict:
         "error": result.error,
         "fix": result.fix,
         "failed_stages": list(result.verdict.failed_stages),
+        "checked_stages": [s for s in result.stages if any(c.stage == s for c in result.verdict.checks)],
         "checks": [
             {"stage": c.stage, "metric": c.metric, "value": c.value, "limit": c.limit,
              "key": c.key, "passed": c.passed, "reason": c.reason}
@@ -219,11 +229,19 @@ def stiff_record(outcome: StiffOutcome) -> dict:
         "entrants": result.entrants,
         "verdict": FAIL if outcome.failed else PASS,
         "violations": [v.__dict__ for v in outcome.violations],
+        "envelope_violations": [v.record() for v in outcome.envelope_violations],
+        "envelopes": outcome.envelopes,
         "calibrate_command": CALIBRATE_COMMAND,
         "gated_entrants": outcome.gated_entrants,
         "seconds": result.seconds,
         "cells": [cell.record() for cell in result.cells.values()],
     }
+
+
+def stiff_summary(outcome: StiffOutcome, *, command: str) -> dict:
+    """The content of a ``harness stiff`` run's ``results.json``."""
+    record = stiff_record(outcome)
+    return {**header(command), "verdict": record["verdict"], "stability": record}
 
 
 def sort_records(records: list[dict]) -> list[dict]:

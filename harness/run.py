@@ -19,6 +19,7 @@ from harness.compare.hits import compare_hits
 from harness.compare.images import compare_images
 from harness.compare.reach import peer_limits
 from harness.compare.stats import convergence_slope, expected_slope, z_test
+from harness.compare.traced import judge_traced
 from harness.custom.render import CustomRenderer
 from harness.entrants import Intersector, resolve
 from harness.errors import ReferenceStoreError, StaleReference
@@ -63,6 +64,18 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     shape = (scene.camera.height, scene.camera.width)
     ray_class = hits.ray_class.reshape(shape)
     metrics = {"hits": hits.metrics}
+    diagnoses, examples = [d.record() for d in hits.diagnoses], list(hits.examples)
+    if plan.has("shadows") or plan.has("secondary"):
+        with clock("traced"):
+            log = renderer.traced_rays(scene, rays, custom)
+            tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"],
+                          "silhouette_ulps": thresholds["silhouette_ulps_max"]}
+            for kind, stage in (("shadow", "shadows"), ("secondary", "secondary")):
+                if plan.has(stage):
+                    judged = judge_traced(log.entries[kind], kind, precision=precision, **tolerances)
+                    metrics[stage] = judged["metrics"]
+                    diagnoses += judged["diagnoses"]
+                    examples += judged["examples"]
     maps = {"ray_class": ray_class, "t_rel_err": hits.t_rel_err.reshape(shape)}
     maps.update(custom_t=custom.hits.t_param, custom_index=custom.hits.index, reference_t=reference.hits.t_param,
                 reference_index=reference.hits.index, exact_t=hits.oracle.t_float64, exact_index=hits.oracle.index)
@@ -96,8 +109,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     return SceneResult(
         scene.name, scene.description, status_of(verdict.passed, scene.expected(intersector)),
         verdict, metrics, provenance, seconds=clock.total, thresholds=thresholds, precision=precision,
-        stages=plan.stages, timings=clock.seconds, diagnoses=[d.record() for d in hits.diagnoses],
-        examples=hits.examples, maps=maps)
+        stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples, maps=maps)
 
 
 def _peer_limits(scene: Scene, rays, reach: OutOfReach, oracle, reference):

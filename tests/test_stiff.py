@@ -64,8 +64,9 @@ def test_cli_runs_a_plugin_and_writes_the_page(tmp_path, capsys):
                  "--intersector", "rtg-f32", "--intersector", "tests.plugins.faulty:far_root",
                  "--reports", str(tmp_path)])
     out = capsys.readouterr().out
-    assert code == 0, out
-    assert "tests.plugins.faulty:far_root:" in out and "wrong rays" in out
+    assert code == 1, out  # a plugin is gated by its precision class's required envelopes
+    assert "tests.plugins.faulty:far_root (float64):" in out and "wrong rays" in out
+    assert "tests.plugins.faulty:far_root on far: outside the required envelope, errs at 10 (" in out
     record = json.loads((tmp_path / "latest" / "results.json").read_text())["stability"]
     assert record["gated_entrants"] == ["rtg-f32"]
     far_root = {c["family"]: c for c in record["cells"] if c["entrant"] == "tests.plugins.faulty:far_root"}

@@ -57,12 +57,12 @@ def own_sphere(case: Case) -> np.ndarray:
 
 def test_registry_order_and_metadata():
     assert NAMES == ["far", "tiny", "huge_ground", "grazing", "spawn_outward", "spawn_inward", "inside",
-                     "unnormalized", "concentric", "touching", "float32_limits", "invalid"]
+                     "unnormalized", "concentric", "touching", "float32_limits", "invalid", "tmin_end", "tmax_end"]
     for name, family in FAMILIES.items():
         assert family.name == name
         assert family.parameter and family.description
         assert len(family.sweep) >= 2 and all(np.diff(family.sweep) > 0), name
-        assert not family.log_scale or min(family.sweep) > 0, name
+        assert not family.log_scale or 0 not in family.sweep, name  # symlog axes need a nonzero threshold
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -77,7 +77,7 @@ def test_shapes_dtypes_counts_parameters(cases, name):
         for array, shape in ((case.origins, (n, 3)), (case.directions, (n, 3)),
                              (case.centers, (m, 3)), (case.radii, (m,))):
             assert array.dtype == np.float32 and array.shape == shape
-        assert (case.tmin, case.tmax) == (0.0, np.inf)
+        assert (case.tmin, case.tmax) == {"tmin_end": (1.0, np.inf), "tmax_end": (0.0, 1.0)}.get(name, (0.0, np.inf))
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -280,3 +280,25 @@ def test_invalid(cases):
     assert np.all(by_code[6.0].radii < 0)
     assert np.sum(np.isnan(by_code[7.0].centers)) == 1
 
+
+
+@pytest.mark.parametrize("name", ["tmin_end", "tmax_end"])
+def test_interval_end_roots_sit_where_the_parameter_says(cases, name):
+    """The exact entry root lies at (1 + delta) within 3e-7 relative: on the side of the end the sign of delta
+    says, so below tmin the answer is the exit root (beyond the entry) and beyond tmax a miss."""
+    from harness.oracle import exact_intersect
+
+    for case in cases[name]:
+        o, d, c, r = f64(case)
+        f = o - c
+        a, b = np.sum(d * d, axis=1), np.sum(f * d, axis=1)
+        disc = b * b - a * (np.sum(f * f, axis=1) - r[0] ** 2)
+        entry = (-b - np.sqrt(disc)) / a
+        assert np.allclose(entry, 1 + case.parameter, rtol=3e-7, atol=0), (name, case.parameter)
+        oracle = exact_intersect(case.origins, case.directions, case.centers, case.radii, case.tmin, case.tmax)
+        if name == "tmax_end":
+            assert ((oracle.index >= 0) == (case.parameter < 0)).all()
+        else:
+            assert (oracle.index == 0).all()
+            beyond = oracle.t_float64 > 1 + abs(case.parameter) + 1e-3  # the exit root: chords are >= 0.1 in t
+            assert beyond.all() if case.parameter < 0 else not beyond.any()

@@ -20,8 +20,11 @@ The ambiguity band. With ``w = band_ulps`` ulps, a disagreement is
   few ulps: :attr:`harness.oracle.exact.OracleResult.silhouette_gap`);
 * the origin lies within ``w`` of its surface (``| |o - c| - r | <= w``: an
   outward ray from a rounded surface point may have a genuine tiny root);
-* or two spheres' exact roots lie within ``w`` of each other along the ray
-  (the roots from :func:`harness.oracle.sphere_roots`).
+* two spheres' exact roots lie within ``w`` of each other along the ray
+  (the roots from :func:`harness.oracle.sphere_roots`);
+* or a root of either sphere lies within ``w`` of ``tmin`` or ``tmax`` along
+  the ray (:func:`harness.oracle.root_pairs`): the end of the search interval
+  then decides the answer in its last ulp.
 
 The silhouette limit. Every hit/miss disagreement (a false hit, a false miss,
 or a wrong sphere where one of the two is missed) records how far the exact
@@ -43,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.oracle import OracleResult, sphere_roots
+from harness.oracle import OracleResult, root_pairs, sphere_roots
 from harness.records import (  # noqa: F401  (the verdict vocabulary, re-exported for the judge's users)
     AMBIGUOUS,
     CORRECT,
@@ -181,6 +184,22 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
         t_b = sphere_roots(o[sub], d[sub], c, r, tmin, exact_index[sub])
         tie_width = np.maximum(width[sub, index[sub]], width[sub, exact_index[sub]])
         ambiguous[both] |= np.abs(t_a - t_b) * np.linalg.norm(d[sub], axis=1) <= tie_width
+    ends = [e for e in (tmin, tmax) if np.isfinite(e)]
+    for which in (index, exact_index) if ends else ():
+        rows = np.flatnonzero(~ambiguous & (which[disputed] >= 0))
+        sub = disputed[rows]
+        if sub.size == 0:
+            continue
+        # A root of either sphere within the band of tmin or tmax: the answer tips with the last ulp.
+        roots = root_pairs(o[sub], d[sub], c, r, which[sub])
+        length = np.linalg.norm(d[sub], axis=1)
+        tol = width[sub, which[sub]]
+        with np.errstate(invalid="ignore"):
+            at_end = np.zeros(sub.size, dtype=bool)
+            for root in roots:
+                for end in ends:
+                    at_end |= np.abs(root - end) * length <= tol
+        ambiguous[rows[at_end]] = True
     label[disputed[ambiguous]] = AMBIGUOUS
     in_band[disputed[ambiguous]] = True
 

@@ -290,7 +290,8 @@ def _make(formulation: Formulation, precision: str) -> Intersector:
     intersect.__doc__ = f"{formulation.summary}, {np.dtype(DTYPES[precision]).name}, one Dr.Jit kernel."
     intersect.kernel = kernel
     return Intersector(name, intersect, f"{formulation.summary}, {np.dtype(DTYPES[precision]).name}, Dr.Jit kernel",
-                       kind="drjit", expect_as=(name.removesuffix(DRJIT_SUFFIX),), precision=precision)
+                       kind="drjit", expect_as=(name.removesuffix(DRJIT_SUFFIX),), precision=precision,
+                       handles_invalid=True)
 
 
 DRJIT_INTERSECTORS: dict[str, Intersector] = {

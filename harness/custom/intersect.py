@@ -231,7 +231,7 @@ def _make(formulation: Formulation, precision: str) -> Intersector:
     name = f"{formulation.name}-{precision}"
     intersect.__name__ = intersect.__qualname__ = name.replace("-", "_")
     return Intersector(name, intersect, f"{formulation.summary}, {np.dtype(dtype).name}", kind="numpy",
-                       precision=precision)
+                       precision=precision, handles_invalid=True)
 
 
 INTERSECTORS: dict[str, Intersector] = {

@@ -13,13 +13,16 @@ from typing import Callable
 import numpy as np
 
 from harness.custom import drjit_backend
-from harness.custom.shade import shade, surface_at
+from harness.custom.shade import TraceLog, shade, surface_at
 from harness.entrants import Intersector
 from harness.estimators import mean_var_from_sums
 from harness.plan import plan_scene
 from harness.rays import Rays, primary_rays, rays_through
 from harness.records import Hits, Render, Surface
 from harness.scene import Scene
+
+TRACE_SEED = 7
+"""The seed of :meth:`CustomRenderer.traced_rays`' one sample: the same rays every run."""
 
 ShadeFn = Callable[..., np.ndarray]
 """``shade(scene, rays, hits, surface, intersect, rng=None) -> radiance`` (N, 3): :func:`harness.custom.shade.shade`
@@ -72,6 +75,19 @@ class CustomRenderer:
         spp = scene.render.spp if spp is None else spp
         mean, variance = self.estimate(scene, rays, hits, surface, spp, seed)
         return Render(hits, surface, mean.reshape(shape), variance.reshape(shape), spp)
+
+    def traced_rays(self, scene: Scene, rays: Rays, render: Render, seed: int = TRACE_SEED) -> TraceLog:
+        """The shadow and secondary rays of one shading pass from ``render``'s primary hits on ``rays`` (one
+        sample where the scene samples), each traced by the intersector through its contract and recorded
+        with its answer: what the judge checks beyond the primary rays. The numpy shader generates them,
+        whichever shader renders: the Dr.Jit one traces such rays inside its kernel, with the same formula
+        lines, where no contract call could record them."""
+        log = TraceLog()
+        surface = render.surface
+        if surface is None and scene.needs_surface:
+            surface = surface_at(scene, rays, render.hits)
+        shade(scene, rays, render.hits, surface, self.intersector, np.random.default_rng([seed]), log=log)
+        return log
 
     def estimate(self, scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, spp: int,
                  seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -36,7 +36,7 @@ import numpy as np
 
 from harness.entrants import IntersectFn
 from harness.rays import Rays
-from harness.records import Hits, Surface
+from harness.records import Hits, Query, Surface
 from harness.scene import Scene
 
 RAY_EPSILON = 1500 * 2.0**-24
@@ -63,12 +63,14 @@ def surface_at(scene: Scene, rays: Rays, hits: Hits) -> Surface:
 
 
 def shade(scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, intersect: IntersectFn,
-          rng: np.random.Generator | None = None, *, shader_class: type[NumpyShader] | None = None) -> np.ndarray:
+          rng: np.random.Generator | None = None, *, shader_class: type[NumpyShader] | None = None,
+          log: TraceLog | None = None) -> np.ndarray:
     """Radiance (N, 3) float64 along each ray: one sample where the scene needs
     sampling (``rng`` required), else the exact value. ``surface`` is needed only
     when :attr:`Scene.needs_surface`. ``shader_class``: :class:`NumpyShader` or a
-    subclass with some of its parts replaced (the self-test's faults)."""
-    return (shader_class or NumpyShader)(scene, intersect, rng).radiance(rays, hits, surface, depth=1)
+    subclass with some of its parts replaced (the self-test's faults). ``log``:
+    where the shadow and secondary queries and their answers are recorded."""
+    return (shader_class or NumpyShader)(scene, intersect, rng, log).radiance(rays, hits, surface, depth=1)
 
 
 def point_light_falloff(distance2: np.ndarray) -> np.ndarray:
@@ -106,6 +108,30 @@ def _cosine_directions(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return local[:, :1] * t + local[:, 1:2] * b + local[:, 2:] * n
 
 
+class TraceLog:
+    """Every query the shader put to the intersector under test beyond the primary rays, with its answer, by
+    kind: ``shadow`` (one per light and lit point) and ``secondary`` (reflected and refracted rays). At most
+    ``max_rays`` rays per kind are kept (the first ones), so that a sampled scene's log stays small."""
+
+    KINDS = ("shadow", "secondary")
+
+    def __init__(self, max_rays: int = 1 << 18):
+        self.max_rays = max_rays
+        self.entries: dict[str, list[tuple[Query, Hits]]] = {kind: [] for kind in self.KINDS}
+
+    def rays(self, kind: str) -> int:
+        return sum(len(q) for q, _ in self.entries[kind])
+
+    def record(self, kind: str, query: Query, t, index) -> None:
+        room = self.max_rays - self.rays(kind)
+        if room <= 0 or len(query) == 0:
+            return
+        keep = slice(0, min(room, len(query)))
+        self.entries[kind].append((
+            Query(query.origins[keep], query.directions[keep], query.centers, query.radii, query.tmin, query.tmax),
+            Hits(np.asarray(t)[keep], np.asarray(index, dtype=np.int32)[keep])))
+
+
 class NumpyShader:
     """The shader of the module docstring, on numpy arrays. Its parts are the seams a variant replaces in a
     subclass (:mod:`harness.selftest` plants its faults so): :attr:`falloff` (a point light's),
@@ -116,8 +142,8 @@ class NumpyShader:
     ray_epsilon = RAY_EPSILON
     fresnel = staticmethod(fresnel_dielectric)
 
-    def __init__(self, scene: Scene, intersect: IntersectFn, rng):
-        self.scene, self.intersect, self.rng = scene, intersect, rng
+    def __init__(self, scene: Scene, intersect: IntersectFn, rng, log: TraceLog | None = None):
+        self.scene, self.intersect, self.rng, self.log = scene, intersect, rng, log
         self.centers, self.radii = scene.sphere_arrays()
         materials = [scene.material_of(i) for i in range(len(scene.spheres))]
         self.kinds = np.array([m.type for m in materials] + ["none"])
@@ -131,6 +157,8 @@ class NumpyShader:
         rays = Rays(origins.astype(np.float32), directions.astype(np.float32), 0.0, np.inf)
         t, index = self.intersect(rays.origins, rays.directions, self.centers, self.radii, 0.0, np.inf)
         hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
+        if self.log is not None:
+            self.log.record("secondary", rays.against(self.centers, self.radii), t, index)
         return rays, hits, surface_at(self.scene, rays, hits)
 
     def spawn(self, p: np.ndarray, n: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -141,8 +169,10 @@ class NumpyShader:
 
     def visible(self, origins: np.ndarray, directions: np.ndarray, tmax: float) -> np.ndarray:
         """Whether each shadow ray reaches ``tmax`` unblocked, traced by the intersector under test."""
-        _, blocker = self.intersect(origins.astype(np.float32), directions.astype(np.float32),
-                                    self.centers, self.radii, 0.0, tmax)
+        o, d = origins.astype(np.float32), directions.astype(np.float32)
+        t, blocker = self.intersect(o, d, self.centers, self.radii, 0.0, tmax)
+        if self.log is not None:
+            self.log.record("shadow", Query(o, d, self.centers, self.radii, 0.0, float(tmax)), t, blocker)
         return np.asarray(blocker) < 0
 
     def radiance(self, rays: Rays, hits: Hits, surface: Surface | None, depth: int) -> np.ndarray:

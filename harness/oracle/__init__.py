@@ -1,5 +1,5 @@
 """The exact oracle: who is right when two intersectors disagree."""
 
-from harness.oracle.exact import OracleResult, exact_intersect, sphere_roots
+from harness.oracle.exact import OracleResult, exact_intersect, root_pairs, sphere_roots
 
-__all__ = ["OracleResult", "exact_intersect", "sphere_roots"]
+__all__ = ["OracleResult", "exact_intersect", "root_pairs", "sphere_roots"]

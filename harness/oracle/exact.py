@@ -332,6 +332,36 @@ def sphere_roots(origins, directions, centers, radii, tmin: float, spheres) -> n
     return out
 
 
+def root_pairs(origins, directions, centers, radii, spheres) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) float64 ``(near, far)``: both roots of sphere ``spheres[i]`` along ray ``i`` (any sign, no search
+    interval), from the double-word discriminant ``a r^2 - |f x d|^2`` and the q-form, rounded to float64: to
+    about 1e-30 relative away from tangency (near it the roots are ill-conditioned whatever the method). NaN
+    where the line misses the sphere or it is invalid. What the judge needs to tell whether a disputed root
+    lies at an end of the search interval (:func:`harness.compare.classify.classify`)."""
+    spheres = np.asarray(spheres, dtype=np.int64)
+    c, r = np.asarray(centers, dtype=np.float64).reshape(-1, 3), np.asarray(radii, dtype=np.float64).reshape(-1)
+    near, far = np.full(len(spheres), np.nan), np.full(len(spheres), np.nan)
+    for k in np.unique(spheres):
+        rows = np.flatnonzero(spheres == k)
+        o_cols = tuple(np.ascontiguousarray(np.asarray(origins, dtype=np.float64)[rows, i]) for i in range(3))
+        d_cols = tuple(np.ascontiguousarray(np.asarray(directions, dtype=np.float64)[rows, i]) for i in range(3))
+        ray = _ray_terms(d_cols)
+        terms = _line_terms(o_cols, ray, c[k], r[k])
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            b = dw.add(dw.add(*(dw.mul_fp(terms.f[i], d_cols[i], terms.f_parts[i], ray.d_parts[i])
+                                for i in range(2))),
+                       dw.mul_fp(terms.f[2], d_cols[2], terms.f_parts[2], ray.d_parts[2]))
+            real = (terms.disc[0] >= 0) & np.isfinite(r[k]) & (r[k] > 0)
+            root = dw.sqrt((np.where(real, terms.disc[0], 0.0), np.where(real, terms.disc[1], 0.0)))
+            sign = np.where(b[0] >= 0, 1.0, -1.0)
+            q = dw.neg(dw.add(b, (sign * root[0], sign * root[1])))
+            t_q = dw.to_float(dw.div(q, ray.a))
+            t_c = dw.to_float(dw.div(dw.sub(terms.ff, terms.r2), q))
+        near[rows] = np.where(real, np.minimum(t_q, t_c), np.nan)
+        far[rows] = np.where(real, np.maximum(t_q, t_c), np.nan)
+    return near, far
+
+
 class _Best:
     """Per ray, the closest certified hit so far (double-word root, its relative bound, sphere) and
     whether the ray needs the rational fallback."""

@@ -284,7 +284,7 @@ def _make(name: str, variant: str, normalize: bool, summary: str) -> Intersector
 
     intersect.__name__ = intersect.__qualname__ = name.replace("-", "_")
     intersect.__doc__ = f"{summary} (see harness.reference.entrants)."
-    return Intersector(name, intersect, summary, kind="mitsuba", precision="f32")
+    return Intersector(name, intersect, summary, kind="mitsuba", precision="f32", handles_invalid=True)
 
 
 MITSUBA_ENTRANTS: dict[str, Intersector] = {

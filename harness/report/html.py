@@ -52,13 +52,12 @@ def write_index(run_dir: Path, summary: dict, env: jinja2.Environment | None = N
     return index
 
 
-def write_stiff_report(run_dir: Path, outcome: StiffOutcome, *, command: str) -> Path:
-    """The report of ``harness stiff``: ``stability.html`` and ``results.json``."""
-    record = results_layer.stiff_record(outcome)
-    summary = {**results_layer.header(command), "verdict": record["verdict"], "stability": record}
+def write_stiff_report(run_dir: Path, outcome: StiffOutcome, summary: dict) -> Path:
+    """The report of ``harness stiff``: ``stability.html`` and ``results.json``
+    (``summary``: :func:`harness.results.stiff_summary` of ``outcome``)."""
     results_layer.write_results(run_dir, summary)
     copy_static(run_dir)
-    return write_stability(run_dir, environment(), summary, record, outcome.result)
+    return write_stability(run_dir, environment(), summary, summary["stability"], outcome.result)
 
 
 def write_report(run_dir: Path, results: list[SceneResult], summary: dict, *, stability: StiffOutcome | None = None,

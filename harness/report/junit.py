@@ -11,8 +11,11 @@ from harness.results import ERROR, XFAIL, XPASS, format_number
 def junit_xml(results: dict) -> str:
     suite = ET.Element("testsuite", name="harness", timestamp=results["created_utc"])
     counts = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
-    for scene in results["scenes"]:
-        stages = [s for s in scene["stages"] if s != "stiff"] or ["hits"]  # stiff: one case of its own
+    for scene in results.get("scenes", []):
+        # One case per stage that has checks of its own (stiff: one case for the run); an unreadable
+        # reference errors every stage the scene has.
+        stages = [s for s in (scene["stages"] if scene["status"] == ERROR else scene["checked_stages"])
+                  if s != "stiff"] or ["hits"]
         for stage in stages:
             case = ET.SubElement(suite, "testcase", classname=f"harness.{scene['name']}", name=stage,
                                  time=f"{scene['seconds'] / len(stages):.3f}")
@@ -35,14 +38,28 @@ def junit_xml(results: dict) -> str:
                 counts["failures"] += 1
     stability = results.get("stability")
     if stability:
-        case = ET.SubElement(suite, "testcase", classname="harness.stiff", name="stiff")
-        counts["tests"] += 1
-        if stability["violations"]:
-            message = "; ".join(f"{v['entrant']} on {v['family']}: {v['metric']} = {format_number(v['value'])} "
-                                f"> {format_number(v['limit'])}" for v in stability["violations"])
-            ET.SubElement(case, "failure", message=message)
-            counts["failures"] += 1
+        _stiff_cases(suite, stability, counts)
     for key, value in counts.items():
         suite.set(key, str(value))
     ET.indent(suite)
     return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(suite, encoding="unicode") + "\n"
+
+
+def _stiff_cases(suite: ET.Element, stability: dict, counts: dict) -> None:
+    """One case per entrant and family; a failure names the required envelope it leaves (with the reason) or
+    the calibrated threshold it exceeds."""
+    envelope = {(v["entrant"], v["family"]): v for v in stability.get("envelope_violations", [])}
+    thresholds: dict = {}
+    for v in stability["violations"]:
+        thresholds.setdefault((v["entrant"], v["family"]), []).append(v)
+    for cell in stability["cells"]:
+        key = (cell["entrant"], cell["family"])
+        case = ET.SubElement(suite, "testcase", classname=f"harness.stiff.{cell['entrant']}", name=cell["family"])
+        counts["tests"] += 1
+        messages = [envelope[key]["line"]] if key in envelope else []
+        messages += [f"{v['metric']} = {format_number(v['value'])} > {format_number(v['limit'])} (calibrated)"
+                     for v in thresholds.get(key, [])]
+        if messages:
+            failure = ET.SubElement(case, "failure", message="; ".join(messages))
+            failure.text = envelope[key]["reason"] if key in envelope else ""
+            counts["failures"] += 1

@@ -44,8 +44,13 @@ def _merge_stability(parts: list[dict]) -> dict | None:
     merged["cells"] = list(cells.values())
     merged["families"] = {k: v for part in parts for k, v in part["families"].items()}
     merged["violations"] = [v for part in parts for v in part["violations"]]
+    merged["envelope_violations"] = [v for part in parts for v in part.get("envelope_violations", [])]
+    merged["envelopes"] = {}
+    for part in parts:
+        for entrant, by_family in part.get("envelopes", {}).items():
+            merged["envelopes"].setdefault(entrant, {}).update(by_family)
     merged["gated_entrants"] = sorted({e for part in parts for e in part["gated_entrants"]})
-    merged["verdict"] = FAIL if merged["violations"] else PASS
+    merged["verdict"] = FAIL if merged["violations"] or merged["envelope_violations"] else PASS
     return merged
 
 

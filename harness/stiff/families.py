@@ -52,16 +52,22 @@ sweeps one parameter across the break. The families, in the order of
 ``invalid``
     NaN, infinite and zero inputs and degenerate spheres, one kind per sweep
     value (codes in :data:`INVALID_KINDS`); the documented outcome is a miss.
+``tmin_end``, ``tmax_end``
+    the search interval's ends: ``tmin = 1`` (as for primary rays) or
+    ``tmax = 1`` (as for a point light's shadow ray), and each ray's entry
+    root at ``1 + delta`` with ``delta`` = -1e-2 ... +1e-2 (signed): just below
+    ``tmin`` the entry is out of range and the exit root is the answer, just
+    above it the entry is; just below ``tmax`` it is a hit, just above a miss.
 
 How a case is built: the scene (origins, centres, radii) is drawn in float64
 and rounded to float32 first; the directions are then aimed, in float64, from
 those rounded origins at those rounded spheres, and rounded last. So the
 float32 inputs, which the oracle takes as exact, still carry the intended
 geometry up to one rounding of the direction (~1e-7 rad). Aimed rays use
-:func:`_disk_fractions`: 70 % across the sphere's apparent disk, 15 % just
+:func:`disk_fractions`: 70 % across the sphere's apparent disk, 15 % just
 inside and 15 % just outside its silhouette.
 
-Every case has ``tmin = 0`` and ``tmax = inf``. :func:`generate` is
+Every case but ``tmin_end`` and ``tmax_end`` has ``tmin = 0`` and ``tmax = inf``. :func:`generate` is
 deterministic: case ``i`` of family ``name`` draws from
 ``np.random.default_rng([seed, crc32(name), i])``, so the same seed gives
 bit-identical arrays, and adding or reordering families changes no other
@@ -76,15 +82,24 @@ from typing import Callable
 
 import numpy as np
 
-from harness.records import Query
-
-MITSUBA_RAY_EPSILON = 1500 * 2.0**-24
-"""Mitsuba 3's ``math::RayEpsilon<float>`` (``1500 * Epsilon``, ``Epsilon = 2^-24``)."""
-
-SILHOUETTE_SHARE_INSIDE = 0.15
-SILHOUETTE_SHARE_OUTSIDE = 0.15
-SILHOUETTE_MARGIN_RANGE = (1e-6, 1e-2)
-"""Aimed rays near a silhouette sit at ``(1 -+ m) * alpha``, ``m`` log-uniform in this range."""
+from harness.stiff.geometry import (  # noqa: F401  (Case and spawn_offset: part of this module's interface)
+    MITSUBA_RAY_EPSILON,
+    Case,
+    aim_at_sphere,
+    direction_lengths,
+    directions_around,
+    disk_fractions,
+    log_uniform,
+    make_case,
+    points_around,
+    random_perpendicular,
+    round_f32,
+    separated_spheres,
+    spawn_offset,
+    unit,
+    unit_vectors,
+    view,
+)
 
 SPAWN_MIN_COSINE = 1e-3
 """Smallest cosine between a spawned direction and the normal. Rounding a
@@ -118,37 +133,6 @@ well-conditioned sphere with rays aimed at it."""
 
 
 @dataclass(frozen=True)
-class Case:
-    """One batch of rays against one set of spheres, for one value of the family's sweep parameter."""
-
-    family: str
-    parameter: float  # the sweep value for this batch
-    origins: np.ndarray  # float32 (N, 3)
-    directions: np.ndarray  # float32 (N, 3), NOT normalized in general
-    centers: np.ndarray  # float32 (M, 3)
-    radii: np.ndarray  # float32 (M,)
-    tmin: float
-    tmax: float
-
-    def __post_init__(self):
-        n_rays, n_spheres = len(self.origins), len(self.radii)
-        for name, shape in (("origins", (n_rays, 3)), ("directions", (n_rays, 3)),
-                            ("centers", (n_spheres, 3)), ("radii", (n_spheres,))):
-            value = getattr(self, name)
-            if not isinstance(value, np.ndarray) or value.dtype != np.float32 or value.shape != shape:
-                raise ValueError(f"Case.{name}: expected float32 {shape}, got "
-                                 f"{getattr(value, 'dtype', type(value).__name__)} {np.shape(value)}")
-
-    @property
-    def n_rays(self) -> int:
-        return len(self.origins)
-
-    @property
-    def query(self) -> Query:
-        return Query(self.origins, self.directions, self.centers, self.radii, self.tmin, self.tmax)
-
-
-@dataclass(frozen=True)
 class Family:
     name: str
     parameter: str  # what the sweep parameter is, with unit, e.g. "distance / radius"
@@ -159,194 +143,67 @@ class Family:
 
 
 # ---------------------------------------------------------------------------
-# Geometry helpers, all float64.
-
-
-def _round_f32(x) -> np.ndarray:
-    """``x`` rounded to float32 and held in float64: the values the oracle will see."""
-    return np.asarray(x, dtype=np.float64).astype(np.float32).astype(np.float64)
-
-
-def _norm(v: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.einsum("...i,...i->...", v, v))
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / _norm(v)[..., None]
-
-
-def _unit_vectors(rng: np.random.Generator, n: int) -> np.ndarray:
-    """``n`` directions uniform on the unit sphere, (n, 3)."""
-    return _unit(rng.standard_normal((n, 3)))
-
-
-def _log_uniform(rng: np.random.Generator, low: float, high: float, n: int) -> np.ndarray:
-    return np.exp(rng.uniform(np.log(low), np.log(high), n))
-
-
-def _direction_lengths(rng: np.random.Generator, n: int) -> np.ndarray:
-    """``|d|`` of about 1 but never exactly: log-uniform in [0.5, 2]."""
-    return _log_uniform(rng, 0.5, 2.0, n)
-
-
-def _perpendicular_basis(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit ``u``, ``v`` with ``(u, v, w)`` orthonormal, per row of the unit ``w``
-    (Duff et al. 2017, "Building an orthonormal basis, revisited")."""
-    x, y, z = w[:, 0], w[:, 1], w[:, 2]
-    sign = np.where(z >= 0, 1.0, -1.0)
-    a = -1.0 / (sign + z)
-    b = x * y * a
-    u = np.stack([1 + sign * x * x * a, sign * b, -sign * x], axis=1)
-    v = np.stack([b, sign + y * y * a, -y], axis=1)
-    return u, v
-
-
-def _random_perpendicular(rng: np.random.Generator, w: np.ndarray) -> np.ndarray:
-    """A random unit vector perpendicular to each row of the unit ``w``."""
-    u, v = _perpendicular_basis(w)
-    phi = rng.uniform(0, 2 * np.pi, len(w))[:, None]
-    return np.cos(phi) * u + np.sin(phi) * v
-
-
-def _directions_around(rng: np.random.Generator, w: np.ndarray, theta_rad: np.ndarray) -> np.ndarray:
-    """Unit directions at angle ``theta_rad`` from the unit ``w``, random azimuth."""
-    theta = np.asarray(theta_rad, dtype=np.float64)[:, None]
-    return np.cos(theta) * w + np.sin(theta) * _random_perpendicular(rng, w)
-
-
-def _view(p_origin: np.ndarray, center: np.ndarray, radius) -> tuple[np.ndarray, np.ndarray]:
-    """Unit direction from each origin to the centre, and the sphere's apparent
-    half-angle ``alpha = asin(r / |c - o|)`` in radians. Origins must be outside."""
-    to_center = center - p_origin
-    distance = _norm(to_center)
-    if np.any(distance <= np.abs(radius)):
-        raise ValueError("an origin is not outside the sphere it is aimed at")
-    return to_center / distance[:, None], np.arcsin(np.abs(radius) / distance)
-
-
-def _disk_fractions(rng: np.random.Generator, n: int) -> np.ndarray:
-    """Aim angles as fractions of the silhouette angle ``alpha``: < 1 hits, > 1 misses.
-
-    70 % spread over the disk (``sqrt`` of a uniform: uniform in area for a
-    small disk), 15 % at ``1 - m`` and 15 % at ``1 + m`` with ``m``
-    log-uniform in :data:`SILHOUETTE_MARGIN_RANGE`.
-    """
-    kind = rng.random(n)
-    spread = np.sqrt(rng.random(n))
-    margin = _log_uniform(rng, *SILHOUETTE_MARGIN_RANGE, n)
-    inside = kind < SILHOUETTE_SHARE_INSIDE
-    outside = (kind >= SILHOUETTE_SHARE_INSIDE) & (kind < SILHOUETTE_SHARE_INSIDE + SILHOUETTE_SHARE_OUTSIDE)
-    return np.where(inside, 1 - margin, np.where(outside, 1 + margin, spread))
-
-
-def _aim_at_sphere(rng: np.random.Generator, p_origin: np.ndarray, center: np.ndarray, radius,
-                   fraction: np.ndarray) -> np.ndarray:
-    """Unit directions at ``fraction * alpha`` from each origin's line to the centre."""
-    w, alpha = _view(p_origin, center, radius)
-    return _directions_around(rng, w, fraction * alpha)
-
-
-def _points_around(rng: np.random.Generator, center: np.ndarray, distance: np.ndarray) -> np.ndarray:
-    """Points at ``distance`` from ``center`` in random directions, (n, 3), unrounded."""
-    distance = np.asarray(distance, dtype=np.float64)
-    return center + distance[:, None] * _unit_vectors(rng, len(distance))
-
-
-def _separated_spheres(rng: np.random.Generator, count: int, radius_range: tuple[float, float],
-                       coord_max: float, attempts: int = 1000) -> tuple[np.ndarray, np.ndarray]:
-    """Up to ``count`` spheres, radii log-uniform in ``radius_range``, centre
-    coordinates uniform in ``[-coord_max, coord_max]``, rounded to float32, none
-    overlapping: any two are more than ``0.1 (r1 + r2) + 1`` apart from surface to
-    surface, so no spawn offset reaches a neighbour. Deterministic: a fixed number of draws."""
-    centers, radii = [], []
-    for _ in range(attempts):
-        if len(radii) == count:
-            break
-        radius = float(_round_f32(_log_uniform(rng, *radius_range, 1))[0])
-        center = _round_f32(rng.uniform(-coord_max, coord_max, 3))
-        if all(_norm(center - c) > 1.1 * (radius + r) + 1 for c, r in zip(centers, radii)):
-            centers.append(center)
-            radii.append(radius)
-    return np.array(centers), np.array(radii)
-
-
-def spawn_offset(p_world: np.ndarray) -> np.ndarray:
-    """Mitsuba 3's spawn offset at each surface point: ``(1 + max|p|) * 1500 * 2^-24``
-    (``Interaction::offset_p``), float64, (n,)."""
-    return (1 + np.max(np.abs(p_world), axis=-1)) * MITSUBA_RAY_EPSILON
-
-
-def _case(family: str, parameter: float, p_origin, d_world, centers, radii,
-          tmin: float = 0.0, tmax: float = np.inf) -> Case:
-    def f32(x, shape):
-        return np.ascontiguousarray(np.asarray(x, dtype=np.float64).astype(np.float32).reshape(shape))
-
-    return Case(family, float(parameter), f32(p_origin, (-1, 3)), f32(d_world, (-1, 3)),
-                f32(centers, (-1, 3)), f32(radii, (-1,)), float(tmin), float(tmax))
-
-
-# ---------------------------------------------------------------------------
 # The families' makers: (rng, n_rays, parameter) -> Case.
 
 
 def _make_far(rng: np.random.Generator, n_rays: int, distance_over_radius: float) -> Case:
-    radius = _round_f32(rng.uniform(0.5, 2.0))
-    center = _round_f32(distance_over_radius * radius * _unit_vectors(rng, 1)[0])
-    p_origin = _round_f32(rng.uniform(-1, 1, (n_rays, 3)))  # a camera near the world origin
-    d_world = _aim_at_sphere(rng, p_origin, center, radius, _disk_fractions(rng, n_rays))
-    d_world *= _direction_lengths(rng, n_rays)[:, None]
-    return _case("far", distance_over_radius, p_origin, d_world, center, radius)
+    radius = round_f32(rng.uniform(0.5, 2.0))
+    center = round_f32(distance_over_radius * radius * unit_vectors(rng, 1)[0])
+    p_origin = round_f32(rng.uniform(-1, 1, (n_rays, 3)))  # a camera near the world origin
+    d_world = aim_at_sphere(rng, p_origin, center, radius, disk_fractions(rng, n_rays))
+    d_world *= direction_lengths(rng, n_rays)[:, None]
+    return make_case("far", distance_over_radius, p_origin, d_world, center, radius)
 
 
 def _make_tiny(rng: np.random.Generator, n_rays: int, radius_param: float) -> Case:
-    radius = _round_f32(radius_param)
-    center = _round_f32(rng.uniform(-1, 1, 3))
-    p_origin = _round_f32(_points_around(rng, center, rng.uniform(1, 10, n_rays)))
-    d_world = _aim_at_sphere(rng, p_origin, center, radius, _disk_fractions(rng, n_rays))
-    d_world *= _direction_lengths(rng, n_rays)[:, None]
-    return _case("tiny", radius_param, p_origin, d_world, center, radius)
+    radius = round_f32(radius_param)
+    center = round_f32(rng.uniform(-1, 1, 3))
+    p_origin = round_f32(points_around(rng, center, rng.uniform(1, 10, n_rays)))
+    d_world = aim_at_sphere(rng, p_origin, center, radius, disk_fractions(rng, n_rays))
+    d_world *= direction_lengths(rng, n_rays)[:, None]
+    return make_case("tiny", radius_param, p_origin, d_world, center, radius)
 
 
 def _make_huge_ground(rng: np.random.Generator, n_rays: int, angle_below_horizontal_rad: float) -> Case:
     center = np.array([0.0, -GROUND_RADIUS, 0.0])
     p_origin = np.column_stack([rng.uniform(-1, 1, n_rays), np.ones(n_rays), rng.uniform(-1, 1, n_rays)])
-    p_origin = _round_f32(p_origin)
+    p_origin = round_f32(p_origin)
     theta, phi = angle_below_horizontal_rad, rng.uniform(0, 2 * np.pi, n_rays)
     d_world = np.column_stack([np.cos(theta) * np.cos(phi), np.full(n_rays, -np.sin(theta)),
                                np.cos(theta) * np.sin(phi)])
-    d_world *= _direction_lengths(rng, n_rays)[:, None]
-    return _case("huge_ground", angle_below_horizontal_rad, p_origin, d_world, center, GROUND_RADIUS)
+    d_world *= direction_lengths(rng, n_rays)[:, None]
+    return make_case("huge_ground", angle_below_horizontal_rad, p_origin, d_world, center, GROUND_RADIUS)
 
 
 def _make_grazing(rng: np.random.Generator, n_rays: int, epsilon_rad: float) -> Case:
-    radius = _round_f32(rng.uniform(0.5, 2.0))
-    center = _round_f32(rng.uniform(-1, 1, 3))
-    p_origin = _round_f32(_points_around(rng, center, rng.uniform(5, 20, n_rays)))
-    w, alpha = _view(p_origin, center, radius)
+    radius = round_f32(rng.uniform(0.5, 2.0))
+    center = round_f32(rng.uniform(-1, 1, 3))
+    p_origin = round_f32(points_around(rng, center, rng.uniform(5, 20, n_rays)))
+    w, alpha = view(p_origin, center, radius)
     n_inside = (n_rays + 1) // 2  # the first half passes inside the silhouette, the rest outside
     side = np.where(np.arange(n_rays) < n_inside, -1.0, 1.0)
-    d_world = _directions_around(rng, w, alpha + side * epsilon_rad) * _direction_lengths(rng, n_rays)[:, None]
-    return _case("grazing", epsilon_rad, p_origin, d_world, center, radius)
+    d_world = directions_around(rng, w, alpha + side * epsilon_rad) * direction_lengths(rng, n_rays)[:, None]
+    return make_case("grazing", epsilon_rad, p_origin, d_world, center, radius)
 
 
 def _spawn_cosines(rng: np.random.Generator, n: int) -> np.ndarray:
     """Cosines with the normal: half uniform, half log-uniform (grazing), in [SPAWN_MIN_COSINE, 1]."""
     uniform = rng.uniform(SPAWN_MIN_COSINE, 1.0, n)
-    grazing = _log_uniform(rng, SPAWN_MIN_COSINE, 1.0, n)
+    grazing = log_uniform(rng, SPAWN_MIN_COSINE, 1.0, n)
     return np.where(np.arange(n) % 2 == 0, uniform, grazing)
 
 
 def _make_spawn(rng: np.random.Generator, n_rays: int, offset_units: float, *, inward: bool) -> Case:
-    centers, radii = _separated_spheres(rng, SPHERES_PER_SCENE, (0.1, 100.0), 100.0)
+    centers, radii = separated_spheres(rng, SPHERES_PER_SCENE, (0.1, 100.0), 100.0)
     k = rng.integers(len(radii), size=n_rays)
-    p_surface = _round_f32(centers[k] + radii[k][:, None] * _unit_vectors(rng, n_rays))
-    n_world = _unit(p_surface - centers[k])  # the normal at the rounded point, as a renderer computes it
+    p_surface = round_f32(centers[k] + radii[k][:, None] * unit_vectors(rng, n_rays))
+    n_world = unit(p_surface - centers[k])  # the normal at the rounded point, as a renderer computes it
     side = -1.0 if inward else 1.0
     offset = side * offset_units * spawn_offset(p_surface)
-    p_origin = _round_f32(p_surface + offset[:, None] * n_world)
-    d_world = _directions_around(rng, side * n_world, np.arccos(_spawn_cosines(rng, n_rays)))
-    d_world *= _direction_lengths(rng, n_rays)[:, None]
-    return _case("spawn_inward" if inward else "spawn_outward", offset_units, p_origin, d_world, centers, radii)
+    p_origin = round_f32(p_surface + offset[:, None] * n_world)
+    d_world = directions_around(rng, side * n_world, np.arccos(_spawn_cosines(rng, n_rays)))
+    d_world *= direction_lengths(rng, n_rays)[:, None]
+    return make_case("spawn_inward" if inward else "spawn_outward", offset_units, p_origin, d_world, centers, radii)
 
 
 def _make_spawn_outward(rng: np.random.Generator, n_rays: int, offset_units: float) -> Case:
@@ -358,60 +215,60 @@ def _make_spawn_inward(rng: np.random.Generator, n_rays: int, offset_units: floa
 
 
 def _make_inside(rng: np.random.Generator, n_rays: int, fraction_of_radius: float) -> Case:
-    centers, radii = _separated_spheres(rng, SPHERES_PER_SCENE, (0.1, 10.0), 10.0)
+    centers, radii = separated_spheres(rng, SPHERES_PER_SCENE, (0.1, 10.0), 10.0)
     k = rng.integers(len(radii), size=n_rays)
     distance = fraction_of_radius * radii[k]
-    p_origin = _round_f32(centers[k] + distance[:, None] * _unit_vectors(rng, n_rays))
-    d_world = _unit_vectors(rng, n_rays) * _direction_lengths(rng, n_rays)[:, None]
-    return _case("inside", fraction_of_radius, p_origin, d_world, centers, radii)
+    p_origin = round_f32(centers[k] + distance[:, None] * unit_vectors(rng, n_rays))
+    d_world = unit_vectors(rng, n_rays) * direction_lengths(rng, n_rays)[:, None]
+    return make_case("inside", fraction_of_radius, p_origin, d_world, centers, radii)
 
 
 def _make_unnormalized(rng: np.random.Generator, n_rays: int, direction_length: float) -> Case:
     radius = 1.0
-    center = _round_f32(rng.uniform(-1, 1, 3))
-    p_origin = _round_f32(_points_around(rng, center, rng.uniform(5, 15, n_rays)))
-    d_world = _aim_at_sphere(rng, p_origin, center, radius, _disk_fractions(rng, n_rays)) * direction_length
-    return _case("unnormalized", direction_length, p_origin, d_world, center, radius)
+    center = round_f32(rng.uniform(-1, 1, 3))
+    p_origin = round_f32(points_around(rng, center, rng.uniform(5, 15, n_rays)))
+    d_world = aim_at_sphere(rng, p_origin, center, radius, disk_fractions(rng, n_rays)) * direction_length
+    return make_case("unnormalized", direction_length, p_origin, d_world, center, radius)
 
 
 def _make_concentric(rng: np.random.Generator, n_rays: int, distance_over_radius: float) -> Case:
-    r_inner = _round_f32(rng.uniform(0.5, 2.0))
-    r_outer = _round_f32(r_inner * (1 + CONCENTRIC_GAP))
-    center = _round_f32(rng.uniform(-1, 1, 3))
-    p_origin = _round_f32(_points_around(rng, center, np.full(n_rays, distance_over_radius * r_outer)))
-    w, alpha_outer = _view(p_origin, center, r_outer)
-    _, alpha_inner = _view(p_origin, center, r_inner)
+    r_inner = round_f32(rng.uniform(0.5, 2.0))
+    r_outer = round_f32(r_inner * (1 + CONCENTRIC_GAP))
+    center = round_f32(rng.uniform(-1, 1, 3))
+    p_origin = round_f32(points_around(rng, center, np.full(n_rays, distance_over_radius * r_outer)))
+    w, alpha_outer = view(p_origin, center, r_outer)
+    _, alpha_inner = view(p_origin, center, r_inner)
     # 80 % aimed as usual at the outer disk, 20 % into the thin ring between the silhouettes.
-    theta = np.where(rng.random(n_rays) < 0.8, _disk_fractions(rng, n_rays) * alpha_outer,
+    theta = np.where(rng.random(n_rays) < 0.8, disk_fractions(rng, n_rays) * alpha_outer,
                      rng.uniform(alpha_inner, alpha_outer))
-    d_world = _directions_around(rng, w, theta) * _direction_lengths(rng, n_rays)[:, None]
-    return _case("concentric", distance_over_radius, p_origin, d_world,
+    d_world = directions_around(rng, w, theta) * direction_lengths(rng, n_rays)[:, None]
+    return make_case("concentric", distance_over_radius, p_origin, d_world,
                  np.stack([center, center]), [r_inner, r_outer])
 
 
 def _make_touching(rng: np.random.Generator, n_rays: int, aim_distance_over_radius: float) -> Case:
-    radius = _round_f32(rng.uniform(0.5, 2.0))
-    axis = _unit_vectors(rng, 1)[0]
+    radius = round_f32(rng.uniform(0.5, 2.0))
+    axis = unit_vectors(rng, 1)[0]
     p_mid = rng.uniform(-1, 1, 3)
-    centers = _round_f32(np.stack([p_mid - radius * axis, p_mid + radius * axis]))
+    centers = round_f32(np.stack([p_mid - radius * axis, p_mid + radius * axis]))
     p_touch = centers.mean(axis=0)
     # Side on: origins in the plane through the touching point perpendicular to the
     # axis, where that point lies on both silhouettes.
-    w = _random_perpendicular(rng, np.tile(axis, (n_rays, 1)))
-    p_origin = _round_f32(p_touch - rng.uniform(5, 20, n_rays)[:, None] * radius * w)
-    p_aim = p_touch + aim_distance_over_radius * radius * _random_perpendicular(rng, _unit(p_touch - p_origin))
-    d_world = _unit(p_aim - p_origin) * _direction_lengths(rng, n_rays)[:, None]
-    return _case("touching", aim_distance_over_radius, p_origin, d_world, centers, [radius, radius])
+    w = random_perpendicular(rng, np.tile(axis, (n_rays, 1)))
+    p_origin = round_f32(p_touch - rng.uniform(5, 20, n_rays)[:, None] * radius * w)
+    p_aim = p_touch + aim_distance_over_radius * radius * random_perpendicular(rng, unit(p_touch - p_origin))
+    d_world = unit(p_aim - p_origin) * direction_lengths(rng, n_rays)[:, None]
+    return make_case("touching", aim_distance_over_radius, p_origin, d_world, centers, [radius, radius])
 
 
 def _make_float32_limits(rng: np.random.Generator, n_rays: int, scale: float) -> Case:
     position_scale = min(scale, POSITION_SCALE_MAX)
-    center = _round_f32(position_scale * rng.uniform(-1, 1, 3))
-    radius = _round_f32(position_scale)
-    p_origin = _round_f32(_points_around(rng, center, position_scale * rng.uniform(3, 6, n_rays)))
-    d_world = _aim_at_sphere(rng, p_origin, center, radius, _disk_fractions(rng, n_rays))
-    d_world *= (scale * _direction_lengths(rng, n_rays))[:, None]
-    return _case("float32_limits", scale, p_origin, d_world, center, radius)
+    center = round_f32(position_scale * rng.uniform(-1, 1, 3))
+    radius = round_f32(position_scale)
+    p_origin = round_f32(points_around(rng, center, position_scale * rng.uniform(3, 6, n_rays)))
+    d_world = aim_at_sphere(rng, p_origin, center, radius, disk_fractions(rng, n_rays))
+    d_world *= (scale * direction_lengths(rng, n_rays))[:, None]
+    return make_case("float32_limits", scale, p_origin, d_world, center, radius)
 
 
 def _one_component(rng: np.random.Generator, values: np.ndarray, fill: np.ndarray) -> np.ndarray:
@@ -424,13 +281,13 @@ def _one_component(rng: np.random.Generator, values: np.ndarray, fill: np.ndarra
 def _make_invalid(rng: np.random.Generator, n_rays: int, kind: float) -> Case:
     if kind not in INVALID_KINDS:
         raise ValueError(f"invalid kind {kind!r}: expected one of {sorted(INVALID_KINDS)}")
-    radius = _round_f32(rng.uniform(0.5, 2.0))
-    center = _round_f32(rng.uniform(-1, 1, 3))
-    p_origin = _round_f32(_points_around(rng, center, rng.uniform(3, 10, n_rays)))
-    fraction = _disk_fractions(rng, n_rays)
+    radius = round_f32(rng.uniform(0.5, 2.0))
+    center = round_f32(rng.uniform(-1, 1, 3))
+    p_origin = round_f32(points_around(rng, center, rng.uniform(3, 10, n_rays)))
+    fraction = disk_fractions(rng, n_rays)
     if kind == 5.0:
         fraction[::2] = 0.0  # straight at the centre: a double root there if r = 0 were a sphere
-    d_world = _aim_at_sphere(rng, p_origin, center, radius, fraction) * _direction_lengths(rng, n_rays)[:, None]
+    d_world = aim_at_sphere(rng, p_origin, center, radius, fraction) * direction_lengths(rng, n_rays)[:, None]
     nan, signed_inf = np.full(n_rays, np.nan), np.where(rng.random(n_rays) < 0.5, -np.inf, np.inf)
     if kind == 0.0:
         p_origin = _one_component(rng, p_origin, nan)
@@ -448,7 +305,36 @@ def _make_invalid(rng: np.random.Generator, n_rays: int, kind: float) -> Case:
         radius = -radius
     elif kind == 7.0:
         center = _one_component(rng, center[None], np.full(1, np.nan))[0]
-    return _case("invalid", kind, p_origin, d_world, center, radius)
+    return make_case("invalid", kind, p_origin, d_world, center, radius)
+
+
+INTERVAL_END_OFFSETS = (-1e-2, -1e-4, -1e-6, 1e-6, 1e-4, 1e-2)
+"""Signed relative distance of the entry root from the interval's end (``root / end - 1``). The aim is taken
+from the float32-rounded origin and only the direction is rounded after it, so the exact root lies within
+2e-7 of its aim (measured; tests/test_stiff_families.py): 1e-6 stays on its side of the end."""
+
+
+def _make_interval_end(rng: np.random.Generator, n_rays: int, offset: float, *, end: str) -> Case:
+    radius = round_f32(rng.uniform(0.5, 2.0))
+    center = round_f32(rng.uniform(-1, 1, 3))
+    # Entry points on the sphere and directions entering it at 0 to 78 degrees from the inward normal.
+    inward = -unit_vectors(rng, n_rays)
+    p_entry = center - radius * inward
+    d_unit = directions_around(rng, inward, np.arccos(rng.uniform(0.2, 1.0, n_rays)))
+    length = direction_lengths(rng, n_rays)
+    t_entry = 1.0 + offset  # the interval's end is at t = 1
+    p_origin = round_f32(p_entry - t_entry * length[:, None] * d_unit)
+    d_world = (p_entry - p_origin) / t_entry  # aimed from the rounded origin: the entry stays at t_entry
+    tmin, tmax = (1.0, np.inf) if end == "tmin" else (0.0, 1.0)
+    return make_case(f"{end}_end", offset, p_origin, d_world, center, radius, tmin=tmin, tmax=tmax)
+
+
+def _make_tmin_end(rng: np.random.Generator, n_rays: int, offset: float) -> Case:
+    return _make_interval_end(rng, n_rays, offset, end="tmin")
+
+
+def _make_tmax_end(rng: np.random.Generator, n_rays: int, offset: float) -> Case:
+    return _make_interval_end(rng, n_rays, offset, end="tmax")
 
 
 # ---------------------------------------------------------------------------
@@ -503,6 +389,14 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
            "NaN, infinite and zero rays and degenerate spheres (codes in INVALID_KINDS): "
            "the documented outcome is a miss, never a hit or a crash.",
            tuple(sorted(INVALID_KINDS)), False, _make_invalid),
+    Family("tmin_end", "entry root / tmin - 1 (tmin = 1)",
+           "Each ray's entry root just below or above tmin = 1: below, the entry is out of range and the exit "
+           "root is the answer; a search that ignores tmin, or starts at 0, returns the entry.",
+           INTERVAL_END_OFFSETS, True, _make_tmin_end),
+    Family("tmax_end", "entry root / tmax - 1 (tmax = 1)",
+           "Each ray's entry root just below or above tmax = 1, as a shadow ray's light: below it is a hit, "
+           "above a miss; a search that ignores tmax returns a hit beyond the light.",
+           INTERVAL_END_OFFSETS, True, _make_tmax_end),
 )}
 """The families, in the order of the module docstring."""
 

@@ -18,6 +18,7 @@ from harness.entrants import Intersector
 from harness.errors import PluginError
 from harness.records import LABELS
 from harness.results import StiffOutcome
+from harness.stiff.envelopes import check_envelopes, envelope_records, load_required
 from harness.stiff.families import FAMILIES, Case, generate
 from harness.stiff.stability import Cell, StabilityResult
 from harness.stiff.thresholds import check, load_thresholds
@@ -44,6 +45,7 @@ def measure(entrants: list[Intersector], families: list[str] | None = None, *,
     cells: dict[tuple[str, str], Cell] = {}
     seconds = {"oracle": 0.0, **{e.name: 0.0 for e in entrants}}
     ulps: dict[tuple[str, str], list[np.ndarray]] = {}
+    rels: dict[tuple[str, str], list[np.ndarray]] = {}
     for done, family in enumerate(families):
         if on_progress:
             on_progress(done, len(families), family)
@@ -78,6 +80,7 @@ def measure(entrants: list[Intersector], families: list[str] | None = None, *,
                 sweep.rel_err_max.append(float(np.max(rel)) if rel.size else float("nan"))
                 ulps.setdefault((entrant.name, family), []).append(
                     classification.ulp_error[np.isfinite(classification.ulp_error) & ~classification.in_band])
+                rels.setdefault((entrant.name, family), []).append(rel)
                 cell.in_band += int(classification.in_band.sum())
     if on_progress:
         on_progress(len(families), len(families), "done")
@@ -86,6 +89,12 @@ def measure(entrants: list[Intersector], families: list[str] | None = None, *,
         if values.size:
             cell = cells[key]
             cell.ulp_median, cell.ulp_p99, cell.ulp_max = (
+                float(np.median(values)), float(np.percentile(values, 99)), float(values.max()))
+    for key, parts in rels.items():
+        values = np.concatenate(parts)
+        if values.size:
+            cell = cells[key]
+            cell.rel_median, cell.rel_p99, cell.rel_max = (
                 float(np.median(values)), float(np.percentile(values, 99)), float(values.max()))
     return StabilityResult(seed, n_rays, families, [e.name for e in entrants], cells, seconds)
 
@@ -96,4 +105,7 @@ def stiff_stage(entrants: list[Intersector], families: list[str] | None = None, 
     result = measure(entrants, families, seed=DEFAULT_SEED if seed is None else seed,
                      n_rays=DEFAULT_RAYS if rays is None else rays, on_progress=on_progress)
     thresholds = load_thresholds()
-    return StiffOutcome(result, check(result, thresholds), thresholds)
+    required = load_required()
+    envelopes = check_envelopes(result, entrants, required, calibrated=set(thresholds))
+    return StiffOutcome(result, check(result, thresholds), thresholds, envelopes,
+                        envelope_records(result, entrants, required))

@@ -39,7 +39,12 @@ class Cell:
     ulp_median: float = float("nan")
     ulp_p99: float = float("nan")
     ulp_max: float = float("nan")
-    """Ulp error statistics of t, over rays hitting the exact sphere outside the band."""
+    """Ulp error statistics of t (in the entrant's precision), over rays hitting the exact sphere outside the
+    band."""
+    rel_median: float = float("nan")
+    rel_p99: float = float("nan")
+    rel_max: float = float("nan")
+    """The same rays' relative t error against the exact root: comparable across precisions."""
     crashed: str = ""
     """The exception an entrant raised on a case, if any (then its rays count as wrong)."""
     sweep: Sweep = field(default_factory=Sweep)
