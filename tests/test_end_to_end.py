@@ -83,7 +83,7 @@ def test_far_root_plugin_fails_and_names_scenes(tmp_path, capsys):
     failing = {n for n, v in verdicts(out).items() if v == "FAIL"}
     assert failing == set(SHIPPED_SCENES), out
     assert all("hits custom_wrong" in line for line in out.splitlines() if line.split(":")[0] in failing), out
-    assert "stiff: MEASURED" in out, "a plugin has no calibrated thresholds"
+    assert "stiff: FAIL (" in out and "outside the required envelope" in out, "a plugin is gated by the envelopes"
     record = json.loads((tmp_path / "latest" / "results.json").read_text())["scenes"][0]
     assert record["metrics"]["hits"]["custom wrong root"] > 0
 

@@ -54,11 +54,12 @@ def test_a_front_face_only_plugin_fails_and_the_violation_names_the_values():
 
 def test_invalid_input_gates_only_an_entrant_that_claims_it(tmp_path):
     (tmp_path / "plain.py").write_text(
-        "from harness.custom.intersect import INTERSECTORS\n"
+        "import numpy as np\nfrom harness.custom.intersect import INTERSECTORS\n"
         "def intersect(o, d, c, r, tmin, tmax):\n"
         "    t, i = INTERSECTORS['rtg-f64'](o, d, c, r, tmin, tmax)\n"
-        "    bad = (r <= 0).any()\n"
-        "    return (t * 0 + 1.0, i * 0) if bad else (t, i)\n")  # hits everything when a sphere is degenerate
+        "    if (r <= 0).any():  # hits everything when a sphere is degenerate\n"
+        "        return np.ones_like(t), np.zeros_like(i)\n"
+        "    return t, i\n")
     plain = resolve(f"{tmp_path / 'plain.py'}:intersect")
     (tmp_path / "claims.py").write_text((tmp_path / "plain.py").read_text() + "HANDLES_INVALID = True\n")
     claims = resolve(f"{tmp_path / 'claims.py'}:intersect")
