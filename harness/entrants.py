@@ -8,7 +8,10 @@ The contract, for every registered intersector and every plugin::
 ``centers`` float32 (M, 3); ``radii`` float32 (M,); ``tmin``/``tmax`` Python
 floats. ``t`` (N,) float, the parametric distance along the given direction
 (``p = o + t d``), ``inf`` on a miss; ``index`` (N,) integer sphere index, -1
-on a miss. Rays with a NaN or infinite component miss.
+on a miss. Rays with a NaN or infinite component miss. A plugin may return a
+third array, its outward unit normals at the hits, (N, 3) float (anything on a
+miss): then those are what the normal check judges, and what the shader uses,
+instead of normals rebuilt from ``t``.
 
 The registry (:func:`registry`) maps every name to its :class:`Intersector`:
 the numpy formulations (:mod:`harness.custom.intersect`), their Dr.Jit twins
@@ -69,7 +72,14 @@ class Intersector:
         return self.precision or t_precision(t)
 
     def __call__(self, origins, directions, centers, radii, tmin, tmax):
-        return self.function(origins, directions, centers, radii, tmin, tmax)
+        """``(t, index)``, whatever else the function returns."""
+        result = self.function(origins, directions, centers, radii, tmin, tmax)
+        return result[0], result[1]
+
+    def answer(self, origins, directions, centers, radii, tmin, tmax):
+        """``(t, index, normals)``: the normals the entrant returns, or None."""
+        result = self.function(origins, directions, centers, radii, tmin, tmax)
+        return result[0], result[1], (result[2] if len(result) > 2 else None)
 
     @property
     def expectation_names(self) -> tuple[str, ...]:
@@ -131,12 +141,24 @@ def resolve(spec: str, precision: str | None = None) -> Intersector:
     function = getattr(module, function_name, None)
     if not callable(function):
         raise PluginError(f"plugin {spec!r}: module {module_name!r} has no function {function_name!r}")
-    declared = precision or getattr(function, "PRECISION", None) or getattr(module, "PRECISION", None)
+    return plugin(function, spec, precision, module)
+
+
+def plugin(function, name: str, precision: str | None = None, module=None) -> Intersector:
+    """A user's function as an entrant: its contract checked on every call, its precision class and its claim
+    to handle invalid input read from ``precision`` or the function's or ``module``'s ``PRECISION`` and
+    ``HANDLES_INVALID`` attributes."""
+    if module is None:
+        module = sys.modules.get(getattr(function, "__module__", ""), None)
+
+    def attribute(key, default=None):
+        return getattr(function, key, getattr(module, key, default))
+
+    declared = precision or attribute("PRECISION")
     if declared is not None and declared not in PRECISIONS:
-        raise PluginError(f"plugin {spec!r}: PRECISION must be one of {', '.join(PRECISIONS)}, got {declared!r}")
-    handles_invalid = bool(getattr(function, "HANDLES_INVALID", getattr(module, "HANDLES_INVALID", False)))
-    return Intersector(spec, checked(function, spec), f"plugin {spec}", precision=declared,
-                       handles_invalid=handles_invalid)
+        raise PluginError(f"plugin {name!r}: PRECISION must be one of {', '.join(PRECISIONS)}, got {declared!r}")
+    return Intersector(name, checked(function, name), f"plugin {name}", precision=declared,
+                       handles_invalid=bool(attribute("HANDLES_INVALID", False)))
 
 
 def check_expectations(path: Path, expect: dict[str, str]) -> None:
@@ -194,9 +216,10 @@ def checked(function, spec: str) -> IntersectFn:
             result = function(origins, directions, centers, radii, float(tmin), float(tmax))
         except Exception as e:
             raise PluginError(f"plugin {spec!r} raised {type(e).__name__}: {e}") from None
-        if not (isinstance(result, tuple) and len(result) == 2):
-            raise PluginError(f"plugin {spec!r} must return a tuple (t, index), got {type(result).__name__}")
-        t, index = (np.asarray(x) for x in result)
+        if not (isinstance(result, tuple) and len(result) in (2, 3)):
+            raise PluginError(f"plugin {spec!r} must return a tuple (t, index) or (t, index, normals), "
+                              f"got {type(result).__name__}")
+        t, index = (np.asarray(x) for x in result[:2])
         if t.shape != (n,) or not np.issubdtype(t.dtype, np.floating):
             raise PluginError(f"plugin {spec!r}: t must be a float array of shape ({n},), "
                               f"got {t.dtype} {t.shape}")
@@ -205,6 +228,12 @@ def checked(function, spec: str) -> IntersectFn:
                               f"got {index.dtype} {index.shape}")
         if np.any((index < -1) | (index >= len(radii))):
             raise PluginError(f"plugin {spec!r}: index must lie in [-1, {len(radii) - 1}]")
-        return t, index.astype(np.int32)
+        if len(result) == 2:
+            return t, index.astype(np.int32)
+        normals = np.asarray(result[2])
+        if normals.shape != (n, 3) or not np.issubdtype(normals.dtype, np.floating):
+            raise PluginError(f"plugin {spec!r}: normals must be a float array of shape ({n}, 3), "
+                              f"got {normals.dtype} {normals.shape}")
+        return t, index.astype(np.int32), normals
 
     return intersect

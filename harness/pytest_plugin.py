@@ -34,7 +34,7 @@ def harness_gate(request, tmp_path_factory):
     """A callable ``gate(intersect, scenes=None, *, name=None, stiff=True)``
     that runs the scenes against ``intersect`` and fails the test if the gate fails.
     Returns the run's ``results.json`` record on success."""
-    from harness.entrants import Intersector, checked
+    from harness.entrants import plugin
     from harness.errors import HarnessError
     from harness.results import EXIT_PASS, json_safe
     from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
@@ -49,7 +49,7 @@ def harness_gate(request, tmp_path_factory):
         loaded = load_scenes(scene_paths(scenes_dir, list(scenes) if scenes else None))
         reports = Path(reports_option) if reports_option else tmp_path_factory.mktemp("harness-reports")
         try:
-            suite = run_suite(loaded, Intersector(label, checked(intersect, label), f"pytest {label}"), reports,
+            suite = run_suite(loaded, plugin(intersect, label), reports,
                               command=f"pytest {request.node.nodeid}", stiff=stiff,
                               refresh_command=f"harness reference --update --scenes {scenes_dir}")
         except HarnessError as e:

@@ -48,9 +48,14 @@ class Query:
         return len(self.origins)
 
     def answer(self, intersector) -> "Hits":
-        """``intersector``'s closest hits for this query."""
-        t, index = intersector(self.origins, self.directions, self.centers, self.radii, self.tmin, self.tmax)
-        return Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
+        """``intersector``'s closest hits for this query (with its normals, where it returns them)."""
+        args = (self.origins, self.directions, self.centers, self.radii, self.tmin, self.tmax)
+        if hasattr(intersector, "answer"):
+            t, index, normals = intersector.answer(*args)
+        else:
+            (t, index), normals = intersector(*args), None
+        return Hits(np.asarray(t), np.asarray(index, dtype=np.int32),
+                    None if normals is None else np.asarray(normals, dtype=np.float64))
 
 
 @dataclass(frozen=True)
@@ -64,6 +69,9 @@ class Hits:
 
     t_param: np.ndarray
     index: np.ndarray
+    n_world: np.ndarray | None = None
+    """(N, 3) the entrant's own outward normals at its hits, where it returns them (the contract's optional
+    third array); None: the harness rebuilds them from ``t``."""
 
     @property
     def hit(self) -> np.ndarray:

@@ -84,3 +84,52 @@ def test_a_declared_precision_sets_the_limits(tmp_path, capsys):
     assert main(args) == 1
     assert "> 1e-07)" in capsys.readouterr().out  # float64's normal limit
     assert main([*args, "--precision", "f32"]) == 0, capsys.readouterr().out
+
+
+NORMALS_PLUGIN = '''
+import numpy as np
+from harness.custom.intersect import INTERSECTORS
+
+def _normals(o, d, c, t, i):
+    p = o.astype(np.float64) + np.where(i >= 0, t, 0)[:, None] * d.astype(np.float64)
+    n = p - c.astype(np.float64)[np.maximum(i, 0)]
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+def reprojected(o, d, c, r, tmin, tmax):
+    """float32 t, and normals from the float32 hit point taken in float64 (as a renderer that reprojects)."""
+    t, i = INTERSECTORS["rtg-f32"](o, d, c, r, tmin, tmax)
+    return t, i, _normals(o, d, c, t, i)
+
+def flipped(o, d, c, r, tmin, tmax):
+    t, i, n = reprojected(o, d, c, r, tmin, tmax)
+    return t, i, -n
+
+def badly_shaped(o, d, c, r, tmin, tmax):
+    t, i = INTERSECTORS["rtg-f32"](o, d, c, r, tmin, tmax)
+    return t, i, np.zeros((len(t), 2))
+'''
+
+
+@pytest.mark.parametrize("function,code", [("reprojected", 0), ("flipped", 1)])
+def test_returned_normals_are_judged(tmp_path, capsys, function, code):
+    """A plugin's own normals are what the normal check judges (and the shader uses): flipped ones fail it."""
+    import json
+
+    from harness.cli import main
+
+    (tmp_path / "normals_plugin.py").write_text(NORMALS_PLUGIN)
+    args = ["run", "diffuse_shadows_ground", "--intersector", f"{tmp_path / 'normals_plugin.py'}:{function}",
+            "--no-stiff", "--reports", str(tmp_path / "r"), "--json", str(tmp_path / "r.json")]
+    assert main(args) == code, capsys.readouterr().out
+    hits = json.loads((tmp_path / "r.json").read_text())["scenes"][0]["metrics"]["hits"]
+    assert hits["normals_from_entrant"] == 1
+    assert (hits["normal_err_max_rad"] < 1e-3) == (code == 0)
+    if code:
+        assert hits["normal_err_max_rad"] > 3.0  # pi: the opposite direction
+
+
+def test_badly_shaped_normals_break_the_contract(tmp_path):
+    (tmp_path / "normals_plugin.py").write_text(NORMALS_PLUGIN)
+    intersector = resolve(f"{tmp_path / 'normals_plugin.py'}:badly_shaped")
+    with pytest.raises(PluginError, match=r"normals must be a float array of shape \(2, 3\)"):
+        intersector.answer(*RAYS)

@@ -128,6 +128,7 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     metrics.update({f"custom {k}": v for k, v in judged_custom.counts().items() if k != "correct"})
     metrics.update({f"Mitsuba {k}": v for k, v in judged_reference.counts().items() if k != "correct"})
     if custom.surface is not None:
+        metrics["normals_from_entrant"] = int(custom.hits.n_world is not None)
         metrics["normal_err_max_rad"] = statistic(np.max, normal_errors(query, judged, oracle, custom.surface.n_world))
         if reference.surface is not None:
             metrics["normal_err_vs_reference_max_rad"] = statistic(

@@ -48,17 +48,19 @@ def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def surface_at(scene: Scene, rays: Rays, hits: Hits) -> Surface:
-    """Hit point ``p = o + t d`` and outward normal ``(p - c) / r``, normalized,
-    in float64 from the intersector's ``t``; zero where a ray misses."""
+    """Hit point ``p = o + t d`` in float64 from the intersector's ``t``, and the outward normal: the
+    intersector's own (normalized) where it returns normals, else ``(p - c) / r``, normalized; zero where a
+    ray misses."""
     hit = hits.hit
     centers, radii = scene.sphere_arrays()
     p_world = np.zeros((len(rays), 3))
     n_world = np.zeros((len(rays), 3))
     idx = hits.index[hit]
     p = rays.origins[hit].astype(np.float64) + hits.t_param[hit, None].astype(np.float64) * rays.directions[hit]
-    n = (p - centers[idx]) / radii[idx, None]
+    n = (p - centers[idx]) / radii[idx, None] if hits.n_world is None else hits.n_world[hit]
     p_world[hit] = p
-    n_world[hit] = n / np.linalg.norm(n, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n_world[hit] = n / np.linalg.norm(n, axis=1, keepdims=True)
     return Surface(p_world, n_world)
 
 
