@@ -45,8 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="compare the custom renderer with the stored references")
     _scenes_option(p)
-    p.add_argument("--intersector", default=None, metavar="NAME|MODULE:FUNCTION",
-                   help="registered intersector (see `harness intersectors`) or a plugin function")
+    p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
+                   help="registered intersector (see `harness intersectors`) or a plugin function; repeat for "
+                        "several, each judged on every scene (the index shows a scene x intersector matrix)")
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR",
                    help="where run folders go (default: reports/)")
     p.add_argument("--precision", choices=("f32", "f64"), default=None,
@@ -132,28 +133,40 @@ def cmd_run(args) -> int:
     from harness.entrants import DEFAULT_INTERSECTOR, resolve
     from harness.report.junit import junit_xml
     from harness.scene_folder import load_scenes, scene_paths
-    from harness.suite import run_suite, shard_of
+    from harness.suite import run_matrix, run_suite, shard_of
 
     import_seconds = time.perf_counter() - _STARTED  # interpreter start excluded; the imports are most of it
     scenes = load_scenes(scene_paths(args.scenes, args.names))
     if args.shard:
         scenes = shard_of(scenes, *_parse_shard(args.shard))
-    intersector = resolve(args.intersector or DEFAULT_INTERSECTOR, args.precision)
+    specs = list(dict.fromkeys(args.intersector or [DEFAULT_INTERSECTOR]))
+    intersectors = [resolve(spec, args.precision) for spec in specs]
+    if len(intersectors) > 1 and args.shard:
+        raise InputError("--shard: shards join single-intersector runs; give one --intersector")
     sweep = args.reports / SWEEP_LATEST
-    suite = run_suite(scenes, intersector, args.reports, command=_command(), stiff=not args.no_stiff,
-                      refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
-                      on_progress=Progress("scenes"), sweep_dir=sweep if (sweep / "sweep.html").is_file() else None,
-                      import_seconds=import_seconds)
-    for result in suite.results:
-        print(result.summary_line())
-    if suite.stability:
-        print(suite.stability.line())
+    options = dict(stiff=not args.no_stiff,
+                   refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
+                   sweep_dir=sweep if (sweep / "sweep.html").is_file() else None, import_seconds=import_seconds)
+    if len(intersectors) == 1:
+        outcome = run_suite(scenes, intersectors[0], args.reports, command=_command(),
+                            on_progress=Progress("scenes"), **options)
+        suites, parts = [outcome], []
+    else:
+        outcome = run_matrix(scenes, intersectors, args.reports, command=_command(),
+                             on_progress=Progress("scenes"), **options)
+        suites = outcome.suites
+        parts = [(suite.summary["intersector"], suite.summary) for suite in suites]
+    for suite in suites:
+        for result in suite.results:
+            print(result.summary_line())
+        if suite.stability:
+            print(f"[{suite.summary['intersector']}] {suite.stability.line()}")
     if args.json:
-        _write_out(args.json, results.dumps(suite.summary))
+        _write_out(args.json, results.dumps(outcome.summary))
     if args.junit:
-        _write_out(args.junit, junit_xml(suite.summary))
-    print(f"report: {suite.index}")
-    return suite.exit_code
+        _write_out(args.junit, junit_xml(outcome.summary, parts))
+    print(f"report: {outcome.index}")
+    return outcome.exit_code
 
 
 def _parse_shard(text: str) -> tuple[int, int]:

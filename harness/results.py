@@ -90,20 +90,24 @@ class SceneResult:
     """What the entrant's errors say (:class:`harness.compare.diagnose.Diagnosis` records)."""
     examples: list[dict] = field(default_factory=list)
     """The first rays of each error class: ray, pixel, returned and exact values."""
+    intersector: str = ""
+    """The entrant judged."""
     maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     """Per-pixel arrays for the report (images, error and class maps)."""
 
     def summary_line(self) -> str:
+        """One console line, naming the intersector: ``[rtg-f32] far_sphere: PASS (worst: ...)``."""
+        head = f"[{self.intersector}] {self.name}" if self.intersector else self.name
         if self.status == ERROR:
-            return f"{self.name}: ERROR {self.error}"
+            return f"{head}: ERROR {self.error}"
         worst = self.verdict.worst
         if worst is None:
-            return f"{self.name}: {self.status.upper()}"
+            return f"{head}: {self.status.upper()}"
         if self.status == XPASS:
-            return f"{self.name}: XPASS (expected to fail, passed: update [expect] in the scene file)"
+            return f"{head}: XPASS (expected to fail, passed: update [expect] in the scene file)"
         op = "<=" if worst.passed else ">"
         diagnosis = f"; diagnosis: {self.diagnoses[0]['text']}" if self.diagnoses and not worst.passed else ""
-        return (f"{self.name}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
+        return (f"{head}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
                 f"{format_number(worst.value)} {op} {format_number(worst.limit)}{diagnosis})")
 
 
@@ -136,27 +140,10 @@ class StiffOutcome:
                     f"{self.envelope_violations[0].line()})")
         if self.violations:
             return f"stiff: FAIL ({len(self.violations)} outside thresholds; first: {self.violations[0].line()})"
-        calibrated = f"; calibrated thresholds for {', '.join(self.gated_entrants)}" if self.gated_entrants else ""
-        return (f"stiff: PASS ({families} families within the required envelopes for "
-                f"{', '.join(self.result.entrants)}{calibrated})")
-
-
-@dataclass
-class SweepPoint:
-    """One entrant on one scene (or, as ``scene = "suite"``, over all of them) in ``harness sweep``."""
-
-    scene: str
-    entrant: str
-    seconds: float
-    """Median wall time of the closest-hit search over the scene's rays."""
-    t_rel_err_p99: float
-    wrong_fraction: float
-    rays: int
-    pareto: bool = False
-    metric: str = "hits"
-    """"hits": the closest-hit search, error against the oracle; "pixels": a Monte
-    Carlo render at ``spp``, error = noise-corrected RMSE against the reference."""
-    spp: int = 0
+        enveloped = [e for e in self.result.entrants if e not in self.thresholds]
+        parts = ([f"within the required envelopes for {', '.join(enveloped)}"] if enveloped else []) + (
+            [f"within the calibrated thresholds of {', '.join(self.gated_entrants)}"] if self.gated_entrants else [])
+        return f"stiff: PASS ({families} families; {'; '.join(parts)})"
 
 
 # --- the verdict -----------------------------------------------------------------------------------
@@ -172,13 +159,24 @@ def run_verdict(statuses, stiff_failed: bool = False) -> str:
 
 def exit_code(summary: dict) -> int:
     """The exit code of a run (or merged shards) from its ``results.json`` content: a missing or unreadable
-    reference first, then a stale one, then the gate."""
+    reference first, then a stale one, then the gate. A run of several intersectors: the worst of theirs."""
+    if "entrants" in summary:
+        return worst_exit_code(e["exit_code"] for e in summary["entrants"])
     scenes = summary.get("scenes", [])
     if any(s["status"] == ERROR and not s.get("stale") for s in scenes):
         return EXIT_INPUT
     if any(s.get("stale") for s in scenes):
         return EXIT_STALE
     return EXIT_FAIL if summary["verdict"] == FAIL else EXIT_PASS
+
+
+def worst_exit_code(codes) -> int:
+    """The exit code of several runs: bad input first, then a stale reference, then a failed gate."""
+    codes = set(codes)
+    for code in (EXIT_INPUT, EXIT_STALE, EXIT_FAIL):
+        if code in codes:
+            return code
+    return EXIT_PASS
 
 
 # --- results.json -----------------------------------------------------------------------------------
@@ -276,6 +274,36 @@ def sweep_summary(points: list[SweepPoint], suite: list[SweepPoint], *, command:
     """The content of a ``harness sweep`` run's ``results.json``."""
     return {**header(command), "verdict": "measured", "sweep": {
         "repeats": repeats, "points": [asdict(p) for p in points], "suite": [asdict(p) for p in suite]}}
+
+
+def matrix_summary(entries: list[tuple[str, str, dict]], *, command: str) -> dict:
+    """The content of the top ``results.json`` of a run of several intersectors: per ``(intersector, folder,
+    its own results.json content)``, the verdict, exit code and per scene the status, the worst check as a
+    fraction of its limit and the time; each folder holds that intersector's whole report."""
+    rows = []
+    for name, folder, summary in entries:
+        scenes = []
+        for record in summary["scenes"]:
+            checks = record["checks"]
+            worst = max(checks, key=lambda c: _severity(c["value"], c["limit"]), default=None)
+            scenes.append({"name": record["name"], "status": record["status"], "seconds": record["seconds"],
+                           "page": f"{folder}/{record['files']['page']}" if record["files"] else "",
+                           "worst": None if worst is None else {
+                               "stage": worst["stage"], "metric": worst["metric"], "value": worst["value"],
+                               "limit": worst["limit"], "fraction": _severity(worst["value"], worst["limit"])}})
+        stiff = summary.get("stability")
+        rows.append({"intersector": name, "dir": folder, "verdict": summary["verdict"],
+                     "exit_code": exit_code(summary), "counts": summary["counts"], "scenes": scenes,
+                     "stiff": None if stiff is None else {"verdict": stiff["verdict"],
+                                                          "page": f"{folder}/stability.html"}})
+    verdicts = [r["verdict"] for r in rows]
+    verdict = ERROR if ERROR in verdicts else (FAIL if FAIL in verdicts else PASS)
+    return {**header(command), "verdict": verdict, "entrants": rows}
+
+
+def _severity(value, limit) -> float:
+    """``value / limit`` as the gate ranks checks (:attr:`harness.gate.Check.severity`)."""
+    return gate.Check("", "", float(value), float(limit), "").severity
 
 
 def json_safe(value):

@@ -45,6 +45,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     except ReferenceStoreError as e:
         precision = intersector.precision or "f32"
         return SceneResult(scene.name, scene.description, ERROR, error=str(e), fix=e.fix, precision=precision,
+                           intersector=intersector.name,
                            thresholds=scene.gates[precision], stale=isinstance(e, StaleReference))
     plan = plan_scene(scene)
     with clock("rays"):
@@ -109,7 +110,8 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     return SceneResult(
         scene.name, scene.description, status_of(verdict.passed, scene.expected(intersector)),
         verdict, metrics, provenance, seconds=clock.total, thresholds=thresholds, precision=precision,
-        stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples, maps=maps)
+        stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples,
+        intersector=intersector.name, maps=maps)
 
 
 def _peer_limits(scene: Scene, rays, reach: OutOfReach, oracle, reference):

@@ -3,6 +3,7 @@ by ``harness run`` and the pytest plugin; prints nothing."""
 
 from __future__ import annotations
 
+import re
 import time
 import zlib
 from dataclasses import dataclass
@@ -43,16 +44,21 @@ def shard_of(scenes: list[Scene], k: int, n: int) -> list[Scene]:
 
 def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, *, command: str,
               refresh_command: str, stiff: bool = True, on_progress=None,
-              sweep_dir: Path | None = None, import_seconds: float = 0.0) -> SuiteResult:
+              sweep_dir: Path | None = None, import_seconds: float = 0.0, run_dir: Path | None = None) -> SuiteResult:
     """Run ``scenes`` against ``intersector``, the stiff families the stiff
     scenes name (unless ``stiff`` is False), and write the report; a
     ``sweep_dir`` (a ``harness sweep`` run) is copied in and shown on the index. ``import_seconds``: the
-    caller's imports, the start of the ``import`` stage; the report's own (matplotlib, Jinja2) are added."""
+    caller's imports, the start of the ``import`` stage; the report's own (matplotlib, Jinja2) are added.
+    ``run_dir``: write there (a part of a larger run) instead of a new run folder that ``latest`` points at."""
     began = time.perf_counter()
     from harness.report.html import write_report
 
     import_seconds += time.perf_counter() - began
-    run_dir = new_run_dir(reports_dir)
+    part = run_dir is not None
+    if part:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    else:
+        run_dir = new_run_dir(reports_dir)
     results = []
     for done, scene in enumerate(scenes):
         if on_progress:
@@ -74,5 +80,55 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
         timings=timings)
     # write_report adds its own time (figures, pages) to the "report" stage, which holds the EXRs so far.
     index = write_report(run_dir, results, summary, stability=stability, sweep_dir=sweep_dir)
-    point_latest(reports_dir, run_dir)
+    if not part:
+        point_latest(reports_dir, run_dir)
     return SuiteResult(results, stability, run_dir, index, summary)
+
+
+@dataclass(frozen=True)
+class MatrixResult:
+    """A run of several intersectors: each one's whole report in a folder of its own, and an index of the
+    scene x intersector matrix."""
+
+    suites: list[SuiteResult]
+    run_dir: Path
+    index: Path
+    summary: dict
+    """The top ``results.json`` content (:func:`harness.results.matrix_summary`)."""
+
+    @property
+    def exit_code(self) -> int:
+        return results_layer.exit_code(self.summary)
+
+
+def folder_name(name: str, taken: set[str]) -> str:
+    """A file-safe, unique folder name for an intersector's part of the run."""
+    base = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._")[:64] or "intersector"
+    folder, k = base, 1
+    while folder in taken:
+        k += 1
+        folder = f"{base}-{k}"
+    taken.add(folder)
+    return folder
+
+
+def run_matrix(scenes: list[Scene], intersectors: list[Intersector], reports_dir: Path, *, command: str,
+               on_progress=None, **options) -> MatrixResult:
+    """:func:`run_suite` for each of ``intersectors`` into one run folder, and the matrix index."""
+    from harness.report.html import write_matrix
+
+    run_dir = new_run_dir(reports_dir)
+    taken: set[str] = set()
+    suites, entries = [], []
+    for k, intersector in enumerate(intersectors):
+        folder = folder_name(intersector.name, taken)
+        progress = None if on_progress is None else (
+            lambda done, total, label, k=k: on_progress(k * total + done, len(intersectors) * total, label))
+        suite = run_suite(scenes, intersector, reports_dir, command=command, on_progress=progress,
+                          run_dir=run_dir / folder, **options)
+        suites.append(suite)
+        entries.append((intersector.name, folder, suite.summary))
+    summary = results_layer.matrix_summary(entries, command=command)
+    index = write_matrix(run_dir, summary)
+    point_latest(reports_dir, run_dir)
+    return MatrixResult(suites, run_dir, index, summary)

@@ -25,9 +25,10 @@ def run(capsys, *args):
 
 
 def verdicts(out: str) -> dict[str, str]:
-    """Scene name -> verdict word, from the per-scene lines (not the stiff or report lines)."""
-    return {line.split(":")[0]: line.split()[1] for line in out.splitlines()
-            if not line.startswith(("report:", "stiff:"))}
+    """Scene name -> verdict word, from the per-scene lines ``[intersector] scene: VERDICT ...`` (not the stiff
+    or report lines)."""
+    lines = [line.split("] ", 1)[1] for line in out.splitlines() if line.startswith("[")]
+    return {line.split(":")[0]: line.split()[1] for line in lines if not line.startswith("stiff:")}
 
 
 def expected(intersector: str, failing: set[str] = frozenset()) -> dict[str, str]:
@@ -82,7 +83,8 @@ def test_far_root_plugin_fails_and_names_scenes(tmp_path, capsys):
     assert code == 1
     failing = {n for n, v in verdicts(out).items() if v == "FAIL"}
     assert failing == set(SHIPPED_SCENES), out
-    assert all("hits custom_wrong" in line for line in out.splitlines() if line.split(":")[0] in failing), out
+    assert all("hits custom_wrong" in line for line in out.splitlines()
+               if line.startswith("[") and line.split("] ", 1)[1].split(":")[0] in failing), out
     assert "stiff: FAIL (" in out and "outside the required envelope" in out, "a plugin is gated by the envelopes"
     record = json.loads((tmp_path / "latest" / "results.json").read_text())["scenes"][0]
     assert record["metrics"]["hits"]["custom wrong root"] > 0
@@ -134,7 +136,7 @@ def test_missing_and_stale_references_exit_2_and_3(scenes_copy, tmp_path, capsys
     code, out, _ = run(capsys, "run", FAR, "single_flat_sphere", "--scenes", str(scenes_copy),
                        "--reports", str(tmp_path), "--no-stiff")
     assert code == 2, "a missing reference outranks a stale one"
-    lines = {line.split(":")[0]: line for line in out.splitlines()}
+    lines = {line.split("] ", 1)[1].split(":")[0]: line for line in out.splitlines() if line.startswith("[")}
     assert "no stored reference" in lines[FAR] and f"harness reference --update {FAR}" in lines[FAR]
     flat = lines["single_flat_sphere"]
     assert "stale" in flat and "harness reference --update single_flat_sphere" in flat

@@ -52,6 +52,17 @@ def write_index(run_dir: Path, summary: dict, env: jinja2.Environment | None = N
     return index
 
 
+def write_matrix(run_dir: Path, summary: dict) -> Path:
+    """The top of a run of several intersectors: ``results.json`` and the scene x intersector index."""
+    results_layer.write_results(run_dir, summary)
+    copy_static(run_dir)
+    scenes = list(dict.fromkeys(s["name"] for e in summary["entrants"] for s in e["scenes"]))
+    cells = {(e["intersector"], s["name"]): s for e in summary["entrants"] for s in e["scenes"]}
+    index = run_dir / "index.html"
+    index.write_text(environment().get_template("matrix.html.j2").render(run=summary, scenes=scenes, cells=cells))
+    return index
+
+
 def write_stiff_report(run_dir: Path, outcome: StiffOutcome, summary: dict) -> Path:
     """The report of ``harness stiff``: ``stability.html`` and ``results.json``
     (``summary``: :func:`harness.results.stiff_summary` of ``outcome``)."""

@@ -8,16 +8,27 @@ import xml.etree.ElementTree as ET
 from harness.results import ERROR, XFAIL, XPASS, format_number
 
 
-def junit_xml(results: dict) -> str:
+def junit_xml(results: dict, parts: list[tuple[str, dict]] = ()) -> str:
+    """JUnit XML of a run's ``results.json`` content; of a run of several intersectors, ``parts`` are their
+    ``(intersector, results.json content)``, each case's class name then naming its intersector."""
     suite = ET.Element("testsuite", name="harness", timestamp=results["created_utc"])
     counts = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
+    for prefix, part in parts or [("", results)]:
+        _cases(suite, part, counts, f"harness.{prefix}." if prefix else "harness.")
+    for key, value in counts.items():
+        suite.set(key, str(value))
+    ET.indent(suite)
+    return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(suite, encoding="unicode") + "\n"
+
+
+def _cases(suite: ET.Element, results: dict, counts: dict, prefix: str) -> None:
     for scene in results.get("scenes", []):
         # One case per stage that has checks of its own (stiff: one case for the run); an unreadable
         # reference errors every stage the scene has.
         stages = [s for s in (scene["stages"] if scene["status"] == ERROR else scene["checked_stages"])
                   if s != "stiff"] or ["hits"]
         for stage in stages:
-            case = ET.SubElement(suite, "testcase", classname=f"harness.{scene['name']}", name=stage,
+            case = ET.SubElement(suite, "testcase", classname=f"{prefix}{scene['name']}", name=stage,
                                  time=f"{scene['seconds'] / len(stages):.3f}")
             counts["tests"] += 1
             if scene["status"] == ERROR:
@@ -39,10 +50,6 @@ def junit_xml(results: dict) -> str:
     stability = results.get("stability")
     if stability:
         _stiff_cases(suite, stability, counts)
-    for key, value in counts.items():
-        suite.set(key, str(value))
-    ET.indent(suite)
-    return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(suite, encoding="unicode") + "\n"
 
 
 def _stiff_cases(suite: ET.Element, stability: dict, counts: dict) -> None:
