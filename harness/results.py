@@ -146,6 +146,24 @@ class StiffOutcome:
         return f"stiff: PASS ({families} families; {'; '.join(parts)})"
 
 
+@dataclass
+class SweepPoint:
+    """One entrant on one scene (or, as ``scene = "suite"``, over all of them) in ``harness sweep``."""
+
+    scene: str
+    entrant: str
+    seconds: float
+    """Median wall time of the closest-hit search over the scene's rays."""
+    t_rel_err_p99: float
+    wrong_fraction: float
+    rays: int
+    pareto: bool = False
+    metric: str = "hits"
+    """"hits": the closest-hit search, error against the oracle; "pixels": a Monte
+    Carlo render at ``spp``, error = noise-corrected RMSE against the reference."""
+    spp: int = 0
+
+
 # --- the verdict -----------------------------------------------------------------------------------
 
 def run_verdict(statuses, stiff_failed: bool = False) -> str:
