@@ -22,6 +22,11 @@ class SceneError(InputError):
         super().__init__(f"{self.path}: {key}: {reason}")
 
 
+class ConfigError(SceneError):
+    """A project's configuration (``[tool.sphere-harness]`` in its pyproject.toml) is invalid. The message
+    names the file and the key."""
+
+
 class PluginError(InputError):
     """A plugin intersector cannot be loaded or broke its contract."""
 

@@ -8,10 +8,14 @@ Installed with the package (entry point ``pytest11``), it provides the
         harness_gate(my_tracer.intersect, scenes=["far_sphere"])   # some of them
 
 ``intersect`` has the plugin contract (README: "Your own intersector"). The
-test fails when a scene fails its gate, a reference is missing or stale, or a
-stiff scene's families leave their thresholds, with the failing scenes, their
-worst checks and the report's path in the message. Reports go to
-``--harness-reports DIR`` (default: pytest's temporary directory).
+test fails when a scene fails its gate, a reference is missing or stale, the
+stiff families leave their required envelopes, or the run regresses against
+the project's baseline, with the failing scenes, their worst checks and the
+report's path in the message. The project's ``[tool.sphere-harness]`` (in the
+pytest root's ``pyproject.toml``: expected failures with reasons, the
+baseline) applies; ``expect=`` adds expectations and ``baseline=`` names a
+baseline file. Reports go to ``--harness-reports DIR`` (default: pytest's
+temporary directory).
 """
 
 from __future__ import annotations
@@ -31,33 +35,52 @@ def pytest_addoption(parser):
 
 @pytest.fixture
 def harness_gate(request, tmp_path_factory):
-    """A callable ``gate(intersect, scenes=None, *, name=None, stiff=True)``
-    that runs the scenes against ``intersect`` and fails the test if the gate fails.
-    Returns the run's ``results.json`` record on success."""
+    """A callable ``gate(intersect, scenes=None, *, name=None, stiff=True, expect=(), baseline=None)`` that
+    runs the scenes against ``intersect`` and fails the test if the gate fails. ``expect``: expectations as the
+    project's ``[[tool.sphere-harness.expect]]`` tables (dicts with ``scene`` or ``stiff``, ``verdict``,
+    ``reason``). Returns the run's ``results.json`` content on success."""
+    import dataclasses
+
+    from harness.baseline import read_baseline
     from harness.entrants import plugin
     from harness.errors import HarnessError
+    from harness.project import Expectation, load_project
     from harness.results import EXIT_PASS, json_safe
     from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
     from harness.suite import run_suite
 
     reports_option = request.config.getoption("--harness-reports")
     scenes_option = request.config.getoption("--harness-scenes")
+    pyproject = Path(request.config.rootpath) / "pyproject.toml"
 
-    def gate(intersect, scenes=None, *, name=None, stiff=True):
+    def gate(intersect, scenes=None, *, name=None, stiff=True, expect=(), baseline=None):
         label = name or f"{getattr(intersect, '__module__', '?')}:{getattr(intersect, '__qualname__', 'intersect')}"
         scenes_dir = Path(scenes_option) if scenes_option else DEFAULT_SCENES_DIR
-        loaded = load_scenes(scene_paths(scenes_dir, list(scenes) if scenes else None))
-        reports = Path(reports_option) if reports_option else tmp_path_factory.mktemp("harness-reports")
         try:
-            suite = run_suite(loaded, plugin(intersect, label), reports,
-                              command=f"pytest {request.node.nodeid}", stiff=stiff,
-                              refresh_command=f"harness reference --update --scenes {scenes_dir}")
+            loaded = load_scenes(scene_paths(scenes_dir, list(scenes) if scenes else None))
+            project = load_project(pyproject) if pyproject.is_file() else load_project()
+            extra = tuple(Expectation(e["verdict"], e["reason"], e.get("scene"), e.get("stiff"), label,
+                                      f"harness_gate(expect=...)[{k}]") for k, e in enumerate(expect))
+            project = dataclasses.replace(project, expectations=extra + project.expectations)
+            baseline_path = Path(baseline) if baseline else (
+                project.baseline if project.baseline and project.baseline.is_file() else None)
+            reports = Path(reports_option) if reports_option else tmp_path_factory.mktemp("harness-reports")
+            suite = run_suite(loaded, plugin(intersect, label), reports, command=f"pytest {request.node.nodeid}",
+                              stiff=stiff, refresh_command=f"harness reference --update --scenes {scenes_dir}",
+                              project=project, baseline=read_baseline(baseline_path) if baseline_path else None,
+                              baseline_file=str(baseline_path or ""))
         except HarnessError as e:
-            pytest.fail(f"harness gate could not run {label}: {e}", pytrace=False)
+            problem = str(e)  # failed outside the handler, so that pytest does not print the error twice
+        else:
+            problem = None
+        if problem is not None:
+            pytest.fail(f"harness gate could not run {label}: {problem}", pytrace=False)
         if suite.exit_code != EXIT_PASS:
             lines = [r.summary_line() for r in suite.failing]
             if suite.stability and suite.stability.failed:
                 lines.append(suite.stability.line())
+            for regression in suite.summary.get("baseline", {}).get("regressions", []):
+                lines.append(f"baseline regression: {regression['text']}")
             pytest.fail(f"harness gate failed for {label}:\n  " + "\n  ".join(lines)
                         + f"\nreport: {suite.index}", pytrace=False)
         return json_safe(suite.summary)

@@ -92,6 +92,9 @@ class SceneResult:
     """The first rays of each error class: ray, pixel, returned and exact values."""
     intersector: str = ""
     """The entrant judged."""
+    expectation: dict | None = None
+    """The expectation that made the status xfail or xpass, where a project's configuration declared it:
+    ``{"verdict", "reason", "source"}`` (:class:`harness.project.Expectation`)."""
     maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     """Per-pixel arrays for the report (images, error and class maps)."""
 
@@ -104,7 +107,8 @@ class SceneResult:
         if worst is None:
             return f"{head}: {self.status.upper()}"
         if self.status == XPASS:
-            return f"{head}: XPASS (expected to fail, passed: update [expect] in the scene file)"
+            where = self.expectation["source"] if self.expectation else "[expect] in the scene file"
+            return f"{head}: XPASS (expected to fail, passed: update {where})"
         op = "<=" if worst.passed else ">"
         diagnosis = f"; diagnosis: {self.diagnoses[0]['text']}" if self.diagnoses and not worst.passed else ""
         return (f"{head}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
@@ -123,10 +127,14 @@ class StiffOutcome:
     """Entrants outside their precision class's required envelope (harness/stiff/envelopes.toml)."""
     envelopes: dict = field(default_factory=dict)
     """entrant -> family -> its envelope (:func:`harness.stiff.envelopes.envelope_records`)."""
+    expected: list[dict] = field(default_factory=list)
+    """Families a project expects its entrant to fail, that it does fail (xfail), with the expectation."""
+    unexpected_passes: list[dict] = field(default_factory=list)
+    """Families a project expects its entrant to fail, that it holds (xpass: the expectation is out of date)."""
 
     @property
     def failed(self) -> bool:
-        return bool(self.violations or self.envelope_violations)
+        return bool(self.violations or self.envelope_violations or self.unexpected_passes)
 
     @property
     def gated_entrants(self) -> list[str]:
@@ -135,6 +143,10 @@ class StiffOutcome:
     def line(self) -> str:
         """One console line: the verdict and the first violation, or what was checked."""
         families = len(self.result.families)
+        if self.unexpected_passes:
+            first = self.unexpected_passes[0]
+            return (f"stiff: FAIL ({first['entrant']} holds {first['family']}, expected to fail: update "
+                    f"{first['source']})")
         if self.envelope_violations:
             return (f"stiff: FAIL ({len(self.envelope_violations)} outside the required envelopes; first: "
                     f"{self.envelope_violations[0].line()})")
@@ -225,6 +237,7 @@ def scene_record(result: SceneResult) -> dict:
             for c in result.verdict.checks
         ],
         "metrics": result.metrics,
+        "expectation": result.expectation,
         "diagnoses": result.diagnoses,
         "examples": result.examples,
         "thresholds": result.thresholds,
@@ -246,6 +259,8 @@ def stiff_record(outcome: StiffOutcome) -> dict:
         "verdict": FAIL if outcome.failed else PASS,
         "violations": [v.__dict__ for v in outcome.violations],
         "envelope_violations": [v.record() for v in outcome.envelope_violations],
+        "expected_failures": outcome.expected,
+        "unexpected_passes": outcome.unexpected_passes,
         "envelopes": outcome.envelopes,
         "calibrate_command": CALIBRATE_COMMAND,
         "gated_entrants": outcome.gated_entrants,

@@ -25,6 +25,7 @@ from harness.entrants import Intersector, resolve
 from harness.errors import ReferenceStoreError, StaleReference
 from harness.estimators import ladder, noise_corrected_rmse
 from harness.plan import plan_scene
+from harness.project import Expectation
 from harness.rays import primary_rays
 from harness.results import ERROR, SceneResult, status_of
 from harness.scene import REFERENCE_PEER, OutOfReach, Scene
@@ -32,11 +33,12 @@ from harness.store import load_reference, reference_path, write_render
 
 
 def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
-              renderer: CustomRenderer | None = None) -> SceneResult:
+              renderer: CustomRenderer | None = None, expectation: Expectation | None = None) -> SceneResult:
     """Compare ``intersector`` with the stored reference of ``scene``; write the
     custom render and a copy of the reference into ``out_dir``. ``renderer``: the
     custom side (default: ``intersector`` with its shader; the self-test passes
-    its faults here)."""
+    its faults here). ``expectation``: the project's, which outranks the scene's
+    ``[expect]``."""
     renderer = renderer or CustomRenderer(intersector)
     clock = StageClock()
     try:
@@ -108,10 +110,11 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         write_render(out_dir / "custom.exr", custom, shape, {"intersector": intersector.name, "spp": str(custom.spp)})
         shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
     return SceneResult(
-        scene.name, scene.description, status_of(verdict.passed, scene.expected(intersector)),
+        scene.name, scene.description,
+        status_of(verdict.passed, expectation.verdict if expectation else scene.expected(intersector)),
         verdict, metrics, provenance, seconds=clock.total, thresholds=thresholds, precision=precision,
         stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples,
-        intersector=intersector.name, maps=maps)
+        intersector=intersector.name, expectation=expectation.record() if expectation else None, maps=maps)
 
 
 def _peer_limits(scene: Scene, rays, reach: OutOfReach, oracle, reference):

@@ -12,7 +12,6 @@ import math
 import tomllib
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
 
 from harness import gate
 from harness.errors import SceneError
@@ -20,7 +19,6 @@ from harness.scene import (
     MAX_PIXELS,
     NAME_RE,
     REACH_METRICS,
-    RGB,
     Camera,
     ConstantLight,
     DirectionalLight,
@@ -31,89 +29,14 @@ from harness.scene import (
     RenderSettings,
     Scene,
     Sphere,
-    Vec3,
 )
 from harness.stiff.families import FAMILIES
+from harness.toml_reader import TableReader, type_name
 
 MATERIAL_KEYS = {"flat": "color", "diffuse": "albedo", "mirror": "reflectance", "dielectric": "ior"}
 LIGHT_KEYS = {"point": ("position", "intensity"), "directional": ("direction", "irradiance"),
               "constant": ("radiance",)}
 CAMERA_TYPES = ("perspective", "orthographic")
-
-
-class _Reader:
-    """Typed access to one TOML table; every error names file and key."""
-
-    def __init__(self, path: Path, table: Any, prefix: str):
-        self.path, self.prefix = path, prefix
-        if not isinstance(table, dict):
-            raise SceneError(path, prefix, f"must be a table, got {_type_name(table)}")
-        self.table = table
-
-    def key(self, name: str) -> str:
-        return f"{self.prefix}.{name}" if self.prefix else name
-
-    def fail(self, name: str, reason: str) -> SceneError:
-        return SceneError(self.path, self.key(name), reason)
-
-    def check_keys(self, required: set[str], optional: set[str] = frozenset()) -> None:
-        for name in sorted(required - self.table.keys()):
-            raise self.fail(name, "missing required key")
-        for name in sorted(self.table.keys() - required - optional):
-            allowed = ", ".join(sorted(required | optional))
-            raise self.fail(name, f"unknown key (allowed: {allowed})")
-
-    def raw(self, name: str, default: Any = None) -> Any:
-        return self.table.get(name, default)
-
-    def number(self, name: str, default: float | None = None) -> float:
-        value = self.table.get(name, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(name, f"must be a number, got {_type_name(value)}")
-        if not math.isfinite(value):
-            raise self.fail(name, f"must be finite, got {value}")
-        return float(value)
-
-    def integer(self, name: str) -> int:
-        value = self.table.get(name)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(name, f"must be an integer, got {_type_name(value)}")
-        return value
-
-    def string(self, name: str, default: str | None = None) -> str:
-        value = self.table.get(name, default)
-        if not isinstance(value, str):
-            raise self.fail(name, f"must be a string, got {_type_name(value)}")
-        return value
-
-    def vec3(self, name: str) -> Vec3:
-        value = self.table.get(name)
-        if (not isinstance(value, list) or len(value) != 3
-                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
-            raise self.fail(name, f"must be a list of 3 numbers, got {_describe(value)}")
-        if not all(math.isfinite(v) for v in value):
-            raise self.fail(name, f"must be finite, got {value}")
-        return (float(value[0]), float(value[1]), float(value[2]))
-
-    def rgb(self, name: str) -> RGB:
-        """A colour: one number (grey) or three."""
-        if isinstance(self.table.get(name), list):
-            value = self.vec3(name)
-        else:
-            v = self.number(name)
-            value = (v, v, v)
-        if min(value) < 0:
-            raise self.fail(name, f"must be >= 0, got {list(value)}")
-        return value
-
-
-def _type_name(value: Any) -> str:
-    return {bool: "a boolean", str: "a string", list: "a list", dict: "a table",
-            int: "an integer", float: "a number", type(None): "nothing"}.get(type(value), type(value).__name__)
-
-
-def _describe(value: Any) -> str:
-    return f"a list of {len(value)}" if isinstance(value, list) else _type_name(value)
 
 
 def load_scene(path: str | Path) -> Scene:
@@ -139,44 +62,44 @@ def _check_name(path: Path, key: str, name: str, what: str) -> None:
 
 def parse_scene(data: dict, path: Path) -> Scene:
     _check_name(path, "(scene name)", path.parent.name, "the scene's folder name")
-    top = _Reader(path, data, "")
+    top = TableReader(path, data, "")
     top.check_keys({"description", "camera", "sphere", "material"},
                    {"light", "gate", "expect", "render", "stiff", "reach"})
     description = top.string("description")
     if any(ord(ch) < 32 for ch in description):
         raise top.fail("description", "must be one line of text (no control characters)")
 
-    camera = _parse_camera(_Reader(path, data["camera"], "camera"))
+    camera = _parse_camera(TableReader(path, data["camera"], "camera"))
 
     if not isinstance(data["material"], dict) or not data["material"]:
         raise top.fail("material", "must be a table of named materials ([material.NAME])")
     for name in data["material"]:
         _check_name(path, f"material.{name}", name, "a material name")
-    materials = {name: _parse_material(_Reader(path, table, f"material.{name}"), name)
+    materials = {name: _parse_material(TableReader(path, table, f"material.{name}"), name)
                  for name, table in data["material"].items()}
 
-    spheres = tuple(_parse_sphere(_Reader(path, t, f"sphere[{i}]"), materials)
+    spheres = tuple(_parse_sphere(TableReader(path, t, f"sphere[{i}]"), materials)
                     for i, t in enumerate(_array_of_tables(top, "sphere", required=True)))
-    lights = tuple(_parse_light(_Reader(path, t, f"light[{i}]"))
+    lights = tuple(_parse_light(TableReader(path, t, f"light[{i}]"))
                    for i, t in enumerate(_array_of_tables(top, "light")))
 
-    gates = _parse_gate(_Reader(path, data.get("gate", {}), "gate"))
-    expect = _parse_expect(_Reader(path, data.get("expect", {}), "expect"))
-    render = _parse_render(_Reader(path, data.get("render", {}), "render"))
-    reach_reader = _Reader(path, data.get("reach", {}), "reach")
+    gates = _parse_gate(TableReader(path, data.get("gate", {}), "gate"))
+    expect = _parse_expect(TableReader(path, data.get("expect", {}), "expect"))
+    render = _parse_render(TableReader(path, data.get("render", {}), "render"))
+    reach_reader = TableReader(path, data.get("reach", {}), "reach")
     reach_reader.check_keys(set(), set(gate.PRECISIONS))
-    reach = {p: _parse_reach(_Reader(path, reach_reader.table[p], f"reach.{p}"), p) for p in reach_reader.table}
+    reach = {p: _parse_reach(TableReader(path, reach_reader.table[p], f"reach.{p}"), p) for p in reach_reader.table}
     scene = Scene(path.parent.name, path, description, camera, spheres, materials, lights, gates, expect,
                   render, _parse_stiff(top), reach)
     _check_consistency(scene)
     return scene
 
 
-def _parse_gate(r: _Reader) -> dict[str, dict[str, float]]:
+def _parse_gate(r: TableReader) -> dict[str, dict[str, float]]:
     """``[gate]`` (every precision class) and ``[gate.f32]`` / ``[gate.f64]`` (one) over the defaults."""
     r.check_keys(set(), set(gate.BY_KEY) | set(gate.PRECISIONS))
     gates = {p: dict(gate.DEFAULTS[p]) for p in gate.PRECISIONS}
-    overrides = {p: _thresholds(_Reader(r.path, r.table.get(p, {}), r.key(p))) for p in gate.PRECISIONS}
+    overrides = {p: _thresholds(TableReader(r.path, r.table.get(p, {}), r.key(p))) for p in gate.PRECISIONS}
     shared = _thresholds(r, skip=gate.PRECISIONS)
     for p in gate.PRECISIONS:
         gates[p].update(shared)
@@ -184,7 +107,7 @@ def _parse_gate(r: _Reader) -> dict[str, dict[str, float]]:
     return gates
 
 
-def _thresholds(r: _Reader, skip=()) -> dict[str, float]:
+def _thresholds(r: TableReader, skip=()) -> dict[str, float]:
     r.check_keys(set(), set(gate.BY_KEY) | set(skip))
     values = {}
     for key in r.table:
@@ -197,7 +120,7 @@ def _thresholds(r: _Reader, skip=()) -> dict[str, float]:
     return values
 
 
-def _parse_reach(r: _Reader, precision: str) -> OutOfReach:
+def _parse_reach(r: TableReader, precision: str) -> OutOfReach:
     r.check_keys({"metrics", "peers", "margin", "reason", "evidence"})
     names = {}
     for key in ("metrics", "peers"):
@@ -211,16 +134,16 @@ def _parse_reach(r: _Reader, precision: str) -> OutOfReach:
     margin = r.number("margin")
     if margin < 1:
         raise r.fail("margin", f"must be >= 1, got {margin}")
-    evidence_reader = _Reader(r.path, r.raw("evidence"), r.key("evidence"))
+    evidence_reader = TableReader(r.path, r.raw("evidence"), r.key("evidence"))
     evidence_reader.check_keys(set(names["metrics"]))
     evidence = {}
     for metric in names["metrics"]:
-        values = _Reader(r.path, evidence_reader.table[metric], evidence_reader.key(metric))
+        values = TableReader(r.path, evidence_reader.table[metric], evidence_reader.key(metric))
         evidence[metric] = {name: values.number(name) for name in values.table}
     return OutOfReach(precision, names["metrics"], names["peers"], margin, r.string("reason"), evidence)
 
 
-def _parse_expect(r: _Reader) -> dict[str, str]:
+def _parse_expect(r: TableReader) -> dict[str, str]:
     expect = {}
     for name in r.table:
         verdict = r.string(name)
@@ -230,7 +153,7 @@ def _parse_expect(r: _Reader) -> dict[str, str]:
     return expect
 
 
-def _array_of_tables(top: _Reader, name: str, required: bool = False) -> list:
+def _array_of_tables(top: TableReader, name: str, required: bool = False) -> list:
     value = top.raw(name, [])
     if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):
         raise top.fail(name, f"must be an array of tables ([[{name}]])")
@@ -239,7 +162,7 @@ def _array_of_tables(top: _Reader, name: str, required: bool = False) -> list:
     return value
 
 
-def _parse_camera(r: _Reader) -> Camera:
+def _parse_camera(r: TableReader) -> Camera:
     kind = r.string("type", "perspective")
     if kind not in CAMERA_TYPES:
         raise r.fail("type", f"unknown camera type {kind!r} (allowed: {', '.join(CAMERA_TYPES)})")
@@ -278,7 +201,7 @@ def _parse_camera(r: _Reader) -> Camera:
     return Camera(eye, look_at, up, fov, fov_axis, width, height, near_clip, kind, view_width)
 
 
-def _parse_material(r: _Reader, name: str) -> Material:
+def _parse_material(r: TableReader, name: str) -> Material:
     kind = r.raw("type")
     if kind not in MATERIAL_KEYS:
         raise r.fail("type", f"unknown material type {kind!r} (allowed: {', '.join(MATERIAL_KEYS)})")
@@ -300,7 +223,7 @@ def _parse_material(r: _Reader, name: str) -> Material:
     return Material(name, kind, colour)
 
 
-def _parse_sphere(r: _Reader, materials: dict[str, Material]) -> Sphere:
+def _parse_sphere(r: TableReader, materials: dict[str, Material]) -> Sphere:
     r.check_keys({"center", "radius", "material"})
     center, radius, material = r.vec3("center"), r.number("radius"), r.string("material")
     if radius <= 0:
@@ -310,7 +233,7 @@ def _parse_sphere(r: _Reader, materials: dict[str, Material]) -> Sphere:
     return Sphere(center, radius, material)
 
 
-def _parse_light(r: _Reader) -> Light:
+def _parse_light(r: TableReader) -> Light:
     kind = r.raw("type")
     if kind not in LIGHT_KEYS:
         raise r.fail("type", f"unknown light type {kind!r} (allowed: {', '.join(LIGHT_KEYS)})")
@@ -326,13 +249,13 @@ def _parse_light(r: _Reader) -> Light:
     return DirectionalLight(tuple(v / length for v in direction), r.rgb("irradiance"))
 
 
-def _parse_render(r: _Reader) -> RenderSettings:
+def _parse_render(r: TableReader) -> RenderSettings:
     r.check_keys(set(), {"max_depth", "spp", "reference_spp", "antialias"})
     defaults = RenderSettings()
     values = {}
     if "antialias" in r.table:
         if not isinstance(r.table["antialias"], bool):
-            raise r.fail("antialias", f"must be true or false, got {_type_name(r.table['antialias'])}")
+            raise r.fail("antialias", f"must be true or false, got {type_name(r.table['antialias'])}")
         values["antialias"] = r.table["antialias"]
     for key in ("max_depth", "spp", "reference_spp"):
         if key in r.table:
@@ -343,7 +266,7 @@ def _parse_render(r: _Reader) -> RenderSettings:
     return RenderSettings(**{**asdict(defaults), **values})
 
 
-def _parse_stiff(top: _Reader) -> tuple[str, ...]:
+def _parse_stiff(top: TableReader) -> tuple[str, ...]:
     value = top.raw("stiff", [])
     if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
         raise top.fail("stiff", "must be a list of stiff family names")

@@ -10,7 +10,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from harness import results as results_layer
+from harness.baseline import regressions, verdict_with
 from harness.entrants import Intersector
+from harness.project import ProjectConfig
 from harness.results import ERROR, FAILING, SceneResult, StiffOutcome, new_run_dir, point_latest
 from harness.run import run_scene
 from harness.scene import Scene
@@ -44,12 +46,17 @@ def shard_of(scenes: list[Scene], k: int, n: int) -> list[Scene]:
 
 def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, *, command: str,
               refresh_command: str, stiff: bool = True, on_progress=None,
-              sweep_dir: Path | None = None, import_seconds: float = 0.0, run_dir: Path | None = None) -> SuiteResult:
+              sweep_dir: Path | None = None, import_seconds: float = 0.0, run_dir: Path | None = None,
+              project: ProjectConfig | None = None, baseline: dict | None = None,
+              baseline_file: str = "") -> SuiteResult:
     """Run ``scenes`` against ``intersector``, the stiff families the stiff
     scenes name (unless ``stiff`` is False), and write the report; a
     ``sweep_dir`` (a ``harness sweep`` run) is copied in and shown on the index. ``import_seconds``: the
     caller's imports, the start of the ``import`` stage; the report's own (matplotlib, Jinja2) are added.
-    ``run_dir``: write there (a part of a larger run) instead of a new run folder that ``latest`` points at."""
+    ``run_dir``: write there (a part of a larger run) instead of a new run folder that ``latest`` points at.
+    ``project``: the project's expectations (:mod:`harness.project`); ``baseline``: its accepted state
+    (:mod:`harness.baseline`, read from ``baseline_file``), whose regressions fail the run."""
+    project = project or ProjectConfig()
     began = time.perf_counter()
     from harness.report.html import write_report
 
@@ -63,12 +70,13 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
     for done, scene in enumerate(scenes):
         if on_progress:
             on_progress(done, len(scenes), scene.name)
-        results.append(run_scene(scene, intersector, run_dir / scene.name))
+        results.append(run_scene(scene, intersector, run_dir / scene.name,
+                                 expectation=project.scene_expectation(intersector, scene.name)))
     if on_progress:
         on_progress(len(scenes), len(scenes), "report")
     families = sorted({f for scene in scenes for f in scene.stiff})
     started = time.perf_counter()
-    stability = stiff_stage([intersector], families) if families and stiff else None
+    stability = stiff_stage([intersector], families, expect=project.stiff_expectation) if families and stiff else None
     timings = {"import": import_seconds}
     for result in results:
         for stage, seconds in result.timings.items():
@@ -78,6 +86,12 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
         [results_layer.scene_record(r) for r in results], command=command, intersector=intersector.name,
         refresh_command=refresh_command, stability=results_layer.stiff_record(stability) if stability else None,
         timings=timings)
+    if baseline is not None:
+        found = regressions(baseline, summary)
+        summary["baseline"] = {"file": baseline_file, "margin": baseline.get("margin"),
+                               "known": intersector.name in baseline["entrants"],
+                               "regressions": [r.record() for r in found]}
+        summary["verdict"] = verdict_with(summary, found)
     # write_report adds its own time (figures, pages) to the "report" stage, which holds the EXRs so far.
     index = write_report(run_dir, results, summary, stability=stability, sweep_dir=sweep_dir)
     if not part:

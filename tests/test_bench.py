@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from harness import cli
+from harness.cli.bench import bench_options
 from harness.bench import measure as bench
 from harness.bench.workload import workload
 from harness.custom.drjit_backend import unavailable_reason
@@ -23,12 +24,12 @@ def parse(argv):
 
 def test_options_and_defaults():
     args = parse([])
-    assert cli._bench_options(args) == (1 << 20, [1, 8, 64, 256], 5)
-    assert cli._bench_options(parse(["--quick"])) == (1 << 14, [1, 8], 1)
-    assert cli._bench_options(parse(["--quick", "--rays", "100", "--spheres", "3"])) == (100, [3], 1)
+    assert bench_options(args) == (1 << 20, [1, 8, 64, 256], 5)
+    assert bench_options(parse(["--quick"])) == (1 << 14, [1, 8], 1)
+    assert bench_options(parse(["--quick", "--rays", "100", "--spheres", "3"])) == (100, [3], 1)
     for bad in (["--rays", "0"], ["--spheres", "0"], ["--repeats", "0"]):
         with pytest.raises(InputError):
-            cli._bench_options(parse(bad))
+            bench_options(parse(bad))
 
 
 def test_workload_is_seeded_and_mostly_hits():

@@ -63,7 +63,7 @@ def test_sigkill_mid_write_leaves_the_previous_file_intact(tmp_path):
 
 def test_two_runs_at_once_use_separate_folders(tmp_path):
     reports = tmp_path / "reports"
-    cmd = [sys.executable, "-m", "harness.cli", "run", "single_flat_sphere", "three_overlapping_spheres",
+    cmd = [sys.executable, "-m", "harness", "run", "single_flat_sphere", "three_overlapping_spheres",
            "--reports", str(reports)]
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
     outs = [p.communicate(timeout=300) for p in procs]

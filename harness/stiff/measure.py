@@ -100,12 +100,27 @@ def measure(entrants: list[Intersector], families: list[str] | None = None, *,
 
 
 def stiff_stage(entrants: list[Intersector], families: list[str] | None = None, seed: int | None = None,
-                rays: int | None = None, on_progress=None) -> StiffOutcome:
-    """Entrants through the stiff families, checked against their calibrated thresholds."""
+                rays: int | None = None, on_progress=None, expect=None) -> StiffOutcome:
+    """Entrants through the stiff families, checked against their calibrated thresholds or the required
+    envelopes. ``expect(entrant, family)``: a project's :class:`~harness.project.Expectation` for that family,
+    or None; an expected failure outside the envelope is ``xfail``, one inside it ``xpass`` (a failure: the
+    expectation is out of date)."""
     result = measure(entrants, families, seed=DEFAULT_SEED if seed is None else seed,
                      n_rays=DEFAULT_RAYS if rays is None else rays, on_progress=on_progress)
     thresholds = load_thresholds()
     required = load_required()
     envelopes = check_envelopes(result, entrants, required, calibrated=set(thresholds))
+    expected, surprises = [], []
+    if expect is not None:
+        outside = {(v.entrant, v.family) for v in envelopes}
+        for entrant in entrants:
+            for family in result.families:
+                e = expect(entrant, family)
+                if e is None or e.verdict != "fail":
+                    continue
+                record = {"entrant": entrant.name, "family": family, **e.record()}
+                (expected if (entrant.name, family) in outside else surprises).append(record)
+        waived = {(r["entrant"], r["family"]) for r in expected}
+        envelopes = [v for v in envelopes if (v.entrant, v.family) not in waived]
     return StiffOutcome(result, check(result, thresholds), thresholds, envelopes,
-                        envelope_records(result, entrants, required))
+                        envelope_records(result, entrants, required), expected, surprises)

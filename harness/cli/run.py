@@ -1,0 +1,191 @@
+"""``harness run``, ``harness merge`` and ``harness baseline``: judging intersectors on the scenes."""
+
+from __future__ import annotations
+
+import shlex
+import time
+from pathlib import Path
+
+from harness.cli.common import (
+    DEFAULT_REPORTS_DIR,
+    STARTED,
+    SWEEP_LATEST,
+    command_line,
+    scenes_option,
+    write_out,
+)
+from harness.errors import InputError
+from harness.progress import Progress
+from harness.results import EXIT_PASS
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("run", help="compare the custom renderer with the stored references")
+    scenes_option(p)
+    p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
+                   help="registered intersector (see `harness intersectors`) or a plugin function; repeat for "
+                        "several, each judged on every scene (the index shows a scene x intersector matrix)")
+    p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR",
+                   help="where run folders go (default: reports/)")
+    p.add_argument("--precision", choices=("f32", "f64"), default=None,
+                   help="judge plugin intersectors as float32 or float64 (default: their PRECISION attribute, "
+                        "else the dtype of the t they return)")
+    p.add_argument("--no-stiff", action="store_true",
+                   help="skip the stiff stage (the stiff families that stiff scenes name)")
+    p.add_argument("--junit", type=Path, default=None, metavar="FILE",
+                   help="also write JUnit XML: one test case per scene and stage")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write results.json here")
+    p.add_argument("--shard", default=None, metavar="K/N",
+                   help="run only the K-th of N deterministic shares of the scenes (join them with `harness merge`)")
+    p.add_argument("--config", type=Path, default=None, metavar="FILE",
+                   help="the project's pyproject.toml with [tool.sphere-harness] (default: ./pyproject.toml, if any)")
+    p.add_argument("--baseline", type=Path, default=None, metavar="FILE",
+                   help="fail on regressions against this baseline (default: the project's baseline, if recorded)")
+
+    p = sub.add_parser("baseline", help="record a run as the accepted state that later runs are compared with")
+    p.add_argument("action", choices=("save",))
+    p.add_argument("run", nargs="?", type=Path, default=None, metavar="RUN_DIR",
+                   help="a run folder (default: reports/latest)")
+    p.add_argument("-o", "--output", type=Path, default=None, metavar="FILE",
+                   help="the baseline file (default: the project's baseline, else harness-baseline.json)")
+    p.add_argument("--margin", type=float, default=None,
+                   help="how much worse a gated metric may get before it regresses, as a share (default: the "
+                        "project's baseline_margin, else 0.25)")
+    p.add_argument("--config", type=Path, default=None, metavar="FILE")
+
+    p = sub.add_parser("merge", help="join shard run folders into one report and one verdict")
+    p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR")
+    p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
+    p.add_argument("--junit", type=Path, default=None, metavar="FILE")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE")
+
+
+def cmd_run(args) -> int:
+    from harness import results
+    from harness.baseline import read_baseline
+    from harness.entrants import DEFAULT_INTERSECTOR, resolve
+    from harness.project import load_project
+    from harness.report.junit import junit_xml
+    from harness.scene_folder import load_scenes, scene_paths
+    from harness.suite import run_matrix, run_suite, shard_of
+
+    import_seconds = time.perf_counter() - STARTED  # interpreter start excluded; the imports are most of it
+    scenes = load_scenes(scene_paths(args.scenes, args.names))
+    project = load_project(args.config)
+    _check_expected_scenes(project, args.scenes)
+    baseline_path = args.baseline or (project.baseline if project.baseline and project.baseline.is_file() else None)
+    baseline = read_baseline(baseline_path) if baseline_path else None
+    if args.shard:
+        scenes = shard_of(scenes, *_parse_shard(args.shard))
+    specs = list(dict.fromkeys(args.intersector or [DEFAULT_INTERSECTOR]))
+    intersectors = [resolve(spec, args.precision) for spec in specs]
+    if len(intersectors) > 1 and args.shard:
+        raise InputError("--shard: shards join single-intersector runs; give one --intersector")
+    sweep = args.reports / SWEEP_LATEST
+    options = dict(stiff=not args.no_stiff,
+                   refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
+                   sweep_dir=sweep if (sweep / "sweep.html").is_file() else None, import_seconds=import_seconds,
+                   project=project, baseline=baseline, baseline_file=str(baseline_path or ""))
+    if len(intersectors) == 1:
+        outcome = run_suite(scenes, intersectors[0], args.reports, command=command_line(),
+                            on_progress=Progress("scenes"), **options)
+        suites, parts = [outcome], []
+    else:
+        outcome = run_matrix(scenes, intersectors, args.reports, command=command_line(),
+                             on_progress=Progress("scenes"), **options)
+        suites = outcome.suites
+        parts = [(suite.summary["intersector"], suite.summary) for suite in suites]
+    for suite in suites:
+        for result in suite.results:
+            print(result.summary_line())
+        if suite.stability:
+            print(f"[{suite.summary['intersector']}] {suite.stability.line()}")
+        if "baseline" in suite.summary:
+            print(f"[{suite.summary['intersector']}] {_baseline_line(suite.summary['baseline'])}")
+            for regression in suite.summary["baseline"]["regressions"][1:]:
+                print(f"[{suite.summary['intersector']}] baseline regression: {regression['text']}")
+    if args.json:
+        write_out(args.json, results.dumps(outcome.summary))
+    if args.junit:
+        write_out(args.junit, junit_xml(outcome.summary, parts))
+    print(f"report: {outcome.index}")
+    return outcome.exit_code
+
+
+def _check_expected_scenes(project, scenes_dir: Path) -> None:
+    """Every scene a project's expectation names is a scene of the folder."""
+    from harness.errors import ConfigError
+    from harness.scene_folder import scene_paths
+
+    available = {p.parent.name for p in scene_paths(scenes_dir)}
+    for e in project.expectations:
+        if e.scene is not None and e.scene not in available:
+            raise ConfigError(project.path, e.source.split(": ", 1)[1] + ".scene",
+                              f"no scene named {e.scene!r} in {scenes_dir}")
+
+
+def _baseline_line(record: dict) -> str:
+    found = record["regressions"]
+    if not record["known"]:
+        return f"baseline: not in {record['file']} (record it with `harness baseline save`)"
+    if not found:
+        return f"baseline: no regression against {record['file']}"
+    return f"baseline: FAIL ({len(found)} regressions against {record['file']}; first: {found[0]['text']})"
+
+
+def cmd_baseline(args) -> int:
+    from harness import results
+    from harness.baseline import baseline_of, write_baseline
+    from harness.project import DEFAULT_MARGIN, load_project
+
+    project = load_project(args.config)
+    run_dir = args.run or DEFAULT_REPORTS_DIR / "latest"
+    summary = results.read_results(run_dir)
+    if "entrants" in summary:
+        summaries = [results.read_results(Path(run_dir) / e["dir"]) for e in summary["entrants"]]
+    elif "scenes" in summary:
+        summaries = [summary]
+    else:
+        raise InputError(f"{run_dir}: not a `harness run` folder (a baseline records scenes)")
+    margin = args.margin if args.margin is not None else (project.margin if project.path else DEFAULT_MARGIN)
+    if margin < 0:
+        raise InputError(f"--margin: must be >= 0, got {margin}")
+    output = args.output or project.baseline or Path("harness-baseline.json")
+    baseline = baseline_of(summaries, command=command_line(), margin=margin)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    write_baseline(output, baseline)
+    for name, entry in baseline["entrants"].items():
+        print(f"[{name}] {len(entry['scenes'])} scenes and {len(entry['envelopes'])} stiff families recorded")
+    print(f"wrote {output} (margin {margin:.0%})")
+    return EXIT_PASS
+
+
+def _parse_shard(text: str) -> tuple[int, int]:
+    try:
+        k, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise InputError(f"--shard: expected K/N such as 2/4, got {text!r}") from None
+    if not 1 <= k <= n:
+        raise InputError(f"--shard: K must be in 1..N, got {text!r}")
+    return k, n
+
+
+def cmd_merge(args) -> int:
+    from harness import results
+    from harness.report.junit import junit_xml
+    from harness.report.merge import merge_runs
+
+    run_dir = results.new_run_dir(args.reports)
+    summary, index = merge_runs(args.runs, run_dir)
+    results.point_latest(args.reports, run_dir)
+    for scene in summary["scenes"]:
+        print(f"{scene['name']}: {scene['status'].upper()}")
+    if args.json:
+        write_out(args.json, results.dumps(summary))
+    if args.junit:
+        write_out(args.junit, junit_xml(summary))
+    print(f"report: {index}")
+    return results.exit_code(summary)
+
+
+COMMANDS = {"run": cmd_run, "baseline": cmd_baseline, "merge": cmd_merge}

@@ -1,0 +1,149 @@
+"""The scene folder's commands: references, export, the scenes' stages, the self-test, the registered intersectors."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from harness.cli.common import (
+    DEFAULT_REPORTS_DIR,
+    scenes_option,
+    write_out,
+)
+from harness.errors import HarnessError, InputError
+from harness.progress import Progress
+from harness.results import EXIT_FAIL, EXIT_PASS, EXIT_STALE
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("reference", help="render and store Mitsuba references (refused when CI is set)")
+    scenes_option(p)
+    p.add_argument("--variant", default=None, help="Mitsuba variant (default: llvm_ad_rgb, else scalar_rgb)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--missing", action="store_true", help="render only the references that are absent")
+    mode.add_argument("--update", action="store_true", help="re-render the named scenes and show what changed")
+    mode.add_argument("--check", action="store_true",
+                      help="re-render in memory; report stored references that no longer match (exit 3)")
+
+    p = sub.add_parser("export", help="write a scene as Mitsuba 3 XML")
+    p.add_argument("name", metavar="NAME")
+    p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
+    p.add_argument("-o", "--output", type=Path, default=None, help="file to write (default: stdout)")
+
+    p = sub.add_parser("selftest", help="seeded faults that the gate must catch (exit 1 if one slips through)")
+    p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
+
+    p = sub.add_parser("scenes", help="list the scenes with the stages each needs")
+    p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
+    sub.add_parser("intersectors", help="list the registered intersectors")
+
+
+def cmd_reference(args) -> int:
+    from harness.reference.mitsuba_env import choose_variant
+    from harness.reference.render import render_reference
+    from harness.reference.workflow import diff_references
+    from harness.scene_folder import load_scenes, scene_paths
+    from harness.store import read_render, reference_path, write_render
+
+    writes = not args.check
+    if writes and os.environ.get("CI"):
+        raise InputError("harness reference: refused because CI is set: references change only on purpose, "
+                         "on a developer's machine (run it there and commit the result; --check is allowed)")
+    if args.update and not args.names:
+        raise InputError("harness reference --update: name the scenes to update")
+    scenes = load_scenes(scene_paths(args.scenes, args.names))
+    if args.missing:
+        scenes = [s for s in scenes if not reference_path(s).is_file()]
+        if not scenes:
+            print("every reference is present")
+            return EXIT_PASS
+    choice = choose_variant(args.variant)
+    if choice.note:
+        print(choice.note)
+    stale = 0
+    progress = Progress("references")
+    for done, scene in enumerate(scenes):
+        progress(done, len(scenes), scene.name)
+        path = reference_path(scene)
+        render, provenance = render_reference(scene, choice.variant)
+        old = None
+        if path.is_file():
+            try:
+                old = read_render(path)
+            except HarnessError as e:
+                print(f"{scene.name}: the stored reference is unreadable ({e})")
+        diff = diff_references(old[0], old[1], render, provenance) if old else None
+        if args.check:
+            if old is None or diff.changed:
+                stale += 1
+                print(f"{scene.name}: STALE " + ("(no readable reference)" if old is None else "; ".join(diff.lines)))
+            else:
+                print(f"{scene.name}: matches Mitsuba {provenance['mitsuba_version']} {choice.variant}")
+            continue
+        write_render(path, render, (scene.camera.height, scene.camera.width), provenance)
+        change = "new" if old is None else ("unchanged" if not diff.changed else "; ".join(diff.lines))
+        print(f"{scene.name}: wrote {path} (Mitsuba {provenance['mitsuba_version']} {choice.variant}, "
+              f"{provenance['integrator']}): {change}")
+    progress(len(scenes), len(scenes), "done")
+    return EXIT_STALE if stale else EXIT_PASS
+
+
+def cmd_export(args) -> int:
+    from harness.reference.scene_spec import scene_spec, to_xml
+    from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
+
+    (scene,) = load_scenes(scene_paths(args.scenes or DEFAULT_SCENES_DIR, [args.name]))
+    xml = to_xml(scene_spec(scene))
+    if args.output is None:
+        sys.stdout.write(xml)
+        return EXIT_PASS
+    write_out(args.output, xml)
+    print(f"{scene.name}: wrote {args.output}")
+    return EXIT_PASS
+
+
+def cmd_selftest(args) -> int:
+    from harness.results import new_run_dir
+    from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
+    from harness.selftest import FAULTS, run_selftest
+
+    names = sorted({f.scene for f in FAULTS})
+    scenes = {s.name: s for s in load_scenes(scene_paths(DEFAULT_SCENES_DIR, names))}
+    outcomes = run_selftest(scenes, new_run_dir(args.reports) / "selftest", on_progress=Progress("selftest"))
+    for outcome in outcomes:
+        print(outcome.line())
+    missed = [o for o in outcomes if not o.caught]
+    print(f"{len(outcomes) - len(missed)} of {len(outcomes)} faults caught")
+    return EXIT_FAIL if missed else EXIT_PASS
+
+
+def cmd_scenes(args) -> int:
+    from harness.plan import plan_scene
+    from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
+
+    scenes = load_scenes(scene_paths(args.scenes or DEFAULT_SCENES_DIR))
+    width = max(len(s.name) for s in scenes)
+    for scene in scenes:
+        plan = plan_scene(scene)
+        integrator = plan.integrator["type"] + (f" max_depth={plan.integrator['max_depth']}"
+                                                if "max_depth" in plan.integrator else "")
+        print(f"{scene.name:<{width}}  {' '.join(plan.stages):<44}  Mitsuba: {integrator}")
+    return EXIT_PASS
+
+
+def cmd_intersectors(args) -> int:
+    from harness.entrants import DEFAULT_INTERSECTOR, registry
+
+    everyone = registry()
+    width = max(len(n) for n in everyone)
+    for name, intersector in everyone.items():
+        mark = " (default)" if name == DEFAULT_INTERSECTOR else ""
+        print(f"{name:<{width}}  {intersector.summary}{mark}")
+    print("plugins: --intersector MODULE:FUNCTION, "
+          "intersect(origins, directions, centers, radii, tmin, tmax) -> (t, index)")
+    return EXIT_PASS
+
+
+COMMANDS = {"reference": cmd_reference, "export": cmd_export, "selftest": cmd_selftest, "scenes": cmd_scenes,
+            "intersectors": cmd_intersectors}
