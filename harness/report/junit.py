@@ -50,6 +50,15 @@ def _cases(suite: ET.Element, results: dict, counts: dict, prefix: str) -> None:
     stability = results.get("stability")
     if stability:
         _stiff_cases(suite, stability, counts)
+    baseline = results.get("baseline")
+    if baseline:
+        case = ET.SubElement(suite, "testcase", classname=f"{prefix}baseline", name="regressions")
+        counts["tests"] += 1
+        if baseline["regressions"]:
+            failure = ET.SubElement(case, "failure", message=f"{len(baseline['regressions'])} regressions against "
+                                                             f"{baseline['file']}")
+            failure.text = "\n".join(r["text"] for r in baseline["regressions"])
+            counts["failures"] += 1
 
 
 def _stiff_cases(suite: ET.Element, stability: dict, counts: dict) -> None:
