@@ -30,7 +30,8 @@ The silhouette limit. Every hit/miss disagreement (a false hit, a false miss,
 or a wrong sphere where one of the two is missed) records how far the exact
 ray passes from the disputed sphere's silhouette, in ulps
 (:attr:`Classification.silhouette_ulps`: negative inside, positive outside),
-whatever the image size. Beyond the band but within ``silhouette_ulps`` it is
+whatever the image size (for an origin at the centre, in ulps of the radius).
+Beyond the band but within ``silhouette_ulps`` it is
 a ``silhouette`` disagreement: a conservative form's choice (pbrt-v4's interval
 test misses rays up to about 19 ulps inside by design), counted apart; deeper,
 it stays a false hit or miss.
@@ -203,7 +204,9 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
     label[disputed[ambiguous]] = AMBIGUOUS
     in_band[disputed[ambiguous]] = True
 
-    silhouette = _silhouette_ulps(label, index, exact_index, oracle.silhouette_gap, unit)
+    # The silhouette's own scale keeps the distance finite for an origin at the centre (|o - c| + |o| = 0).
+    silhouette_unit = np.maximum(unit, EPS[precision] * r[None, :])
+    silhouette = _silhouette_ulps(label, index, exact_index, oracle.silhouette_gap, silhouette_unit)
     shallow = np.isin(label, (FALSE_HIT, FALSE_MISS, WRONG_SPHERE)) & (np.abs(silhouette) <= silhouette_ulps)
     label[shallow] = SILHOUETTE
     silhouette[~np.isin(label, (FALSE_HIT, FALSE_MISS, SILHOUETTE))] = np.nan
