@@ -34,6 +34,13 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("selftest", help="seeded faults that the gate must catch (exit 1 if one slips through)")
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
 
+    p = sub.add_parser("sensitivity", help="the smallest size of each kind of intersector fault that the gate "
+                                           "catches, and the check that names it (the README's table)")
+    p.add_argument("--kind", action="append", default=None, metavar="NAME", help="a fault kind (default: all)")
+    p.add_argument("--base", action="append", default=None, metavar="NAME",
+                   help="the sound intersector the faults are planted in (default: rtg-f32 and rtg-f64)")
+    p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
+
     p = sub.add_parser("scenes", help="list the scenes with the stages each needs")
     p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
     sub.add_parser("intersectors", help="list the registered intersectors")
@@ -118,6 +125,31 @@ def cmd_selftest(args) -> int:
     return EXIT_FAIL if missed else EXIT_PASS
 
 
+def cmd_sensitivity(args) -> int:
+    from harness.entrants import resolve
+    from harness.results import new_run_dir
+    from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
+    from harness.sensitivity import KINDS, detect, table
+
+    known = {k.name: k for k in KINDS}
+    unknown = [k for k in args.kind or [] if k not in known]
+    if unknown:
+        raise InputError(f"--kind: unknown fault kind {unknown[0]!r} (kinds: {', '.join(known)})")
+    kinds = [known[k] for k in args.kind] if args.kind else list(KINDS)
+    bases = [resolve(name) for name in args.base or ["rtg-f32", "rtg-f64"]]
+    names = sorted({n for k in kinds for n in k.scenes})
+    scenes = {s.name: s for s in load_scenes(scene_paths(DEFAULT_SCENES_DIR, names))}
+    out_dir = new_run_dir(args.reports) / "sensitivity"
+    progress = Progress("fault kinds")
+    detections = []
+    for done, kind in enumerate(kinds):
+        progress(done, len(kinds), kind.name)
+        detections += [detect(kind, base, scenes, out_dir / base.name) for base in bases]
+    progress(len(kinds), len(kinds), "done")
+    print(table(detections))
+    return EXIT_PASS
+
+
 def cmd_scenes(args) -> int:
     from harness.plan import plan_scene
     from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
@@ -146,4 +178,4 @@ def cmd_intersectors(args) -> int:
 
 
 COMMANDS = {"reference": cmd_reference, "export": cmd_export, "selftest": cmd_selftest, "scenes": cmd_scenes,
-            "intersectors": cmd_intersectors}
+            "intersectors": cmd_intersectors, "sensitivity": cmd_sensitivity}

@@ -61,6 +61,9 @@ PRECISION = "f32"
 EXPECTED = "fail"
 WHY = ("Front faces only ('Always back-face culling for now'): the far root is never reported, so a "
        "ray starting inside a sphere misses it (camera_inside_sphere and the stiff `inside` family).")
+EXPECTED_STIFF = "fail"
+"""The verdict of ``harness stiff`` (every family): outside the inside, spawn_inward and tmin_end envelopes: no
+far root, ever."""
 SOURCE = ("blender/blender, intern/cycles/kernel/geom/point_intersect.h (point_intersect_test) + "
           "intern/cycles/kernel/bvh/traversal.h (closest-hit loop), commit "
           "7ebe54021ae8d007056869e4a260f22ce7ac40be")

@@ -79,6 +79,9 @@ EXPECTED = "pass"
 WHY = ("Sound float32 code: the discriminant is r^2 minus the squared distance of the centre from the "
        "ray's line (no cancellation for distant spheres), both roots are tried with inclusive limits, "
        "and back hits are reported, so rays from inside find the far root.")
+EXPECTED_STIFF = "pass"
+"""The verdict of ``harness stiff`` (every family): every required float32 envelope (its float32_limits errors
+at 1e-30, 1e-20 and beyond 1e18 lie outside them; zero radii are not claimed)."""
 SOURCE = ("RenderKit/embree, kernels/geometry/sphere_intersector.h (SphereIntersector1::intersect) + "
           "kernels/geometry/intersector_epilog.h (Intersect1EpilogM), commit "
           "93040c7a5c2c3831eac66a25517a6dba8e622683")

@@ -75,7 +75,10 @@ import numpy as np
 PRECISION = "f32"
 EXPECTED = "pass"
 WHY = ("Mitsuba's plane-shifted q-form is sound float32 code: after moving the origin next to the sphere the "
-       "discriminant no longer cancels, so it should pass once the harness judges float32 fairly.")
+       "discriminant no longer cancels; the harness judges it as float32, and on huge_ground_sphere "
+       "against the sound float32 forms.")
+EXPECTED_STIFF = "pass"
+"""The verdict of ``harness stiff`` (every family): every required float32 envelope."""
 SOURCE = ("mitsuba-renderer/mitsuba3, src/shapes/sphere.cpp (Sphere::ray_intersect_preliminary_impl) + "
           "include/mitsuba/core/math.h (math::solve_quadratic), commit b45b0a930275114de0f8c34e8cf52775e176ca9a")
 

@@ -82,6 +82,9 @@ EXPECTED = "fail"
 WHY = ("pbrt-v3 builds the textbook float32 coefficients (c = |o - c|^2 - r^2), whose discriminant cancels "
        "for distant spheres: at the silhouette of a sphere 1000 units away it misses rays up to ~2500 ulps "
        "inside and hits rays up to ~2700 ulps outside (pbrt-v3 issue #265).")
+EXPECTED_STIFF = "fail"
+"""The verdict of ``harness stiff`` (every family): outside the float32 far and tiny envelopes: the textbook
+coefficients cancel from distance/radius 1e2 and radius 1e-2 down."""
 SOURCE = ("mmp/pbrt-v3, src/shapes/sphere.cpp (Sphere::Intersect) + src/core/efloat.h (EFloat, Quadratic) + "
           "src/core/transform.h, commit 13d871faae88233b327d04cda24022b8bb0093ee")
 

@@ -86,6 +86,10 @@ EXPECTED = "pass"
 WHY = ("pbrt-v4's interval arithmetic is conservative by design: it never reports a false hit, its false "
        "misses lie within a few tens of float32 ulps of the silhouette (measured: <= 45 ulps of |o - c|), and "
        "its robust discriminant keeps distant spheres accurate.")
+EXPECTED_STIFF = "fail"
+"""The verdict of ``harness stiff`` (every family): outside two float32 envelopes: its interval test rejects
+the outer of two concentric spheres 1e-5 apart (1486 of 1667 rays at 5 radii), and 4 a (r + |v|)(r - |v|)
+overflows float32 at scale 1e10."""
 SOURCE = ("mmp/pbrt-v4, src/pbrt/shapes.h (Sphere::BasicIntersect) + src/pbrt/util/math.h (Interval) + "
           "src/pbrt/util/float.h + src/pbrt/util/transform.h, commit 5f7a606806a4ac7b939131ded9d7a30ebd02416e")
 

@@ -56,6 +56,9 @@ EXPECTED = "pass"
 WHY = ("Sound float64 code: the textbook discriminant h*h - a*c cancels only near silhouettes and for "
        "spheres millions of radii away, which float64's precision absorbs on the shipped scenes, and "
        "both roots are tried, so rays from inside a sphere find the far root.")
+EXPECTED_STIFF = "pass"
+"""The verdict of ``harness stiff`` (every family): every required float64 envelope: its first errors, at
+distance/radius 1e5 and 1e7 and radius 1e-5, lie beyond them."""
 SOURCE = ("RayTracing/raytracing.github.io, src/InOneWeekend/sphere.h (sphere::hit) + hittable_list.h "
           "(hittable_list::hit) + interval.h (surrounds), commit d3e5bf95bd10414f840b184e4f57e52e4c54a493 "
           "(branch dev, v4)")
