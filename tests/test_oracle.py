@@ -187,3 +187,25 @@ def test_rational_fallback_alone_matches_mpmath(rng, monkeypatch):
     o = np.float32([c[1] for c in cases[-100:]])
     d = np.float32([c[2] for c in cases[-100:]])
     assert exact_intersect(o, d, np.float32(cases[-1][3]), np.float32(cases[-1][4]), 0.0, np.inf).fallback_rays > 0
+
+
+def test_oracle_edges_found_by_an_independent_check():
+    """Float64 inputs where the double-word bounds do not hold are refused; tmin = -inf is decided (also in
+    the exact fallback); a root beyond float32's range rounds to inf in the fallback as in the fast path."""
+    import pytest
+
+    o, d = np.float64([[0, 0, 5]]), np.float64([[0, 0, -1]])
+    c, r = np.zeros((1, 3)), np.ones(1)
+    with pytest.raises(ValueError, match=r"origins: nonzero magnitudes must lie in \[2\^-200, 2\^200\]"):
+        exact_intersect(o * 1e-160, d, c, r * 1e-160, 0.0, np.inf)
+    with pytest.raises(ValueError, match="tmin <= tmax"):
+        exact_intersect(o, d, c, r, 1.0, 0.5)
+    inside = exact_intersect(np.float64([[0, 0, 0.5]]), d, c, r, -np.inf, np.inf)
+    assert inside.t_float64[0] == -0.5 and inside.index[0] == 0  # the near root, behind
+    tangent_on_surface = exact_intersect(np.float64([[0, 1, 0]]), np.float64([[1, 0, 0]]), c, r, -np.inf, np.inf)
+    assert tangent_on_surface.fallback_rays == 1 and tangent_on_surface.t_float64[0] == 0.0
+    # Tangent to a sphere 1e30 away along a direction of length 1e-10: the double root is at t = 1e40.
+    far = exact_intersect(np.float32([[0, 1, 0]]), np.float32([[1e-10, 0, 0]]), np.float32([[1e30, 0, 0]]),
+                          np.float32([1]), 0.0, np.inf)
+    assert far.fallback_rays == 1 and far.index[0] == 0
+    assert far.t_float32[0] == np.inf and 9e39 < far.t_float64[0] < 1.1e40

@@ -287,6 +287,31 @@ CHUNK = 1 << 14
 """Rays per block: numpy temporaries of this size stay in cache (about 3x faster than one block)."""
 
 
+MAGNITUDE_RANGE = (2.0**-200, 2.0**200)
+"""Where the double-word error bounds are proven: every product of four inputs, and its low word, stays a
+normal float64 (no underflow, no overflow). Every float32 value lies inside (1.4e-45 to 3.4e38); float64 inputs
+beyond it (an independent 300-bit check found t off by 3e13 ulps, and hit/miss flipped, at 1e-160) are
+refused."""
+
+
+def _check_range(origins, directions, centers, radii, tmin: float, tmax: float) -> None:
+    """A ``ValueError`` for inputs the oracle cannot decide exactly: finite nonzero magnitudes outside
+    :data:`MAGNITUDE_RANGE`, a NaN or ``+inf`` ``tmin``, a NaN ``tmax``, or ``tmin > tmax``. NaN and infinite
+    coordinates are fine: such rays and spheres are invalid, and never hit."""
+    low, high = MAGNITUDE_RANGE
+    for name, values in (("origins", origins), ("directions", directions), ("centers", centers), ("radii", radii)):
+        v = np.abs(np.asarray(values, dtype=np.float64))
+        finite = v[np.isfinite(v) & (v > 0)]
+        if finite.size and (finite.min() < low or finite.max() > high):
+            raise ValueError(f"exact_intersect: {name}: nonzero magnitudes must lie in [2^-200, 2^200] (where the "
+                             f"double-word bounds hold), got {finite.min():.3g} to {finite.max():.3g}")
+    if np.isnan(tmin) or tmin == np.inf or np.isnan(tmax) or tmin > tmax:
+        raise ValueError(f"exact_intersect: need tmin <= tmax, tmin finite or -inf, got [{tmin}, {tmax}]")
+    for name, end in (("tmin", tmin), ("tmax", tmax)):
+        if np.isfinite(end) and end != 0 and not low <= abs(end) <= high:
+            raise ValueError(f"exact_intersect: {name} = {end:g} lies outside [2^-200, 2^200]")
+
+
 def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: float, *,
                     prefilter: bool = True, far_gaps: bool = True) -> OracleResult:
     """The exact answer for rays against spheres (the intersector contract's
@@ -304,6 +329,7 @@ def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: floa
     gives the double-word values for every pair, as before. Neither switch
     changes ``index``, the rounded roots or ``fallback_rays``.
     """
+    _check_range(origins, directions, centers, radii, tmin, tmax)
     n, m = len(origins), len(np.reshape(radii, -1))
     gaps, distances = np.full((n, m), np.nan), np.full((n, m), np.nan)
     parts = [_exact_block(origins[i:i + CHUNK], directions[i:i + CHUNK], centers, radii, tmin, tmax,

@@ -72,8 +72,15 @@ class Root:
             bits *= 2
 
 
+OVERFLOW = {np.float32: Fraction(2**128 - 2**103), np.float64: Fraction(2**1024 - 2**970)}
+"""IEEE round to nearest: a magnitude from here on (the largest finite float plus half its ulp) rounds to inf."""
+
+
 def _round_fraction(x: Fraction, dtype) -> float:
-    """Round a rational to the nearest float of ``dtype``, ties to even."""
+    """Round a rational to the nearest float of ``dtype``, ties to even; beyond the largest finite float plus
+    half an ulp, to infinity, as IEEE rounding (and the double-word path) does."""
+    if abs(x) >= OVERFLOW[np.float32 if dtype == np.float32 else np.float64]:
+        return math.copysign(math.inf, x)
     nearest64 = float(x)  # int / int true division rounds correctly
     if dtype == np.float64:
         return nearest64
@@ -128,9 +135,9 @@ def near_root(o, d, c, r, tmin: Fraction, tmax: Fraction) -> Root | None:
 
 def closest_hit(o, d, centers, radii, tmin: float, tmax: float, valid_spheres) -> tuple[int, Root | None]:
     """Exact brute-force closest hit over spheres; the earlier sphere wins a tie."""
-    lo = Fraction(float(tmin)) if math.isfinite(tmin) else None
-    if lo is None:
-        raise ValueError(f"tmin must be finite, got {tmin}")
+    if math.isnan(tmin) or tmin == math.inf:
+        raise ValueError(f"tmin must be finite or -inf, got {tmin}")
+    lo = Fraction(float(tmin)) if math.isfinite(tmin) else Fraction(-(10**400))  # below every root
     hi_is_inf = math.isinf(tmax) and tmax > 0
     best_index, best = -1, None
     for k, (c, r) in enumerate(zip(centers, radii)):
