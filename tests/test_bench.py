@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from harness import cli
-from harness.cli.bench import bench_options
 from harness.bench import measure as bench
 from harness.bench.workload import workload
+from harness.cli.bench import bench_options
 from harness.custom.drjit_backend import unavailable_reason
 from harness.errors import InputError
 

@@ -53,6 +53,7 @@ from tests.test_oracle_prefilter import (
     PROPERTY,
     adversarial_batch,
     clipping_range,
+    refused,
 )
 
 U = 2.0**-53
@@ -84,6 +85,8 @@ def far_mask(o, d, c, r) -> np.ndarray:
 
 def check_against_double_word(o, d, c, r, tmin=0.0, tmax=math.inf, context="") -> int:
     """The assertions of the module docstring's first part; returns how many pairs were far misses."""
+    if refused(o, d, c, r, tmin, tmax):
+        return 0
     fast = exact_intersect(o, d, c, r, tmin, tmax)
     slow = exact_intersect(o, d, c, r, tmin, tmax, far_gaps=False)
     where = f"{context} seed={SEED}"
@@ -153,9 +156,13 @@ def test_many_spheres_scene():
 
 
 def test_float64_outside_the_tame_window_keeps_double_word():
-    """Inputs whose squares under- or overflow float64: no pair is a far miss, the gaps are the double-word ones."""
+    """Inputs whose squares under- or overflow float64: no pair is a far miss, the gaps are the double-word ones;
+    beyond 2^-200 or 2^200 the oracle refuses them."""
     rng = np.random.default_rng(SEED)
     for scale in (1e-200, 1e200):
+        o, d, c, r = adversarial_batch(rng, np.float64, scale, 1.0, 8, 40)
+        assert refused(o, d, c, r, 0.0, math.inf), scale
+    for scale in (1e-70, 1e70):  # squares and products beyond float64's normal range, inputs inside the window
         o, d, c, r = adversarial_batch(rng, np.float64, scale, 1.0, 8, 40)
         with np.errstate(all="ignore"):
             assert check_against_double_word(o, d, c, r, context=f"scale {scale}") == 0

@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 
 import harness.oracle.prefilter as prefilter
 from harness.oracle import exact_intersect, rational
+from harness.oracle.exact import check_range
 from harness.rays import primary_rays
 from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
@@ -50,8 +51,21 @@ def first_difference(with_filter, without) -> str | None:
 
 def assert_identical(origins, directions, centers, radii, tmin, tmax, context=""):
     args = (origins, directions, centers, radii, tmin, tmax)
+    if refused(*args):
+        return
     difference = first_difference(exact_intersect(*args), exact_intersect(*args, prefilter=False))
     assert difference is None, f"{context} seed={SEED}: {difference}"
+
+
+def refused(origins, directions, centers, radii, tmin, tmax) -> bool:
+    """Inputs outside the oracle's proven range: exact_intersect refuses them with a ValueError (checked)."""
+    try:
+        check_range(origins, directions, centers, radii, tmin, tmax)
+    except ValueError:
+        with pytest.raises(ValueError, match="exact_intersect: "):
+            exact_intersect(origins, directions, centers, radii, tmin, tmax)
+        return True
+    return False
 
 
 # --- the existing corpora -------------------------------------------------------------------------------------
@@ -220,9 +234,13 @@ def test_float32_subnormal_and_extreme_values():
 
 
 def test_float64_outside_the_tame_window_is_kept():
-    """float64 inputs whose squares under- or overflow: every pair stays a candidate, results identical."""
+    """float64 inputs whose squares under- or overflow: every pair stays a candidate, results identical (and
+    beyond 2^-200 or 2^200 the oracle refuses them: its double-word bounds are not proven there)."""
     rng = np.random.default_rng(SEED)
-    for scale in (1e-200, 1e-60, 1e60, 1e200):
+    for scale in (1e-200, 1e200):
+        o, d, c, r = adversarial_batch(rng, np.float64, scale, 1.0, 8, 40)
+        assert refused(o, d, c, r, 0.0, math.inf), scale
+    for scale in (1e-60, 1e60):
         o, d, c, r = adversarial_batch(rng, np.float64, scale, 1.0, 8, 40)
         with np.errstate(all="ignore"):
             assert_identical(o, d, c, r, 0.0, math.inf, context=f"scale {scale}")

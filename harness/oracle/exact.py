@@ -294,7 +294,7 @@ beyond it (an independent 300-bit check found t off by 3e13 ulps, and hit/miss f
 refused."""
 
 
-def _check_range(origins, directions, centers, radii, tmin: float, tmax: float) -> None:
+def check_range(origins, directions, centers, radii, tmin: float, tmax: float) -> None:
     """A ``ValueError`` for inputs the oracle cannot decide exactly: finite nonzero magnitudes outside
     :data:`MAGNITUDE_RANGE`, a NaN or ``+inf`` ``tmin``, a NaN ``tmax``, or ``tmin > tmax``. NaN and infinite
     coordinates are fine: such rays and spheres are invalid, and never hit."""
@@ -329,7 +329,7 @@ def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: floa
     gives the double-word values for every pair, as before. Neither switch
     changes ``index``, the rounded roots or ``fallback_rays``.
     """
-    _check_range(origins, directions, centers, radii, tmin, tmax)
+    check_range(origins, directions, centers, radii, tmin, tmax)
     n, m = len(origins), len(np.reshape(radii, -1))
     gaps, distances = np.full((n, m), np.nan), np.full((n, m), np.nan)
     parts = [_exact_block(origins[i:i + CHUNK], directions[i:i + CHUNK], centers, radii, tmin, tmax,
