@@ -28,17 +28,17 @@ call checks the contract.
 from __future__ import annotations
 
 import importlib
-import importlib.util
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from harness import sandbox, sandbox_worker
 from harness.errors import PluginError, SceneError
 from harness.gate import PRECISIONS
 from harness.records import t_precision
+from harness.sandbox import DEFAULT_LIMITS, Limits
 
 IntersectFn = Callable[..., tuple[np.ndarray, np.ndarray]]
 
@@ -121,15 +121,16 @@ def registry(*groups: str) -> dict[str, Intersector]:
     return out
 
 
-def resolve(spec: str, precision: str | None = None) -> Intersector:
+def resolve(spec: str, precision: str | None = None, limits: Limits = DEFAULT_LIMITS) -> Intersector:
     """A registered entrant by name, or a plugin ``MODULE:FUNCTION``.
 
     ``MODULE`` is a dotted module name found on ``sys.path`` or in the current
-    directory, or a path to a ``.py`` file; it is imported only here. A plugin's
-    precision class: ``precision`` (the command line's ``--precision``), else the
-    function's or the module's ``PRECISION`` attribute, else its ``t`` dtype."""
-    if precision is not None and precision not in PRECISIONS:
-        raise PluginError(f"--precision: must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    directory, or a path to a ``.py`` file; it is imported in the plugin's own
+    process (:func:`harness.sandbox.spawn`), never in the harness's, within
+    ``limits``. A plugin's precision class: ``precision`` (the command line's
+    ``--precision``), else the function's or the module's ``PRECISION``
+    attribute, else its ``t`` dtype."""
+    _check_precision(precision, "--precision")
     registered = registry()
     if spec in registered:
         return registered[spec]
@@ -137,28 +138,28 @@ def resolve(spec: str, precision: str | None = None) -> Intersector:
         raise PluginError(f"unknown intersector {spec!r} (registered: {', '.join(registered)}; "
                           "or MODULE:FUNCTION for a plugin)")
     module_name, _, function_name = spec.rpartition(":")
-    module = _import(module_name, spec)
-    function = getattr(module, function_name, None)
-    if not callable(function):
-        raise PluginError(f"plugin {spec!r}: module {module_name!r} has no function {function_name!r}")
-    return plugin(function, spec, precision, module)
+    isolated = sandbox.spawn(module_name, function_name, spec, limits)
+    return _plugin(isolated, spec, precision, isolated.attributes)
 
 
-def plugin(function, name: str, precision: str | None = None, module=None) -> Intersector:
-    """A user's function as an entrant: its contract checked on every call, its precision class and its claim
-    to handle invalid input read from ``precision`` or the function's or ``module``'s ``PRECISION`` and
-    ``HANDLES_INVALID`` attributes."""
-    if module is None:
-        module = sys.modules.get(getattr(function, "__module__", ""), None)
+def plugin(function, name: str, precision: str | None = None, limits: Limits = DEFAULT_LIMITS) -> Intersector:
+    """A function of this process (the pytest fixture's) as an entrant, served by a forked child
+    (:func:`harness.sandbox.fork`) within ``limits``; its precision class and its claim to handle invalid
+    input read from ``precision`` or the function's or its module's ``PRECISION`` and ``HANDLES_INVALID``."""
+    declared = sandbox_worker.attributes(function)
+    return _plugin(sandbox.fork(function, name, limits), name, precision, declared)
 
-    def attribute(key, default=None):
-        return getattr(function, key, getattr(module, key, default))
 
-    declared = precision or attribute("PRECISION")
-    if declared is not None and declared not in PRECISIONS:
-        raise PluginError(f"plugin {name!r}: PRECISION must be one of {', '.join(PRECISIONS)}, got {declared!r}")
-    return Intersector(name, checked(function, name), f"plugin {name}", precision=declared,
-                       handles_invalid=bool(attribute("HANDLES_INVALID", False)))
+def _check_precision(value, key: str) -> None:
+    if value is not None and value not in PRECISIONS:
+        raise PluginError(f"{key} must be one of {', '.join(PRECISIONS)}, got {value!r}")
+
+
+def _plugin(isolated, name: str, precision: str | None, declared: dict) -> Intersector:
+    _check_precision(declared.get("PRECISION"), f"plugin {name!r}: PRECISION")
+    return Intersector(name, checked(isolated, name), f"plugin {name}",
+                       precision=precision or declared.get("PRECISION"),
+                       handles_invalid=bool(declared.get("HANDLES_INVALID")))
 
 
 def check_expectations(path: Path, expect: dict[str, str]) -> None:
@@ -188,38 +189,14 @@ def expected_verdict(expect: dict[str, str], intersector: Intersector) -> str:
 
 # --- plugins ----------------------------------------------------------------------------------------
 
-def _import(module_name: str, spec: str):
-    try:
-        if module_name.endswith(".py"):
-            path = Path(module_name)
-            if not path.is_file():
-                raise PluginError(f"plugin {spec!r}: no such file {module_name!r}")
-            module_spec = importlib.util.spec_from_file_location(path.stem, path)
-            module = importlib.util.module_from_spec(module_spec)
-            module_spec.loader.exec_module(module)
-            return module
-        if "" not in sys.path and str(Path.cwd()) not in sys.path:
-            sys.path.insert(0, str(Path.cwd()))
-        return importlib.import_module(module_name)
-    except PluginError:
-        raise
-    except Exception as e:  # a user's module may raise anything while importing
-        raise PluginError(f"plugin {spec!r}: cannot import {module_name!r}: {type(e).__name__}: {e}") from None
-
-
-def checked(function, spec: str) -> IntersectFn:
-    """Wrap a plugin so that a broken contract is a :class:`PluginError`."""
+def checked(isolated: IntersectFn, spec: str) -> IntersectFn:
+    """Wrap a sandboxed plugin (its answer already arrays, :mod:`harness.sandbox_worker`) so that a broken
+    contract is a :class:`PluginError`."""
 
     def intersect(origins, directions, centers, radii, tmin, tmax):
         n = len(origins)
-        try:
-            result = function(origins, directions, centers, radii, float(tmin), float(tmax))
-        except Exception as e:
-            raise PluginError(f"plugin {spec!r} raised {type(e).__name__}: {e}") from None
-        if not (isinstance(result, tuple) and len(result) in (2, 3)):
-            raise PluginError(f"plugin {spec!r} must return a tuple (t, index) or (t, index, normals), "
-                              f"got {type(result).__name__}")
-        t, index = (np.asarray(x) for x in result[:2])
+        result = isolated(origins, directions, centers, radii, float(tmin), float(tmax))
+        t, index = result[:2]
         if t.shape != (n,) or not np.issubdtype(t.dtype, np.floating):
             raise PluginError(f"plugin {spec!r}: t must be a float array of shape ({n},), "
                               f"got {t.dtype} {t.shape}")

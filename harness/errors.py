@@ -31,6 +31,12 @@ class PluginError(InputError):
     """A plugin intersector cannot be loaded or broke its contract."""
 
 
+class PluginEnded(InputError):
+    """A plugin ended its process, tried to end the run or outlived its time limit: it gave no answer, so
+    nothing it was asked can be judged (exit code 2, whichever stage asked). Not a :class:`PluginError`: a
+    stage that tolerates a broken answer (the stiff stage counts it as wrong rays) does not tolerate this."""
+
+
 class ReferenceStoreError(InputError):
     """A stored reference is missing, unreadable or stale."""
 

@@ -44,9 +44,10 @@ STATUS_ORDER = (ERROR, FAIL, XPASS, XFAIL, PASS)
 """Worst first: the order of the report's rows and of the status counts."""
 
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
+EXIT_INTERNAL, EXIT_INTERRUPTED = 4, 130
 """The documented exit codes (README): every scene passes; a scene fails its gate (or passes against its
 ``[expect]``), or the stiff stage leaves its thresholds; bad input or a missing or unreadable reference;
-a stale reference."""
+a stale reference; a bug of the harness; interrupted by SIGINT or SIGTERM (130, as shells report SIGINT)."""
 
 
 def status_of(passed: bool, expected: str) -> str:

@@ -4,8 +4,10 @@ by ``harness run`` and the pytest plugin; prints nothing."""
 from __future__ import annotations
 
 import re
+import shutil
 import time
 import zlib
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +46,19 @@ def shard_of(scenes: list[Scene], k: int, n: int) -> list[Scene]:
     return [s for s in scenes if zlib.crc32(s.name.encode()) % n + 1 == k]
 
 
+@contextmanager
+def removed_unless_done(run_dir: Path, part: bool = False):
+    """Remove ``run_dir`` (this run's new folder) if the block ends by an exception (a plugin that ended, a
+    signal, a bad reference): a run that gives no verdict leaves no report that looks like one. A ``part`` of
+    a larger run is left to the larger run's block."""
+    try:
+        yield
+    except BaseException:
+        if not part:
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise
+
+
 def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, *, command: str,
               refresh_command: str, stiff: bool = True, on_progress=None,
               sweep_dir: Path | None = None, import_seconds: float = 0.0, run_dir: Path | None = None,
@@ -66,37 +81,39 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
         run_dir.mkdir(parents=True, exist_ok=True)
     else:
         run_dir = new_run_dir(reports_dir)
-    results = []
-    for done, scene in enumerate(scenes):
+    with removed_unless_done(run_dir, part):
+        results = []
+        for done, scene in enumerate(scenes):
+            if on_progress:
+                on_progress(done, len(scenes), scene.name)
+            results.append(run_scene(scene, intersector, run_dir / scene.name,
+                                     expectation=project.scene_expectation(intersector, scene.name)))
         if on_progress:
-            on_progress(done, len(scenes), scene.name)
-        results.append(run_scene(scene, intersector, run_dir / scene.name,
-                                 expectation=project.scene_expectation(intersector, scene.name)))
-    if on_progress:
-        on_progress(len(scenes), len(scenes), "report")
-    families = sorted({f for scene in scenes for f in scene.stiff})
-    started = time.perf_counter()
-    stability = stiff_stage([intersector], families, expect=project.stiff_expectation) if families and stiff else None
-    timings = {"import": import_seconds}
-    for result in results:
-        for stage, seconds in result.timings.items():
-            timings[stage] = timings.get(stage, 0.0) + seconds
-    timings["stiff"] = time.perf_counter() - started
-    summary = results_layer.run_summary(
-        [results_layer.scene_record(r) for r in results], command=command, intersector=intersector.name,
-        refresh_command=refresh_command, stability=results_layer.stiff_record(stability) if stability else None,
-        timings=timings)
-    if baseline is not None:
-        found = regressions(baseline, summary)
-        summary["baseline"] = {"file": baseline_file, "margin": baseline.get("margin"),
-                               "known": intersector.name in baseline["entrants"],
-                               "regressions": [r.record() for r in found]}
-        summary["verdict"] = verdict_with(summary, found)
-    # write_report adds its own time (figures, pages) to the "report" stage, which holds the EXRs so far.
-    index = write_report(run_dir, results, summary, stability=stability, sweep_dir=sweep_dir)
-    if not part:
-        point_latest(reports_dir, run_dir)
-    return SuiteResult(results, stability, run_dir, index, summary)
+            on_progress(len(scenes), len(scenes), "report")
+        families = sorted({f for scene in scenes for f in scene.stiff})
+        started = time.perf_counter()
+        stability = (stiff_stage([intersector], families, expect=project.stiff_expectation)
+                     if families and stiff else None)
+        timings = {"import": import_seconds}
+        for result in results:
+            for stage, seconds in result.timings.items():
+                timings[stage] = timings.get(stage, 0.0) + seconds
+        timings["stiff"] = time.perf_counter() - started
+        summary = results_layer.run_summary(
+            [results_layer.scene_record(r) for r in results], command=command, intersector=intersector.name,
+            refresh_command=refresh_command, stability=results_layer.stiff_record(stability) if stability else None,
+            timings=timings)
+        if baseline is not None:
+            found = regressions(baseline, summary)
+            summary["baseline"] = {"file": baseline_file, "margin": baseline.get("margin"),
+                                   "known": intersector.name in baseline["entrants"],
+                                   "regressions": [r.record() for r in found]}
+            summary["verdict"] = verdict_with(summary, found)
+        # write_report adds its own time (figures, pages) to the "report" stage, which holds the EXRs so far.
+        index = write_report(run_dir, results, summary, stability=stability, sweep_dir=sweep_dir)
+        if not part:
+            point_latest(reports_dir, run_dir)
+        return SuiteResult(results, stability, run_dir, index, summary)
 
 
 @dataclass(frozen=True)
@@ -132,17 +149,18 @@ def run_matrix(scenes: list[Scene], intersectors: list[Intersector], reports_dir
     from harness.report.html import write_matrix
 
     run_dir = new_run_dir(reports_dir)
-    taken: set[str] = set()
-    suites, entries = [], []
-    for k, intersector in enumerate(intersectors):
-        folder = folder_name(intersector.name, taken)
-        progress = None if on_progress is None else (
-            lambda done, total, label, k=k: on_progress(k * total + done, len(intersectors) * total, label))
-        suite = run_suite(scenes, intersector, reports_dir, command=command, on_progress=progress,
-                          run_dir=run_dir / folder, **options)
-        suites.append(suite)
-        entries.append((intersector.name, folder, suite.summary))
-    summary = results_layer.matrix_summary(entries, command=command)
-    index = write_matrix(run_dir, summary)
-    point_latest(reports_dir, run_dir)
-    return MatrixResult(suites, run_dir, index, summary)
+    with removed_unless_done(run_dir):
+        taken: set[str] = set()
+        suites, entries = [], []
+        for k, intersector in enumerate(intersectors):
+            folder = folder_name(intersector.name, taken)
+            progress = None if on_progress is None else (
+                lambda done, total, label, k=k: on_progress(k * total + done, len(intersectors) * total, label))
+            suite = run_suite(scenes, intersector, reports_dir, command=command, on_progress=progress,
+                              run_dir=run_dir / folder, **options)
+            suites.append(suite)
+            entries.append((intersector.name, folder, suite.summary))
+        summary = results_layer.matrix_summary(entries, command=command)
+        index = write_matrix(run_dir, summary)
+        point_latest(reports_dir, run_dir)
+        return MatrixResult(suites, run_dir, index, summary)

@@ -3,18 +3,24 @@
 Exit codes: 0 every scene passes; 1 a scene fails its gate; 2 bad input (a
 scene file, a plugin, an option) or a missing or unreadable reference; 3 a
 stale reference (the scene changed, or ``reference --check`` finds that the
-installed Mitsuba renders it differently).
+installed Mitsuba renders it differently); 4 an internal error of the harness
+(one line, with where to report it); 130 interrupted (SIGINT or SIGTERM).
+No Python traceback reaches the user: ``HARNESS_TRACEBACK=1`` shows one for
+an internal error.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
+import traceback
+from pathlib import Path
 
 from harness.cli import bench, common, run, scenes, stiff  # noqa: F401  (common first: its clock starts the run)
 from harness.errors import HarnessError
-from harness.results import EXIT_INPUT
+from harness.results import EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED
 
 MODULES = (run, stiff, scenes, bench)
 COMMANDS = {name: command for module in MODULES for name, command in module.COMMANDS.items()}
@@ -28,14 +34,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+REPORT_TO = "the project's issue tracker"
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised where the process is, so that every ``finally`` and ``except`` on the way out removes
+    what it had half-written, as for Ctrl-C's KeyboardInterrupt."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `harness run | head` ends quietly
+    signal.signal(signal.SIGTERM, _terminate)
     args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)
     except HarnessError as e:  # every HarnessError is bad input or a reference problem
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT
+    except (KeyboardInterrupt, Terminated) as e:
+        what = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
+        print(f"harness: interrupted ({what}); nothing half-written was left", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as e:  # noqa: BLE001  (the last line of defence: a bug of the harness, in one line)
+        if os.environ.get("HARNESS_TRACEBACK"):
+            traceback.print_exc()
+        where = traceback.extract_tb(e.__traceback__)[-1]
+        print(f"internal error: {type(e).__name__}: {e} (at {Path(where.filename).name}:{where.lineno}); "
+              f"please report it to {REPORT_TO} with the command `{' '.join(sys.argv) or 'harness'}` "
+              "(HARNESS_TRACEBACK=1 shows the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

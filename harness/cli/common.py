@@ -27,6 +27,38 @@ def scenes_option(parser: argparse.ArgumentParser) -> None:
                         help="folder of <name>/scene.toml (default: the shipped reference_scenes/)")
 
 
+def intersector_options(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """``--intersector`` (repeatable), ``--precision`` and the sandbox's limits for plugins."""
+    from harness.sandbox import DEFAULT_LIMITS
+
+    parser.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
+                        help=help_text)
+    parser.add_argument("--precision", choices=("f32", "f64"), default=None,
+                        help="judge plugin intersectors as float32 or float64 (default: their PRECISION "
+                             "attribute, else the dtype of the t they return)")
+    parser.add_argument("--plugin-timeout", type=float, default=DEFAULT_LIMITS.call_seconds, metavar="SECONDS",
+                        help="a plugin call that takes longer is killed, exit 2 "
+                             f"(default: {DEFAULT_LIMITS.call_seconds:g})")
+    parser.add_argument("--plugin-memory", type=int, default=DEFAULT_LIMITS.memory_mib, metavar="MIB",
+                        help="address space a plugin's process may add; beyond it its allocations fail "
+                             f"(default: {DEFAULT_LIMITS.memory_mib})")
+
+
+def resolve_intersectors(args, specs) -> list:
+    """The entrants ``specs`` names, plugins started in their sandboxes with the command line's limits."""
+    from harness.entrants import resolve
+    from harness.errors import InputError
+    from harness.sandbox import Limits
+
+    if not args.plugin_timeout > 0:
+        raise InputError(f"--plugin-timeout: must be > 0 seconds, got {args.plugin_timeout:g}")
+    if args.plugin_memory < 64:
+        raise InputError(f"--plugin-memory: must be at least 64 MiB (numpy alone needs about 30), "
+                         f"got {args.plugin_memory}")
+    limits = Limits(call_seconds=args.plugin_timeout, memory_mib=args.plugin_memory)
+    return [resolve(spec, args.precision, limits) for spec in specs]
+
+
 def command_line() -> str:
     return "harness " + " ".join(shlex.quote(a) for a in (sys.argv[1:] or ["run"]))
 

@@ -11,6 +11,8 @@ from harness.cli.common import (
     STARTED,
     SWEEP_LATEST,
     command_line,
+    intersector_options,
+    resolve_intersectors,
     scenes_option,
     write_out,
 )
@@ -22,14 +24,10 @@ from harness.results import EXIT_PASS
 def add_parsers(sub) -> None:
     p = sub.add_parser("run", help="compare the custom renderer with the stored references")
     scenes_option(p)
-    p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
-                   help="registered intersector (see `harness intersectors`) or a plugin function; repeat for "
-                        "several, each judged on every scene (the index shows a scene x intersector matrix)")
+    intersector_options(p, "registered intersector (see `harness intersectors`) or a plugin function; repeat "
+                           "for several, each judged on every scene (the index shows a scene x intersector matrix)")
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR",
                    help="where run folders go (default: reports/)")
-    p.add_argument("--precision", choices=("f32", "f64"), default=None,
-                   help="judge plugin intersectors as float32 or float64 (default: their PRECISION attribute, "
-                        "else the dtype of the t they return)")
     p.add_argument("--no-stiff", action="store_true",
                    help="skip the stiff stage (the stiff families that stiff scenes name)")
     p.add_argument("--junit", type=Path, default=None, metavar="FILE",
@@ -63,7 +61,7 @@ def add_parsers(sub) -> None:
 def cmd_run(args) -> int:
     from harness import results
     from harness.baseline import read_baseline
-    from harness.entrants import DEFAULT_INTERSECTOR, resolve
+    from harness.entrants import DEFAULT_INTERSECTOR
     from harness.project import load_project
     from harness.report.junit import junit_xml
     from harness.scene_folder import load_scenes, scene_paths
@@ -78,7 +76,7 @@ def cmd_run(args) -> int:
     if args.shard:
         scenes = shard_of(scenes, *_parse_shard(args.shard))
     specs = list(dict.fromkeys(args.intersector or [DEFAULT_INTERSECTOR]))
-    intersectors = [resolve(spec, args.precision) for spec in specs]
+    intersectors = resolve_intersectors(args, specs)
     if len(intersectors) > 1 and args.shard:
         raise InputError("--shard: shards join single-intersector runs; give one --intersector")
     sweep = args.reports / SWEEP_LATEST

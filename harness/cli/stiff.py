@@ -9,6 +9,8 @@ from harness.cli.common import (
     DEFAULT_REPORTS_DIR,
     SWEEP_LATEST,
     command_line,
+    intersector_options,
+    resolve_intersectors,
     scenes_option,
     write_out,
 )
@@ -19,12 +21,8 @@ from harness.results import EXIT_FAIL, EXIT_PASS
 
 def add_parsers(sub) -> None:
     p = sub.add_parser("stiff", help="measure intersectors on the stiff and extreme ray families")
-    p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
-                   help="an entrant (repeat for several; default: every registered one and Mitsuba's)")
+    intersector_options(p, "an entrant (repeat for several; default: every registered one and Mitsuba's)")
     p.add_argument("--family", action="append", default=None, metavar="NAME", help="a family (default: all)")
-    p.add_argument("--precision", choices=("f32", "f64"), default=None,
-                   help="judge plugin intersectors as float32 or float64 (default: their PRECISION attribute, "
-                        "else the dtype of the t they return)")
     p.add_argument("--rays", type=int, default=None, metavar="N", help="rays per family (default: 10000)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
@@ -38,18 +36,14 @@ def add_parsers(sub) -> None:
 
     p = sub.add_parser("sweep", help="error against run time of every entrant on the scenes")
     scenes_option(p)
-    p.add_argument("--intersector", action="append", default=None, metavar="NAME|MODULE:FUNCTION",
-                   help="an entrant (repeat; default: every registered one, mitsuba-llvm and mitsuba-scalar)")
+    intersector_options(p, "an entrant (repeat; default: every registered one, mitsuba-llvm and mitsuba-scalar)")
     p.add_argument("--repeats", type=int, default=3, help="runs per measurement; the median is kept")
-    p.add_argument("--precision", choices=("f32", "f64"), default=None,
-                   help="judge plugin intersectors as float32 or float64 (default: their PRECISION attribute, "
-                        "else the dtype of the t they return)")
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
 
 
 def cmd_stiff(args) -> int:
     from harness import results as results_layer
-    from harness.entrants import registry, resolve
+    from harness.entrants import registry
     from harness.project import load_project
     from harness.report.html import write_stiff_report
     from harness.report.junit import junit_xml
@@ -65,7 +59,7 @@ def cmd_stiff(args) -> int:
         raise InputError(f"--rays: must be >= 1, got {args.rays}")
     if args.calibrate and (args.intersector or args.family or args.rays or args.seed is not None):
         raise InputError("--calibrate measures the defaults: give it no --intersector, --family, --rays or --seed")
-    entrants = [resolve(name, args.precision) for name in args.intersector or registry()]
+    entrants = resolve_intersectors(args, args.intersector or registry())
     project = load_project(args.config)
     outcome = stiff_stage(entrants, args.family, args.seed, args.rays, on_progress=Progress("stiff families"),
                           expect=project.stiff_expectation)
@@ -111,8 +105,7 @@ def cmd_sweep(args) -> int:
     if args.repeats < 1:
         raise InputError(f"--repeats: must be >= 1, got {args.repeats}")
     scenes = load_scenes(scene_paths(args.scenes, args.names))
-    entrants = [resolve(n, args.precision)
-                for n in args.intersector or [*registry("numpy"), "mitsuba-llvm", "mitsuba-scalar"]]
+    entrants = resolve_intersectors(args, args.intersector or [*registry("numpy"), "mitsuba-llvm", "mitsuba-scalar"])
     progress = Progress("sweep")
     points = []
     variant = choose_variant().variant
