@@ -23,7 +23,6 @@ import subprocess
 import sys
 import threading
 import time
-import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,7 +47,9 @@ machines, so 300 s passes any working plugin and still ends a hang within five m
 is more than 100 times the arrays of that call (48 bytes in, 24 bytes out per ray), and leaves a shared CI
 machine its memory when a plugin allocates without bound."""
 
-_LIVE: weakref.WeakSet = weakref.WeakSet()
+_LIVE: set = set()
+"""Every plugin whose worker may run: ended at exit, since a worker holds the harness's stdout and stderr
+open (a caller reading them would wait for it)."""
 
 
 def _close_all() -> None:
@@ -115,6 +116,7 @@ class IsolatedPlugin:
         with self._lock:
             if self._worker is not None:
                 self._end()
+            _LIVE.discard(self)
 
     def _exchange(self, message, what: str):
         """Send ``message``, return the answer; a worker that ends or outlives its limit is a PluginEnded."""
@@ -213,6 +215,7 @@ def fork(function, spec: str, limits: Limits = DEFAULT_LIMITS) -> IsolatedPlugin
             try:
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                wire.die_with_parent()
                 os.close(to_worker_w)
                 os.close(from_worker_r)
                 wire.limit_memory(limits.memory_mib)

@@ -134,6 +134,17 @@ def _as_arrays(result):
     return tuple(arrays), ""
 
 
+def die_with_parent() -> None:
+    """Ask Linux to SIGKILL this process when the harness ends, even by SIGKILL: a plugin that hangs is not
+    left running (prctl PR_SET_PDEATHSIG; a no-op where the call does not exist)."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def limit_memory(memory_mib: int) -> None:
     """Cap this process's address space at what it holds now plus ``memory_mib`` MiB: an allocation
     beyond it fails as the plugin's own ``MemoryError`` instead of taking the machine's memory."""
@@ -172,6 +183,7 @@ def main(argv: list[str]) -> int:
     """The spawned worker: load the plugin the host names, then serve it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the host's to handle: it ends this process
     read_fd, write_fd = int(argv[0]), int(argv[1])
+    die_with_parent()
     limit_memory(int(argv[2]))
     try:
         _, module_name, function_name, cwd = receive(read_fd)

@@ -49,6 +49,7 @@ def _terminate(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `harness run | head` ends quietly
     signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # even where the parent ignored it (`cmd &`)
     args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)
