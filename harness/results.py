@@ -105,14 +105,25 @@ class SceneResult:
             return f"{head}: ERROR {self.error}"
         worst = self.verdict.worst
         if worst is None:
-            return f"{head}: {self.status.upper()}"
+            return f"{head}: {self.status.upper()}{self._mitsuba_wrong_note(' (', ')')}"
         if self.status == XPASS:
             where = self.expectation["source"] if self.expectation else "[expect] in the scene file"
             return f"{head}: XPASS (expected to fail, passed: update {where})"
         op = "<=" if worst.passed else ">"
         diagnosis = f"; diagnosis: {self.diagnoses[0]['text']}" if self.diagnoses and not worst.passed else ""
         return (f"{head}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
-                f"{format_number(worst.value)} {op} {format_number(worst.limit)}{diagnosis})")
+                f"{format_number(worst.value)} {op} {format_number(worst.limit)}{diagnosis}"
+                f"{self._mitsuba_wrong_note('; ', '')})")
+
+    def _mitsuba_wrong_note(self, before: str, after: str) -> str:
+        """Where the oracle found Mitsuba's hits wrong: how many rays, and how many pixels the shading check
+        therefore left out (they are counted, never dropped silently)."""
+        wrong = int(self.metrics.get("hits", {}).get("reference_wrong", 0))
+        if not wrong:
+            return ""
+        unchecked = int(self.metrics.get("shading", {}).get("mitsuba_wrong_pixels", 0))
+        pixels = f", {unchecked} pixels left out of the shading check" if unchecked else ""
+        return f"{before}Mitsuba wrong on {wrong} rays{pixels}{after}"
 
 
 @dataclass(frozen=True)

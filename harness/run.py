@@ -15,7 +15,7 @@ import numpy as np
 
 from harness import gate
 from harness.compare import metrics as metrics_registry
-from harness.compare.hits import compare_hits
+from harness.compare.hits import REFERENCE_WRONG, check_reference_trust, compare_hits
 from harness.compare.images import compare_images
 from harness.compare.reach import peer_limits
 from harness.compare.stats import convergence_slope, expected_slope, z_test
@@ -45,10 +45,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         with clock("reference"):
             reference, provenance = load_reference(scene)
     except ReferenceStoreError as e:
-        precision = intersector.precision or "f32"
-        return SceneResult(scene.name, scene.description, ERROR, error=str(e), fix=e.fix, precision=precision,
-                           intersector=intersector.name,
-                           thresholds=scene.gates[precision], stale=isinstance(e, StaleReference))
+        return _reference_error(scene, intersector, intersector.precision or "f32", e)
     plan = plan_scene(scene)
     with clock("rays"):
         rays = primary_rays(scene.camera)
@@ -58,6 +55,10 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     thresholds = scene.gates[precision]
     with clock("compare"):
         hits = compare_hits(scene, rays, custom, reference, precision=precision, thresholds=thresholds, clock=clock)
+        try:
+            check_reference_trust(scene, reference, hits.reference, hits.oracle)
+        except ReferenceStoreError as e:
+            return _reference_error(scene, intersector, precision, e)
         reasons = {}
         if precision in scene.reach:
             limits, reasons, peers = _peer_limits(scene, rays, scene.reach[precision], hits.oracle, reference)
@@ -67,7 +68,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     shape = (scene.camera.height, scene.camera.width)
     ray_class = hits.ray_class.reshape(shape)
     metrics = {"hits": hits.metrics}
-    diagnoses, examples = [d.record() for d in hits.diagnoses], list(hits.examples)
+    diagnoses, examples = [d.record() for d in hits.diagnoses], list(hits.examples) + list(hits.reference_examples)
     if plan.has("shadows") or plan.has("secondary"):
         with clock("traced"):
             log = renderer.traced_rays(scene, rays, custom)
@@ -97,7 +98,8 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
             disagree = (custom.hits.index != reference.hits.index).reshape(shape)
             pixels = compare_images(custom.radiance, reference.radiance, hit_disagree=disagree,
                                     abs_tol=thresholds["pixel_abs_tol"], rel_tol=thresholds["pixel_rel_tol"],
-                                    secondary=specular if plan.has("secondary") else None)
+                                    secondary=specular if plan.has("secondary") else None,
+                                    reference_wrong=ray_class == REFERENCE_WRONG)
             metrics["shading"] = pixels.metrics
             maps.update(abs_err=pixels.abs_err, over_tolerance=pixels.over_tolerance)
         metrics["image metrics"] = image_metrics(custom.radiance, reference.radiance, plan)
@@ -115,6 +117,13 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         verdict, metrics, provenance, seconds=clock.total, thresholds=thresholds, precision=precision,
         stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples,
         intersector=intersector.name, expectation=expectation.record() if expectation else None, maps=maps)
+
+
+def _reference_error(scene: Scene, intersector: Intersector, precision: str, e: ReferenceStoreError) -> SceneResult:
+    """The result of a scene whose stored reference is missing, unreadable, invalid, untrustworthy or stale."""
+    return SceneResult(scene.name, scene.description, ERROR, error=str(e), fix=e.fix, precision=precision,
+                       intersector=intersector.name, thresholds=scene.gates[precision],
+                       stale=isinstance(e, StaleReference))
 
 
 def _peer_limits(scene: Scene, rays, reach: OutOfReach, oracle, reference):

@@ -8,20 +8,39 @@ stage; ``var.R var.G var.B`` (per-sample variance of a Monte Carlo mean of
 ``spp`` samples) with a Monte Carlo stage. A custom render whose scene needs
 no normals has no ``hit.N``/``hit.P``. Provenance is kept as string
 attributes ``harness.<key>`` in the header: Mitsuba version, variant,
-integrator, the layers, spp, seed, the scene's content hash and the harness
-version.
+integrator, the layers, spp, seed, the scene's content hash, Mitsuba's
+convergence study (Monte Carlo scenes) and the harness version.
+
+A stored reference is checked when it is loaded (:func:`load_reference`), so
+that a corrupt or edited file is refused with one line naming the file and the
+layer or header key, never judged: every layer the scene's stages need,
+finite radiance and variance (an infinite reference pixel would accept any
+custom value), sphere indices that are integers of the scene, a finite
+positive ``t`` on every hit, and valid Monte Carlo metadata. Whether Mitsuba's
+hits are *right* is the exact oracle's question (:mod:`harness.compare.hits`).
+
+Writes go through a temporary file ``.<name>.<pid>-<random>.tmp`` beside the
+target; one left by a writer that was killed is removed by the next load or
+write (:func:`remove_stale_temp_files`).
 """
 
 from __future__ import annotations
 
+import json
+import math
 import os
+import re
+import stat
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 import OpenEXR
 
 from harness.errors import MissingReference, ReferenceStoreError, StaleReference
+from harness.estimators import ladder
+from harness.plan import plan_scene
 from harness.records import Hits, Render, Surface
 from harness.scene import Scene
 
@@ -30,6 +49,17 @@ PROVENANCE_KEYS = ("mitsuba_version", "variant", "integrator", "layers", "spp", 
                    "harness_version")
 _PREFIX = "harness."
 _XYZ = ("X", "Y", "Z")
+LAYERS = {"hits": ("hit.t", "hit.index") + tuple(f"hit.{v}.{a}" for v in "NP" for a in _XYZ),
+          "rgb": ("R", "G", "B"), "variance": ("var.R", "var.G", "var.B")}
+"""The channels of each layer group that ``harness.layers`` names (:attr:`harness.plan.Plan.reference_layers`)."""
+
+STALE_TEMP_AGE_S = 3600.0
+"""A temporary file of a writer that is still alive is left alone unless it is older than this: writing a
+shipped reference takes well under a second, so an hour-old one belongs to a process that reused a dead
+writer's id."""
+_STARTED_S = time.time()
+"""About when this process started (the store is imported before anything is written): a temporary file
+without a writer's id that is older than this belongs to no write of ours."""
 
 
 def reference_path(scene: Scene) -> Path:
@@ -40,11 +70,65 @@ def refresh_command(scene: Scene) -> str:
     return f"harness reference --update {scene.name} --scenes {scene.path.parent.parent}"
 
 
-def write_render(path: str | Path, render: Render, shape: tuple[int, int],
-                 provenance: dict[str, str] | None = None) -> None:
-    """Write ``render`` to ``path`` via a temporary file in the same folder and
-    a rename, so a reader never sees a half-written file."""
-    path = Path(path)
+# --- temporary files ---------------------------------------------------------------------------------
+
+def _temp_pattern(name: str) -> re.Pattern:
+    # mkstemp's random part is 8 characters of [a-z0-9_]; older harness versions wrote no writer id.
+    return re.compile(rf"^\.{re.escape(name)}\.(?:(?P<pid>\d+)-)?[a-z0-9_]{{8}}\.tmp$")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return pid > 0  # another user's process, or not a process id at all
+    return True
+
+
+def remove_stale_temp_files(folder: str | Path, name: str = REFERENCE_NAME) -> list[Path]:
+    """Remove the temporary files of writes of ``folder / name`` that can no longer finish: those whose
+    writer (the process id in the name) is gone, older than :data:`STALE_TEMP_AGE_S`, or, without an id,
+    older than this process. Only files matching this module's own temporary name are touched, and only
+    regular files. Returns the paths removed."""
+    folder = Path(folder)
+    pattern = _temp_pattern(name)
+    removed = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    now = time.time()
+    for entry in entries:
+        match = pattern.match(entry.name)
+        if not match:
+            continue
+        try:
+            info = entry.stat(follow_symlinks=False)
+        except OSError:
+            continue
+        if not stat.S_ISREG(info.st_mode):
+            continue
+        pid = match.group("pid")
+        if pid is None:
+            stale = info.st_mtime < _STARTED_S
+        elif int(pid) == os.getpid():
+            stale = info.st_mtime < _STARTED_S  # not this write: a dead process had our id before us
+        else:
+            stale = not _alive(int(pid)) or now - info.st_mtime > STALE_TEMP_AGE_S
+        if stale:
+            try:
+                os.unlink(entry.path)
+            except OSError:
+                continue
+            removed.append(Path(entry.path))
+    return removed
+
+
+# --- writing -------------------------------------------------------------------------------------------
+
+def _channels(render: Render, shape: tuple[int, int]) -> dict[str, np.ndarray]:
     height, width = shape
 
     def plane(values: np.ndarray) -> np.ndarray:
@@ -61,11 +145,22 @@ def write_render(path: str | Path, render: Render, shape: tuple[int, int],
         for k, axis in enumerate(_XYZ):
             channels[f"hit.N.{axis}"] = plane(render.surface.n_world[:, k])
             channels[f"hit.P.{axis}"] = plane(render.surface.p_world[:, k])
+    return channels
+
+
+def write_render(path: str | Path, render: Render, shape: tuple[int, int],
+                 provenance: dict[str, str] | None = None) -> None:
+    """Write ``render`` to ``path`` via a temporary file in the same folder and
+    a rename, so a reader never sees a half-written file. Stale temporary files
+    of earlier writes of ``path`` are removed first."""
+    path = Path(path)
+    channels = _channels(render, shape)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     header.update({_PREFIX + k: str(v) for k, v in (provenance or {}).items()})
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    remove_stale_temp_files(path.parent, path.name)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
         with OpenEXR.File(header, channels) as f:
@@ -77,26 +172,41 @@ def write_render(path: str | Path, render: Render, shape: tuple[int, int],
         raise
 
 
-def read_render(path: str | Path) -> tuple[Render, dict[str, str], tuple[int, int]]:
-    """Read a file written by :func:`write_render`; raises
-    :class:`ReferenceStoreError` naming the file and what is wrong."""
-    path = Path(path)
+# --- reading -------------------------------------------------------------------------------------------
+
+def _read_exr(path: Path, fix: str) -> tuple[dict[str, str], dict[str, np.ndarray]]:
+    """The provenance and the channels of the EXR at ``path``, which must be a regular file."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        kind = "a dangling symbolic link" if path.is_symlink() else None
+        if kind is None:
+            raise MissingReference(path, "no stored reference", fix) from None
+        raise ReferenceStoreError(path, f"unreadable reference: {kind}", fix) from None
+    except OSError as e:
+        raise ReferenceStoreError(path, f"unreadable reference: {e.strerror or e}", fix) from None
+    if stat.S_ISDIR(mode):
+        raise ReferenceStoreError(path, "unreadable reference: is a directory", fix)
+    if not stat.S_ISREG(mode):
+        raise ReferenceStoreError(path, "unreadable reference: not a regular file", fix)
     try:
         with OpenEXR.File(str(path), separate_channels=True) as f:
             # Copy out before the file closes: the bindings clear their dicts on close.
             header = dict(f.header())
             channels = {name: np.array(c.pixels) for name, c in f.channels().items()}
     except Exception as e:
-        raise ReferenceStoreError(path, f"unreadable EXR ({e})", "re-render it with `harness reference`") from None
+        raise ReferenceStoreError(path, f"unreadable EXR ({e})", fix) from None
     provenance = {k[len(_PREFIX):]: str(v) for k, v in header.items() if str(k).startswith(_PREFIX)}
-    layers = provenance.get("layers", "hits rgb").split()
-    needed = ["hit.t", "hit.index"] + [f"hit.{v}.{a}" for v in "NP" for a in _XYZ]
-    needed += ["R", "G", "B"] if "rgb" in layers else []
-    needed += ["var.R", "var.G", "var.B"] if "variance" in layers else []
-    missing = [name for name in needed if name not in channels]
-    if missing:
-        raise ReferenceStoreError(path, f"missing layers {', '.join(missing)}", "re-render it with `harness reference`")
+    return provenance, channels
 
+
+def _require(path: Path, channels: dict, groups, why: str, fix: str) -> None:
+    missing = [name for group in groups for name in LAYERS[group] if name not in channels]
+    if missing:
+        raise ReferenceStoreError(path, f"missing layers {', '.join(missing)} ({why})", fix)
+
+
+def _render_of(channels: dict[str, np.ndarray], spp: int) -> Render:
     def flat(name: str) -> np.ndarray:
         return channels[name].reshape(-1).astype(np.float64)
 
@@ -105,31 +215,141 @@ def read_render(path: str | Path) -> tuple[Render, dict[str, str], tuple[int, in
             return None
         return np.stack([channels[f"{prefix}{c}"] for c in "RGB"], axis=-1).astype(np.float32)
 
-    hits = Hits(flat("hit.t"), flat("hit.index").astype(np.int32))
+    index = flat("hit.index")
+    # Only read_render gets here unchecked (the old file that `harness reference` replaces): no cast of NaN.
+    index = np.where(np.isfinite(index) & (np.abs(index) < 2**31), index, -1).astype(np.int32)
+    hits = Hits(flat("hit.t"), index)
     surface = Surface(np.stack([flat(f"hit.P.{a}") for a in _XYZ], axis=1),
                       np.stack([flat(f"hit.N.{a}") for a in _XYZ], axis=1))
-    try:
-        spp = int(provenance.get("spp", "1"))
-    except ValueError:
-        raise ReferenceStoreError(path, f"header harness.spp is not an integer ({provenance['spp']!r})",
-                                  "re-render it with `harness reference`") from None
-    return Render(hits, surface, rgb(""), rgb("var."), spp), provenance, channels["hit.t"].shape
+    return Render(hits, surface, rgb(""), rgb("var."), spp)
+
+
+def read_render(path: str | Path) -> tuple[Render, dict[str, str], tuple[int, int]]:
+    """Read a file written by :func:`write_render`, with the layers its header's ``harness.layers`` names
+    (no check against a scene: :func:`load_reference` does that); raises :class:`ReferenceStoreError` naming
+    the file and what is wrong."""
+    path = Path(path)
+    fix = "re-render it with `harness reference`"
+    provenance, channels = _read_exr(path, fix)
+    layers = provenance.get("layers", "hits rgb").split()
+    _require(path, channels, ["hits"] + [g for g in ("rgb", "variance") if g in layers], "harness.layers", fix)
+    spp = _integer(path, provenance, "spp", 1, fix, default="1")
+    return _render_of(channels, spp), provenance, channels["hit.t"].shape
 
 
 def load_reference(scene: Scene) -> tuple[Render, dict[str, str]]:
     """The stored reference of ``scene``, checked against the scene: present,
-    readable, complete, of the right size and rendered from this scene content."""
+    readable, complete, of the right size, rendered from this scene content,
+    and holding values a reference can hold (:func:`check_content`). Stale
+    temporary files of killed writes in the scene's folder are removed first."""
     path = reference_path(scene)
     fix = f"run `{refresh_command(scene)}`"
-    if not path.is_file():
-        raise MissingReference(path, "no stored reference", fix)
-    render, provenance, shape = read_render(path)
+    remove_stale_temp_files(path.parent)
+    provenance, channels = _read_exr(path, fix)
     missing = [k for k in PROVENANCE_KEYS if k not in provenance]
     if missing:
         raise ReferenceStoreError(path, f"header lacks provenance {', '.join(missing)}", fix)
-    if shape != (scene.camera.height, scene.camera.width):
-        raise StaleReference(path, f"resolution {shape[1]}x{shape[0]} differs from the scene's "
-                                   f"{scene.camera.width}x{scene.camera.height}", fix)
+    if channels:
+        height, width = next(iter(channels.values())).shape
+        if (height, width) != (scene.camera.height, scene.camera.width):
+            raise StaleReference(path, f"resolution {width}x{height} differs from the scene's "
+                                       f"{scene.camera.width}x{scene.camera.height}", fix)
     if provenance["scene_hash"] != scene.content_hash:
         raise StaleReference(path, "stale: the scene changed since the reference was rendered", fix)
-    return render, provenance
+    check_content(path, channels, provenance, scene, fix)
+    return _render_of(channels, int(provenance["spp"])), provenance
+
+
+def check_reference(path: str | Path, render: Render, provenance: dict[str, str], scene: Scene, fix: str) -> None:
+    """:func:`check_content` of a reference before it is stored (``harness reference``), so that what Mitsuba
+    rendered is refused as a stored one would be."""
+    shape = (scene.camera.height, scene.camera.width)
+    check_content(Path(path), _channels(render, shape), provenance, scene, fix)
+
+
+# --- what a reference may hold ---------------------------------------------------------------------------
+
+def _first(bad: np.ndarray) -> str:
+    row, col = divmod(int(np.flatnonzero(bad)[0]), bad.shape[1])
+    return f"row {row}, col {col}"
+
+
+def _integer(path: Path, provenance: dict, key: str, minimum: int, fix: str, default: str | None = None) -> int:
+    text = provenance.get(key, default)
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise ReferenceStoreError(path, f"header harness.{key}: not an integer ({text!r})", fix) from None
+    if value < minimum:
+        raise ReferenceStoreError(path, f"header harness.{key}: must be >= {minimum}, got {value}", fix)
+    return value
+
+
+def check_content(path: Path, channels: dict[str, np.ndarray], provenance: dict[str, str], scene: Scene,
+                  fix: str) -> None:
+    """Refuse, with :class:`ReferenceStoreError` naming ``path`` and the layer or header key, a reference of
+    ``scene`` that lacks a layer the scene's stages need, holds a NaN or infinite radiance or variance (or a
+    negative variance), a sphere index that is not an integer in ``[-1, M - 1]``, a hit whose ``t`` is not
+    finite and > 0, a miss whose ``t`` is not inf, a non-finite hit point or normal, or Monte Carlo metadata
+    (``harness.spp``, ``harness.convergence``) other than the scene's. These are what :mod:`harness.store`
+    and Mitsuba write; anything else is a corrupt or edited file that would otherwise be judged."""
+    plan = plan_scene(scene)
+    groups = ["hits"] + (["rgb"] if plan.has("shading") else []) + (["variance"] if plan.has("monte_carlo") else [])
+    _require(path, channels, groups, f"the scene's stages: {' '.join(plan.stages)}", fix)
+    spheres = len(scene.spheres)
+    index = np.asarray(channels["hit.index"], dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(index) | (index != np.round(index)) | (index < -1) | (index > spheres - 1)
+    if bad.any():
+        value = index.reshape(-1)[np.flatnonzero(bad)[0]]
+        raise ReferenceStoreError(path, f"hit.index: {int(bad.sum())} pixels hold a value that is not a sphere "
+                                        f"index (first {value:g} at {_first(bad)}): an integer in -1..{spheres - 1} "
+                                        f"(-1 a miss; the scene has {spheres} spheres)", fix)
+    hit = index >= 0
+    t = np.asarray(channels["hit.t"], dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        bad = hit & ~(np.isfinite(t) & (t > 0))
+    if bad.any():
+        raise ReferenceStoreError(path, f"hit.t: {int(bad.sum())} hits have a t that is not finite and > 0 (first "
+                                        f"{t[bad][0]:g} at {_first(bad)})", fix)
+    bad = ~hit & (t != np.inf)
+    if bad.any():
+        raise ReferenceStoreError(path, f"hit.t: {int(bad.sum())} misses have a t other than inf (first "
+                                        f"{t[bad][0]:g} at {_first(bad)})", fix)
+    for name in LAYERS["hits"][2:] + LAYERS["rgb"] + LAYERS["variance"]:
+        if name not in channels:
+            continue
+        values = np.asarray(channels[name], dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isfinite(values) | ((values < 0) if name.startswith("var.") else False)
+        if bad.any():
+            what = "NaN, infinite or negative" if name.startswith("var.") else "NaN or infinite"
+            raise ReferenceStoreError(path, f"{name}: {int(bad.sum())} pixels are {what} (first "
+                                            f"{values[bad][0]:g} at {_first(bad)})", fix)
+    _check_monte_carlo(path, provenance, scene, plan.has("monte_carlo"), fix)
+
+
+def _check_monte_carlo(path: Path, provenance: dict[str, str], scene: Scene, sampled: bool, fix: str) -> None:
+    spp = _integer(path, provenance, "spp", 1, fix)
+    _integer(path, provenance, "seed", 0, fix)
+    if sampled and spp != scene.render.reference_spp:
+        raise ReferenceStoreError(path, f"header harness.spp: {spp} differs from the scene's reference_spp = "
+                                        f"{scene.render.reference_spp}", fix)
+    text = provenance.get("convergence", "{}" if not sampled else None)
+    if text is None:
+        raise ReferenceStoreError(path, "header harness.convergence: missing (Mitsuba's convergence study of a "
+                                        "Monte Carlo scene)", fix)
+    try:
+        study = json.loads(text)
+        valid = isinstance(study, dict) and all(
+            k.isdigit() and int(k) >= 1 and isinstance(v, (int, float)) and not isinstance(v, bool)
+            and math.isfinite(v) and v >= 0 for k, v in study.items())
+    except (ValueError, RecursionError):
+        valid = False
+    if not valid:
+        raise ReferenceStoreError(path, f"header harness.convergence: not a JSON object of spp -> finite error "
+                                        f">= 0 ({text[:60]!r})", fix)
+    expected = sorted(ladder(scene.render.spp)) if sampled else []
+    if sorted(int(k) for k in study) != expected:
+        raise ReferenceStoreError(path, f"header harness.convergence: spp {sorted(int(k) for k in study)} differ "
+                                        f"from the scene's ladder {expected}", fix)

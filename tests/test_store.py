@@ -13,20 +13,21 @@ from harness.store import PROVENANCE_KEYS, load_reference, read_render, referenc
 from tests.conftest import MINIMAL_SCENE, write_scene
 
 
-def _render(rng, h=12, w=16):
+def _render(rng, h=12, w=16, spheres=1):
     n = h * w
-    index = rng.integers(-1, 3, n).astype(np.int32)
+    index = rng.integers(-1, spheres, n).astype(np.int32)
     t = np.where(index >= 0, rng.uniform(1, 10, n), np.inf)
     return Render(Hits(t, index), Surface(rng.normal(size=(n, 3)), rng.normal(size=(n, 3))),
                   rng.uniform(0, 2, (h, w, 3)).astype(np.float32))
 
 
 def _provenance(scene):
-    return {k: "x" for k in PROVENANCE_KEYS} | {"scene_hash": scene.content_hash, "spp": "1", "layers": "hits rgb"}
+    return {k: "x" for k in PROVENANCE_KEYS} | {"scene_hash": scene.content_hash, "spp": "1", "seed": "0",
+                                              "layers": "hits rgb"}
 
 
 def test_round_trip(tmp_path, rng):
-    render = _render(rng)
+    render = _render(rng, spheres=3)
     write_render(tmp_path / "r.exr", render, (12, 16), {"variant": "llvm_ad_rgb"})
     back, provenance, shape = read_render(tmp_path / "r.exr")
     assert provenance == {"variant": "llvm_ad_rgb"} and shape == (12, 16)

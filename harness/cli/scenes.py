@@ -13,7 +13,7 @@ from harness.cli.common import (
 )
 from harness.errors import HarnessError, InputError
 from harness.progress import Progress
-from harness.results import EXIT_FAIL, EXIT_PASS, EXIT_STALE
+from harness.results import EXIT_FAIL, EXIT_INPUT, EXIT_PASS, EXIT_STALE
 
 
 def add_parsers(sub) -> None:
@@ -47,11 +47,14 @@ def add_parsers(sub) -> None:
 
 
 def cmd_reference(args) -> int:
+    from harness.compare.hits import trusted_reference
+    from harness.errors import MissingReference, ReferenceStoreError, StaleReference
     from harness.reference.mitsuba_env import choose_variant
     from harness.reference.render import render_reference
     from harness.reference.workflow import diff_references
+    from harness.results import worst_exit_code
     from harness.scene_folder import load_scenes, scene_paths
-    from harness.store import read_render, reference_path, write_render
+    from harness.store import check_reference, load_reference, read_render, reference_path, write_render
 
     writes = not args.check
     if writes and os.environ.get("CI"):
@@ -65,14 +68,26 @@ def cmd_reference(args) -> int:
         if not scenes:
             print("every reference is present")
             return EXIT_PASS
+    if writes:
+        for scene in scenes:  # before any rendering: nothing is written when a target cannot be
+            _check_target(reference_path(scene))
     choice = choose_variant(args.variant)
     if choice.note:
         print(choice.note)
-    stale = 0
+    stale = invalid = 0
     progress = Progress("references")
     for done, scene in enumerate(scenes):
         progress(done, len(scenes), scene.name)
         path = reference_path(scene)
+        if args.check:
+            try:  # the checks of `harness run`, with its messages
+                trusted_reference(scene, load_reference(scene)[0])
+            except (MissingReference, StaleReference):
+                pass  # re-rendered below: the difference says what changed
+            except ReferenceStoreError as e:
+                print(f"error: {e}", file=sys.stderr)
+                invalid += 1
+                continue
         render, provenance = render_reference(scene, choice.variant)
         old = None
         if path.is_file():
@@ -88,12 +103,29 @@ def cmd_reference(args) -> int:
             else:
                 print(f"{scene.name}: matches Mitsuba {provenance['mitsuba_version']} {choice.variant}")
             continue
+        # What Mitsuba rendered is held to what a stored reference may hold, so no run refuses it later.
+        fix = (f"Mitsuba {provenance['mitsuba_version']} {choice.variant} renders the scene so: check its values "
+               f"(`harness export {scene.name}` shows what Mitsuba is given)")
+        check_reference(path, render, provenance, scene, fix)
+        trusted_reference(scene, render, fix=fix)
         write_render(path, render, (scene.camera.height, scene.camera.width), provenance)
         change = "new" if old is None else ("unchanged" if not diff.changed else "; ".join(diff.lines))
         print(f"{scene.name}: wrote {path} (Mitsuba {provenance['mitsuba_version']} {choice.variant}, "
               f"{provenance['integrator']}): {change}")
     progress(len(scenes), len(scenes), "done")
-    return EXIT_STALE if stale else EXIT_PASS
+    return worst_exit_code([EXIT_INPUT] * bool(invalid) + [EXIT_STALE] * bool(stale))
+
+
+def _check_target(path: Path) -> None:
+    """A reference is written over a regular file or where there is none: not over a directory, a FIFO, a
+    device or a dangling link (the rename would fail, or replace the link)."""
+    from harness.errors import ReferenceStoreError
+
+    if path.is_symlink() and not path.exists():
+        raise ReferenceStoreError(path, "unreadable reference: a dangling symbolic link", "remove it")
+    if path.exists() and not path.is_file():
+        kind = "is a directory" if path.is_dir() else "not a regular file"
+        raise ReferenceStoreError(path, f"unreadable reference: {kind}", "remove it")
 
 
 def cmd_export(args) -> int:

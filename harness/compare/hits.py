@@ -9,6 +9,12 @@ the band, where float inputs can tip the answer either way, or within the
 silhouette limit). The custom side is also judged where both agree: agreeing on
 a wrong answer is still wrong. Each side is judged in its own precision class.
 
+A reference that the oracle contradicts on more than
+:data:`REFERENCE_WRONG_SHARE_MAX` of the rays that either hits is refused as
+untrustworthy (:func:`check_reference_trust`): Mitsuba errs at a few
+silhouettes, not on whole spheres, so such a file was edited or rendered from
+something else, and judging against it would pass anything.
+
 Normals are judged against the exact normal at the exact hit point
 (``(o + t_exact d - c) / r`` in float64), not against Mitsuba's float32 one, so
 that a float64 entrant is measured, not Mitsuba.
@@ -24,10 +30,12 @@ from harness.compare.classify import AMBIGUOUS as LABEL_AMBIGUOUS
 from harness.compare.classify import NONFINITE, OUT_OF_CONTRACT, SILHOUETTE, Classification
 from harness.compare.diagnose import Diagnosis, diagnose, examples
 from harness.compare.judge import Judgement, judge, oracle_for, p99, statistic
+from harness.errors import ReferenceStoreError
 from harness.oracle import OracleResult
-from harness.rays import Rays
+from harness.rays import Rays, primary_rays
 from harness.records import Hits, Render
 from harness.scene import Scene
+from harness.store import reference_path, refresh_command
 
 AGREE_MISS, AGREE_HIT, CUSTOM_WRONG, REFERENCE_WRONG, BOTH_WRONG, AMBIGUOUS = range(6)
 CLASSES = {
@@ -40,6 +48,15 @@ CLASSES = {
 }
 REFERENCE_PRECISION = "f32"
 """Mitsuba's llvm and scalar variants return float32 ``t``."""
+REFERENCE_WRONG_SHARE_MAX = 0.01
+"""The largest share of the rays that Mitsuba or the oracle hits on which the oracle may contradict a stored
+reference (outside the band and the silhouette limit) before the reference is refused as untrustworthy.
+Measured: 0 of the 389,136 primary rays of the 18 shipped scenes; Mitsuba's wrong-ray share in the stiff
+families is at most 2e-4 (its calibrated thresholds, harness/stiff/thresholds.toml) except
+``float32_limits``, whose scales of 1e-30 and 1e18 lie outside what a scene may hold. 1 % is fifty times
+that, and far below what an edited file shows: hit layers that say "all miss" are wrong on every ray that
+hits, a camera off by one pixel on a sphere's rim (about 4 % of its pixels for a 100-pixel disc). The share
+is of the rays either side hits, so that a small sphere in a wide sky is not diluted by misses."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +73,8 @@ class HitComparison:
     """What the custom side's errors say (:mod:`harness.compare.diagnose`)."""
     examples: list[dict]
     """The custom side's first rays of each error class, with the pixel (``row``, ``col``) each belongs to."""
+    reference_examples: list[dict]
+    """Mitsuba's first rays of each error class (``class`` prefixed ``Mitsuba:``), with their pixels."""
 
 
 def arbitrate(custom: Classification, reference: Classification, same_answer: np.ndarray,
@@ -87,8 +106,8 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
         clock.stop()
     judged = judge(query, custom.hits, oracle, precision=precision, **tolerances)
     judged_custom = judged.classification
-    judged_reference = judge(query, Hits(reference.hits.t_param.astype(np.float32), reference.hits.index), oracle,
-                             precision=REFERENCE_PRECISION, **tolerances).classification
+    reference_judgement = judge_reference(query, reference, oracle, tolerances)
+    judged_reference = reference_judgement.classification
     same_answer = custom.hits.index == reference.hits.index
     ray_class = arbitrate(judged_custom, judged_reference, same_answer, reference.hits.hit)
 
@@ -134,10 +153,49 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
             metrics["normal_err_vs_reference_max_rad"] = statistic(
                 np.max, _angle(custom.surface.n_world[both_same], reference.surface.n_world[both_same]))
     first = examples(query, judged, oracle)
-    for example in first:
+    theirs = examples(query, reference_judgement, oracle)
+    for example in first + theirs:
         example["row"], example["col"] = divmod(example["ray"], scene.camera.width)
+    for example in theirs:
+        example["class"] = f"Mitsuba: {example['class']}"
     return HitComparison(ray_class, t_rel_err, judged_custom, judged_reference, oracle, metrics,
-                         diagnose(query, judged, oracle), first)
+                         diagnose(query, judged, oracle), first, theirs)
+
+
+def judge_reference(query, reference: Render, oracle: OracleResult, tolerances: dict[str, float]) -> Judgement:
+    """Mitsuba's stored hits judged against ``oracle`` in float32 (:data:`REFERENCE_PRECISION`), with
+    ``tolerances`` (``band_ulps``, ``silhouette_ulps``)."""
+    return judge(query, Hits(reference.hits.t_param.astype(np.float32), reference.hits.index), oracle,
+                 precision=REFERENCE_PRECISION, **tolerances)
+
+
+def check_reference_trust(scene: Scene, reference: Render, judged: Classification, oracle: OracleResult,
+                          fix: str | None = None) -> None:
+    """Refuse the stored reference of ``scene`` (:class:`ReferenceStoreError`, exit code 2) when the oracle
+    contradicts its hits (``judged``: :func:`judge_reference`'s verdicts) on more than
+    :data:`REFERENCE_WRONG_SHARE_MAX` of the rays that it or the oracle hits. ``fix``: what to do (default:
+    re-render it)."""
+    wrong = int(judged.wrong.sum())
+    considered = int(((oracle.index >= 0) | reference.hits.hit).sum())
+    if wrong and wrong > REFERENCE_WRONG_SHARE_MAX * considered:
+        raise ReferenceStoreError(
+            reference_path(scene),
+            f"hit.index, hit.t: untrustworthy reference: the exact oracle contradicts Mitsuba's hits on {wrong} "
+            f"of the {considered} rays that either hits ({wrong / max(considered, 1):.1%}; at most "
+            f"{REFERENCE_WRONG_SHARE_MAX:.0%} allowed, harness.compare.hits.REFERENCE_WRONG_SHARE_MAX)",
+            fix or f"re-render it: run `{refresh_command(scene)}`")
+
+
+def trusted_reference(scene: Scene, reference: Render, fix: str | None = None) -> None:
+    """:func:`check_reference_trust` of a loaded reference on the scene's primary rays, with the float32
+    tolerances of the scene (what ``harness reference --check`` runs; ``harness run`` checks the verdicts
+    it computes anyway)."""
+    query = primary_rays(scene.camera).against(*scene.sphere_arrays())
+    oracle = oracle_for(query)
+    gates = scene.gates[REFERENCE_PRECISION]
+    judged = judge_reference(query, reference, oracle, {"band_ulps": gates["ambiguity_band_ulps"],
+                                                        "silhouette_ulps": gates["silhouette_ulps_max"]})
+    check_reference_trust(scene, reference, judged.classification, oracle, fix)
 
 
 def exact_normals(query, oracle: OracleResult, rows: np.ndarray) -> np.ndarray:

@@ -3,7 +3,10 @@
 A pixel is over tolerance when any channel has
 ``|custom - ref| > pixel_abs_tol + pixel_rel_tol |ref|``, or is not finite.
 Pixels whose rays disagree on hit or miss are counted apart
-(``hit_mismatch_pixels``; the hit stage judges them) and not again here.
+(``hit_mismatch_pixels``; the hit stage judges them) and not again here, and
+so are pixels where the oracle finds Mitsuba's hit wrong
+(``mitsuba_wrong_pixels``): there the reference's colour is no yardstick. A
+custom pixel that is not finite fails wherever it lies.
 """
 
 from __future__ import annotations
@@ -26,8 +29,11 @@ class ImageComparison:
 
 
 def compare_images(custom: np.ndarray, reference: np.ndarray, *, hit_disagree: np.ndarray,
-                   abs_tol: float, rel_tol: float, secondary: np.ndarray | None = None) -> ImageComparison:
+                   abs_tol: float, rel_tol: float, secondary: np.ndarray | None = None,
+                   reference_wrong: np.ndarray | None = None) -> ImageComparison:
     """``custom``/``reference`` (H, W, 3); ``hit_disagree`` (H, W) bool.
+    ``reference_wrong``: (H, W) bool, pixels whose Mitsuba hit the oracle contradicts (and the custom one
+    not); left out of the check like ``hit_disagree``, and counted (``mitsuba_wrong_pixels``).
     ``secondary``: (H, W) bool, pixels whose primary hit is a mirror or glass;
     their failures are counted apart (``secondary_fail_fraction``), so that the
     verdict names the secondary-ray stage."""
@@ -38,7 +44,8 @@ def compare_images(custom: np.ndarray, reference: np.ndarray, *, hit_disagree: n
     diff = np.abs(c - r)
     finite = np.isfinite(c).all(axis=2)
     within = (diff <= abs_tol + rel_tol * np.abs(r)).all(axis=2)
-    over = ~(within & finite) & ~hit_disagree
+    unjudged = hit_disagree if reference_wrong is None else hit_disagree | reference_wrong
+    over = ~finite | (~within & ~unjudged)
     rel = diff / np.maximum(np.abs(r), RELATIVE_EPSILON)
     with np.errstate(invalid="ignore"):
         abs_err = diff.max(axis=2)
@@ -51,6 +58,7 @@ def compare_images(custom: np.ndarray, reference: np.ndarray, *, hit_disagree: n
         "nonfinite_pixels": int((~finite).sum()),
         "pixels_over_tol": int(over.sum()),
         "hit_mismatch_pixels": int(hit_disagree.sum()),
+        "mitsuba_wrong_pixels": 0 if reference_wrong is None else int(reference_wrong.sum()),
     }
     primary = over if secondary is None else over & ~secondary
     metrics["pixel_fail_fraction"] = float(primary.sum() / finite.size)
