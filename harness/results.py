@@ -45,8 +45,8 @@ STATUS_ORDER = (ERROR, FAIL, XPASS, XFAIL, PASS)
 
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
 """The documented exit codes (README): every scene passes; a scene fails its gate (or passes against its
-``[expect]``), or the stiff stage leaves its thresholds; bad input or a missing or unreadable reference;
-a stale reference."""
+``[expect]``), or the stiff stage leaves its thresholds; bad input or a missing, unreadable, invalid or
+untrustworthy reference; a stale reference."""
 
 
 def status_of(passed: bool, expected: str) -> str:

@@ -24,8 +24,8 @@ from harness.compare.hits import REFERENCE_WRONG_SHARE_MAX, trusted_reference
 from harness.compare.images import compare_images
 from harness.errors import ReferenceStoreError
 from harness.records import Hits, Render
-from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.scene_file import load_scene
+from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.store import REFERENCE_NAME, load_reference
 
 HITS_ONLY, SHADED, SAMPLED = "single_flat_sphere", "diffuse_shadows_ground", "environment_lit"
@@ -160,14 +160,18 @@ def test_corrupt_reference_is_refused(tmp_path, capsys, monkeypatch, case):
     _refused_alike(tmp_path, capsys, monkeypatch, name, reference, message)
 
 
-def test_reference_that_is_a_directory(tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("kind,message", [("directory", "is a directory"), ("fifo", "not a regular file"),
+                                          ("dangling link", "a dangling symbolic link")])
+def test_reference_that_is_not_a_file(tmp_path, capsys, monkeypatch, kind, message):
+    """Not "no stored reference": something is there, and it is neither read (a FIFO would block) nor replaced."""
     reference = _copy(tmp_path, HITS_ONLY)
     reference.unlink()
-    reference.mkdir()
-    _refused_alike(tmp_path, capsys, monkeypatch, HITS_ONLY, reference, "unreadable reference: is a directory")
+    {"directory": reference.mkdir, "fifo": lambda: os.mkfifo(reference),
+     "dangling link": lambda: reference.symlink_to(tmp_path / "gone.exr")}[kind]()
+    _refused_alike(tmp_path, capsys, monkeypatch, HITS_ONLY, reference, f"unreadable reference: {message}")
     code, _, err = _run(capsys, "reference", "--missing", "--scenes", str(reference.parent.parent))
-    assert code == 2 and err.startswith(f"error: {reference}: unreadable reference: is a directory"), err
-    assert reference.is_dir()
+    assert code == 2 and err.startswith(f"error: {reference}: unreadable reference: {message}"), err
+    assert os.path.lexists(reference) and not reference.is_file()
 
 
 def test_edited_file_still_passes_unedited(tmp_path, capsys):
@@ -281,3 +285,17 @@ def test_stale_temp_files_are_removed_by_the_next_run(tmp_path, capsys):
     assert code == 0, out
     assert not left.exists() and not legacy.exists() and not old_live.exists()
     assert live.exists() and directory.is_dir() and all(p.exists() for p in not_ours)
+
+
+def test_what_mitsuba_renders_is_checked_before_it_is_stored(tmp_path, capsys, monkeypatch):
+    """A light so bright that Mitsuba's float32 radiance overflows: the render is refused as a stored one would
+    be (or the scene before it, once scene files bound their values), and no reference is written."""
+    monkeypatch.delenv("CI", raising=False)
+    from tests.conftest import MINIMAL_SCENE, write_scene
+
+    scene_file = write_scene(tmp_path / "scenes" / "blinding", MINIMAL_SCENE.replace("intensity = 10.0",
+                                                                                     "intensity = 1e300"))
+    code, out, err = _run(capsys, "reference", "blinding", "--scenes", str(tmp_path / "scenes"))
+    errors = [x for x in err.splitlines() if x.startswith("error:")]
+    assert code == 2 and len(errors) == 1 and "blinding" in errors[0], out + err
+    assert sorted(p.name for p in scene_file.parent.iterdir()) == [SCENE_FILE]
