@@ -51,12 +51,13 @@ REFERENCE_PRECISION = "f32"
 REFERENCE_WRONG_SHARE_MAX = 0.01
 """The largest share of the rays that Mitsuba or the oracle hits on which the oracle may contradict a stored
 reference (outside the band and the silhouette limit) before the reference is refused as untrustworthy.
-Measured: 0 of the 389,136 primary rays of the 18 shipped scenes; Mitsuba's wrong-ray share in the stiff
-families is at most 2e-4 (its calibrated thresholds, harness/stiff/thresholds.toml) except
-``float32_limits``, whose scales of 1e-30 and 1e18 lie outside what a scene may hold. 1 % is fifty times
-that, and far below what an edited file shows: hit layers that say "all miss" are wrong on every ray that
-hits, a camera off by one pixel on a sphere's rim (about 4 % of its pixels for a 100-pixel disc). The share
-is of the rays either side hits, so that a small sphere in a wide sky is not diluted by misses."""
+Measured: Mitsuba is wrong on 0 of the 389,136 primary rays of the 18 shipped scenes, and its entrants
+(``mitsuba-llvm``, ``mitsuba-scalar``) on 0 of the 10^4 rays of every stiff family but ``float32_limits``,
+whose scales of 1e-30 and 1e18 lie outside what a scene may hold (harness/stiff/thresholds.toml: a
+``wrong_fraction_max`` of 2e-4 is the calibration's margin of 2 rays over 0 wrong). 1 % is fifty times that
+margin, and far below what an edited file shows: hit layers that say "all miss" are wrong on nearly every ray
+that hits, a camera off by one pixel on a sphere's rim (about 4 % of the pixels of a 100-pixel disc). The
+share is of the rays either side hits, so that a small sphere in a wide sky is not diluted by misses."""
 
 
 @dataclass(frozen=True)
