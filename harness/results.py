@@ -46,8 +46,9 @@ STATUS_ORDER = (ERROR, FAIL, XPASS, XFAIL, PASS)
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
 EXIT_INTERNAL, EXIT_INTERRUPTED = 4, 130
 """The documented exit codes (README): every scene passes; a scene fails its gate (or passes against its
-``[expect]``), or the stiff stage leaves its thresholds; bad input or a missing or unreadable reference;
-a stale reference; a bug of the harness; interrupted by SIGINT or SIGTERM (130, as shells report SIGINT)."""
+``[expect]``), or the stiff stage leaves its thresholds; bad input or a missing, unreadable, invalid or
+untrustworthy reference; a stale reference; a bug of the harness; interrupted by SIGINT or SIGTERM (130, as
+shells report SIGINT)."""
 
 
 def status_of(passed: bool, expected: str) -> str:
@@ -106,14 +107,25 @@ class SceneResult:
             return f"{head}: ERROR {self.error}"
         worst = self.verdict.worst
         if worst is None:
-            return f"{head}: {self.status.upper()}"
+            return f"{head}: {self.status.upper()}{self._mitsuba_wrong_note(' (', ')')}"
         if self.status == XPASS:
             where = self.expectation["source"] if self.expectation else "[expect] in the scene file"
             return f"{head}: XPASS (expected to fail, passed: update {where})"
         op = "<=" if worst.passed else ">"
         diagnosis = f"; diagnosis: {self.diagnoses[0]['text']}" if self.diagnoses and not worst.passed else ""
         return (f"{head}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
-                f"{format_number(worst.value)} {op} {format_number(worst.limit)}{diagnosis})")
+                f"{format_number(worst.value)} {op} {format_number(worst.limit)}{diagnosis}"
+                f"{self._mitsuba_wrong_note('; ', '')})")
+
+    def _mitsuba_wrong_note(self, before: str, after: str) -> str:
+        """Where the oracle found Mitsuba's hits wrong: how many rays, and how many pixels the shading check
+        therefore left out (they are counted, never dropped silently)."""
+        wrong = int(self.metrics.get("hits", {}).get("reference_wrong", 0))
+        if not wrong:
+            return ""
+        unchecked = int(self.metrics.get("shading", {}).get("mitsuba_wrong_pixels", 0))
+        pixels = f", {unchecked} pixels left out of the shading check" if unchecked else ""
+        return f"{before}Mitsuba wrong on {wrong} rays{pixels}{after}"
 
 
 @dataclass(frozen=True)
