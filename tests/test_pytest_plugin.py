@@ -37,6 +37,14 @@ def test_broken(harness_gate):
 
 def test_raising(harness_gate):
     harness_gate(raises, scenes=["single_flat_sphere"])
+
+def test_leaving(harness_gate):
+    import os
+
+    def leaves(origins, directions, centers, radii, tmin, tmax):  # a closure: served by a forked child
+        os._exit(0)
+
+    harness_gate(leaves, scenes=["single_flat_sphere"], name="leaves")
 '''
 
 
@@ -44,7 +52,9 @@ def test_fixture_passes_a_good_intersector_and_fails_a_broken_one(pytester, tmp_
     pytester.makepyfile(test_project=PROJECT_TEST)
     reports = tmp_path / "reports"
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider", f"--harness-reports={reports}")
-    result.assert_outcomes(passed=1, failed=2)
+    result.assert_outcomes(passed=1, failed=3)  # the session outlives a plugin that calls os._exit
     result.stdout.fnmatch_lines(["*harness gate failed for *far_root*", "*far_sphere: FAIL*hits custom_wrong*",
                                  f"*report: {reports}*index.html*"])
     result.stdout.fnmatch_lines(["*harness gate could not run test_project:raises: *not implemented yet*"])
+    result.stdout.fnmatch_lines(["*harness gate could not run leaves: plugin 'leaves': its process exited with "
+                                 "code 0 during a call*"])
