@@ -22,8 +22,10 @@ from harness.compare.stats import convergence_slope, expected_slope, z_test
 from harness.compare.traced import judge_traced
 from harness.custom.render import CustomRenderer
 from harness.entrants import Intersector, resolve
-from harness.errors import ReferenceStoreError, StaleReference
+from harness.errors import ReferenceStoreError, SceneError, StaleReference
 from harness.estimators import ladder, noise_corrected_rmse
+from harness.oracle import exact_intersect, sphere_roots
+from harness.oracle.exact import CHUNK
 from harness.plan import plan_scene
 from harness.project import Expectation
 from harness.rays import primary_rays
@@ -58,6 +60,8 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     thresholds = scene.gates[precision]
     with clock("compare"):
         hits = compare_hits(scene, rays, custom, reference, precision=precision, thresholds=thresholds, clock=clock)
+        if hits.metrics["hits_exact"] == 0 and not scene.tests_misses:
+            raise no_exact_hit(scene)
         reasons = {}
         if precision in scene.reach:
             limits, reasons, peers = _peer_limits(scene, rays, scene.reach[precision], hits.oracle, reference)
@@ -115,6 +119,47 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         verdict, metrics, provenance, seconds=clock.total, thresholds=thresholds, precision=precision,
         stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples,
         intersector=intersector.name, expectation=expectation.record() if expectation else None, maps=maps)
+
+
+CANDIDATE_RAYS = 16
+"""Rays that the float32 RTG form (a fast sound one) says hit, put to the exact oracle first by
+:func:`require_exact_hit`: one confirmed is enough, so a scene with hits costs a few oracle rays, not a
+second full pass (0.26 s on many_spheres, at most 0.07 s on the other shipped scenes)."""
+
+
+def require_exact_hit(scene: Scene) -> None:
+    """A :class:`~harness.errors.SceneError` unless some primary ray of ``scene`` hits a sphere exactly (the
+    oracle's answer) or the scene declares ``tests_misses = true``. A scene whose every ray misses tests
+    nothing: both sides agree on every miss whatever they compute (a sphere float32 rounds away, a camera
+    looking past everything), and it would pass.
+
+    Cheap first: up to :data:`CANDIDATE_RAYS` of the rays the float32 RTG form says hit go to the oracle,
+    each against the sphere the form names; only if none is confirmed does every ray, block by block, up to
+    the first exact hit."""
+    if scene.tests_misses:
+        return
+    rays = primary_rays(scene.camera)
+    centers, radii = scene.sphere_arrays()
+    _, index = resolve("rtg-f32")(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
+    likely = np.flatnonzero(np.asarray(index) >= 0)
+    rows = likely[np.linspace(0, len(likely) - 1, min(len(likely), CANDIDATE_RAYS)).astype(int)]
+    # A root of the sphere the RTG form names, exact and in [t_min, t_max], is an exact hit (maybe of a closer one).
+    roots = sphere_roots(rays.origins[rows], rays.directions[rows], centers, radii, rays.t_min,
+                         np.asarray(index)[rows])
+    if (roots <= rays.t_max).any():
+        return
+    for rows in (np.arange(i, min(i + CHUNK, len(rays))) for i in range(0, len(rays), CHUNK)):
+        if rows.size and (exact_intersect(rays.origins[rows], rays.directions[rows], centers, radii,
+                                          rays.t_min, rays.t_max).index >= 0).any():
+            return
+    raise no_exact_hit(scene)
+
+
+def no_exact_hit(scene: Scene) -> SceneError:
+    rays = scene.camera.width * scene.camera.height
+    return SceneError(scene.path, "tests_misses", f"no primary ray hits a sphere (the exact oracle, on all {rays} "
+                                                  "rays): the scene tests nothing; aim the camera at a sphere, or "
+                                                  "declare `tests_misses = true` at the top level if it tests misses")
 
 
 def _peer_limits(scene: Scene, rays, reach: OutOfReach, oracle, reference):

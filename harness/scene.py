@@ -154,6 +154,9 @@ class Scene:
     reach: dict[str, OutOfReach] = field(default_factory=dict)
     """Per precision class, what the scene puts out of its reach (``[reach.f32]``), if anything."""
     """Stiff families (harness.stiff.families) this scene stands for; marks it stiff."""
+    tests_misses: bool = False
+    """``tests_misses = true``: the scene means its primary rays to miss every sphere, so that no exact hit is
+    not an error (:func:`harness.run.require_exact_hit`)."""
 
     def expected(self, entrant) -> str:
         """The expected verdict of ``entrant`` (an :class:`harness.entrants.Intersector`) here: 'pass' unless

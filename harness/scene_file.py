@@ -8,12 +8,15 @@ the key (``sphere[1].radius``, ``material.red.albedo``, ``camera.fov``).
 
 from __future__ import annotations
 
+import errno
 import math
+import os
+import stat
 import tomllib
 from dataclasses import asdict
 from pathlib import Path
 
-from harness import gate
+from harness import gate, scene_limits
 from harness.errors import SceneError
 from harness.scene import (
     MAX_PIXELS,
@@ -43,15 +46,54 @@ def load_scene(path: str | Path) -> Scene:
     """Read and validate a ``scene.toml``; the scene's name is its folder's name."""
     path = Path(path)
     try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise SceneError(path, "(file)", "no such file") from None
+        data = tomllib.loads(read_scene_bytes(path).decode("utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise SceneError(path, "(syntax)", f"invalid TOML: {e}") from None
-    except (OSError, UnicodeDecodeError) as e:
+    except UnicodeDecodeError as e:
         raise SceneError(path, "(file)", f"cannot read: {e}") from None
+    except ValueError as e:  # tomllib converts integers with int(), which refuses more than 4300 digits
+        raise SceneError(path, "(syntax)", f"invalid TOML: {str(e).split(':')[0]}") from None
     return parse_scene(data, path)
+
+
+def read_scene_bytes(path: Path) -> bytes:
+    """The bytes of ``path``: a regular file (a symlink to one is followed) of at most ``file_bytes_max``.
+
+    A FIFO, device, socket or folder is refused before it is opened (a FIFO would block, ``/dev/zero`` never
+    end), and the file is opened non-blocking and checked again after opening, in case it was replaced in
+    between. A dangling or looping symlink is an error, never a scene that is silently left out."""
+    limit = scene_limits.value("file_bytes_max")
+    try:
+        before = os.stat(path)
+        if not stat.S_ISREG(before.st_mode):
+            raise SceneError(path, "(file)", f"not a regular file ({_kind(before.st_mode)})")
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0))
+        with os.fdopen(fd, "rb") as f:
+            after = os.fstat(f.fileno())
+            if not stat.S_ISREG(after.st_mode):
+                raise SceneError(path, "(file)", f"not a regular file ({_kind(after.st_mode)})")
+            data = f.read(int(limit) + 1)
+    except FileNotFoundError:
+        if path.is_symlink():
+            raise SceneError(path, "(file)", f"a dangling symlink (to {os.readlink(path)!r}, which does not "
+                                             "exist)") from None
+        raise SceneError(path, "(file)", "no such file") from None
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise SceneError(path, "(file)", "a symlink loop") from None
+        raise SceneError(path, "(file)", f"cannot read: {e.strerror or e}") from None
+    if len(data) > limit:
+        raise SceneError(path, "(file)", f"larger than {scene_limits.LIMITS['file_bytes_max'].shown} "
+                                         "(file_bytes_max): not a scene file")
+    return data
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a plain file"
 
 
 def _check_name(path: Path, key: str, name: str, what: str) -> None:
@@ -60,11 +102,20 @@ def _check_name(path: Path, key: str, name: str, what: str) -> None:
                                     "(no path separators, no '..')")
 
 
+def _check_scene_name(path: Path) -> None:
+    name = path.parent.name
+    _check_name(path, "(scene name)", name, "the scene's folder name")
+    if name.lower() in scene_limits.RESERVED_SCENE_NAMES:
+        raise SceneError(path, "(scene name)", f"the scene's folder name {name!r} is a file the report writes "
+                                               "into a run folder (reserved: "
+                                               f"{', '.join(sorted(scene_limits.RESERVED_SCENE_NAMES))})")
+
+
 def parse_scene(data: dict, path: Path) -> Scene:
-    _check_name(path, "(scene name)", path.parent.name, "the scene's folder name")
+    _check_scene_name(path)
     top = TableReader(path, data, "")
     top.check_keys({"description", "camera", "sphere", "material"},
-                   {"light", "gate", "expect", "render", "stiff", "reach"})
+                   {"light", "gate", "expect", "render", "stiff", "reach", "tests_misses"})
     description = top.string("description")
     if any(ord(ch) < 32 for ch in description):
         raise top.fail("description", "must be one line of text (no control characters)")
@@ -89,10 +140,37 @@ def parse_scene(data: dict, path: Path) -> Scene:
     reach_reader = TableReader(path, data.get("reach", {}), "reach")
     reach_reader.check_keys(set(), set(gate.PRECISIONS))
     reach = {p: _parse_reach(TableReader(path, reach_reader.table[p], f"reach.{p}"), p) for p in reach_reader.table}
+    tests_misses = top.raw("tests_misses", False)
+    if not isinstance(tests_misses, bool):
+        raise top.fail("tests_misses", f"must be true or false, got {type_name(tests_misses)}")
     scene = Scene(path.parent.name, path, description, camera, spheres, materials, lights, gates, expect,
-                  render, _parse_stiff(top), reach)
+                  render, _parse_stiff(top), reach, tests_misses)
     _check_consistency(scene)
+    _check_representable(scene)
+    scene_limits.check_scene(scene)
     return scene
+
+
+def _check_representable(scene: Scene) -> None:
+    """Every number either side renders is one float32 holds, and lengths stay where the float32 quadratic
+    can work (:func:`harness.scene_limits.check_numbers`)."""
+    cam = scene.camera
+    numbers = [("camera.eye", cam.eye, "position"), ("camera.look_at", cam.look_at, "position"),
+               ("camera.up", cam.up, "direction"), ("camera.near_clip", (cam.near_clip,), "length")]
+    if cam.type == "orthographic":
+        numbers.append(("camera.view_width", (cam.view_width,), "length"))
+    for i, sphere in enumerate(scene.spheres):
+        numbers += [(f"sphere[{i}].center", sphere.center, "position"),
+                    (f"sphere[{i}].radius", (sphere.radius,), "length")]
+    for name, material in scene.materials.items():
+        if material.type != "dielectric":
+            numbers.append((f"material.{name}.{MATERIAL_KEYS[material.type]}", material.color, "radiometric"))
+    for i, light in enumerate(scene.lights):
+        kinds = {"position": "position", "direction": "direction"}
+        numbers += [(f"light[{i}].{key}", getattr(light, key), kinds.get(key, "radiometric"))
+                    for key in LIGHT_KEYS[light.type]]
+    for key, values, kind in numbers:
+        scene_limits.check_numbers(scene.path, key, values, kind)
 
 
 def _parse_gate(r: TableReader) -> dict[str, dict[str, float]]:
@@ -257,11 +335,13 @@ def _parse_render(r: TableReader) -> RenderSettings:
         if not isinstance(r.table["antialias"], bool):
             raise r.fail("antialias", f"must be true or false, got {type_name(r.table['antialias'])}")
         values["antialias"] = r.table["antialias"]
-    for key in ("max_depth", "spp", "reference_spp"):
+    for key, limit in (("max_depth", "max_depth_max"), ("spp", "spp_max"), ("reference_spp", "spp_max")):
         if key in r.table:
             value = r.integer(key)
             if value < 1:
                 raise r.fail(key, f"must be >= 1, got {value}")
+            if value > scene_limits.value(limit):
+                raise r.fail(key, f"{value} exceeds the limit of {scene_limits.LIMITS[limit].shown} ({limit})")
             values[key] = value
     return RenderSettings(**{**asdict(defaults), **values})
 

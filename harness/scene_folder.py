@@ -3,6 +3,7 @@ checked before anything runs or is written."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from harness import entrants
@@ -16,11 +17,13 @@ DEFAULT_SCENES_DIR = Path(__file__).resolve().parent.parent / "reference_scenes"
 
 
 def scene_paths(scenes_dir: Path, names: list[str] | None = None) -> list[Path]:
-    """``scene.toml`` of the named scenes (default: all) in ``scenes_dir``, sorted."""
+    """``scene.toml`` of the named scenes (default: all) in ``scenes_dir``, sorted. A folder whose
+    ``scene.toml`` is a dangling or looping symlink, a FIFO or a device is listed too: loading it is then an
+    error that names it (:func:`harness.scene_file.read_scene_bytes`), never a scene silently left out."""
     scenes_dir = Path(scenes_dir)
     if not scenes_dir.is_dir():
         raise InputError(f"{scenes_dir}: --scenes: no such folder")
-    available = sorted(p.parent.name for p in scenes_dir.glob(f"*/{SCENE_FILE}"))
+    available = sorted(p.name for p in scenes_dir.iterdir() if p.is_dir() and os.path.lexists(p / SCENE_FILE))
     if not names:
         if not available:
             raise InputError(f"{scenes_dir}: --scenes: no */{SCENE_FILE} in this folder")

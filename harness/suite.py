@@ -14,7 +14,7 @@ from harness.baseline import regressions, verdict_with
 from harness.entrants import Intersector
 from harness.project import ProjectConfig
 from harness.results import ERROR, FAILING, SceneResult, StiffOutcome, new_run_dir, point_latest
-from harness.run import run_scene
+from harness.run import require_exact_hit, run_scene
 from harness.scene import Scene
 from harness.stiff.measure import stiff_stage
 
@@ -65,6 +65,8 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
     if part:
         run_dir.mkdir(parents=True, exist_ok=True)
     else:
+        for scene in scenes:  # before anything is written (a run of several intersectors checks once)
+            require_exact_hit(scene)
         run_dir = new_run_dir(reports_dir)
     results = []
     for done, scene in enumerate(scenes):
@@ -131,6 +133,8 @@ def run_matrix(scenes: list[Scene], intersectors: list[Intersector], reports_dir
     """:func:`run_suite` for each of ``intersectors`` into one run folder, and the matrix index."""
     from harness.report.html import write_matrix
 
+    for scene in scenes:
+        require_exact_hit(scene)
     run_dir = new_run_dir(reports_dir)
     taken: set[str] = set()
     suites, entries = [], []

@@ -9,6 +9,10 @@ from typing import Any
 from harness.errors import SceneError
 from harness.scene import RGB, Vec3
 
+INTEGER_LIMIT = 2**63
+"""Integers (pixel counts, depths, sample counts) must be below this in magnitude: TOML integers have no
+bound, Mitsuba and numpy take 64-bit ones, and Python cannot print one past 4300 digits in a message."""
+
 
 class TableReader:
     """Typed access to one TOML table; every error (``error``: a :class:`~harness.errors.SceneError` for a
@@ -40,14 +44,14 @@ class TableReader:
         value = self.table.get(name, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(name, f"must be a number, got {type_name(value)}")
-        if not math.isfinite(value):
-            raise self.fail(name, f"must be finite, got {value}")
-        return float(value)
+        return self._finite(name, value)
 
     def integer(self, name: str) -> int:
         value = self.table.get(name)
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(name, f"must be an integer, got {type_name(value)}")
+        if abs(value) >= INTEGER_LIMIT:
+            raise self.fail(name, f"an integer of about {_digits(value)} digits is out of range (|value| < 2^63)")
         return value
 
     def string(self, name: str, default: str | None = None) -> str:
@@ -61,9 +65,20 @@ class TableReader:
         if (not isinstance(value, list) or len(value) != 3
                 or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
             raise self.fail(name, f"must be a list of 3 numbers, got {_describe(value)}")
-        if not all(math.isfinite(v) for v in value):
+        x, y, z = (self._finite(name, v) for v in value)
+        return (x, y, z)
+
+    def _finite(self, name: str, value: float) -> float:
+        """``value`` as a finite float; TOML integers have no bound, and one past float's range (about
+        1.8e308) cannot become a float at all."""
+        try:
+            number = float(value)
+        except OverflowError:
+            raise self.fail(name, f"must be finite: an integer of about {_digits(value)} digits is too large "
+                                  "for a float") from None
+        if not math.isfinite(number):
             raise self.fail(name, f"must be finite, got {value}")
-        return (float(value[0]), float(value[1]), float(value[2]))
+        return number
 
     def rgb(self, name: str) -> RGB:
         """A colour: one number (grey) or three."""
@@ -80,6 +95,11 @@ class TableReader:
 def type_name(value: Any) -> str:
     return {bool: "a boolean", str: "a string", list: "a list", dict: "a table",
             int: "an integer", float: "a number", type(None): "nothing"}.get(type(value), type(value).__name__)
+
+
+def _digits(value: int) -> int:
+    """About how many decimal digits ``value`` has, from its bit length (``str`` refuses past 4300 digits)."""
+    return int(abs(value).bit_length() * math.log10(2)) + 1
 
 
 def _describe(value: Any) -> str:

@@ -50,6 +50,7 @@ def cmd_reference(args) -> int:
     from harness.reference.mitsuba_env import choose_variant
     from harness.reference.render import render_reference
     from harness.reference.workflow import diff_references
+    from harness.run import require_exact_hit
     from harness.scene_folder import load_scenes, scene_paths
     from harness.store import read_render, reference_path, write_render
 
@@ -60,6 +61,8 @@ def cmd_reference(args) -> int:
     if args.update and not args.names:
         raise InputError("harness reference --update: name the scenes to update")
     scenes = load_scenes(scene_paths(args.scenes, args.names))
+    for scene in scenes:  # a scene that tests nothing gets no reference either
+        require_exact_hit(scene)
     if args.missing:
         scenes = [s for s in scenes if not reference_path(s).is_file()]
         if not scenes:
