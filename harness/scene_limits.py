@@ -58,7 +58,7 @@ LIMITS = {limit.name: limit for limit in (
     Limit("pixel_pitch_min", 2.0**-20, "2^-20",
           "neighbouring pixels' rays differ by at least this relative to the ray (perspective: the pixel pitch "
           "over the longest primary direction; orthographic: over the largest eye coordinate and half the view "
-          "width): 16 float32 ulps, else neighbouring pixels round to one and the same ray"),
+          "width): 8 to 16 float32 ulps, else neighbouring pixels round to one and the same ray"),
     Limit("max_depth_max", 100, "100",
           "each bounce is one recursion level of the numpy Whitted shader (three Python frames, of the "
           "interpreter's 1000) and one more intersector pass on every side; Mitsuba's max_depth is an int32"),

@@ -41,10 +41,12 @@ def test_refused_with_one_line(tmp_path, capsys, monkeypatch, case, command):
     assert not reports.exists() and sorted(p.name for p in (scenes / case).iterdir()) == ["scene.toml"]
 
 
-@pytest.mark.parametrize("folder", ["..x", "a b", "<script>", "caf\u00e9", "-dash"])
+@pytest.mark.parametrize("folder", ["..x", "a b", "<script>", "caf\u00e9", "-dash",
+                                    # what a run writes beside its scene folders (any case)
+                                    "index.html", "results.json", "sweep", "Index.HTML", "viewer.js"])
 def test_bad_scene_folder_names(tmp_path, capsys, folder):
     scenes = tmp_path / "scenes"
     write_scene(scenes / folder, MINIMAL_SCENE)
     assert main(["run", "--scenes", str(scenes), "--reports", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
-    assert "(scene name)" in err and err.count("\n") == 1
+    assert "(scene name)" in err and err.count("\n") == 1 and not (tmp_path / "r").exists()
