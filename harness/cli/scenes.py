@@ -53,6 +53,7 @@ def cmd_reference(args) -> int:
     from harness.reference.render import render_reference
     from harness.reference.workflow import diff_references
     from harness.results import worst_exit_code
+    from harness.run import require_exact_hit
     from harness.scene_folder import load_scenes, scene_paths
     from harness.store import check_reference, load_reference, read_render, reference_path, write_render
 
@@ -63,6 +64,8 @@ def cmd_reference(args) -> int:
     if args.update and not args.names:
         raise InputError("harness reference --update: name the scenes to update")
     scenes = load_scenes(scene_paths(args.scenes, args.names))
+    for scene in scenes:  # a scene that tests nothing gets no reference either
+        require_exact_hit(scene)
     if args.missing:
         scenes = [s for s in scenes if not reference_path(s).is_file()]
         if not scenes:
