@@ -27,6 +27,19 @@ class ConfigError(SceneError):
     names the file and the key."""
 
 
+class OutputError(InputError):
+    """An output path (``--reports``, ``--json``, ``--junit``, ``-o``) is unusable or a write to it failed
+    (exit code 2). The message names the path and the option."""
+
+
+class ShardError(InputError):
+    """``harness merge`` was given shards that are missing, duplicated, foreign or malformed (exit code 2)."""
+
+
+class StaleShard(ShardError):
+    """A shard was run on a scene that has changed since (exit code 3, as a stale reference)."""
+
+
 class PluginError(InputError):
     """A plugin intersector cannot be loaded or broke its contract."""
 

@@ -18,13 +18,15 @@ import json
 import math
 import os
 import time
+import uuid
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from harness import __version__, gate
-from harness.errors import InputError
+from harness.errors import InputError, OutputError
+from harness.outputs import remove_stale_temps, temp_prefix
 from harness.stiff.envelopes import EnvelopeViolation
 from harness.stiff.families import FAMILIES
 from harness.stiff.stability import StabilityResult
@@ -217,6 +219,16 @@ def header(command: str) -> dict:
             "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": command}
 
 
+def run_header(command: str) -> dict:
+    """:func:`header` and a ``run_id`` of its own (random): what a run's ``results.json`` starts with, so
+    that ``harness merge`` can tell one shard given twice from two shards."""
+    return {**header(command), "run_id": new_run_id()}
+
+
+def new_run_id() -> str:
+    return uuid.uuid4().hex
+
+
 def scene_record(result: SceneResult) -> dict:
     files = {} if result.status == ERROR else {
         "page": f"{result.name}/index.html", "custom_exr": "custom.exr", "reference_exr": "reference.exr"}
@@ -272,7 +284,7 @@ def stiff_record(outcome: StiffOutcome) -> dict:
 def stiff_summary(outcome: StiffOutcome, *, command: str) -> dict:
     """The content of a ``harness stiff`` run's ``results.json``."""
     record = stiff_record(outcome)
-    return {**header(command), "verdict": record["verdict"], "stability": record}
+    return {**run_header(command), "verdict": record["verdict"], "stability": record}
 
 
 def sort_records(records: list[dict]) -> list[dict]:
@@ -285,13 +297,15 @@ def status_counts(records: list[dict]) -> dict[str, int]:
 
 
 def run_summary(records: list[dict], *, command: str, intersector: str, refresh_command: str,
-                stability: dict | None = None, timings: dict[str, float] | None = None) -> dict:
+                stability: dict | None = None, timings: dict[str, float] | None = None,
+                shard: dict | None = None) -> dict:
     """The content of a run's ``results.json`` from its scene records (:func:`scene_record`) and the stiff
-    stage's record (:func:`stiff_record`), with the verdict."""
+    stage's record (:func:`stiff_record`), with the verdict. ``shard``: which share of which scenes a
+    ``--shard K/N`` run did (:func:`harness.suite.shard_record`), else None."""
     records = sort_records(records)
     stiff_failed = bool(stability and stability["verdict"] == FAIL)
     return {
-        **header(command),
+        **run_header(command),
         "intersector": intersector,
         "verdict": run_verdict((r["status"] for r in records), stiff_failed),
         "counts": status_counts(records),
@@ -300,12 +314,13 @@ def run_summary(records: list[dict], *, command: str, intersector: str, refresh_
         "stability": stability,
         "sweep": None,
         "timings": dict(timings or {}),
+        "shard": shard,
     }
 
 
 def sweep_summary(points: list[SweepPoint], suite: list[SweepPoint], *, command: str, repeats: int) -> dict:
     """The content of a ``harness sweep`` run's ``results.json``."""
-    return {**header(command), "verdict": "measured", "sweep": {
+    return {**run_header(command), "verdict": "measured", "sweep": {
         "repeats": repeats, "points": [asdict(p) for p in points], "suite": [asdict(p) for p in suite]}}
 
 
@@ -331,7 +346,7 @@ def matrix_summary(entries: list[tuple[str, str, dict]], *, command: str) -> dic
                                                           "page": f"{folder}/stability.html"}})
     verdicts = [r["verdict"] for r in rows]
     verdict = ERROR if ERROR in verdicts else (FAIL if FAIL in verdicts else PASS)
-    return {**header(command), "verdict": verdict, "entrants": rows}
+    return {**run_header(command), "verdict": verdict, "entrants": rows}
 
 
 def _severity(value, limit) -> float:
@@ -369,8 +384,10 @@ def read_results(run_dir: Path) -> dict:
         raise InputError(f"{run_dir}: not a run folder (no {RESULTS_FILE})")
     try:
         summary = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+    except (ValueError, RecursionError) as e:  # not JSON, not UTF-8, or nested too deep to parse
         raise InputError(f"{path}: invalid JSON ({e})") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read: {e.strerror}") from None
     if not isinstance(summary, dict) or summary.get("schema") != SCHEMA_VERSION:
         found = summary.get("schema") if isinstance(summary, dict) else None
         raise InputError(f"{path}: schema: expected {SCHEMA_VERSION}, got {found!r} "
@@ -396,10 +413,19 @@ def new_run_dir(reports_dir: Path) -> Path:
 
 
 def point_latest(reports_dir: Path, run_dir: Path, name: str = "latest") -> Path:
-    """Make ``reports/<name>`` (default ``latest``) a relative symlink to ``run_dir``, atomically."""
+    """Make ``reports/<name>`` (default ``latest``) a relative symlink to ``run_dir``, atomically. Anything
+    there but a symlink (a folder or file of the user's) is refused, never replaced
+    (:func:`harness.outputs.check_reports_dir` refuses it before the run)."""
     latest = reports_dir / name
-    tmp = reports_dir / f".{name}-{os.getpid()}"
+    if os.path.lexists(latest) and not latest.is_symlink():
+        raise OutputError(f"{latest}: --reports: not the symlink the harness points at the newest run; "
+                          f"move it out of {reports_dir}")
+    remove_stale_temps(reports_dir, name)
+    tmp = reports_dir / f"{temp_prefix(name)}link"
     tmp.unlink(missing_ok=True)
     os.symlink(run_dir.name, tmp)
-    os.replace(tmp, latest)
+    try:
+        os.replace(tmp, latest)
+    finally:
+        tmp.unlink(missing_ok=True)
     return latest

@@ -3,6 +3,10 @@ checked before anything runs or is written."""
 
 from __future__ import annotations
 
+import hashlib
+import os
+import stat
+import zlib
 from pathlib import Path
 
 from harness import entrants
@@ -41,3 +45,20 @@ def load_scenes(paths: list[Path]) -> list[Scene]:
         for precision, reach in scene.reach.items():
             entrants.check_names(scene.path, f"reach.{precision}.peers", reach.peers, also=(REFERENCE_PEER,))
     return scenes
+
+
+def share_of(name: str, n: int) -> int:
+    """The share (1..N) of ``harness run --shard K/N`` that the scene named ``name`` belongs to:
+    ``crc32(name) % N + 1``, so adding a scene moves no other scene between shards."""
+    return zlib.crc32(name.encode()) % n + 1
+
+
+def scene_file_hash(path: Path) -> str:
+    """SHA-256 of a scene file's bytes (any edit counts: the gate's thresholds too, which change a verdict);
+    ``""`` where it is not a regular file (gone, or a FIFO that reading would block on)."""
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return ""
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return ""

@@ -5,17 +5,18 @@ from __future__ import annotations
 
 import re
 import time
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 from harness import results as results_layer
 from harness.baseline import regressions, verdict_with
 from harness.entrants import Intersector
+from harness.outputs import run_folder
 from harness.project import ProjectConfig
 from harness.results import ERROR, FAILING, SceneResult, StiffOutcome, new_run_dir, point_latest
 from harness.run import run_scene
 from harness.scene import Scene
+from harness.scene_folder import scene_file_hash, share_of
 from harness.stiff.measure import stiff_stage
 
 
@@ -39,26 +40,38 @@ class SuiteResult:
 
 
 def shard_of(scenes: list[Scene], k: int, n: int) -> list[Scene]:
-    """The K-th of N shares (1-based): a scene belongs to share ``crc32(name) % N + 1``,
-    so adding a scene moves no other scene between shards."""
-    return [s for s in scenes if zlib.crc32(s.name.encode()) % n + 1 == k]
+    """The K-th of N shares (1-based) of ``scenes``: a scene belongs to share ``crc32(name) % N + 1``
+    (:func:`harness.scene_folder.share_of`), so adding a scene moves no other scene between shards."""
+    return [s for s in scenes if share_of(s.name, n) == k]
+
+
+def shard_record(scenes: list[Scene], k: int, n: int, scenes_dir: Path) -> dict:
+    """What a ``--shard K/N`` run's ``results.json`` records of the plan its share was cut from, so that
+    ``harness merge`` can check that the shards it joins are all K of N, once each, and belong together:
+    K and N, the scene folder, and every scene of the plan (the scenes before sharding, not only this
+    share's) with the SHA-256 of its ``scene.toml`` (:func:`harness.scene_folder.scene_file_hash`): a scene
+    edited since makes the shard stale."""
+    return {"k": k, "n": n, "scenes_dir": str(Path(scenes_dir).resolve()),
+            "plan": {s.name: scene_file_hash(s.path) for s in sorted(scenes, key=lambda s: s.name)}}
 
 
 def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, *, command: str,
               refresh_command: str, stiff: bool = True, on_progress=None,
               sweep_dir: Path | None = None, import_seconds: float = 0.0, run_dir: Path | None = None,
               project: ProjectConfig | None = None, baseline: dict | None = None,
-              baseline_file: str = "") -> SuiteResult:
+              baseline_file: str = "", shard: dict | None = None) -> SuiteResult:
     """Run ``scenes`` against ``intersector``, the stiff families the stiff
     scenes name (unless ``stiff`` is False), and write the report; a
     ``sweep_dir`` (a ``harness sweep`` run) is copied in and shown on the index. ``import_seconds``: the
     caller's imports, the start of the ``import`` stage; the report's own (matplotlib, Jinja2) are added.
     ``run_dir``: write there (a part of a larger run) instead of a new run folder that ``latest`` points at.
     ``project``: the project's expectations (:mod:`harness.project`); ``baseline``: its accepted state
-    (:mod:`harness.baseline`, read from ``baseline_file``), whose regressions fail the run."""
+    (:mod:`harness.baseline`, read from ``baseline_file``), whose regressions fail the run. ``shard``: the
+    run is a ``--shard K/N`` share (:func:`shard_record`). A write that fails for want of space or
+    permission removes the run folder (:func:`harness.outputs.run_folder`)."""
     project = project or ProjectConfig()
     began = time.perf_counter()
-    from harness.report.html import write_report
+    from harness.report.html import write_report  # noqa: F401  (timed here: matplotlib and Jinja2 load)
 
     import_seconds += time.perf_counter() - began
     part = run_dir is not None
@@ -66,6 +79,16 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
         run_dir.mkdir(parents=True, exist_ok=True)
     else:
         run_dir = new_run_dir(reports_dir)
+    with run_folder(run_dir, keep=part):
+        return _run_suite(scenes, intersector, reports_dir, run_dir, part, project, baseline, baseline_file, shard,
+                          command=command, refresh_command=refresh_command, stiff=stiff, on_progress=on_progress,
+                          sweep_dir=sweep_dir, import_seconds=import_seconds)
+
+
+def _run_suite(scenes, intersector, reports_dir, run_dir, part, project, baseline, baseline_file, shard, *,
+               command, refresh_command, stiff, on_progress, sweep_dir, import_seconds) -> SuiteResult:
+    from harness.report.html import write_report  # imported (and timed) by run_suite
+
     results = []
     for done, scene in enumerate(scenes):
         if on_progress:
@@ -85,7 +108,7 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
     summary = results_layer.run_summary(
         [results_layer.scene_record(r) for r in results], command=command, intersector=intersector.name,
         refresh_command=refresh_command, stability=results_layer.stiff_record(stability) if stability else None,
-        timings=timings)
+        timings=timings, shard=shard)
     if baseline is not None:
         found = regressions(baseline, summary)
         summary["baseline"] = {"file": baseline_file, "margin": baseline.get("margin"),
@@ -134,15 +157,16 @@ def run_matrix(scenes: list[Scene], intersectors: list[Intersector], reports_dir
     run_dir = new_run_dir(reports_dir)
     taken: set[str] = set()
     suites, entries = [], []
-    for k, intersector in enumerate(intersectors):
-        folder = folder_name(intersector.name, taken)
-        progress = None if on_progress is None else (
-            lambda done, total, label, k=k: on_progress(k * total + done, len(intersectors) * total, label))
-        suite = run_suite(scenes, intersector, reports_dir, command=command, on_progress=progress,
-                          run_dir=run_dir / folder, **options)
-        suites.append(suite)
-        entries.append((intersector.name, folder, suite.summary))
-    summary = results_layer.matrix_summary(entries, command=command)
-    index = write_matrix(run_dir, summary)
+    with run_folder(run_dir):
+        for k, intersector in enumerate(intersectors):
+            folder = folder_name(intersector.name, taken)
+            progress = None if on_progress is None else (
+                lambda done, total, label, k=k: on_progress(k * total + done, len(intersectors) * total, label))
+            suite = run_suite(scenes, intersector, reports_dir, command=command, on_progress=progress,
+                              run_dir=run_dir / folder, **options)
+            suites.append(suite)
+            entries.append((intersector.name, folder, suite.summary))
+        summary = results_layer.matrix_summary(entries, command=command)
+        index = write_matrix(run_dir, summary)
     point_latest(reports_dir, run_dir)
     return MatrixResult(suites, run_dir, index, summary)

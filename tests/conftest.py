@@ -81,7 +81,7 @@ def mitsuba_variant() -> str:
     return choose_variant().variant
 
 
-VOLATILE_KEYS = {"seconds", "timings", "created_utc", "command", "shards"}
+VOLATILE_KEYS = {"seconds", "timings", "created_utc", "command", "shards", "run_id", "shard"}
 """What legitimately differs between two runs of the same inputs."""
 
 

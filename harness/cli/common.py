@@ -4,10 +4,8 @@ user named."""
 from __future__ import annotations
 
 import argparse
-import os
 import shlex
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -31,10 +29,21 @@ def command_line() -> str:
     return "harness " + " ".join(shlex.quote(a) for a in (sys.argv[1:] or ["run"]))
 
 
-def write_out(path: Path, text: str) -> None:
-    """Write a file the user named, whole or not at all."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+def write_out(path: Path, text: str, option: str) -> None:
+    """Write a file the user named as ``option``, whole or not at all (:func:`harness.outputs.write_text`)."""
+    from harness.outputs import write_text
+
+    write_text(path, text, option)
+
+
+def check_outputs(args, needed_bytes: int, latest: tuple[str, ...] = ("latest",)) -> None:
+    """Before any work: ``args.reports`` (where a command has it) can hold a report of ``needed_bytes``
+    (:func:`harness.outputs.report_bytes`) and every file option (``--json``, ``--junit``, ``-o``) names a
+    file that can be written. Writes nothing."""
+    from harness.outputs import check_output_file, check_reports_dir
+
+    if getattr(args, "reports", None) is not None:
+        check_reports_dir(args.reports, needed_bytes, latest)
+    for option, attr in (("--json", "json"), ("--junit", "junit"), ("-o", "output")):
+        if getattr(args, attr, None) is not None:
+            check_output_file(getattr(args, attr), option)

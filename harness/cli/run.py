@@ -10,6 +10,7 @@ from harness.cli.common import (
     DEFAULT_REPORTS_DIR,
     STARTED,
     SWEEP_LATEST,
+    check_outputs,
     command_line,
     scenes_option,
     write_out,
@@ -64,23 +65,28 @@ def cmd_run(args) -> int:
     from harness import results
     from harness.baseline import read_baseline
     from harness.entrants import DEFAULT_INTERSECTOR, resolve
+    from harness.outputs import report_bytes
     from harness.project import load_project
     from harness.report.junit import junit_xml
     from harness.scene_folder import load_scenes, scene_paths
-    from harness.suite import run_matrix, run_suite, shard_of
+    from harness.suite import run_matrix, run_suite, shard_of, shard_record
 
     import_seconds = time.perf_counter() - STARTED  # interpreter start excluded; the imports are most of it
+    shard = _parse_shard(args.shard) if args.shard is not None else None  # `--shard=` is an error, not "all"
     scenes = load_scenes(scene_paths(args.scenes, args.names))
     project = load_project(args.config)
     _check_expected_scenes(project, args.scenes)
     baseline_path = args.baseline or (project.baseline if project.baseline and project.baseline.is_file() else None)
     baseline = read_baseline(baseline_path) if baseline_path else None
-    if args.shard:
-        scenes = shard_of(scenes, *_parse_shard(args.shard))
     specs = list(dict.fromkeys(args.intersector or [DEFAULT_INTERSECTOR]))
-    intersectors = [resolve(spec, args.precision) for spec in specs]
-    if len(intersectors) > 1 and args.shard:
+    if len(specs) > 1 and shard:
         raise InputError("--shard: shards join single-intersector runs; give one --intersector")
+    record = None
+    if shard:
+        record = shard_record(scenes, *shard, args.scenes)
+        scenes = shard_of(scenes, *shard)
+    check_outputs(args, report_bytes([s.camera.width * s.camera.height for s in scenes], len(specs)))
+    intersectors = [resolve(spec, args.precision) for spec in specs]
     sweep = args.reports / SWEEP_LATEST
     options = dict(stiff=not args.no_stiff,
                    refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
@@ -88,7 +94,7 @@ def cmd_run(args) -> int:
                    project=project, baseline=baseline, baseline_file=str(baseline_path or ""))
     if len(intersectors) == 1:
         outcome = run_suite(scenes, intersectors[0], args.reports, command=command_line(),
-                            on_progress=Progress("scenes"), **options)
+                            on_progress=Progress("scenes"), shard=record, **options)
         suites, parts = [outcome], []
     else:
         outcome = run_matrix(scenes, intersectors, args.reports, command=command_line(),
@@ -105,9 +111,9 @@ def cmd_run(args) -> int:
             for regression in suite.summary["baseline"]["regressions"][1:]:
                 print(f"[{suite.summary['intersector']}] baseline regression: {regression['text']}")
     if args.json:
-        write_out(args.json, results.dumps(outcome.summary))
+        write_out(args.json, results.dumps(outcome.summary), "--json")
     if args.junit:
-        write_out(args.junit, junit_xml(outcome.summary, parts))
+        write_out(args.junit, junit_xml(outcome.summary, parts), "--junit")
     print(f"report: {outcome.index}")
     return outcome.exit_code
 
@@ -171,19 +177,33 @@ def _parse_shard(text: str) -> tuple[int, int]:
 
 
 def cmd_merge(args) -> int:
-    from harness import results
-    from harness.report.junit import junit_xml
-    from harness.report.merge import merge_runs
+    import sys
 
+    from harness import results
+    from harness.errors import StaleShard
+    from harness.outputs import RUN_OVERHEAD_BYTES, run_folder
+    from harness.report.junit import junit_xml
+    from harness.report.merge import plan_merge, write_merge
+
+    # Everything read, checked and rendered before anything is written: an error writes nothing at all.
+    try:
+        merge = plan_merge(args.runs)
+    except StaleShard as e:
+        print(f"error: {e}", file=sys.stderr)
+        return results.EXIT_STALE
+    summary = merge.summary
+    junit = junit_xml(summary) if args.junit else None
+    check_outputs(args, merge.bytes + RUN_OVERHEAD_BYTES)
     run_dir = results.new_run_dir(args.reports)
-    summary, index = merge_runs(args.runs, run_dir)
-    results.point_latest(args.reports, run_dir)
+    with run_folder(run_dir):
+        index = write_merge(merge, run_dir)
+        results.point_latest(args.reports, run_dir)
     for scene in summary["scenes"]:
         print(f"{scene['name']}: {scene['status'].upper()}")
     if args.json:
-        write_out(args.json, results.dumps(summary))
-    if args.junit:
-        write_out(args.junit, junit_xml(summary))
+        write_out(args.json, merge.results_text, "--json")
+    if junit is not None:
+        write_out(args.junit, junit, "--junit")
     print(f"report: {index}")
     return results.exit_code(summary)
 

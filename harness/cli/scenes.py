@@ -8,6 +8,7 @@ from pathlib import Path
 
 from harness.cli.common import (
     DEFAULT_REPORTS_DIR,
+    check_outputs,
     scenes_option,
     write_out,
 )
@@ -101,22 +102,26 @@ def cmd_export(args) -> int:
     from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
 
     (scene,) = load_scenes(scene_paths(args.scenes or DEFAULT_SCENES_DIR, [args.name]))
+    check_outputs(args, 0)
     xml = to_xml(scene_spec(scene))
     if args.output is None:
         sys.stdout.write(xml)
         return EXIT_PASS
-    write_out(args.output, xml)
+    write_out(args.output, xml, "-o")
     print(f"{scene.name}: wrote {args.output}")
     return EXIT_PASS
 
 
 def cmd_selftest(args) -> int:
+    from harness.outputs import report_bytes
     from harness.results import new_run_dir
     from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
     from harness.selftest import FAULTS, run_selftest
 
     names = sorted({f.scene for f in FAULTS})
     scenes = {s.name: s for s in load_scenes(scene_paths(DEFAULT_SCENES_DIR, names))}
+    check_outputs(args, report_bytes([s.camera.width * s.camera.height for s in scenes.values()], len(FAULTS)),
+                  latest=())
     outcomes = run_selftest(scenes, new_run_dir(args.reports) / "selftest", on_progress=Progress("selftest"))
     for outcome in outcomes:
         print(outcome.line())
@@ -127,6 +132,7 @@ def cmd_selftest(args) -> int:
 
 def cmd_sensitivity(args) -> int:
     from harness.entrants import resolve
+    from harness.outputs import report_bytes
     from harness.results import new_run_dir
     from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
     from harness.sensitivity import KINDS, detect, table
@@ -139,6 +145,8 @@ def cmd_sensitivity(args) -> int:
     bases = [resolve(name) for name in args.base or ["rtg-f32", "rtg-f64"]]
     names = sorted({n for k in kinds for n in k.scenes})
     scenes = {s.name: s for s in load_scenes(scene_paths(DEFAULT_SCENES_DIR, names))}
+    check_outputs(args, report_bytes([s.camera.width * s.camera.height for s in scenes.values()], len(bases)),
+                  latest=())
     out_dir = new_run_dir(args.reports) / "sensitivity"
     progress = Progress("fault kinds")
     detections = []

@@ -8,6 +8,7 @@ from pathlib import Path
 from harness.cli.common import (
     DEFAULT_REPORTS_DIR,
     SWEEP_LATEST,
+    check_outputs,
     command_line,
     scenes_option,
     write_out,
@@ -50,6 +51,7 @@ def add_parsers(sub) -> None:
 def cmd_stiff(args) -> int:
     from harness import results as results_layer
     from harness.entrants import registry, resolve
+    from harness.outputs import RUN_OVERHEAD_BYTES, run_folder
     from harness.project import load_project
     from harness.report.html import write_stiff_report
     from harness.report.junit import junit_xml
@@ -63,10 +65,13 @@ def cmd_stiff(args) -> int:
             raise InputError(f"--family: unknown family {family!r} (families: {', '.join(FAMILIES)})")
     if args.rays is not None and args.rays < 1:
         raise InputError(f"--rays: must be >= 1, got {args.rays}")
+    if args.seed is not None and args.seed < 0:
+        raise InputError(f"--seed: must be >= 0 (a seed of numpy's generator), got {args.seed}")
     if args.calibrate and (args.intersector or args.family or args.rays or args.seed is not None):
         raise InputError("--calibrate measures the defaults: give it no --intersector, --family, --rays or --seed")
-    entrants = [resolve(name, args.precision) for name in args.intersector or registry()]
     project = load_project(args.config)
+    check_outputs(args, RUN_OVERHEAD_BYTES)
+    entrants = [resolve(name, args.precision) for name in args.intersector or registry()]
     outcome = stiff_stage(entrants, args.family, args.seed, args.rays, on_progress=Progress("stiff families"),
                           expect=project.stiff_expectation)
     if args.calibrate:
@@ -88,12 +93,13 @@ def cmd_stiff(args) -> int:
     print(outcome.line())
     run_dir = new_run_dir(args.reports)
     summary = results_layer.stiff_summary(outcome, command=command_line())
-    page = write_stiff_report(run_dir, outcome, summary)
-    point_latest(args.reports, run_dir)
+    with run_folder(run_dir):
+        page = write_stiff_report(run_dir, outcome, summary)
+        point_latest(args.reports, run_dir)
     if args.json:
-        write_out(args.json, results_layer.dumps(summary))
+        write_out(args.json, results_layer.dumps(summary), "--json")
     if args.junit:
-        write_out(args.junit, junit_xml(summary))
+        write_out(args.junit, junit_xml(summary), "--junit")
     print(f"report: {page}")
     return EXIT_FAIL if outcome.failed else EXIT_PASS
 
@@ -101,6 +107,7 @@ def cmd_stiff(args) -> int:
 def cmd_sweep(args) -> int:
     from harness.custom.drjit_backend import DRJIT_SUFFIX, default_device, unavailable_reason
     from harness.entrants import DEFAULT_INTERSECTOR, registry, resolve
+    from harness.outputs import report_bytes, run_folder
     from harness.plan import plan_scene
     from harness.reference.mitsuba_env import choose_variant
     from harness.report.sweep_page import write_sweep_report
@@ -111,6 +118,7 @@ def cmd_sweep(args) -> int:
     if args.repeats < 1:
         raise InputError(f"--repeats: must be >= 1, got {args.repeats}")
     scenes = load_scenes(scene_paths(args.scenes, args.names))
+    check_outputs(args, report_bytes([0] * len(scenes)), latest=("latest", SWEEP_LATEST))
     entrants = [resolve(n, args.precision)
                 for n in args.intersector or [*registry("numpy"), "mitsuba-llvm", "mitsuba-scalar"]]
     progress = Progress("sweep")
@@ -131,9 +139,10 @@ def cmd_sweep(args) -> int:
         print(f"{p.entrant}: {p.seconds:.3g} s in all, worst wrong share {p.wrong_fraction:.3g}, worst p99 "
               f"relative t error {p.t_rel_err_p99:.3g}{' (Pareto front)' if p.pareto else ''}")
     run_dir = new_run_dir(args.reports)
-    page = write_sweep_report(run_dir, points, suite, command=command_line(), repeats=args.repeats)
-    point_latest(args.reports, run_dir)
-    point_latest(args.reports, run_dir, SWEEP_LATEST)  # `harness run` shows the newest sweep on its index
+    with run_folder(run_dir):
+        page = write_sweep_report(run_dir, points, suite, command=command_line(), repeats=args.repeats)
+        point_latest(args.reports, run_dir)
+        point_latest(args.reports, run_dir, SWEEP_LATEST)  # `harness run` shows the newest sweep on its index
     print(f"report: {page}")
     return EXIT_PASS
 

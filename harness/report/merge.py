@@ -1,27 +1,24 @@
 """``harness merge``: join the run folders of shards (``harness run --shard K/N``)
-into one report and one verdict, as if one run had done all the scenes."""
+into one report and one verdict, as if one run had done all the scenes.
+
+Everything is read, checked (:mod:`harness.report.shards`) and rendered in memory first; only then is the
+merged folder written, inside ``--reports``, so that an error writes nothing at all."""
 
 from __future__ import annotations
 
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 from harness import results as results_layer
-from harness.errors import InputError
-from harness.report.html import copy_static, write_index
+from harness.report.html import copy_static, environment
+from harness.report.shards import Shard, read_shards
 from harness.results import FAIL, PASS
 
 
 def merge_summaries(shards: list[dict]) -> dict:
-    intersectors = {s.get("intersector") for s in shards}
-    if len(intersectors) != 1:
-        raise InputError(f"shards ran different intersectors: {', '.join(sorted(map(str, intersectors)))}")
-    scenes = [scene for shard in shards for scene in shard.get("scenes", [])]
-    names = [s["name"] for s in scenes]
-    duplicates = sorted({n for n in names if names.count(n) > 1})
-    if duplicates:
-        raise InputError(f"scenes in more than one shard: {', '.join(duplicates)}")
-    scenes = results_layer.sort_records(scenes)
+    """The merged ``results.json`` content of the shards' (checked: :func:`harness.report.shards.read_shards`)."""
+    scenes = results_layer.sort_records([scene for shard in shards for scene in shard.get("scenes", [])])
     stability = _merge_stability([s["stability"] for s in shards if s.get("stability")])
     stiff_failed = bool(stability and stability["verdict"] == FAIL)
     first = shards[0]
@@ -30,10 +27,13 @@ def merge_summaries(shards: list[dict]) -> dict:
         for stage, seconds in shard.get("timings", {}).items():
             timings[stage] = timings.get(stage, 0.0) + seconds
     return {**{k: first[k] for k in ("schema", "harness_version", "created_utc", "command", "refresh_command")},
+            "run_id": results_layer.new_run_id(),
             "intersector": first["intersector"],
             "verdict": results_layer.run_verdict((s["status"] for s in scenes), stiff_failed),
             "counts": results_layer.status_counts(scenes), "scenes": scenes,
-            "stability": stability, "sweep": None, "timings": timings, "shards": len(shards)}
+            "stability": stability, "sweep": None, "timings": timings, "shard": None,
+            "shards": sorted(({"k": s["shard"]["k"], "n": s["shard"]["n"], "run_id": s["run_id"]} for s in shards),
+                             key=lambda r: r["k"])}
 
 
 def _merge_stability(parts: list[dict]) -> dict | None:
@@ -54,20 +54,47 @@ def _merge_stability(parts: list[dict]) -> dict | None:
     return merged
 
 
-def merge_runs(shard_dirs: list[Path], run_dir: Path) -> tuple[dict, Path]:
-    """Copy the shards' scene folders into ``run_dir`` and write the joined
-    ``results.json`` and index page; return the summary and the index path."""
-    shards = [results_layer.read_results(Path(d)) for d in shard_dirs]
-    summary = merge_summaries(shards)
-    for directory, shard in zip(shard_dirs, shards):
-        for scene in shard.get("scenes", []):
-            source = Path(directory) / scene["name"]
-            if source.is_dir():
-                shutil.copytree(source, run_dir / scene["name"])
-        for extra in Path(directory).glob("stiff_*.png"):
-            shutil.copyfile(extra, run_dir / extra.name)
-        if (Path(directory) / "stability.html").is_file() and not (run_dir / "stability.html").exists():
-            shutil.copyfile(Path(directory) / "stability.html", run_dir / "stability.html")
-    results_layer.write_results(run_dir, summary)
+@dataclass(frozen=True)
+class Merge:
+    """A merge, checked and rendered, not yet written."""
+
+    shards: list[Shard]
+    summary: dict
+    results_text: str
+    index_html: str
+
+    @property
+    def bytes(self) -> int:
+        """What writing it takes: the shards' files copied and the merged pages."""
+        return sum(path.stat().st_size for shard in self.shards for path, _ in shard.copies) + len(
+            self.results_text) + len(self.index_html)
+
+
+def plan_merge(shard_dirs: list[Path]) -> Merge:
+    """Read and check the shards and render the merged ``results.json`` and index page in memory; writes
+    nothing. A :class:`~harness.errors.ShardError` (or :class:`~harness.errors.StaleShard`) names the file
+    and the key."""
+    shards = read_shards(shard_dirs)
+    summary = merge_summaries([s.summary for s in shards])
+    results_text = results_layer.dumps(summary)
+    index_html = environment().get_template("index.html.j2").render(run=summary)
+    return Merge(shards, summary, results_text, index_html)
+
+
+def write_merge(merge: Merge, run_dir: Path) -> Path:
+    """Write a checked merge into the new run folder ``run_dir``: the shards' copied files, the static
+    files, ``results.json`` and the index page (returned)."""
+    copied = set()
+    for shard in merge.shards:
+        for source, relative in shard.copies:
+            if relative == "stability.html" and relative in copied:
+                continue  # the first shard's page; the merged numbers are in results.json
+            target = run_dir / relative
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(source, target)
+            copied.add(relative)
     copy_static(run_dir)
-    return summary, write_index(run_dir, summary)
+    (run_dir / results_layer.RESULTS_FILE).write_text(merge.results_text)
+    index = run_dir / "index.html"
+    index.write_text(merge.index_html)
+    return index

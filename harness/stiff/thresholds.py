@@ -13,7 +13,8 @@ Mitsuba entrant on the default families, seed and size, and writes
 The cases are seeded, so the same installation measures the same numbers; the
 margin absorbs other seeds and sizes and small platform differences (libm,
 Dr.Jit's LLVM code generation). ``harness stiff`` checks every measured cell
-that has thresholds.
+that has thresholds; a cell with no finite ulp error outside the band (a NaN
+p99: too few rays, ``--rays 1``) is checked on its wrong share only.
 """
 
 from __future__ import annotations
@@ -87,6 +88,8 @@ def check(result: StabilityResult, thresholds: dict) -> list[Violation]:
         if cell.wrong_fraction > limits["wrong_fraction_max"]:
             violations.append(Violation(entrant, family, "wrong_fraction", cell.wrong_fraction,
                                         limits["wrong_fraction_max"]))
-        if "ulp_p99_max" in limits and not cell.ulp_p99 <= limits["ulp_p99_max"]:
+        # A NaN p99 is no sample: no finite t error outside the band (a few rays, all in the band or all
+        # missed, as `--rays 1` gives); rays answered wrong or non-finite count in wrong_fraction above.
+        if "ulp_p99_max" in limits and not math.isnan(cell.ulp_p99) and not cell.ulp_p99 <= limits["ulp_p99_max"]:
             violations.append(Violation(entrant, family, "ulp_p99", cell.ulp_p99, limits["ulp_p99_max"]))
     return violations
