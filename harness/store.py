@@ -22,6 +22,7 @@ import numpy as np
 import OpenEXR
 
 from harness.errors import MissingReference, ReferenceStoreError, StaleReference
+from harness.outputs import remove_stale_temps, temp_prefix
 from harness.records import Hits, Render, Surface
 from harness.scene import Scene
 
@@ -65,7 +66,8 @@ def write_render(path: str | Path, render: Render, shape: tuple[int, int],
     header.update({_PREFIX + k: str(v) for k, v in (provenance or {}).items()})
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    remove_stale_temps(path.parent, path.name)  # those of a killed write (harness.outputs.TEMP_MARK)
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
         with OpenEXR.File(header, channels) as f:

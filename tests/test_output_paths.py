@@ -255,6 +255,17 @@ def test_temporary_files_of_a_killed_run_are_removed(tmp_path, capsys):
     assert path.read_text().startswith("<scene")
 
 
+def test_temporary_references_of_a_killed_write_are_removed(tmp_path, rng):
+    """``harness reference`` writes an EXR the same way: the next write of that reference removes them."""
+    from harness.store import write_render
+    from tests.test_store import _render
+
+    dead = tmp_path / f".reference.exr{outputs.TEMP_MARK}{_dead_pid()}-abc123.tmp"
+    dead.write_bytes(b"half an EXR")
+    write_render(tmp_path / "reference.exr", _render(rng), (12, 16))
+    assert tree(tmp_path) == ["reference.exr"]
+
+
 def test_a_stale_latest_link_is_removed(tmp_path, capsys):
     reports = tmp_path / "reports"
     reports.mkdir()

@@ -73,7 +73,9 @@ def _type_name(kinds) -> str:
     kinds = kinds if isinstance(kinds, tuple) else (kinds,)
     names = {int: "an integer", float: "a number", str: "a string", bool: "true or false", list: "a list",
              dict: "a table", type(None): "null"}
-    return " or ".join(names[k] for k in kinds if not (k is float and int in kinds)) if kinds != NUMBER else "a number"
+    if int in kinds and float in kinds:  # a number, whole or not
+        kinds = tuple(k for k in kinds if k is not int)
+    return " or ".join(names[k] for k in kinds)
 
 
 def _check_type(file: Path, key: str, value, kinds) -> None:
