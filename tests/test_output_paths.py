@@ -296,6 +296,12 @@ def test_stiff_negative_seed(tmp_path, capsys):
     assert tree(tmp_path) == []
 
 
+def test_bench_negative_seed(tmp_path, capsys):
+    assert main(["bench", "--quick", "--seed", "-1", "--out", str(tmp_path / "b")]) == 2
+    one_line_error(capsys, "--seed", "must be >= 0", "-1")
+    assert tree(tmp_path) == []
+
+
 def test_stiff_one_ray_gives_a_verdict(tmp_path, capsys):
     """One ray per family leaves some cells with no finite t error outside the band (a NaN p99): judged by
     their wrong share, not failed on the NaN."""

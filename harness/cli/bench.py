@@ -49,6 +49,8 @@ def bench_options(args) -> tuple[int, list[int], int]:
         raise InputError(f"--spheres: every count must be >= 1, got {spheres}")
     if repeats < 1:
         raise InputError(f"--repeats: must be >= 1, got {repeats}")
+    if args.seed < 0:
+        raise InputError(f"--seed: must be >= 0 (a seed of numpy's generator), got {args.seed}")
     return rays, spheres, repeats
 
 
