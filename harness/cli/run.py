@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shlex
+import sys
 import time
 from pathlib import Path
 
@@ -177,8 +178,6 @@ def _parse_shard(text: str) -> tuple[int, int]:
 
 
 def cmd_merge(args) -> int:
-    import sys
-
     from harness import results
     from harness.errors import StaleShard
     from harness.outputs import RUN_OVERHEAD_BYTES, run_folder
