@@ -163,9 +163,16 @@ def test_result_file_that_is_a_fifo(tmp_path, capsys):
 
 
 def test_result_file_that_is_a_device(tmp_path, capsys):
-    assert main(["export", SCENE, "-o", "/dev/full"]) == 2
-    one_line_error(capsys, "/dev/full", "-o", "a character device", "refused")
-    assert stat.S_ISCHR(os.lstat("/dev/full").st_mode)
+    # A device node of the test's own (the numbers of /dev/full), never a system one: a regression here
+    # would replace it with a regular file, as the harness once did.
+    device = tmp_path / "full"
+    try:
+        os.mknod(device, 0o666 | stat.S_IFCHR, os.makedev(1, 7))
+    except PermissionError:
+        pytest.skip("creating a device node needs CAP_MKNOD")
+    assert main(["export", SCENE, "-o", str(device)]) == 2
+    one_line_error(capsys, str(device), "-o", "a character device", "refused")
+    assert stat.S_ISCHR(os.lstat(device).st_mode) and tree(tmp_path) == ["full"]
 
 
 def test_export_to_a_directory(tmp_path, capsys):
