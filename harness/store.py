@@ -19,9 +19,10 @@ custom value), sphere indices that are integers of the scene, a finite
 positive ``t`` on every hit, and valid Monte Carlo metadata. Whether Mitsuba's
 hits are *right* is the exact oracle's question (:mod:`harness.compare.hits`).
 
-Writes go through a temporary file ``.<name>.<pid>-<random>.tmp`` beside the
-target; one left by a writer that was killed is removed by the next load or
-write (:func:`remove_stale_temp_files`).
+Writes go through a temporary file ``.<name>.harness-tmp-<pid>-<random>.tmp``
+beside the target (:data:`harness.outputs.TEMP_MARK`); one left by a writer
+that was killed is removed by the next load or write
+(:func:`remove_stale_temp_files`).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ import OpenEXR
 from harness.errors import MissingReference, ReferenceStoreError, StaleReference
 from harness.estimators import ladder
 from harness.plan import plan_scene
+from harness.outputs import remove_stale_temps, temp_prefix
 from harness.records import Hits, Render, Surface
 from harness.scene import Scene
 
@@ -53,10 +55,6 @@ LAYERS = {"hits": ("hit.t", "hit.index") + tuple(f"hit.{v}.{a}" for v in "NP" fo
           "rgb": ("R", "G", "B"), "variance": ("var.R", "var.G", "var.B")}
 """The channels of each layer group that ``harness.layers`` names (:attr:`harness.plan.Plan.reference_layers`)."""
 
-STALE_TEMP_AGE_S = 3600.0
-"""A temporary file of a writer that is still alive is left alone unless it is older than this: writing a
-shipped reference takes well under a second, so an hour-old one belongs to a process that reused a dead
-writer's id."""
 _STARTED_S = time.time()
 """About when this process started (the store is imported before anything is written): a temporary file
 without a writer's id that is older than this belongs to no write of ours."""
@@ -72,57 +70,31 @@ def refresh_command(scene: Scene) -> str:
 
 # --- temporary files ---------------------------------------------------------------------------------
 
-def _temp_pattern(name: str) -> re.Pattern:
-    # mkstemp's random part is 8 characters of [a-z0-9_]; older harness versions wrote no writer id.
-    return re.compile(rf"^\.{re.escape(name)}\.(?:(?P<pid>\d+)-)?[a-z0-9_]{{8}}\.tmp$")
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OverflowError, ValueError):
-        return pid > 0  # another user's process, or not a process id at all
-    return True
+_LEGACY_TEMP = re.compile(r"^\.(?P<name>.+)\.[a-z0-9_]{8}\.tmp$")
+"""The temporary name of harness versions before :data:`harness.outputs.TEMP_MARK`: no writer's id."""
 
 
 def remove_stale_temp_files(folder: str | Path, name: str = REFERENCE_NAME) -> list[Path]:
-    """Remove the temporary files of writes of ``folder / name`` that can no longer finish: those whose
-    writer (the process id in the name) is gone, older than :data:`STALE_TEMP_AGE_S`, or, without an id,
-    older than this process. Only files matching this module's own temporary name are touched, and only
-    regular files. Returns the paths removed."""
-    folder = Path(folder)
-    pattern = _temp_pattern(name)
-    removed = []
+    """Remove the temporary files of writes of ``folder / name`` that can no longer finish
+    (:func:`harness.outputs.remove_stale_temps`), and those of older harness versions, which carry no
+    writer's id, when they are older than this process. Only regular files of those names are touched.
+    Returns the paths removed."""
+    removed = remove_stale_temps(Path(folder), name)
     try:
         entries = list(os.scandir(folder))
     except OSError:
         return removed
-    now = time.time()
     for entry in entries:
-        match = pattern.match(entry.name)
-        if not match:
+        match = _LEGACY_TEMP.match(entry.name)
+        if not match or match.group("name") != name:
             continue
         try:
             info = entry.stat(follow_symlinks=False)
+            if stat.S_ISREG(info.st_mode) and info.st_mtime < _STARTED_S:
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
         except OSError:
             continue
-        if not stat.S_ISREG(info.st_mode):
-            continue
-        pid = match.group("pid")
-        if pid is None:
-            stale = info.st_mtime < _STARTED_S
-        elif int(pid) == os.getpid():
-            stale = info.st_mtime < _STARTED_S  # not this write: a dead process had our id before us
-        else:
-            stale = not _alive(int(pid)) or now - info.st_mtime > STALE_TEMP_AGE_S
-        if stale:
-            try:
-                os.unlink(entry.path)
-            except OSError:
-                continue
-            removed.append(Path(entry.path))
     return removed
 
 
@@ -159,8 +131,8 @@ def write_render(path: str | Path, render: Render, shape: tuple[int, int],
     header.update({_PREFIX + k: str(v) for k, v in (provenance or {}).items()})
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temp_files(path.parent, path.name)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent)
+    remove_stale_temps(path.parent, path.name)  # those of a killed write (harness.outputs.TEMP_MARK)
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
         with OpenEXR.File(header, channels) as f:

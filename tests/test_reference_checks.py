@@ -19,6 +19,7 @@ import OpenEXR
 import pytest
 
 from harness import store
+from harness.outputs import STALE_TEMP_SECONDS, TEMP_MARK
 from harness.cli import main
 from harness.compare.hits import REFERENCE_WRONG_SHARE_MAX, trusted_reference
 from harness.compare.images import compare_images
@@ -268,16 +269,16 @@ def test_stale_temp_files_are_removed_by_the_next_run(tmp_path, capsys):
     legacy = folder / ".reference.exr.abcd1234.tmp"  # an older harness's name, from before this process
     legacy.write_bytes(b"x")
     os.utime(legacy, (store._STARTED_S - 60, store._STARTED_S - 60))
-    live = folder / f".reference.exr.{os.getppid()}-live0001.tmp"  # a writer that is still alive: kept
+    live = folder / f".reference.exr{TEMP_MARK}{os.getppid()}-live0001.tmp"  # a writer that is still alive: kept
     live.write_bytes(b"x")
-    old_live = folder / f".reference.exr.{os.getppid()}-old00001.tmp"  # alive id, but an hour old: reused id
+    old_live = folder / f".reference.exr{TEMP_MARK}{os.getppid()}-old00001.tmp"  # alive id, but an hour old: reused id
     old_live.write_bytes(b"x")
-    then = time.time() - store.STALE_TEMP_AGE_S - 60
+    then = time.time() - STALE_TEMP_SECONDS - 60
     os.utime(old_live, (then, then))
     not_ours = [folder / ".reference.exr.tmp", folder / "notes.tmp", folder / ".other.exr.abcd1234.tmp"]
     for path in not_ours:
         path.write_bytes(b"x")
-    directory = folder / ".reference.exr.1-dir00001.tmp"
+    directory = folder / f".reference.exr{TEMP_MARK}1-dir00001.tmp"
     directory.mkdir()
 
     code, out, _ = _run(capsys, "run", HITS_ONLY, "--scenes", str(folder.parent), "--reports",
