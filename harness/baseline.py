@@ -57,8 +57,9 @@ def baseline_of(summaries: list[dict], *, command: str, margin: float) -> dict:
             "entrants": {s["intersector"]: entry_of(s) for s in summaries}}
 
 
-def write_baseline(path: Path, baseline: dict) -> None:
-    path.write_text(json.dumps(json_safe(baseline), indent=2, allow_nan=False) + "\n")
+def baseline_text(baseline: dict) -> str:
+    """The baseline file's content."""
+    return json.dumps(json_safe(baseline), indent=2, allow_nan=False) + "\n"
 
 
 def read_baseline(path: Path) -> dict:

@@ -181,6 +181,23 @@ def test_export_to_a_directory(tmp_path, capsys):
     assert tree(tmp_path) == []
 
 
+def test_baseline_to_a_directory(tmp_path, capsys):
+    reports = tmp_path / "reports"
+    assert run(tmp_path, "--reports", str(reports)) == 0
+    capsys.readouterr()
+    out = tmp_path / "out"
+    out.mkdir()
+    assert main(["baseline", "save", str(reports / "latest"), "-o", str(out)]) == 2
+    one_line_error(capsys, str(out), "-o", "is a directory")
+    assert tree(out) == []
+
+
+def test_bench_json_that_is_a_directory_is_refused_before_measuring(tmp_path, capsys):
+    assert main(["bench", "--quick", "--out", str(tmp_path / "b"), "--json", str(tmp_path)]) == 2
+    one_line_error(capsys, str(tmp_path), "--json", "is a directory")
+    assert not (tmp_path / "b").exists()
+
+
 def test_written_through_a_symlink(tmp_path, capsys):
     target = tmp_path / "real" / "scene.xml"
     target.parent.mkdir()

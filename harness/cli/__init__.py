@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         where = traceback.extract_tb(e.__traceback__)[-1]
         print(f"internal error: {type(e).__name__}: {e} (at {Path(where.filename).name}:{where.lineno}); "
-              f"please report it to {REPORT_TO} with the command `{' '.join(sys.argv) or 'harness'}` "
+              f"please report it to {REPORT_TO} with the command `{common.command_line()}` "
               "(HARNESS_TRACEBACK=1 shows the traceback)", file=sys.stderr)
         return EXIT_INTERNAL
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from harness.cli.common import (
     DEFAULT_REPORTS_DIR,
+    write_out,
 )
 from harness.errors import InputError
 from harness.results import EXIT_PASS
@@ -61,10 +62,13 @@ def cmd_bench(args) -> int:
     from harness.bench import format_tables, plot, run_bench
     from harness.bench.measure import QUICK_SHADING_SCENES, SHADING_SCENES
     from harness.bench.timing import ORACLE_CALL_SECONDS, SLOW_CALL_SECONDS
+    from harness.outputs import RUN_OVERHEAD_BYTES, check_output_file, check_reports_dir
 
     rays, spheres, repeats = bench_options(args)
     folder = args.out if args.out is not None else new_bench_dir(DEFAULT_REPORTS_DIR)
     json_path = args.json if args.json is not None else folder / "bench.json"
+    check_reports_dir(folder, RUN_OVERHEAD_BYTES, latest=(), option="--out")
+    check_output_file(json_path, "--json")
     print(f"harness bench: {rays} rays per sphere count {' '.join(map(str, spheres))}, median of >= {repeats} calls "
           f"after a warm-up, seed {args.seed}; numpy and the oracle on a prefix of the rays sized to "
           f"~{SLOW_CALL_SECONDS:g} s / ~{ORACLE_CALL_SECONDS:g} s a call", flush=True)
@@ -78,8 +82,7 @@ def cmd_bench(args) -> int:
     figure = folder / "throughput.png"
     plot(record, figure)
     record["figure"] = str(figure)
-    json_path.parent.mkdir(parents=True, exist_ok=True)
-    json_path.write_text(json.dumps(record, indent=1))
+    write_out(json_path, json.dumps(record, indent=1), "--json")
     print(f"\nplot: {figure}\njson: {json_path}")
     return EXIT_PASS
 

@@ -140,7 +140,8 @@ def _baseline_line(record: dict) -> str:
 
 def cmd_baseline(args) -> int:
     from harness import results
-    from harness.baseline import baseline_of, write_baseline
+    from harness.baseline import baseline_of, baseline_text
+    from harness.outputs import check_output_file
     from harness.project import DEFAULT_MARGIN, load_project
 
     project = load_project(args.config)
@@ -156,9 +157,9 @@ def cmd_baseline(args) -> int:
     if margin < 0:
         raise InputError(f"--margin: must be >= 0, got {margin}")
     output = args.output or project.baseline or Path("harness-baseline.json")
+    check_output_file(output, "-o")
     baseline = baseline_of(summaries, command=command_line(), margin=margin)
-    output.parent.mkdir(parents=True, exist_ok=True)
-    write_baseline(output, baseline)
+    write_out(output, baseline_text(baseline), "-o")
     for name, entry in baseline["entrants"].items():
         print(f"[{name}] {len(entry['scenes'])} scenes and {len(entry['envelopes'])} stiff families recorded")
     print(f"wrote {output} (margin {margin:.0%})")
