@@ -64,20 +64,34 @@ def test_reports_under_a_file(tmp_path, capsys):
     assert tree(tmp_path) == ["file"]
 
 
-def _run_as_nobody(args: list[str], cwd: Path, home: Path) -> subprocess.CompletedProcess:
-    """``harness`` as user 65534 (nobody): root writes into any folder whatever its mode, so a read-only
-    folder is only read-only to someone else."""
+@pytest.fixture(scope="module")
+def readable_checkout():
+    """The harness and the scene, copied where user 65534 can read them: a checkout may sit in a folder only
+    root can enter (CI's `mktemp -d` clone is mode 0700)."""
+    copy = Path(tempfile.mkdtemp(prefix="harness-copy-"))
+    copy.chmod(0o755)
+    shutil.copytree(ROOT / "harness", copy / "harness", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "reference_scenes" / SCENE, copy / "scenes" / SCENE)
+    for path in [copy, *copy.rglob("*")]:
+        path.chmod(0o755 if path.is_dir() else 0o644)
+    yield copy
+    shutil.rmtree(copy)
+
+
+def _run_as_nobody(args: list[str], cwd: Path, home: Path, checkout: Path) -> subprocess.CompletedProcess:
+    """``harness`` (the copy in ``checkout``) as user 65534 (nobody): root writes into any folder whatever
+    its mode, so a read-only folder is only read-only to someone else."""
     # What `harness run` imports, imported first: the interpreter's own files are under /root (mode 0700).
     code = ("import os, sys; from harness.cli import build_parser, main; build_parser(); import harness.suite, "
             "harness.baseline, harness.project, harness.report.junit; os.setgid(65534); os.setuid(65534); "
             "sys.exit(main(sys.argv[1:]))")
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONDONTWRITEBYTECODE": "1", "HOME": str(home)}
-    return subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, env=env, capture_output=True, text=True,
-                          timeout=300, check=False)
+    env = {**os.environ, "PYTHONPATH": str(checkout), "PYTHONDONTWRITEBYTECODE": "1", "HOME": str(home)}
+    return subprocess.run([sys.executable, "-c", code, *args, "--scenes", str(checkout / "scenes")], cwd=cwd,
+                          env=env, capture_output=True, text=True, timeout=300, check=False)
 
 
 @pytest.mark.parametrize("inside", [False, True], ids=["reports", "reports/new"])
-def test_reports_read_only(tmp_path, capsys, inside):
+def test_reports_read_only(tmp_path, capsys, inside, readable_checkout):
     # A folder of its own under /tmp that user 65534 can enter (pytest's tmp_path is root's, mode 0700).
     base = Path(tempfile.mkdtemp(prefix="harness-ro-"))
     try:
@@ -88,7 +102,7 @@ def test_reports_read_only(tmp_path, capsys, inside):
         reports = read_only / "new" if inside else read_only
         args = ["run", SCENE, "--no-stiff", "--reports", str(reports)]
         if os.geteuid() == 0:
-            result = _run_as_nobody(args, base, tmp_path)
+            result = _run_as_nobody(args, base, tmp_path, readable_checkout)
             code, err = result.returncode, result.stderr
         else:
             code, err = main(args), capsys.readouterr().err
