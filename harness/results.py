@@ -33,6 +33,8 @@ from harness.stiff.thresholds import CALIBRATE_COMMAND, Violation
 SCHEMA_VERSION = 1
 """Version of the ``results.json`` layout; :func:`read_results` refuses any other."""
 RESULTS_FILE = "results.json"
+THUMBNAIL_KEYS = ("thumb_custom", "thumb_reference", "thumb_diff")
+"""A scene record's ``files`` keys of the index's thumbnails (:mod:`harness.report.index_figures`)."""
 
 PASS, FAIL, ERROR = "pass", "fail", "error"
 XFAIL, XPASS = "xfail", "xpass"
@@ -60,6 +62,55 @@ def format_number(value: float) -> str:
     if isinstance(value, float) and value.is_integer() and abs(value) < 1e15:
         return str(int(value))
     return f"{value:.3g}" if isinstance(value, float) else str(value)
+
+
+def format_fraction(fraction: float) -> str:
+    """A check's value as a multiple of its limit, as the report shows it: two significant digits (``0.37×``,
+    ``2.4×``), whole numbers from 10 (``12×``, ``1234×``), a short exponent outside [1e-3, 1e4) (``3.1e-7×``),
+    ``∞×`` past a limit of 0 or for a value that is not finite. Near 1, as many digits (up to twelve) as it takes
+    to show which side of the limit the value is on: a failing 1.004 reads ``1.004×``, not ``1×``."""
+    f = float(fraction)
+    if math.isnan(f) or math.isinf(f):
+        return "∞×" if f > 0 or math.isnan(f) else "-∞×"
+    if f == 0:
+        return "0×"
+    if abs(f) >= 1e4 or abs(f) < 1e-3:
+        mantissa, exponent = f"{f:.1e}".split("e")
+        return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}×"
+    if abs(f) >= 10:
+        return f"{f:.0f}×"
+    for digits in range(2, 13):
+        text = f"{f:.{digits}g}"
+        if (float(text) > 1) == (f > 1) and (float(text) < 1) == (f < 1):
+            break
+    return f"{text}×"
+
+
+def worst_check(checks: list[dict]) -> dict | None:
+    """The check nearest its limit (or furthest past it) of a scene record's ``checks``, as the gate ranks them
+    (:attr:`harness.gate.Check.severity`: value / limit): ``{"stage", "metric", "key", "value", "limit",
+    "fraction", "failing", "checks"}``, with how many checks fail and how many there are; None without checks.
+    Reads records as ``results.json`` holds them (a non-finite value is a string there)."""
+    if not checks:
+        return None
+    worst = max(checks, key=lambda c: _severity(c["value"], c["limit"]))
+    return {"stage": worst["stage"], "metric": worst["metric"], "key": worst.get("key", ""),
+            "value": float(worst["value"]), "limit": float(worst["limit"]),
+            "fraction": _severity(worst["value"], worst["limit"]),
+            "failing": sum(not c["passed"] for c in checks), "checks": len(checks)}
+
+
+def worst_text(worst: dict | None) -> str:
+    """The worst check on one line: ``t_rel_err_p99 0.37×``; past a limit of 0, the count instead
+    (``custom_wrong 128 > 0``), as a multiple of 0 says nothing; ``no check`` without one."""
+    if worst is None:
+        return "no check"
+    value = float(worst["value"])
+    if not math.isfinite(value):
+        return f"{worst['metric']} {value}"
+    if worst["limit"] == 0:
+        return f"{worst['metric']} {format_number(value)} {'>' if value > 0 else '='} 0"
+    return f"{worst['metric']} {format_fraction(worst['fraction'])}"
 
 
 # --- what a run found -----------------------------------------------------------------------------
@@ -220,7 +271,7 @@ def header(command: str) -> dict:
 def scene_record(result: SceneResult) -> dict:
     files = {} if result.status == ERROR else {
         "page": f"{result.name}/index.html", "custom_exr": "custom.exr", "reference_exr": "reference.exr"}
-    return {
+    record = {
         "name": result.name,
         "description": result.description,
         "status": result.status,
@@ -246,6 +297,8 @@ def scene_record(result: SceneResult) -> dict:
         "timings": dict(result.timings),  # a copy: the report adds its own time to the record's "report"
         "files": files,
     }
+    record["worst"] = worst_check(record["checks"])
+    return record
 
 
 def stiff_record(outcome: StiffOutcome) -> dict:
@@ -317,15 +370,16 @@ def matrix_summary(entries: list[tuple[str, str, dict]], *, command: str) -> dic
     for name, folder, summary in entries:
         scenes = []
         for record in summary["scenes"]:
-            checks = record["checks"]
-            worst = max(checks, key=lambda c: _severity(c["value"], c["limit"]), default=None)
+            files = record["files"]
             scenes.append({"name": record["name"], "status": record["status"], "seconds": record["seconds"],
-                           "page": f"{folder}/{record['files']['page']}" if record["files"] else "",
-                           "worst": None if worst is None else {
-                               "stage": worst["stage"], "metric": worst["metric"], "value": worst["value"],
-                               "limit": worst["limit"], "fraction": _severity(worst["value"], worst["limit"])}})
+                           "page": f"{folder}/{files['page']}" if files else "",
+                           "worst": worst_check(record["checks"]), "previous": record.get("previous"),
+                           "thumbnails": {k: f"{folder}/{record['name']}/{files[k]}" for k in THUMBNAIL_KEYS
+                                          if k in files}})
         stiff = summary.get("stability")
         rows.append({"intersector": name, "dir": folder, "verdict": summary["verdict"],
+                     "previous": summary.get("previous"),
+                     "sweep_page": f"{folder}/{summary['sweep']['page']}" if summary.get("sweep") else "",
                      "exit_code": exit_code(summary), "counts": summary["counts"], "scenes": scenes,
                      "stiff": None if stiff is None else {"verdict": stiff["verdict"],
                                                           "page": f"{folder}/stability.html"}})

@@ -58,6 +58,7 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
     (:mod:`harness.baseline`, read from ``baseline_file``), whose regressions fail the run."""
     project = project or ProjectConfig()
     began = time.perf_counter()
+    from harness.report.history import add_previous, find_previous_run
     from harness.report.html import write_report
 
     import_seconds += time.perf_counter() - began
@@ -92,6 +93,9 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
                                "known": intersector.name in baseline["entrants"],
                                "regressions": [r.record() for r in found]}
         summary["verdict"] = verdict_with(summary, found)
+    # The previous run of these scenes: not this run's folder, nor (a part) the folder of the whole run.
+    add_previous(summary, run_dir, find_previous_run(reports_dir, intersector.name, [r.name for r in results],
+                                                     exclude=[run_dir.parent if part else run_dir]))
     # write_report adds its own time (figures, pages) to the "report" stage, which holds the EXRs so far.
     index = write_report(run_dir, results, summary, stability=stability, sweep_dir=sweep_dir)
     if not part:

@@ -538,3 +538,127 @@ def test_index_filter_and_stage_badges(browser, report):
     far = page.locator('tr[data-name="far_sphere"] .stage.failed')
     assert {far.nth(i).inner_text() for i in range(far.count())} >= {"hits"}
     assert problems == []
+
+
+# ---- the index: thumbnails, sorting, the previous run (harness/report/static/index.js) ----------------------
+
+INDEX_SCENES = ["far_sphere", "far_small_sphere", "three_overlapping_spheres"]
+"""A shaded scene, one without shading (with a stiff family: the stiff page's link) and one of three spheres."""
+GOOD_PLUGIN = "from tests.plugins.faulty import correct as intersect\n"
+BROKEN_PLUGIN = ("from tests.plugins.faulty import correct, far_root\n"
+                 "def intersect(o, d, c, r, tmin, tmax):  # the far root wherever the scene has one sphere\n"
+                 "    return (far_root if len(c) == 1 else correct)(o, d, c, r, tmin, tmax)\n")
+
+
+@pytest.fixture(scope="module")
+def index_runs(tmp_path_factory):
+    """Two runs of the same plugin file, edited between them: first correct (all pass), then broken on the
+    one-sphere scenes (two new failures). Returns (first run, second run) folders."""
+    base = tmp_path_factory.mktemp("index")
+    reports, plugin = base / "reports", base / "mine.py"
+    runs = []
+    for source, code in ((GOOD_PLUGIN, 0), (BROKEN_PLUGIN, 1)):
+        plugin.write_text(source)
+        assert main(["run", *INDEX_SCENES, "--intersector", f"{plugin}:intersect", "--reports", str(reports)]) == code
+        runs.append((reports / "latest").resolve())
+    return runs
+
+
+def _visible_side(page, row) -> str:
+    """Which of a row's two flip images is shown: "custom" or "reference"."""
+    return page.evaluate("""(name) => {
+        const flip = document.querySelector(`tr[data-name="${name}"] .flip`);
+        const shown = Array.from(flip.querySelectorAll("img")).filter(i => getComputedStyle(i).visibility !== "hidden");
+        return shown.length === 1 ? (shown[0].classList.contains("custom") ? "custom" : "reference") : "both";
+    }""", row)
+
+
+def test_index_thumbnails_load_and_flip(browser, index_runs):
+    run = index_runs[1]
+    page, problems = _open(browser, run / "index.html")
+    assert _all_images_loaded(page)
+    for name in INDEX_SCENES:
+        row = page.locator(f'tr[data-name="{name}"]')
+        widths = [row.locator(f"img.thumb.{side}").evaluate("i => i.naturalWidth")
+                  for side in ("custom", "reference", "diff")]
+        assert all(0 < w <= 120 for w in widths), (name, widths)
+        assert _visible_side(page, name) == "custom"
+    flip = page.locator('tr[data-name="far_sphere"] .flip')
+    flip.hover()
+    assert _visible_side(page, "far_sphere") == "reference" and "Mitsuba" in flip.inner_text()
+    page.mouse.move(5, 5)
+    assert _visible_side(page, "far_sphere") == "custom"
+    flip.click()  # pinned: Mitsuba's stays when the pointer leaves
+    page.mouse.move(5, 5)
+    assert _visible_side(page, "far_sphere") == "reference"
+    assert _visible_side(page, "three_overlapping_spheres") == "custom"
+    page.click("#flip-all")
+    assert {_visible_side(page, n) for n in INDEX_SCENES} == {"reference"}
+    page.click("#flip-all")
+    assert {_visible_side(page, n) for n in INDEX_SCENES} == {"custom"}
+    assert problems == []
+
+
+def test_index_sorts_by_the_worst_check(browser, index_runs):
+    run = index_runs[1]
+    records = json.loads((run / "results.json").read_text())["scenes"]
+    fraction = {r["name"]: float(r["worst"]["fraction"]) for r in records}
+    assert math.isinf(fraction["far_sphere"]) and fraction["three_overlapping_spheres"] < 1
+    page, problems = _open(browser, run / "index.html")
+    worst = page.locator("table.scenes thead th", has_text="worst check")
+    cells = page.locator("table.scenes tbody.sortable td.worst")
+    assert all("\n" not in t for t in cells.all_inner_texts()), "the worst check stays on one line"
+    assert cells.nth(0).get_attribute("title").startswith("hits: custom_wrong")
+
+    def order():
+        return page.eval_on_selector_all("table.scenes tbody.sortable tr", "rows => rows.map(r => r.dataset.name)")
+
+    worst.click()
+    assert worst.get_attribute("aria-sort") == "descending"
+    assert [fraction[n] for n in order()] == sorted(fraction.values(), reverse=True)
+    worst.click()
+    assert worst.get_attribute("aria-sort") == "ascending"
+    assert order()[0] == "three_overlapping_spheres"
+    assert [fraction[n] for n in order()] == sorted(fraction.values())
+    assert page.locator("table.scenes tbody tr").last.get_attribute("data-name") == "stiff cases", "stays last"
+    page.locator("table.scenes thead th", has_text="scene").first.click()
+    assert order() == sorted(INDEX_SCENES)
+    assert problems == []
+
+
+def test_index_previous_run_marks_new_failures(browser, index_runs):
+    first, second = index_runs
+    page, problems = _open(browser, first / "index.html")
+    assert page.locator("table.scenes thead th", has_text="previous run").count() == 0, "no previous run yet"
+    assert "no previous run" in page.locator("nav.run-links").inner_text()
+    page.close()
+
+    page, problems_second = _open(browser, second / "index.html")
+    assert page.locator("table.scenes thead th", has_text="previous run").count() == 1
+    changes = {n: page.locator(f'tr[data-name="{n}"] td.previous').get_attribute("data-change") for n in INDEX_SCENES}
+    assert changes == {"far_sphere": "new failure", "far_small_sphere": "new failure",
+                       "three_overlapping_spheres": "same"}
+    mark = page.locator('tr[data-name="far_sphere"] td.previous .change')
+    assert mark.inner_text() == "new failure" and mark.evaluate("e => getComputedStyle(e).backgroundColor") != \
+        "rgba(0, 0, 0, 0)"
+    assert page.locator('tr[data-name="far_sphere"] td.previous .badge').inner_text() == "pass"
+    assert page.locator('tr[data-name="three_overlapping_spheres"] td.previous .change').count() == 0
+    nav = page.locator("nav.run-links")
+    assert "2 new failures, 0 fixed" in nav.inner_text()
+    nav.locator(f'a:has-text("{first.name}")').click()
+    page.wait_for_load_state("load")
+    assert page.url == (first / "index.html").as_uri()
+    assert problems == problems_second == []
+
+
+def test_index_links_to_the_stiff_page_and_charts_the_suite(browser, index_runs):
+    run = index_runs[1]
+    page, problems = _open(browser, run / "index.html")
+    chart = page.locator('img[src="suite.png"]')
+    assert chart.evaluate("i => i.naturalWidth") > 0
+    nav = page.locator("nav.run-links")
+    assert nav.bounding_box()["y"] < page.locator("table.scenes").bounding_box()["y"], "the links come first"
+    nav.locator("a.stiff-link").click()
+    page.wait_for_load_state("load")
+    assert page.url.endswith("/stability.html") and page.locator("h1").inner_text().startswith("Stability")
+    assert problems == []

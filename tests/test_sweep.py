@@ -50,4 +50,6 @@ def test_run_shows_the_newest_sweep(tmp_path, capsys):
     results = json.loads((run / "results.json").read_text())
     assert results["sweep"]["page"] == "sweep/sweep.html"
     assert (run / "sweep" / "sweep.html").is_file() and (run / "sweep" / "sweep_suite.png").is_file()
-    assert 'src="sweep/sweep_suite.png"' in (run / "index.html").read_text()
+    # The index draws the sweep's suite itself, one quantity per axis (harness/report/index_figures.py).
+    assert results["sweep"]["suite_chart"] == "sweep_chart.png" and (run / "sweep_chart.png").is_file()
+    assert 'src="sweep_chart.png"' in (run / "index.html").read_text()

@@ -8,6 +8,7 @@ Self-contained: every path is relative, nothing is fetched, it opens from
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import time
 from importlib import resources
@@ -18,10 +19,11 @@ import jinja2
 from harness import results as results_layer
 from harness.compare.hits import CLASSES
 from harness.report.figures import plot_convergence, write_class_map, write_heatmap, write_pvalue_map, write_srgb_png
+from harness.report.index_figures import write_suite_chart, write_sweep_chart, write_thumbnails
 from harness.report.stability import write_stability
 from harness.report.viewer_data import FILE_NAME as VIEWER_DATA
 from harness.report.viewer_data import write_viewer_data
-from harness.results import ERROR, SceneResult, StiffOutcome, format_number
+from harness.results import ERROR, SceneResult, StiffOutcome, format_fraction, format_number, worst_check, worst_text
 
 
 def environment() -> jinja2.Environment:
@@ -32,10 +34,27 @@ def environment() -> jinja2.Environment:
         undefined=jinja2.StrictUndefined,
     )
     env.filters["num"] = format_number
+    env.filters["fraction"] = format_fraction
+    env.filters["worst_text"] = worst_text
+    env.filters["sort_key"] = sort_key
+    env.globals["worst_of"] = lambda record: record.get("worst") or worst_check(record.get("checks", []))
     return env
 
 
-STATIC_FILES = ("style.css", "index.js", "viewer.js", "viewer.css")
+def sort_key(value) -> str:
+    """A number as a table cell's ``data-sort`` (``static/index.js`` reads it with ``Number``): ``Infinity``
+    where Python writes ``inf``, empty for None (sorted last)."""
+    if value is None:
+        return ""
+    value = float(value)
+    if math.isnan(value):
+        return "Infinity"  # a value that is not a number is as bad as it gets: the gate ranks it so
+    if math.isinf(value):
+        return "Infinity" if value > 0 else "-Infinity"
+    return repr(value)
+
+
+STATIC_FILES = ("style.css", "index.js", "index.css", "viewer.js", "viewer.css")
 """Shipped with the package, copied into every run folder: the pages are self-contained."""
 
 
@@ -58,8 +77,14 @@ def write_matrix(run_dir: Path, summary: dict) -> Path:
     copy_static(run_dir)
     scenes = list(dict.fromkeys(s["name"] for e in summary["entrants"] for s in e["scenes"]))
     cells = {(e["intersector"], s["name"]): s for e in summary["entrants"] for s in e["scenes"]}
+    references = {}  # Mitsuba's thumbnail of each scene, from the first intersector's folder that has it
+    for entrant in summary["entrants"]:
+        for s in entrant["scenes"]:
+            if s.get("thumbnails", {}).get("thumb_reference"):
+                references.setdefault(s["name"], s["thumbnails"]["thumb_reference"])
     index = run_dir / "index.html"
-    index.write_text(environment().get_template("matrix.html.j2").render(run=summary, scenes=scenes, cells=cells))
+    index.write_text(environment().get_template("matrix.html.j2").render(run=summary, scenes=scenes, cells=cells,
+                                                                         references=references))
     return index
 
 
@@ -97,13 +122,33 @@ def write_report(run_dir: Path, results: list[SceneResult], summary: dict, *, st
         scene_dir = run_dir / result.name
         scene_dir.mkdir(parents=True, exist_ok=True)
         record["files"].update(_write_figures(scene_dir, result))
+        record["files"].update(write_thumbnails(scene_dir, result.maps))
         page = env.get_template("scene.html.j2").render(
             run=summary, scene=record, classes=CLASSES, class_counts=_class_counts(result))
         (scene_dir / "index.html").write_text(page)
         _add_report_time(record, time.perf_counter() - scene_started)
+    write_index_figures(run_dir, summary)
     _add_report_time(summary, time.perf_counter() - started)
     results_layer.write_results(run_dir, summary)  # after the figures: it lists their files and the time they took
     return write_index(run_dir, summary, env)
+
+
+SUITE_CHART, SWEEP_CHART = "suite.png", "sweep_chart.png"
+"""The index's suite chart (per scene) and its drawing of the sweep's suite (per entrant), in the run folder."""
+
+
+def write_index_figures(run_dir: Path, summary: dict) -> None:
+    """The index's charts of a run's ``results.json`` content ``summary``: the suite chart, and the sweep's
+    suite when a sweep is copied in (``sweep/results.json``); their names go into ``summary``, in place
+    (``suite_chart``, ``sweep.suite_chart``)."""
+    if summary.get("scenes"):
+        write_suite_chart(run_dir / SUITE_CHART, summary["scenes"])
+        summary["suite_chart"] = SUITE_CHART
+    sweep = summary.get("sweep")
+    if sweep and (run_dir / "sweep" / results_layer.RESULTS_FILE).is_file():
+        record = json.loads((run_dir / "sweep" / results_layer.RESULTS_FILE).read_text())
+        write_sweep_chart(run_dir / SWEEP_CHART, record["sweep"]["suite"])
+        sweep["suite_chart"] = SWEEP_CHART
 
 
 def _add_report_time(record: dict, seconds: float) -> None:
