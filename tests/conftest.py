@@ -81,8 +81,8 @@ def mitsuba_variant() -> str:
     return choose_variant().variant
 
 
-VOLATILE_KEYS = {"seconds", "timings", "created_utc", "command", "shards"}
-"""What legitimately differs between two runs of the same inputs."""
+VOLATILE_KEYS = {"seconds", "timings", "created_utc", "command", "shards", "previous"}
+"""What legitimately differs between two runs of the same inputs (``previous``: the run before each)."""
 
 
 def stable_results(value):

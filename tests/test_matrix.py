@@ -3,10 +3,12 @@ every console line naming its intersector, the worst exit code."""
 
 from __future__ import annotations
 
+import html
 import json
 import xml.etree.ElementTree as ET
 
 from harness.cli import main
+from harness.results import worst_text
 
 SCENES = ["single_flat_sphere", "near_clip_spheres"]
 
@@ -35,6 +37,14 @@ def test_two_intersectors_one_report_each_and_a_matrix(tmp_path, capsys):
             assert (run_dir / scene["page"]).is_file() and float(scene["worst"]["fraction"]) >= 0
     page = (run_dir / "index.html").read_text()
     assert all(f'href="{e["dir"]}/index.html"' in page for e in summary["entrants"])
+    # Per cell the custom thumbnail that flips to Mitsuba's, the worst check on one line, a sortable column.
+    for entrant in summary["entrants"]:
+        for scene in entrant["scenes"]:
+            assert (run_dir / scene["thumbnails"]["thumb_custom"]).is_file()
+            assert f'src="{scene["thumbnails"]["thumb_custom"]}"' in page
+    assert page.count('class="flip"') == 2 * len(SCENES) and page.count('data-sort-type="number"') == 2
+    for entrant in summary["entrants"]:
+        assert all(html.escape(worst_text(s["worst"]), quote=False) in page for s in entrant["scenes"])
     classes = {c.get("classname") for c in ET.parse(junit).getroot().iter("testcase")}
     assert {f"harness.rtg-f32.{s}" for s in SCENES} | {f"harness.{spec}.{s}" for s in SCENES} <= classes
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from harness import results as results_layer
 from harness.errors import InputError
-from harness.report.html import copy_static, write_index
+from harness.report.html import copy_static, write_index, write_index_figures
 from harness.results import FAIL, PASS
 
 
@@ -68,6 +68,7 @@ def merge_runs(shard_dirs: list[Path], run_dir: Path) -> tuple[dict, Path]:
             shutil.copyfile(extra, run_dir / extra.name)
         if (Path(directory) / "stability.html").is_file() and not (run_dir / "stability.html").exists():
             shutil.copyfile(Path(directory) / "stability.html", run_dir / "stability.html")
+    write_index_figures(run_dir, summary)
     results_layer.write_results(run_dir, summary)
     copy_static(run_dir)
     return summary, write_index(run_dir, summary)
