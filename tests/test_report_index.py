@@ -225,6 +225,10 @@ def test_suite_chart_one_quantity_per_axis_and_no_label_overprints(tmp_path):
         written = _boxes(fig, ax.texts)
         assert len(written) == len(names)
         assert not any(a.overlaps(b) for i, a in enumerate(written) for b in written[i + 1:]), f"panel {k}"
+        ticks = [ax.transData.transform((line.get_xdata()[0], line.get_ydata()[0]))[0] for line in ax.lines]
+        if panels[k].limits:
+            assert len(ticks) == len(names), "every limit marked"
+            assert all(box.x0 > x for box, x in zip(written, ticks)), "a value is written across its limit's tick"
         if k + 1 < len(axes):
             right_edge = axes[k + 1].get_window_extent().x0
             assert all(box.x1 < right_edge for box in written), f"panel {k}'s values run into the next panel"

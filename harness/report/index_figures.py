@@ -188,16 +188,19 @@ def bar_panels(labels: list[str], panels: list[Panel], *, title: str = "", highl
         floor = _log_floor(panel.values) if panel.log else 0.0
         top = max([floor, *finite, *[v for v in limits if v is not None and math.isfinite(v)]])
         for k, (value, limit) in enumerate(zip(panel.values, limits)):
-            if limit is not None and panel.log and limit > floor:
+            marked = limit is not None and math.isfinite(limit) and (limit > floor if panel.log else True)
+            if marked:
                 ax.plot([limit], [k], marker="|", markersize=11, markeredgewidth=1.5, color="black", zorder=4)
             if value is None or not math.isfinite(value):
-                ax.text(floor if panel.log else 0.0, k, " –" if value is None else f" {value}", va="center",
-                        fontsize=7, color="#555555")
+                ax.annotate("–" if value is None else f"{value}", (max(limit, floor) if marked else floor, k),
+                            xytext=(4, 0), textcoords="offset points", va="center", fontsize=7, color="#555555")
                 continue
             over = limit is not None and value > limit
             shown = max(value, floor)
             ax.barh(k, shown - floor, left=floor, height=0.6, color=OVER_COLOUR if over else BAR_COLOUR, zorder=3)
-            ax.text(shown, k, f" {plain_number(value)}", va="center", fontsize=7, zorder=5)
+            # The value after the bar, or after the limit's tick where that is further right: never across it.
+            ax.annotate(plain_number(value), (max(shown, limit) if marked else shown, k), xytext=(4, 0),
+                        textcoords="offset points", va="center", fontsize=7, zorder=5)
         if panel.log:
             ax.set_xscale("log")
             ax.set_xlim(floor, max(top, floor * 10) * 40)  # room for the value written after the longest bar
