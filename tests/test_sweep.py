@@ -52,4 +52,5 @@ def test_run_shows_the_newest_sweep(tmp_path, capsys):
     assert (run / "sweep" / "sweep.html").is_file() and (run / "sweep" / "sweep_suite.png").is_file()
     # The index draws the sweep's suite itself, one quantity per axis (harness/report/index_figures.py).
     assert results["sweep"]["suite_chart"] == "sweep_chart.png" and (run / "sweep_chart.png").is_file()
-    assert 'src="sweep_chart.png"' in (run / "index.html").read_text()
+    index = (run / "index.html").read_text()
+    assert 'src="sweep_chart.png"' in index and '<a href="sweep/sweep.html" class="sweep-link">' in index

@@ -71,7 +71,9 @@
   if (body) {
     for (const header of table.querySelectorAll("thead th[data-sort-type]")) {
       header.tabIndex = 0;
-      header.addEventListener("click", () => sortBy(header));
+      header.addEventListener("click", (event) => {
+        if (!event.target.closest("a")) sortBy(header); // a heading's link (the matrix) opens its report
+      });
       header.addEventListener("keydown", (event) => {
         if (event.key === "Enter" || event.key === " ") {
           event.preventDefault();
