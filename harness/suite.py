@@ -13,6 +13,7 @@ from harness.baseline import regressions, verdict_with
 from harness.entrants import Intersector
 from harness.outputs import run_folder
 from harness.project import ProjectConfig
+from harness.report.history import add_previous, find_previous_run
 from harness.results import ERROR, FAILING, SceneResult, StiffOutcome, new_run_dir, point_latest
 from harness.run import require_exact_hit, run_scene
 from harness.scene import Scene
@@ -117,6 +118,9 @@ def _run_suite(scenes, intersector, reports_dir, run_dir, part, project, baselin
                                "known": intersector.name in baseline["entrants"],
                                "regressions": [r.record() for r in found]}
         summary["verdict"] = verdict_with(summary, found)
+    # The previous run of these scenes: not this run's folder, nor (a part) the folder of the whole run.
+    add_previous(summary, run_dir, find_previous_run(reports_dir, intersector.name, [r.name for r in results],
+                                                     exclude=[run_dir.parent if part else run_dir]))
     # write_report adds its own time (figures, pages) to the "report" stage, which holds the EXRs so far.
     index = write_report(run_dir, results, summary, stability=stability, sweep_dir=sweep_dir)
     if not part:

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from harness import results as results_layer
-from harness.report.html import copy_static, environment
+from harness.report.html import SUITE_CHART, copy_static, environment
+from harness.report.index_figures import write_suite_chart
 from harness.report.shards import Shard, read_shards
 from harness.results import FAIL, PASS
 
@@ -76,6 +77,8 @@ def plan_merge(shard_dirs: list[Path]) -> Merge:
     and the key."""
     shards = read_shards(shard_dirs)
     summary = merge_summaries([s.summary for s in shards])
+    if summary.get("scenes"):
+        summary["suite_chart"] = SUITE_CHART  # drawn by write_merge
     results_text = results_layer.dumps(summary)
     index_html = environment().get_template("index.html.j2").render(run=summary)
     return Merge(shards, summary, results_text, index_html)
@@ -93,6 +96,8 @@ def write_merge(merge: Merge, run_dir: Path) -> Path:
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(source, target)
             copied.add(relative)
+    if merge.summary.get("scenes"):
+        write_suite_chart(run_dir / SUITE_CHART, merge.summary["scenes"])
     copy_static(run_dir)
     (run_dir / results_layer.RESULTS_FILE).write_text(merge.results_text)
     index = run_dir / "index.html"
