@@ -37,4 +37,4 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 clean:
-	rm -rf $(VENV) reports/2* reports/latest
+	rm -rf $(VENV) reports/2* reports/latest reports/stiff-latest reports/sweep-latest

@@ -67,11 +67,13 @@ def test_cli_runs_a_plugin_and_writes_the_page(tmp_path, capsys):
     assert code == 1, out  # a plugin is gated by its precision class's required envelopes
     assert "tests.plugins.faulty:far_root (float64):" in out and "wrong rays" in out
     assert "tests.plugins.faulty:far_root on far: outside the required envelope, errs at 10 (" in out
-    record = json.loads((tmp_path / "latest" / "results.json").read_text())["stability"]
+    record = json.loads((tmp_path / "stiff-latest" / "results.json").read_text())["stability"]
     assert record["gated_entrants"] == ["rtg-f32"]
     far_root = {c["family"]: c for c in record["cells"] if c["entrant"] == "tests.plugins.faulty:far_root"}
     assert far_root["far"]["counts"]["wrong root"] > 0
-    assert (tmp_path / "latest" / "stability.html").is_file()
+    assert (tmp_path / "stiff-latest" / "stability.html").is_file()
+    assert f"(the newest: {tmp_path / 'stiff-latest' / 'stability.html'})" in out
+    assert not (tmp_path / "latest").exists(), "reports/latest is for runs with an index page"
 
 
 @pytest.mark.parametrize("args,message", [

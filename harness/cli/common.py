@@ -15,7 +15,12 @@ STARTED = time.perf_counter()
 """Set when the CLI loads, before the deferred heavy imports (numpy and the harness modules that ``harness
 run`` needs): the start of its "import" stage."""
 
+LATEST = "latest"
 SWEEP_LATEST = "sweep-latest"
+STIFF_LATEST = "stiff-latest"
+"""The pointers in the reports folder: ``latest`` is the newest run with an index page (``harness run`` and
+``harness merge`` move it); ``harness sweep`` and ``harness stiff`` write pages of their own (``sweep.html``,
+``stability.html``) and move only their own pointer, so ``latest`` always opens an index."""
 DEFAULT_REPORTS_DIR = Path("reports")
 
 

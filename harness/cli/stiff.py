@@ -7,6 +7,7 @@ from pathlib import Path
 
 from harness.cli.common import (
     DEFAULT_REPORTS_DIR,
+    STIFF_LATEST,
     SWEEP_LATEST,
     command_line,
     scenes_option,
@@ -89,12 +90,12 @@ def cmd_stiff(args) -> int:
     run_dir = new_run_dir(args.reports)
     summary = results_layer.stiff_summary(outcome, command=command_line())
     page = write_stiff_report(run_dir, outcome, summary)
-    point_latest(args.reports, run_dir)
+    newest = point_latest(args.reports, run_dir, STIFF_LATEST)
     if args.json:
         write_out(args.json, results_layer.dumps(summary))
     if args.junit:
         write_out(args.junit, junit_xml(summary))
-    print(f"report: {page}")
+    print(f"report: {page} (the newest: {newest / page.name})")
     return EXIT_FAIL if outcome.failed else EXIT_PASS
 
 
@@ -132,9 +133,8 @@ def cmd_sweep(args) -> int:
               f"relative t error {p.t_rel_err_p99:.3g}{' (Pareto front)' if p.pareto else ''}")
     run_dir = new_run_dir(args.reports)
     page = write_sweep_report(run_dir, points, suite, command=command_line(), repeats=args.repeats)
-    point_latest(args.reports, run_dir)
-    point_latest(args.reports, run_dir, SWEEP_LATEST)  # `harness run` shows the newest sweep on its index
-    print(f"report: {page}")
+    newest = point_latest(args.reports, run_dir, SWEEP_LATEST)  # `harness run` shows the newest sweep on its index
+    print(f"report: {page} (the newest: {newest / page.name}; `harness run` shows it on its index)")
     return EXIT_PASS
 
 
