@@ -25,8 +25,8 @@ import numpy as np
 
 from harness import __version__, gate
 from harness.errors import InputError
-from harness.stiff.envelopes import EnvelopeViolation
-from harness.stiff.families import FAMILIES
+from harness.stiff.envelopes import EnvelopeViolation, judged_precision
+from harness.stiff.families import FAMILIES, VALUE_NAMES
 from harness.stiff.stability import StabilityResult
 from harness.stiff.thresholds import CALIBRATE_COMMAND, Violation
 
@@ -131,6 +131,9 @@ class StiffOutcome:
     """Families a project expects its entrant to fail, that it does fail (xfail), with the expectation."""
     unexpected_passes: list[dict] = field(default_factory=list)
     """Families a project expects its entrant to fail, that it holds (xpass: the expectation is out of date)."""
+    twins: dict[str, str] = field(default_factory=dict)
+    """entrant -> the entrant it computes the same thing as (a Dr.Jit intersector's numpy twin), for plots
+    that draw twins alike."""
 
     @property
     def failed(self) -> bool:
@@ -155,7 +158,7 @@ class StiffOutcome:
         enveloped = [e for e in self.result.entrants if e not in self.thresholds]
         parts = ([f"within the required envelopes for {', '.join(enveloped)}"] if enveloped else []) + (
             [f"within the calibrated thresholds of {', '.join(self.gated_entrants)}"] if self.gated_entrants else [])
-        return f"stiff: PASS ({families} families; {'; '.join(parts)})"
+        return f"stiff: PASS ({families} {'family' if families == 1 else 'families'}; {'; '.join(parts)})"
 
 
 @dataclass
@@ -248,12 +251,53 @@ def scene_record(result: SceneResult) -> dict:
     }
 
 
+REPORTED = "reported"
+"""The verdict of a stiff cell that no gate judges: shown, neither a pass nor a failure."""
+
+
+def stiff_cell_gates(outcome: StiffOutcome) -> dict[tuple[str, str], dict]:
+    """Per (entrant, family): ``verdict`` and ``gate``, what judged it with each limit beside its measured
+    value. The verdict comes from the same lists as :attr:`StiffOutcome.failed`, so a cell fails exactly when
+    the stage does because of it: ``xpass`` (held a family expected to fail), ``fail`` (outside its calibrated
+    thresholds or its class's required envelope), ``xfail`` (outside, as a project expects), ``pass``, or
+    :data:`REPORTED` when nothing gates it (the invalid-input family for an entrant that does not claim such
+    input, a family with no calibrated thresholds for a calibrated entrant)."""
+    failed = {(v.entrant, v.family) for v in [*outcome.violations, *outcome.envelope_violations]}
+    expected = {(r["entrant"], r["family"]) for r in outcome.expected}
+    xpass = {(r["entrant"], r["family"]) for r in outcome.unexpected_passes}
+    out = {}
+    for key, cell in outcome.result.cells.items():
+        entrant, family = key
+        envelope = outcome.envelopes.get(entrant, {}).get(family, {})
+        if entrant in outcome.thresholds:
+            limits = outcome.thresholds[entrant].get(family)
+            checks = [] if limits is None else [
+                {"metric": "wrong share", "value": cell.wrong_fraction, "limit": limits["wrong_fraction_max"]}]
+            if limits and "ulp_p99_max" in limits:
+                checks.append({"metric": "ulp p99", "value": cell.ulp_p99, "limit": limits["ulp_p99_max"]})
+            gate = ({"by": "thresholds", "checks": checks} if checks else
+                    {"by": "none", "why": f"no calibrated thresholds for this family (run {CALIBRATE_COMMAND})"})
+        elif not envelope.get("gated", True):
+            gate = {"by": "none", "why": "invalid input not claimed (no HANDLES_INVALID)"}
+        else:
+            required = envelope.get("required", [])
+            errs = [(v, w) for v, w in zip(cell.sweep.parameter, cell.sweep.wrong) if v in required and w]
+            gate = {"by": "envelope", "precision": judged_precision(cell), "required": required,
+                    "errs_at": [v for v, _ in errs], "wrong_at": [w for _, w in errs]}
+        verdict = (XPASS if key in xpass else FAIL if key in failed else XFAIL if key in expected
+                   else REPORTED if gate["by"] == "none" else PASS)
+        out[key] = {"verdict": verdict, "gate": gate}
+    return out
+
+
 def stiff_record(outcome: StiffOutcome) -> dict:
     result = outcome.result
+    gates = stiff_cell_gates(outcome)
     return {
         "seed": result.seed,
         "rays_per_family": result.rays_per_family,
-        "families": {name: {"parameter": FAMILIES[name].parameter, "description": FAMILIES[name].description}
+        "families": {name: {"parameter": FAMILIES[name].parameter, "description": FAMILIES[name].description,
+                            "sweep": list(FAMILIES[name].sweep), "value_names": list(VALUE_NAMES.get(name, ()))}
                      for name in result.families},
         "entrants": result.entrants,
         "verdict": FAIL if outcome.failed else PASS,
@@ -265,7 +309,8 @@ def stiff_record(outcome: StiffOutcome) -> dict:
         "calibrate_command": CALIBRATE_COMMAND,
         "gated_entrants": outcome.gated_entrants,
         "seconds": result.seconds,
-        "cells": [cell.record() for cell in result.cells.values()],
+        "twins": dict(outcome.twins),
+        "cells": [{**cell.record(), **gates[key]} for key, cell in result.cells.items()],
     }
 
 

@@ -84,6 +84,9 @@ def write_report(run_dir: Path, results: list[SceneResult], summary: dict, *, st
     if sweep_dir is not None:
         shutil.copytree(Path(sweep_dir).resolve(), run_dir / "sweep")
         sweep_record = json.loads((run_dir / "sweep" / results_layer.RESULTS_FILE).read_text())
+        from harness.report.sweep_page import BACK_IN_RUN, write_sweep_page  # it imports this module
+
+        write_sweep_page(run_dir / "sweep", sweep_record, back=BACK_IN_RUN)  # its link back, to this run
         summary["sweep"] = {"page": "sweep/sweep.html", "chart": "sweep/sweep_suite.png",
                             "created_utc": sweep_record["created_utc"]}
     env = environment()

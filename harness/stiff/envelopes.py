@@ -98,6 +98,17 @@ def summary(cell: Cell) -> str:
     return f"holds {', '.join(kept) or 'nothing'}; errs at {errs}"
 
 
+UNANSWERED_PRECISION = "f32"
+"""The class whose envelope holds an entrant that raised on every case of a family, so that no answer told its
+precision: every family's float32 envelope is a non-empty set of values, and an exception errs at each of
+them, so such an entrant is outside it (without a class it would be judged by no envelope at all)."""
+
+
+def judged_precision(cell: Cell) -> str:
+    """The precision class whose envelope ``cell`` is held to."""
+    return cell.precision or UNANSWERED_PRECISION
+
+
 def gated(entrant, family: str) -> bool:
     return family not in INVALID_FAMILIES or bool(getattr(entrant, "handles_invalid", False))
 
@@ -110,9 +121,9 @@ def check_envelopes(result: StabilityResult, entrants, required=None, calibrated
     by_name = {e.name: e for e in entrants}
     out = []
     for (name, family), cell in result.cells.items():
-        if name in calibrated or not gated(by_name.get(name), family) or not cell.precision:
+        if name in calibrated or not gated(by_name.get(name), family):
             continue
-        need = required[(cell.precision, family)]
+        need = required[(judged_precision(cell), family)]
         wrong = dict(zip(cell.sweep.parameter, cell.sweep.wrong))
         missing = tuple(v for v in need.values if wrong.get(v, 0) > 0)
         if missing:
@@ -126,12 +137,13 @@ def envelope_records(result: StabilityResult, entrants, required=None) -> dict[s
     by_name = {e.name: e for e in entrants}
     out: dict[str, dict[str, dict]] = {}
     for (name, family), cell in result.cells.items():
-        need = required.get((cell.precision, family)) if cell.precision else None
+        need = required.get((judged_precision(cell), family))
         ok = held(cell)
         there = [m for m, k in zip(cell.sweep.rel_err_max, ok) if k and math.isfinite(m)]
         out.setdefault(name, {})[family] = {
             "held": [v for v, k in zip(cell.sweep.parameter, ok) if k],
             "required": list(need.values) if need else [],
+            "reason": need.reason if need else "",
             "gated": gated(by_name.get(name), family),
             "summary": summary(cell),
             "rel_err_max_held": max(there) if there else None,

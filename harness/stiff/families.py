@@ -131,6 +131,12 @@ INVALID_KINDS: dict[float, str] = {
 """Sweep codes of the ``invalid`` family; in every kind the rest of the case is a
 well-conditioned sphere with rays aimed at it."""
 
+VALUE_NAMES: dict[str, tuple[str, ...]] = {
+    "invalid": tuple(INVALID_KINDS[code].split(":")[0] for code in sorted(INVALID_KINDS)),
+}
+"""Per family whose sweep values are codes, not quantities: a short name for each value, in sweep order
+(the plots' tick labels and the pages' legends)."""
+
 
 @dataclass(frozen=True)
 class Family:
@@ -385,7 +391,7 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
            "A well-conditioned case scaled by 1e-30 to 1e18, where r^2 and d.d underflow or f.f nears "
            "overflow in float32, then |d| of 1e19 and 1e20 at 1e18, where d.d overflows float32.",
            (1e-30, 1e-20, 1e-10, 1.0, 1e10, 1e18, 1e19, 1e20), True, _make_float32_limits),
-    Family("invalid", "kind code (INVALID_KINDS)",
+    Family("invalid", "kind of invalid input (INVALID_KINDS)",
            "NaN, infinite and zero rays and degenerate spheres (codes in INVALID_KINDS): "
            "the documented outcome is a miss, never a hit or a crash.",
            tuple(sorted(INVALID_KINDS)), False, _make_invalid),

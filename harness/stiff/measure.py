@@ -122,5 +122,6 @@ def stiff_stage(entrants: list[Intersector], families: list[str] | None = None, 
                 (expected if (entrant.name, family) in outside else surprises).append(record)
         waived = {(r["entrant"], r["family"]) for r in expected}
         envelopes = [v for v in envelopes if (v.entrant, v.family) not in waived]
+    twins = {e.name: e.expect_as[0] for e in entrants if e.expect_as}
     return StiffOutcome(result, check(result, thresholds), thresholds, envelopes,
-                        envelope_records(result, entrants, required), expected, surprises)
+                        envelope_records(result, entrants, required), expected, surprises, twins)
