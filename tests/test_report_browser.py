@@ -3,6 +3,7 @@ Playwright (no browser download). Any console error or page error fails."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -84,12 +85,83 @@ def test_every_scene_page(browser, report):
         page.close()
 
 
+def _shown_at_own_size(page) -> bool:
+    """Every image shows at its own size (the figures' 9 pt ticks stay 9 pt), at 1400 px."""
+    return page.evaluate("Array.from(document.images).every(i => i.clientWidth >= i.naturalWidth - 1)")
+
+
+def _check_stability_page(page) -> str:
+    """What any stability page must hold; returns its verdict. No failure-styled cell under a passing
+    headline, every row's style its verdict's, every row its limit, images at their own size."""
+    verdict = page.locator("h1").inner_text().removeprefix("Stability: ").lower()
+    assert verdict in ("pass", "fail")
+    tables = page.locator("table.stiff, table.verdicts")
+    failing = tables.locator(".badge.fail, .badge.xpass, tr.fail, tr.xpass").count()
+    assert (failing > 0) == (verdict == "fail"), f"{failing} failure-styled cells under {verdict.upper()}"
+    rows = page.locator("table.stiff tbody tr")
+    assert rows.count() >= 1
+    for k in range(rows.count()):
+        row = rows.nth(k)
+        badge = row.locator(".badge")
+        assert row.get_attribute("class") in badge.get_attribute("class").split(), row.inner_text()
+        assert row.locator("td.limit").inner_text().strip(), f"no limit: {row.inner_text()}"
+    header = page.locator("header").inner_text()
+    assert " 1 entrants" not in header and " 1 families" not in header
+    assert _all_images_loaded(page) and _shown_at_own_size(page)
+    return verdict
+
+
 def test_stability_page(browser, report):
     page, problems = _open(browser, report / "stability.html")
     assert page.locator("h1").inner_text().startswith("Stability")
-    families = json.loads((report / "results.json").read_text())["stability"]["families"]
-    assert page.locator("table.stiff").count() == len(families) >= 1
-    assert _all_images_loaded(page)
+    record = json.loads((report / "results.json").read_text())["stability"]
+    assert page.locator("table.stiff").count() == len(record["families"]) >= 1
+    assert _check_stability_page(page) == record["verdict"]
+    # naive-f32 lies outside the float32 envelope by design, inside its own calibrated thresholds: a pass, marked
+    assert record["verdict"] == "pass" and page.locator("table.verdicts .outside").count() >= 1
+    assert "1 entrant through" in page.locator("header").inner_text()
+    assert problems == []
+
+
+@pytest.fixture(scope="module")
+def stiff_page(report):
+    """``harness stiff`` beside the run: a calibrated entrant, and a plugin that does not claim invalid input."""
+    reports, latest = report.parent, report
+    assert main(["stiff", "--rays", "200", "--family", "far", "--family", "invalid", "--intersector", "rtg-f32",
+                 "--intersector", "tests.plugins.faulty:correct", "--reports", str(reports)]) == 0
+    assert (reports / "latest").resolve() == latest, "harness stiff leaves reports/latest to harness run"
+    return reports / "stiff-latest" / "stability.html"
+
+
+def test_stiff_page_shows_what_is_not_gated_as_such(browser, stiff_page):
+    page, problems = _open(browser, stiff_page)
+    assert _check_stability_page(page) == "pass"
+    reported = page.locator("table.stiff tr.reported")
+    assert reported.count() >= 1 and "not gated" in reported.first.inner_text()
+    assert "invalid input not claimed" in reported.first.locator("td.limit").inner_text()
+    assert "not gated" in page.locator("dl.legend").inner_text(), "the legend says what the style means"
+    ticks = page.locator("#invalid ~ p small").first.inner_text()
+    assert "NaN origin" in ticks, "the invalid family's codes are named"
+    assert problems == []
+
+
+def test_sweep_page_grid(browser, report):
+    reports = report.parent
+    assert main(["sweep", "far_small_sphere", "--repeats", "1", "--intersector", "naive-f32",
+                 "--intersector", "rtg-f32", "--reports", str(reports)]) == 0
+    assert (reports / "latest").resolve() == report, "harness sweep leaves reports/latest to harness run"
+    page, problems = _open(browser, reports / "sweep-latest" / "sweep.html")
+    assert _all_images_loaded(page) and _shown_at_own_size(page)
+    boxes = [page.locator(".sweep-grid img, .sweep-grid .blank").nth(k).bounding_box()
+             for k in range(page.locator(".sweep-grid img, .sweep-grid .blank").count())]
+    assert len(boxes) == 2  # one scene, two quantities (no Monte Carlo scene: no pixel column)
+    for a, b in itertools.combinations(boxes, 2):
+        apart = a["x"] + a["width"] <= b["x"] or b["x"] + b["width"] <= a["x"] or \
+            a["y"] + a["height"] <= b["y"] or b["y"] + b["height"] <= a["y"]
+        assert apart, "charts collide"
+    page.click("nav a")
+    page.wait_for_load_state("load")
+    assert page.title().startswith("FAIL"), "the link back opens the newest run's index"
     assert problems == []
 
 

@@ -3,9 +3,44 @@
 from __future__ import annotations
 
 import json
+from html.parser import HTMLParser
 
 from harness.cli import main
 from harness.sweep import pareto_front
+
+
+class _Table(HTMLParser):
+    """The rows of the first table inside ``details.numbers``, as {header: cell text}."""
+
+    def __init__(self):
+        super().__init__()
+        self.inside, self.head, self.rows, self.cell = False, [], [], None
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "details" and ("class", "numbers") in attrs:
+            self.inside = True
+        elif self.inside and tag == "tr":
+            self.rows.append([])
+        elif self.inside and tag in ("td", "th"):
+            self.cell = ""
+
+    def handle_endtag(self, tag):
+        if tag == "details":
+            self.inside = False
+        elif self.inside and tag in ("td", "th") and self.cell is not None:
+            self.rows[-1].append(" ".join(self.cell.split()))
+            self.cell = None
+
+    def handle_data(self, data):
+        if self.cell is not None:
+            self.cell += data
+
+
+def _numbers(page: str) -> list[dict[str, str]]:
+    table = _Table()
+    table.feed(page)
+    head, *rows = table.rows
+    return [dict(zip(head, row)) for row in rows]
 
 
 def test_pareto_front():
@@ -24,10 +59,20 @@ def test_sweep_command(tmp_path, capsys):
     assert far["rtg-f64"]["t_rel_err_p99"] < far["rtg-f32"]["t_rel_err_p99"] < far["naive-f32"]["t_rel_err_p99"]
     assert not far["naive-f32"]["pareto"] or far["naive-f32"]["seconds"] < far["rtg-f32"]["seconds"]
     assert all(p["seconds"] > 0 for p in sweep["points"])
-    for name in ("sweep.html", "sweep_suite.png", "sweep_far_small_sphere.png"):
+    for name in ("sweep.html", "sweep_suite.png", "sweep_far_small_sphere_t.png"):
         assert (tmp_path / "sweep-latest" / name).is_file()
     assert not (tmp_path / "latest").exists(), "reports/latest is for runs with an index page"
     assert f"(the newest: {tmp_path / 'sweep-latest' / 'sweep.html'};" in out
+    page = (tmp_path / "sweep-latest" / "sweep.html").read_text()
+    assert 'href="../latest/index.html"' in page, "a link back to the newest run's index"
+    for scene in ("far_small_sphere", "single_flat_sphere"):
+        wrong = any(p["wrong_fraction"] > 0 for p in sweep["points"] if p["scene"] == scene)
+        assert (tmp_path / "sweep-latest" / f"sweep_{scene}_wrong.png").is_file() == wrong, scene
+        assert (tmp_path / "sweep-latest" / f"sweep_{scene}_t.png").is_file(), scene
+    assert page.count('class="column-head"') == 2, "no Monte Carlo scene: no pixel-error column"
+    rows = _numbers(page)
+    assert len(rows) == len(sweep["points"])
+    assert all(row["pixel RMSE"] == "" and row["spp"] == "" for row in rows), "not measured: blank, never 0"
 
 
 def test_monte_carlo_scenes_get_pixel_error_against_spp(tmp_path, capsys):
@@ -42,6 +87,9 @@ def test_monte_carlo_scenes_get_pixel_error_against_spp(tmp_path, capsys):
         assert custom[0][1] > custom[1][1] > custom[2][1] > 0, f"{shader}: more samples, less error"
     assert any(p["entrant"].startswith("mitsuba-") for p in pixels)
     assert (tmp_path / "sweep-latest" / "sweep_environment_lit_pixels.png").is_file()
+    rows = [r for r in _numbers((tmp_path / "sweep-latest" / "sweep.html").read_text()) if r["spp"]]
+    assert len(rows) == len(pixels) and all(r["pixel RMSE"] for r in rows)
+    assert all(r["wrong share"] == r["p99 rel. t error"] == "" for r in rows), "not measured: blank, never 0"
 
 
 def test_run_shows_the_newest_sweep(tmp_path, capsys):
@@ -59,3 +107,4 @@ def test_run_shows_the_newest_sweep(tmp_path, capsys):
     assert results["sweep"]["page"] == "sweep/sweep.html"
     assert (run / "sweep" / "sweep.html").is_file() and (run / "sweep" / "sweep_suite.png").is_file()
     assert 'src="sweep/sweep_suite.png"' in (run / "index.html").read_text()
+    assert 'href="../index.html"' in (run / "sweep" / "sweep.html").read_text(), "the copy links back to its run"

@@ -187,6 +187,16 @@ def _envelope_text(values: list, family: str) -> str:
     return ", ".join(names.get(v) or plain_number(float(v)) for v in values) or "none"
 
 
+def _envelope_summary(cell: dict, envelope: dict) -> str:
+    """The model's one-line envelope (:func:`harness.stiff.envelopes.summary`), in names where the family's
+    values are codes."""
+    names = VALUE_NAMES.get(cell["family"])
+    if not names:
+        return envelope.get("summary", "")
+    errs = [f"{name} ({w})" for name, w in zip(names, cell["sweep"]["wrong"]) if w]
+    return f"errs at {', '.join(errs)}" if errs else f"holds every kind ({len(names)})"
+
+
 def _wrong_text(counts: dict) -> str:
     parts = [f"{LABELS[c]} {counts[LABELS[c]]}" for c in ERRORS if counts.get(LABELS[c])]
     return ", ".join(parts)
@@ -214,8 +224,9 @@ def view(record: dict, styles: dict[str, Style]) -> dict:
             by, limits, values = "not gated", [f"none: {gate['why']}"], []
         held, required = envelope.get("held", []), envelope.get("required", [])
         cells[(cell["entrant"], family)] = {
-            "outside_envelope": gate["by"] != "envelope" and any(v not in held for v in required),
-            "verdict": cell["verdict"], "by": by, "limit_lines": limits, "value_lines": values, "envelope": envelope.get("summary", ""),
+            "outside_envelope": gate["by"] == "thresholds" and any(v not in held for v in required),
+            "verdict": cell["verdict"], "by": by, "limit_lines": limits, "value_lines": values,
+            "envelope": _envelope_summary(cell, envelope),
             "wrong": _wrong_text(cell["counts"]), "style": styles.get(cell["entrant"])}
     required: dict[str, dict[tuple[str, str], str]] = {family: {} for family in record["families"]}
     for cell in record["cells"]:
