@@ -15,7 +15,6 @@ STARTED = time.perf_counter()
 """Set when the CLI loads, before the deferred heavy imports (numpy and the harness modules that ``harness
 run`` needs): the start of its "import" stage."""
 
-LATEST = "latest"
 SWEEP_LATEST = "sweep-latest"
 STIFF_LATEST = "stiff-latest"
 """The pointers in the reports folder: ``latest`` is the newest run with an index page (``harness run`` and
