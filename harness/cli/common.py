@@ -14,6 +14,10 @@ STARTED = time.perf_counter()
 run`` needs): the start of its "import" stage."""
 
 SWEEP_LATEST = "sweep-latest"
+STIFF_LATEST = "stiff-latest"
+"""The pointers in the reports folder: ``latest`` is the newest run with an index page (``harness run`` and
+``harness merge`` move it); ``harness sweep`` and ``harness stiff`` write pages of their own (``sweep.html``,
+``stability.html``) and move only their own pointer, so ``latest`` always opens an index."""
 DEFAULT_REPORTS_DIR = Path("reports")
 
 

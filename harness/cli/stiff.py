@@ -7,6 +7,7 @@ from pathlib import Path
 
 from harness.cli.common import (
     DEFAULT_REPORTS_DIR,
+    STIFF_LATEST,
     SWEEP_LATEST,
     check_outputs,
     command_line,
@@ -64,7 +65,7 @@ def cmd_stiff(args) -> int:
     if args.calibrate and (args.intersector or args.family or args.rays or args.seed is not None):
         raise InputError("--calibrate measures the defaults: give it no --intersector, --family, --rays or --seed")
     project = load_project(args.config)
-    check_outputs(args, RUN_OVERHEAD_BYTES)
+    check_outputs(args, RUN_OVERHEAD_BYTES, latest=(STIFF_LATEST,))
     entrants = resolve_intersectors(args, args.intersector or registry())
     outcome = stiff_stage(entrants, args.family, args.seed, args.rays, on_progress=Progress("stiff families"),
                           expect=project.stiff_expectation)
@@ -89,12 +90,12 @@ def cmd_stiff(args) -> int:
     summary = results_layer.stiff_summary(outcome, command=command_line())
     with run_folder(run_dir):
         page = write_stiff_report(run_dir, outcome, summary)
-        point_latest(args.reports, run_dir)
+        newest = point_latest(args.reports, run_dir, STIFF_LATEST)
     if args.json:
         write_out(args.json, results_layer.dumps(summary), "--json")
     if args.junit:
         write_out(args.junit, junit_xml(summary), "--junit")
-    print(f"report: {page}")
+    print(f"report: {page} (the newest: {newest / page.name})")
     return EXIT_FAIL if outcome.failed else EXIT_PASS
 
 
@@ -112,7 +113,7 @@ def cmd_sweep(args) -> int:
     if args.repeats < 1:
         raise InputError(f"--repeats: must be >= 1, got {args.repeats}")
     scenes = load_scenes(scene_paths(args.scenes, args.names))
-    check_outputs(args, report_bytes([0] * len(scenes)), latest=("latest", SWEEP_LATEST))
+    check_outputs(args, report_bytes([0] * len(scenes)), latest=(SWEEP_LATEST,))
     entrants = resolve_intersectors(args, args.intersector or [*registry("numpy"), "mitsuba-llvm", "mitsuba-scalar"])
     progress = Progress("sweep")
     points = []
@@ -134,9 +135,8 @@ def cmd_sweep(args) -> int:
     run_dir = new_run_dir(args.reports)
     with run_folder(run_dir):
         page = write_sweep_report(run_dir, points, suite, command=command_line(), repeats=args.repeats)
-        point_latest(args.reports, run_dir)
-        point_latest(args.reports, run_dir, SWEEP_LATEST)  # `harness run` shows the newest sweep on its index
-    print(f"report: {page}")
+        newest = point_latest(args.reports, run_dir, SWEEP_LATEST)  # `harness run` shows it on its index
+    print(f"report: {page} (the newest: {newest / page.name}; `harness run` shows it on its index)")
     return EXIT_PASS
 
 
