@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: report test test-all setup references bench bench-oracle clean
+.PHONY: report test test-all setup references bench bench-oracle readme-pictures clean
 
 report: setup
 	$(BIN)/harness sweep --repeats 3 > /dev/null
@@ -22,6 +22,11 @@ references: setup
 
 bench-oracle: setup
 	$(BIN)/python benchmarks/oracle_throughput.py
+
+# The README's pictures (docs/img/), from a real failing run in headless Chromium.
+readme-pictures: setup
+	@$(BIN)/python tests/browser_setup.py --ensure
+	$(BIN)/python tools/readme_pictures.py
 
 bench: setup
 	$(BIN)/harness bench

@@ -26,7 +26,10 @@ def scene_paths(scenes_dir: Path, names: list[str] | None = None) -> list[Path]:
     scenes_dir = Path(scenes_dir)
     if not scenes_dir.is_dir():
         raise InputError(f"{scenes_dir}: --scenes: no such folder")
-    available = sorted(p.name for p in scenes_dir.iterdir() if p.is_dir() and os.path.lexists(p / SCENE_FILE))
+    try:
+        available = sorted(p.name for p in scenes_dir.iterdir() if p.is_dir() and os.path.lexists(p / SCENE_FILE))
+    except OSError as e:  # a folder this user may not list
+        raise InputError(f"{scenes_dir}: --scenes: cannot list the folder: {e.strerror}") from None
     if not names:
         if not available:
             raise InputError(f"{scenes_dir}: --scenes: no */{SCENE_FILE} in this folder")

@@ -9,6 +9,9 @@ import subprocess
 import sys
 
 CANDIDATES = ("chromium", "chromium-browser")
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+"""Flags from the machine notes: no background networking on a closed network."""
 
 
 def find_chromium() -> str | None:

@@ -78,7 +78,8 @@ def readable_checkout():
     shutil.rmtree(copy)
 
 
-def _run_as_nobody(args: list[str], cwd: Path, home: Path, checkout: Path) -> subprocess.CompletedProcess:
+def _run_as_nobody(args: list[str], cwd: Path, home: Path, checkout: Path,
+                   scenes: Path | None = None) -> subprocess.CompletedProcess:
     """``harness`` (the copy in ``checkout``) as user 65534 (nobody): root writes into any folder whatever
     its mode, so a read-only folder is only read-only to someone else."""
     # What `harness run` imports, imported first: the interpreter's own files are under /root (mode 0700).
@@ -86,8 +87,26 @@ def _run_as_nobody(args: list[str], cwd: Path, home: Path, checkout: Path) -> su
             "harness.baseline, harness.project, harness.report.junit; os.setgid(65534); os.setuid(65534); "
             "sys.exit(main(sys.argv[1:]))")
     env = {**os.environ, "PYTHONPATH": str(checkout), "PYTHONDONTWRITEBYTECODE": "1", "HOME": str(home)}
-    return subprocess.run([sys.executable, "-c", code, *args, "--scenes", str(checkout / "scenes")], cwd=cwd,
-                          env=env, capture_output=True, text=True, timeout=300, check=False)
+    scenes_option = ["--scenes", str(scenes or checkout / "scenes")]
+    return subprocess.run([sys.executable, "-c", code, *args, *scenes_option], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300, check=False)
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="runs as user 65534, which takes root")
+def test_a_scene_folder_this_user_cannot_list(tmp_path, readable_checkout):
+    base = Path(tempfile.mkdtemp(prefix="harness-noread-"))
+    try:
+        base.chmod(0o755)
+        private = base / "scenes"
+        shutil.copytree(readable_checkout / "scenes", private)
+        private.chmod(0o700)
+        result = _run_as_nobody(["run", "--no-stiff", "--reports", str(base / "r")], base, tmp_path,
+                                readable_checkout, scenes=private)
+        assert result.returncode == 2, result.stderr
+        assert result.stderr == f"error: {private}: --scenes: cannot list the folder: Permission denied\n"
+        assert not (base / "r").exists()
+    finally:
+        shutil.rmtree(base)
 
 
 @pytest.mark.parametrize("inside", [False, True], ids=["reports", "reports/new"])

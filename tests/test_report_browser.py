@@ -11,14 +11,11 @@ import os
 import pytest
 
 from harness.cli import main
-from tests.browser_setup import find_chromium
+from tests.browser_setup import CHROMIUM_ARGS, find_chromium
 from tests.conftest import SHIPPED_SCENES
 
 pytestmark = pytest.mark.browser
 
-# Flags from the machine notes: no background networking on a closed network.
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
 
 @pytest.fixture(scope="module")
