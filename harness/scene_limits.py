@@ -89,7 +89,7 @@ LIMITS = {limit.name: limit for limit in (
 
 RESERVED_SCENE_NAMES = frozenset({
     "index.html", "results.json", "stability.html", "stiff_far_rel_err.png", "stiff_wrong_rates.png", "sweep",
-    "index.js", "style.css", "viewer.css", "viewer.js",
+    "index.js", "index.css", "style.css", "viewer.css", "viewer.js", "suite.png", "sweep_chart.png",
 })
 """What a run folder holds beside its scene folders (:mod:`harness.report` and :mod:`harness.results` write
 them; ``tests/test_scene_limits.py`` keeps the list true): a scene named so would collide with the report.

@@ -121,7 +121,7 @@ def write_bar_map(path: Path, rgba: np.ndarray, cmap, norm, label: str, *, title
 
 def plain_number(value: float) -> str:
     """A tick value in plain text: ``0.002``, ``40``, ``1e-9``, ``2.5e6`` (no zero-padded exponent)."""
-    if value == 0 or 1e-3 <= abs(value) < 1e4:
+    if value == 0 or 1e-3 <= abs(value) < 1e4 or not np.isfinite(value):
         return f"{value:.4g}"
     mantissa, exponent = f"{value:.3e}".split("e")
     return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"

@@ -18,13 +18,11 @@ from pathlib import Path
 from harness import results as results_layer
 from harness.errors import ShardError, StaleShard
 from harness.outputs import kind_of
-from harness.report.html import STATIC_FILES
 from harness.results import RESULTS_FILE, STATUS_ORDER
 from harness.scene import NAME_RE
 from harness.scene_folder import SCENE_FILE, scene_file_hash, share_of
+from harness.scene_limits import RESERVED_SCENE_NAMES
 
-RUN_FOLDER_FILES = {"index.html", RESULTS_FILE, "stability.html", "sweep", *STATIC_FILES}
-"""What a run folder holds besides its scene folders: a scene of one of these names would overwrite it."""
 VERDICTS = (results_layer.PASS, results_layer.FAIL, results_layer.ERROR)
 NUMBER = (int, float)
 VALUE = (int, float, str)
@@ -110,7 +108,7 @@ def check_scene_name(file: Path, key: str, name: str) -> None:
     if not NAME_RE.fullmatch(name) or ".." in name:
         raise ShardError(f"{file}: {key}: {name!r:.80} is not a scene name (1-64 ASCII letters, digits, '_', '.' "
                          "or '-'; no path separators, no '..'): refused")
-    if name in RUN_FOLDER_FILES or (name.startswith("stiff_") and name.endswith(".png")):
+    if name.lower() in RESERVED_SCENE_NAMES or (name.startswith("stiff_") and name.endswith(".png")):
         raise ShardError(f"{file}: {key}: {name!r} is the name of a report file of the run folder: refused")
 
 
