@@ -70,8 +70,6 @@ class ProjectConfig:
 def load_project(path: Path | None = None, *, required: bool = False) -> ProjectConfig:
     """The ``[tool.sphere-harness]`` table of ``path`` (default ``./pyproject.toml``); an empty configuration
     when the file or the table is absent (``required``: the file must exist). Errors name the file and key."""
-    from harness.stiff.families import FAMILIES
-
     explicit = path is not None
     path = Path(path) if explicit else Path("pyproject.toml")
     if not path.is_file():
@@ -94,22 +92,30 @@ def load_project(path: Path | None = None, *, required: bool = False) -> Project
     entries = r.raw("expect", [])
     if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
         raise r.fail("expect", "must be an array of tables ([[tool.sphere-harness.expect]])")
-    expectations = []
-    for k, entry in enumerate(entries):
-        e = TableReader(path, entry, f"{TABLE}.expect[{k}]", ConfigError)
-        e.check_keys({"verdict", "reason"}, {"scene", "stiff", "intersector"})
-        verdict = e.string("verdict")
-        if verdict not in ("pass", "fail"):
-            raise e.fail("verdict", f"must be 'pass' or 'fail', got {verdict!r}")
-        reason = e.string("reason")
-        if not reason.strip():
-            raise e.fail("reason", "must say why")
-        scene = e.string("scene") if "scene" in entry else None
-        stiff = e.string("stiff") if "stiff" in entry else None
-        if (scene is None) == (stiff is None):
-            raise e.fail("scene", "give one of scene or stiff")
-        if stiff is not None and stiff not in FAMILIES:
-            raise e.fail("stiff", f"unknown family {stiff!r} (families: {', '.join(FAMILIES)})")
-        intersector = e.string("intersector") if "intersector" in entry else None
-        expectations.append(Expectation(verdict, reason, scene, stiff, intersector, f"{path}: {e.prefix}"))
+    expectations = [read_expectation(path, entry, f"{TABLE}.expect[{k}]") for k, entry in enumerate(entries)]
     return ProjectConfig(path, tuple(expectations), (path.parent / baseline) if baseline else None, margin)
+
+
+def read_expectation(path, entry, prefix: str, intersector: str | None = None) -> Expectation:
+    """One ``[[tool.sphere-harness.expect]]`` table (or a ``harness_gate(expect=...)`` dict, ``path`` then
+    naming the call), checked: a :class:`ConfigError` naming ``path`` and the key. ``intersector``: whose it
+    is where the table may not say (the gate's)."""
+    from harness.stiff.families import FAMILIES
+
+    e = TableReader(path, entry, prefix, ConfigError)
+    e.check_keys({"verdict", "reason"}, {"scene", "stiff"} | (set() if intersector else {"intersector"}))
+    verdict = e.string("verdict")
+    if verdict not in ("pass", "fail"):
+        raise e.fail("verdict", f"must be 'pass' or 'fail', got {verdict!r}")
+    reason = e.string("reason")
+    if not reason.strip():
+        raise e.fail("reason", "must say why")
+    scene = e.string("scene") if "scene" in entry else None
+    stiff = e.string("stiff") if "stiff" in entry else None
+    if (scene is None) == (stiff is None):
+        raise e.fail("scene", "give one of scene or stiff")
+    if stiff is not None and stiff not in FAMILIES:
+        raise e.fail("stiff", f"unknown family {stiff!r} (families: {', '.join(FAMILIES)})")
+    if intersector is None and "intersector" in entry:
+        intersector = e.string("intersector")
+    return Expectation(verdict, reason, scene, stiff, intersector, f"{path}: {prefix}" if prefix else str(path))

@@ -40,11 +40,12 @@ def harness_gate(request, tmp_path_factory):
     project's ``[[tool.sphere-harness.expect]]`` tables (dicts with ``scene`` or ``stiff``, ``verdict``,
     ``reason``). Returns the run's ``results.json`` content on success."""
     import dataclasses
+    import time
 
     from harness.baseline import read_baseline
     from harness.entrants import plugin
     from harness.errors import HarnessError
-    from harness.project import Expectation, load_project
+    from harness.project import load_project, read_expectation
     from harness.results import EXIT_PASS, json_safe
     from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
     from harness.suite import run_suite
@@ -56,11 +57,13 @@ def harness_gate(request, tmp_path_factory):
     def gate(intersect, scenes=None, *, name=None, stiff=True, expect=(), baseline=None):
         label = name or f"{getattr(intersect, '__module__', '?')}:{getattr(intersect, '__qualname__', 'intersect')}"
         scenes_dir = Path(scenes_option) if scenes_option else DEFAULT_SCENES_DIR
+        began = time.perf_counter()
+        problem = None
         try:
-            loaded = load_scenes(scene_paths(scenes_dir, list(scenes) if scenes else None))
+            names = [scenes] if isinstance(scenes, str) else list(scenes or [])  # one name, or several
+            loaded = load_scenes(scene_paths(scenes_dir, names or None))
             project = load_project(pyproject) if pyproject.is_file() else load_project()
-            extra = tuple(Expectation(e["verdict"], e["reason"], e.get("scene"), e.get("stiff"), label,
-                                      f"harness_gate(expect=...)[{k}]") for k, e in enumerate(expect))
+            extra = tuple(read_expectation("harness_gate(...)", e, f"expect[{k}]", label) for k, e in enumerate(expect))
             project = dataclasses.replace(project, expectations=extra + project.expectations)
             baseline_path = Path(baseline) if baseline else (
                 project.baseline if project.baseline and project.baseline.is_file() else None)
@@ -70,19 +73,30 @@ def harness_gate(request, tmp_path_factory):
                               project=project, baseline=read_baseline(baseline_path) if baseline_path else None,
                               baseline_file=str(baseline_path or ""))
         except HarnessError as e:
-            problem = str(e)  # failed outside the handler, so that pytest does not print the error twice
-        else:
-            problem = None
+            problem = str(e)
+        # pytest.fail outside the handler: inside it, pytest would print the error twice ("During handling of
+        # the above exception, another exception occurred").
         if problem is not None:
             pytest.fail(f"harness gate could not run {label}: {problem}", pytrace=False)
         if suite.exit_code != EXIT_PASS:
-            lines = [r.summary_line() for r in suite.failing]
-            if suite.stability and suite.stability.failed:
-                lines.append(suite.stability.line())
-            for regression in suite.summary.get("baseline", {}).get("regressions", []):
-                lines.append(f"baseline regression: {regression['text']}")
-            pytest.fail(f"harness gate failed for {label}:\n  " + "\n  ".join(lines)
-                        + f"\nreport: {suite.index}", pytrace=False)
+            pytest.fail(failure_message(label, suite, time.perf_counter() - began), pytrace=False)
         return json_safe(suite.summary)
 
     return gate
+
+
+def failure_message(label: str, suite, seconds: float) -> str:
+    """What a failed gate says, in the console's words (:mod:`harness.report.console`): each failing scene's
+    status line and its failing checks, the stiff stage's failing families, the baseline's regressions, the
+    tally and the report's path."""
+    from harness.report import console
+
+    summary = suite.summary
+    lines = [line for record in console.failing(summary["scenes"]) for line in console.scene_lines(record)]
+    if summary.get("stability") and summary["stability"]["verdict"] == "fail":
+        lines.append(console.stiff_status_line(summary["stability"]))
+        lines += [console.INDENT + line for line in console.stiff_failure_lines(summary["stability"])]
+    lines += [f"baseline regression: {r['text']}" for r in (summary.get("baseline") or {}).get("regressions", [])]
+    tally = console.tally_line([r["status"] for r in summary["scenes"]], seconds, console.run_extras(summary))
+    return "\n".join([f"harness gate failed for {label}:", *("  " + line for line in lines), tally,
+                      f"report: {suite.index}"])

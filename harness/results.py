@@ -102,33 +102,6 @@ class SceneResult:
     maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     """Per-pixel arrays for the report (images, error and class maps)."""
 
-    def summary_line(self) -> str:
-        """One console line, naming the intersector: ``[rtg-f32] far_sphere: PASS (worst: ...)``."""
-        head = f"[{self.intersector}] {self.name}" if self.intersector else self.name
-        if self.status == ERROR:
-            return f"{head}: ERROR {self.error}"
-        worst = self.verdict.worst
-        if worst is None:
-            return f"{head}: {self.status.upper()}{self._mitsuba_wrong_note(' (', ')')}"
-        if self.status == XPASS:
-            where = self.expectation["source"] if self.expectation else "[expect] in the scene file"
-            return f"{head}: XPASS (expected to fail, passed: update {where})"
-        op = "<=" if worst.passed else ">"
-        diagnosis = f"; diagnosis: {self.diagnoses[0]['text']}" if self.diagnoses and not worst.passed else ""
-        return (f"{head}: {self.status.upper()} (worst: {worst.stage} {worst.metric} "
-                f"{format_number(worst.value)} {op} {format_number(worst.limit)}{diagnosis}"
-                f"{self._mitsuba_wrong_note('; ', '')})")
-
-    def _mitsuba_wrong_note(self, before: str, after: str) -> str:
-        """Where the oracle found Mitsuba's hits wrong: how many rays, and how many pixels the shading check
-        therefore left out (they are counted, never dropped silently)."""
-        wrong = int(self.metrics.get("hits", {}).get("reference_wrong", 0))
-        if not wrong:
-            return ""
-        unchecked = int(self.metrics.get("shading", {}).get("mitsuba_wrong_pixels", 0))
-        pixels = f", {unchecked} pixels left out of the shading check" if unchecked else ""
-        return f"{before}Mitsuba wrong on {wrong} rays{pixels}{after}"
-
 
 @dataclass(frozen=True)
 class StiffOutcome:
@@ -265,12 +238,49 @@ def scene_record(result: SceneResult) -> dict:
         "expectation": result.expectation,
         "diagnoses": result.diagnoses,
         "examples": result.examples,
+        "evidence": check_evidence(result),
         "thresholds": result.thresholds,
         "provenance": result.provenance,
         "seconds": result.seconds,
         "timings": dict(result.timings),  # a copy: the report adds its own time to the record's "report"
         "files": files,
     }
+
+
+def check_evidence(result: SceneResult) -> dict[str, dict]:
+    """Where the values of a scene's statistics come from, so that a failure can be read without the report
+    (the console, JUnit and CI annotations: :mod:`harness.report.console`). Per metric, where it applies:
+    ``pixel``, the ``[row, col]`` of the worst ray or pixel (the largest relative ``t`` error, a non-finite one
+    first; the largest colour error among the pixels over tolerance, mirrors and glass apart; the smallest
+    p-value of the z-test), with its ``value``; for the 99th percentile of the ``t`` error, ``over`` of ``of``:
+    the hits on the exact sphere over its limit."""
+    maps, out = result.maps, {}
+    if "t_rel_err" in maps and "custom_index" in maps:
+        width = maps["t_rel_err"].shape[-1]
+        rel = np.asarray(maps["t_rel_err"], dtype=np.float64).ravel()
+        index = np.asarray(maps["custom_index"]).ravel()
+        same = (index >= 0) & (index == np.asarray(maps["exact_index"]).ravel())
+        if same.any():
+            rank = np.where(same, np.where(np.isfinite(rel), rel, np.inf), -1.0)  # non-finite: the worst
+            k = int(np.argmax(rank))
+            out["t_rel_err_max"] = {"pixel": list(divmod(k, width)), "value": float(rel[k])}
+            limit = result.thresholds.get("t_rel_err_p99_max")
+            if limit is not None:
+                out["t_rel_err_p99"] = {"over": int(np.count_nonzero(rank > limit)), "of": int(same.sum())}
+    over = maps.get("over_tolerance")
+    if over is not None and "abs_err" in maps:
+        secondary = maps.get("secondary_pixels")
+        for metric, mask in (("pixel_fail_fraction", over if secondary is None else over & ~secondary),
+                             ("secondary_fail_fraction", None if secondary is None else over & secondary)):
+            if mask is not None and mask.any():
+                err = np.nan_to_num(np.asarray(maps["abs_err"], dtype=np.float64), nan=np.inf)
+                k = int(np.argmax(np.where(mask, err, -1.0)))
+                out[metric] = {"pixel": list(divmod(k, mask.shape[1])), "value": float(err.flat[k])}
+    if maps.get("p_value") is not None:
+        p_value = np.nan_to_num(np.asarray(maps["p_value"], dtype=np.float64), nan=-1.0)
+        k = int(np.argmin(p_value))
+        out["mc_fail_fraction"] = {"pixel": list(divmod(k, p_value.shape[1])), "value": float(p_value.flat[k])}
+    return out
 
 
 def stiff_record(outcome: StiffOutcome) -> dict:

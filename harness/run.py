@@ -106,6 +106,8 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
                                     reference_wrong=ray_class == REFERENCE_WRONG)
             metrics["shading"] = pixels.metrics
             maps.update(abs_err=pixels.abs_err, over_tolerance=pixels.over_tolerance)
+            if plan.has("secondary"):
+                maps["secondary_pixels"] = specular  # their failures are the secondary stage's
         metrics["image metrics"] = image_metrics(custom.radiance, reference.radiance, plan)
         clock.stop()
     verdict = gate.evaluate({k: v for stage in metrics.values() for k, v in stage.items()}, thresholds, precision,

@@ -17,7 +17,8 @@ from harness.custom.shade import shade as numpy_shade
 from harness.plan import plan_scene
 from harness.rays import primary_rays
 from harness.records import Hits
-from harness.results import PASS
+from harness.report.console import scene_lines
+from harness.results import PASS, scene_record
 from harness.run import run_scene
 from harness.scene_file import load_scene, parse_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
@@ -69,7 +70,7 @@ def test_same_radiance_as_the_numpy_shader(name, precision):
 def test_sampled_scenes_pass_the_same_gate(name, tmp_path):
     scene = _shipped(name)
     result = run_scene(scene, DRJIT_INTERSECTORS["rtg-f32-drjit"], tmp_path / name)
-    assert result.status == PASS, result.summary_line()
+    assert result.status == PASS, _lines(result)
 
 
 @pytest.fixture
@@ -127,3 +128,8 @@ def test_lights_add_shadow_rays_and_only_sampled_lights_need_random_numbers(kern
     drjit_shade.shade(one, rays, hits, None, DRJIT_INTERSECTORS["rtg-f32-drjit"])  # no rng: nothing sampled
     with pytest.raises(ValueError, match="needs sampling"):
         drjit_shade.shade(_shipped("environment_lit"), rays, hits, None, DRJIT_INTERSECTORS["rtg-f32-drjit"])
+
+
+def _lines(result) -> str:
+    """What the console says of ``result`` (an assertion's message)."""
+    return "\n".join(scene_lines(scene_record(result)))

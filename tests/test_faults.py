@@ -11,7 +11,8 @@ import pytest
 from harness.custom import shade
 from harness.custom.intersect import INTERSECTORS
 from harness.custom.render import CustomRenderer
-from harness.results import FAIL, PASS
+from harness.report.console import scene_lines
+from harness.results import FAIL, PASS, scene_record
 from harness.run import run_scene
 from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
@@ -52,10 +53,15 @@ class BothFaults(DimmerMirror, WrongIor):
 def test_fault_fails_the_right_scene_and_stage(tmp_path, fault, scene, stage):
     assert _run(scene, tmp_path / "before").status == PASS
     result = _run(scene, tmp_path / "after", fault)
-    assert result.status == FAIL, result.summary_line()
-    assert result.verdict.failed_stages == (stage,), result.summary_line()
+    assert result.status == FAIL, _lines(result)
+    assert result.verdict.failed_stages == (stage,), _lines(result)
 
 
 def test_faults_leave_unrelated_scenes_alone(tmp_path):
     for name in ("diffuse_shadows_ground", "environment_lit"):
         assert _run(name, tmp_path, BothFaults).status == PASS, name
+
+
+def _lines(result) -> str:
+    """What the console says of ``result`` (an assertion's message)."""
+    return "\n".join(scene_lines(scene_record(result)))

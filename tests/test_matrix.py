@@ -22,9 +22,13 @@ def test_two_intersectors_one_report_each_and_a_matrix(tmp_path, capsys):
                  "--reports", str(tmp_path / "r"), "--junit", str(junit), "--json", str(results)])
     out = capsys.readouterr().out
     assert code == 1, out  # the plugin fails near_clip_spheres: the worst of the two
-    lines = [line for line in out.splitlines() if not line.startswith("report:")]
-    assert len(lines) == 4 and all(line.startswith(("[rtg-f32] ", f"[{spec}] ")) for line in lines), out
-    assert f"[{spec}] near_clip_spheres: FAIL (worst: hits contract_violations" in out
+    lines = out.splitlines()
+    assert lines[0].startswith("harness ") and f"intersectors rtg-f32, {spec} -- 2 scenes from " in lines[0], out
+    assert lines[-2].startswith("=== 1 failed, 3 passed in ") and lines[-1].startswith("report: "), out
+    scene_lines = [line for line in lines[1:-2] if not line.startswith(" ")]  # check lines are indented
+    assert len(scene_lines) == 4 and all(line.startswith(("[rtg-f32] ", f"[{spec}] ")) for line in scene_lines), out
+    failing = lines.index(next(line for line in lines if line.startswith(f"[{spec}] near_clip_spheres: FAIL (")))
+    assert lines[failing + 1].startswith("    hits contract_violations: "), out
     summary = json.loads(results.read_text())
     assert [e["intersector"] for e in summary["entrants"]] == ["rtg-f32", spec]
     assert [e["verdict"] for e in summary["entrants"]] == ["pass", "fail"] and summary["verdict"] == "fail"

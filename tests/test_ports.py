@@ -47,12 +47,15 @@ def test_decisive_scenes(tmp_path, capsys, port):
     scenes = DECISIVE[port]
     code = main(["run", *scenes, "--intersector", _spec(port), "--no-stiff", "--reports", str(tmp_path)])
     out = capsys.readouterr().out
+    lines = out.splitlines()
     for scene, check in scenes.items():
-        line = next(line for line in out.splitlines() if f"] {scene}: " in line)
+        at = next(k for k, line in enumerate(lines) if f"] {scene}: " in line)
         if check is None:
-            assert f"{scene}: PASS" in line, line
+            assert f"{scene}: PASS" in lines[at], lines[at]
         else:
-            assert f"{scene}: FAIL (worst: {check}" in line, line
+            assert f"{scene}: FAIL (" in lines[at], lines[at]
+            checks = [line.strip() for line in lines[at + 1:] if line.startswith("    ")][:20]
+            assert any(line.startswith(f"{check}: ") for line in checks), out  # one line per failing check
     assert code == (1 if any(scenes.values()) else 0), out
 
 

@@ -79,3 +79,41 @@ def check_outputs(args, needed_bytes: int, latest: tuple[str, ...] = ("latest",)
     for option, attr in (("--json", "json"), ("--junit", "junit"), ("-o", "output")):
         if getattr(args, attr, None) is not None:
             check_output_file(getattr(args, attr), option)
+
+
+def shown_path(path: Path | str) -> str:
+    """``path`` as a log shows it: relative to the working directory where it lies inside it."""
+    from harness.report.ci import shown_path as relative
+
+    return relative(path)
+
+
+def mitsuba_text() -> str:
+    """``Mitsuba 3.9.1 llvm_ad_rgb, Dr.Jit 1.5.0``: the installed versions (read from the packages' metadata,
+    without importing them) and the variant this machine runs (:func:`harness.reference.mitsuba_env.choose_variant`)."""
+    from importlib import metadata
+
+    from harness.reference.mitsuba_env import choose_variant
+
+    def version(distribution: str) -> str:
+        try:
+            return metadata.version(distribution)
+        except metadata.PackageNotFoundError:
+            return "(not installed)"
+
+    return f"Mitsuba {version('mitsuba')} {choose_variant().variant}, Dr.Jit {version('drjit')}"
+
+
+def report_to_ci(markdown: str, annotations: list[str]) -> None:
+    """On GitHub Actions: append ``markdown`` to the job summary, the file ``GITHUB_STEP_SUMMARY`` names, and
+    where ``GITHUB_ACTIONS`` is ``true`` print the ``annotations`` (workflow commands: :mod:`harness.report.ci`)."""
+    import os
+
+    from harness.report import ci
+
+    summary_file = os.environ.get("GITHUB_STEP_SUMMARY")
+    if summary_file:
+        ci.append_step_summary(summary_file, markdown)
+    if os.environ.get("GITHUB_ACTIONS") == "true":
+        for line in annotations:
+            print(line)

@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from harness import __version__
 from harness.cli.common import (
     DEFAULT_REPORTS_DIR,
     STARTED,
@@ -14,8 +15,11 @@ from harness.cli.common import (
     check_outputs,
     command_line,
     intersector_options,
+    mitsuba_text,
+    report_to_ci,
     resolve_intersectors,
     scenes_option,
+    shown_path,
     write_out,
 )
 from harness.errors import InputError
@@ -66,6 +70,7 @@ def cmd_run(args) -> int:
     from harness.entrants import DEFAULT_INTERSECTOR
     from harness.outputs import report_bytes
     from harness.project import load_project
+    from harness.report import ci, console
     from harness.report.junit import junit_xml
     from harness.scene_folder import load_scenes, scene_paths
     from harness.suite import run_matrix, run_suite, shard_of, shard_record
@@ -86,6 +91,11 @@ def cmd_run(args) -> int:
         scenes = shard_of(scenes, *shard)
     check_outputs(args, report_bytes([s.camera.width * s.camera.height for s in scenes], len(specs)))
     intersectors = resolve_intersectors(args, specs)
+    header = console.header_line(harness_version=__version__, mitsuba=mitsuba_text(),
+                                 intersectors=[i.name for i in intersectors], scenes=len(scenes),
+                                 scenes_dir=shown_path(args.scenes),
+                                 note=f"shard {shard[0]}/{shard[1]}" if shard else "")
+    print(header, flush=True)  # before the progress on stderr
     sweep = args.reports / SWEEP_LATEST
     options = dict(stiff=not args.no_stiff,
                    refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
@@ -101,18 +111,33 @@ def cmd_run(args) -> int:
         suites = outcome.suites
         parts = [(suite.summary["intersector"], suite.summary) for suite in suites]
     for suite in suites:
-        for result in suite.results:
-            print(result.summary_line())
-        if suite.stability:
-            print(f"[{suite.summary['intersector']}] {suite.stability.line()}")
+        name = suite.summary["intersector"]
+        records = {r["name"]: r for r in suite.summary["scenes"]}
+        for result in suite.results:  # in the order they ran
+            print("\n".join(console.scene_lines(records[result.name], name)))
+        if suite.stability and suite.stability.failed:
+            print(f"[{name}] {console.stiff_status_line(suite.summary['stability'])}")
+            for line in console.stiff_failure_lines(suite.summary["stability"]):
+                print(console.INDENT + line)
+        elif suite.stability:
+            print(f"[{name}] {suite.stability.line()}")
         if "baseline" in suite.summary:
-            print(f"[{suite.summary['intersector']}] {_baseline_line(suite.summary['baseline'])}")
+            print(f"[{name}] {_baseline_line(suite.summary['baseline'])}")
             for regression in suite.summary["baseline"]["regressions"][1:]:
-                print(f"[{suite.summary['intersector']}] baseline regression: {regression['text']}")
+                print(f"[{name}] baseline regression: {regression['text']}")
     if args.json:
         write_out(args.json, results.dumps(outcome.summary), "--json")
     if args.junit:
         write_out(args.junit, junit_xml(outcome.summary, parts), "--junit")
+    entries = [(suite.summary["intersector"], suite.summary) for suite in suites]
+    extras = [f"{part} ({name})" if len(suites) > 1 else part
+              for name, summary in entries for part in console.run_extras(summary)]
+    tally = console.tally_line([r["status"] for _, summary in entries for r in summary["scenes"]],
+                               time.perf_counter() - STARTED, extras)
+    report_to_ci(ci.step_summary("harness run: " + outcome.summary["verdict"].upper(), entries, tally, header,
+                                 str(outcome.index)),
+                 ci.annotations(entries, lambda scene: args.scenes / scene / "scene.toml"))
+    print(tally)
     print(f"report: {outcome.index}")
     return outcome.exit_code
 
@@ -180,6 +205,7 @@ def cmd_merge(args) -> int:
     from harness import results
     from harness.errors import StaleShard
     from harness.outputs import RUN_OVERHEAD_BYTES, run_folder
+    from harness.report import ci, console
     from harness.report.junit import junit_xml
     from harness.report.merge import plan_merge, write_merge
 
@@ -196,12 +222,33 @@ def cmd_merge(args) -> int:
     with run_folder(run_dir):
         index = write_merge(merge, run_dir)
         results.point_latest(args.reports, run_dir)
+    first = merge.shards[0].summary
+    scenes_dir = Path(first["shard"]["scenes_dir"])
+    references = sorted({f"{s['provenance'].get('mitsuba_version', '?')} {s['provenance'].get('variant', '?')}"
+                         for s in summary["scenes"] if s.get("provenance")})
+    header = console.header_line(
+        harness_version=summary["harness_version"], intersectors=[summary["intersector"]],
+        mitsuba=f"references by Mitsuba {', '.join(references) or '(none read)'}",
+        scenes=len(summary["scenes"]), scenes_dir=shown_path(scenes_dir), note=f"{len(merge.shards)} shards merged")
+    print(header)
     for scene in summary["scenes"]:
-        print(f"{scene['name']}: {scene['status'].upper()}")
+        print("\n".join(console.scene_lines(scene, summary["intersector"])))
+    if summary.get("stability"):
+        print(f"[{summary['intersector']}] " + (console.stiff_status_line(summary["stability"])
+                                                if summary["stability"]["verdict"] == results.FAIL else "stiff: PASS"))
+        for line in console.stiff_failure_lines(summary["stability"]):
+            print(console.INDENT + line)
     if args.json:
         write_out(args.json, merge.results_text, "--json")
     if junit is not None:
         write_out(args.junit, junit, "--junit")
+    machine_seconds = sum(summary.get("timings", {}).values())
+    tally = console.tally_line([s["status"] for s in summary["scenes"]], machine_seconds, console.run_extras(summary),
+                               where=f"of machine time over {len(merge.shards)} shards")
+    entries = [(summary["intersector"], summary)]
+    report_to_ci(ci.step_summary("harness merge: " + summary["verdict"].upper(), entries, tally, header, str(index)),
+                 ci.annotations(entries, lambda scene: scenes_dir / scene / "scene.toml"))
+    print(tally)
     print(f"report: {index}")
     return results.exit_code(summary)
 

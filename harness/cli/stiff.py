@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 from pathlib import Path
 
 from harness.cli.common import (
     DEFAULT_REPORTS_DIR,
+    STARTED,
     SWEEP_LATEST,
     check_outputs,
     command_line,
     intersector_options,
+    report_to_ci,
     resolve_intersectors,
     scenes_option,
     write_out,
@@ -47,6 +50,7 @@ def cmd_stiff(args) -> int:
     from harness.entrants import registry
     from harness.outputs import RUN_OVERHEAD_BYTES, run_folder
     from harness.project import load_project
+    from harness.report import ci, console
     from harness.report.html import write_stiff_report
     from harness.report.junit import junit_xml
     from harness.results import new_run_dir, point_latest
@@ -72,21 +76,21 @@ def cmd_stiff(args) -> int:
         print(f"wrote {write_thresholds(outcome.result)}")
         outcome = dataclasses.replace(outcome, violations=[], thresholds=load_thresholds())
     result = outcome.result
+    summary = results_layer.stiff_summary(outcome, command=command_line())
+    failures = console.stiff_failure_lines(summary["stability"])
     for entrant in result.entrants:
         cells = [result.cell(entrant, f) for f in result.families]
         wrong = {c.family: c.wrong for c in cells if c.wrong}
         precision = {"f32": "float32", "f64": "float64"}.get(cells[0].precision, "?") if cells else "?"
         print(f"{entrant} ({precision}): {sum(wrong.values())} wrong rays of {sum(c.rays for c in cells)}"
               + (f" ({', '.join(f'{k} {v}' for k, v in wrong.items())})" if wrong else ""))
-    for violation in outcome.envelope_violations:
-        print(violation.line())
-    for violation in outcome.violations:
-        print(f"outside thresholds: {violation.line()}")
+        for line in failures:  # one per failing family, under its entrant
+            if line.startswith(f"{entrant} on "):
+                print(console.INDENT + line)
     for expected in outcome.expected:
         print(f"expected to fail: {expected['entrant']} on {expected['family']} ({expected['reason']})")
-    print(outcome.line())
+    print(console.stiff_status_line(summary["stability"]) if outcome.failed else outcome.line())
     run_dir = new_run_dir(args.reports)
-    summary = results_layer.stiff_summary(outcome, command=command_line())
     with run_folder(run_dir):
         page = write_stiff_report(run_dir, outcome, summary)
         point_latest(args.reports, run_dir)
@@ -94,6 +98,10 @@ def cmd_stiff(args) -> int:
         write_out(args.json, results_layer.dumps(summary), "--json")
     if args.junit:
         write_out(args.junit, junit_xml(summary), "--junit")
+    tally = console.stiff_tally(summary["stability"], time.perf_counter() - STARTED)
+    report_to_ci(ci.stiff_step_summary("harness stiff: " + summary["verdict"].upper(), summary["stability"], tally,
+                                       str(page)), ci.stiff_annotations(summary["stability"]))
+    print(tally)
     print(f"report: {page}")
     return EXIT_FAIL if outcome.failed else EXIT_PASS
 

@@ -1,11 +1,14 @@
-"""JUnit XML from a run's ``results.json`` content (in memory): one test case per scene and stage, a failure
-naming the metric, its value and its threshold (what CI systems display)."""
+"""JUnit XML from a run's ``results.json`` content (in memory): one test case per scene and stage. A failure's
+message states what failed, with the counts, in the console's words (:mod:`harness.report.console`: value,
+limit, how far over, the rays or pixels of how many, their classes); its text repeats that, adds the diagnoses,
+and then each limit's reason, labelled ``Limit's reason`` (why the limit is where it is, not what went wrong)."""
 
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from harness.results import ERROR, XFAIL, XPASS, format_number
+from harness.report import console
+from harness.results import ERROR, XFAIL, XPASS
 
 
 def junit_xml(results: dict, parts: list[tuple[str, dict]] = ()) -> str:
@@ -37,15 +40,19 @@ def _cases(suite: ET.Element, results: dict, counts: dict, prefix: str) -> None:
                 continue
             failing = [c for c in scene["checks"] if c["stage"] == stage and not c["passed"]]
             if scene["status"] == XFAIL and failing:
-                ET.SubElement(case, "skipped", message="expected to fail ([expect] in the scene file)")
+                expectation = scene.get("expectation") or {}
+                ET.SubElement(case, "skipped", message="expected to fail: " + (
+                    expectation.get("reason") or "[expect] in the scene file"))
                 counts["skipped"] += 1
             elif scene["status"] == XPASS and stage == stages[0]:
-                ET.SubElement(case, "failure", message="passed although [expect] says it fails: update the scene")
+                ET.SubElement(case, "failure", message=console.summary_text(scene))
                 counts["failures"] += 1
             elif failing:
-                message = "; ".join(f"{c['metric']} = {format_number(c['value'])} > {format_number(c['limit'])} "
-                                    f"(gate.{c['key']})" for c in failing)
-                ET.SubElement(case, "failure", message=message).text = "\n".join(c["reason"] for c in failing)
+                lines = [console.check_line(scene, c) for c in failing]
+                diagnoses = [f"Diagnosis: {d['text']}" for d in scene.get("diagnoses", [])] if stage == "hits" else []
+                reasons = [f"Limit's reason ({c['metric']} <= {console.number(c['limit'])}, gate.{c['key']}): "
+                           f"{c['reason']}" for c in failing]
+                ET.SubElement(case, "failure", message="; ".join(lines)).text = "\n".join(lines + diagnoses + reasons)
                 counts["failures"] += 1
     stability = results.get("stability")
     if stability:
@@ -62,20 +69,19 @@ def _cases(suite: ET.Element, results: dict, counts: dict, prefix: str) -> None:
 
 
 def _stiff_cases(suite: ET.Element, stability: dict, counts: dict) -> None:
-    """One case per entrant and family; a failure names the required envelope it leaves (with the reason) or
-    the calibrated threshold it exceeds."""
+    """One case per entrant and family; a failure states the wrong rays where the required envelope holds every
+    one (then that envelope's reason) or the calibrated threshold it exceeds."""
     envelope = {(v["entrant"], v["family"]): v for v in stability.get("envelope_violations", [])}
-    thresholds: dict = {}
-    for v in stability["violations"]:
-        thresholds.setdefault((v["entrant"], v["family"]), []).append(v)
+    failures: dict = {}
+    for entrant, family, what in console.stiff_failures(stability):
+        failures.setdefault((entrant, family), []).append(what)
     for cell in stability["cells"]:
         key = (cell["entrant"], cell["family"])
         case = ET.SubElement(suite, "testcase", classname=f"harness.stiff.{cell['entrant']}", name=cell["family"])
         counts["tests"] += 1
-        messages = [envelope[key]["line"]] if key in envelope else []
-        messages += [f"{v['metric']} = {format_number(v['value'])} > {format_number(v['limit'])} (calibrated)"
-                     for v in thresholds.get(key, [])]
+        messages = failures.get(key, [])
         if messages:
             failure = ET.SubElement(case, "failure", message="; ".join(messages))
-            failure.text = envelope[key]["reason"] if key in envelope else ""
+            failure.text = "\n".join(messages + ([f"Limit's reason (the required envelope): {envelope[key]['reason']}"]
+                                                  if key in envelope else []))
             counts["failures"] += 1
