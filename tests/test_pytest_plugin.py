@@ -45,6 +45,9 @@ def test_leaving(harness_gate):
         os._exit(0)
 
     harness_gate(leaves, scenes=["single_flat_sphere"], name="leaves")
+
+def test_bad_expectation(harness_gate):
+    harness_gate(good, scenes="single_flat_sphere", expect=[{"scene": "single_flat_sphere", "verdict": "fail"}])
 '''
 
 
@@ -52,9 +55,22 @@ def test_fixture_passes_a_good_intersector_and_fails_a_broken_one(pytester, tmp_
     pytester.makepyfile(test_project=PROJECT_TEST)
     reports = tmp_path / "reports"
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider", f"--harness-reports={reports}")
-    result.assert_outcomes(passed=1, failed=3)  # the session outlives a plugin that calls os._exit
-    result.stdout.fnmatch_lines(["*harness gate failed for *far_root*", "*far_sphere: FAIL*hits custom_wrong*",
-                                 f"*report: {reports}*index.html*"])
-    result.stdout.fnmatch_lines(["*harness gate could not run test_project:raises: *not implemented yet*"])
-    result.stdout.fnmatch_lines(["*harness gate could not run leaves: plugin 'leaves': its process exited with "
+    result.assert_outcomes(passed=1, failed=4)  # the session outlives a plugin that calls os._exit
+    # The console's lines: the scene, one line per failing check with its counts, the tally, the report.
+    result.stdout.fnmatch_lines(["harness gate failed for test_project:far_root:",
+                                 "  far_sphere: FAIL (5 of 8 checks over their limits, * s)",
+                                 "      hits custom_wrong: 10,316 of 19,200 rays (54 %), all wrong-root hits; limit 0; *",
+                                 "      hits t_rel_err_p99: * the limit",
+                                 "*",
+                                 "=== 1 failed in * s ===",
+                                 f"report: {reports}*index.html"])
+    result.stdout.fnmatch_lines(["harness gate could not run test_project:raises: *not implemented yet"])
+    result.stdout.fnmatch_lines(["harness gate could not run leaves: plugin 'leaves': its process exited with "
                                  "code 0 during a call*"])
+    result.stdout.fnmatch_lines(["harness gate could not run test_project:good: harness_gate(...): "
+                                 "expect[0].reason: missing required key"])
+    out = result.stdout.str()
+    assert "During handling of the above exception" not in out and "Traceback" not in out, out
+    for once in ("hits custom_wrong: 10,316 of 19,200 rays", "=== 1 failed in ", "not implemented yet",
+                 "its process exited with code 0", "expect[0].reason: missing required key"):
+        assert out.count(once) == 1, f"{once!r} printed {out.count(once)} times:\n{out}"

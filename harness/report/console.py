@@ -105,9 +105,10 @@ def header_line(*, harness_version: str, mitsuba: str, intersectors: list[str], 
     return f"harness {harness_version} -- {mitsuba} -- {who} -- {where}"
 
 
-def tally_line(statuses, seconds: float, extra: list[str] = (), where: str = "") -> str:
+def tally_line(statuses, seconds: float, extra: list[str] = (), where: str = "", of: str = "") -> str:
     """``=== 2 failed, 14 passed, 2 xfailed in 41 s ===`` from the scenes' statuses (of every intersector);
-    ``extra``: more parts (``stiff failed``, ``3 baseline regressions``); ``where``: after the time."""
+    ``extra``: more parts (``stiff failed``, ``3 baseline regressions``); ``where``: after the time; ``of``: what
+    was counted, where not scenes (``of 24 entrant x family cells``)."""
     statuses = list(statuses)
     parts = []
     for status, word in TALLY_WORDS:
@@ -115,6 +116,8 @@ def tally_line(statuses, seconds: float, extra: list[str] = (), where: str = "")
         if n:
             parts.append(f"{n} {word}{'s' if status == ERROR and n != 1 else ''}")
     parts += list(extra)
+    if of and parts:
+        parts[-1] += f" of {len(statuses)} {of}"
     time_part = f"in {seconds_text(seconds)}" + (f" {where}" if where else "")
     return f"=== {', '.join(parts) or 'no scenes'} {time_part} ==="
 
@@ -326,4 +329,4 @@ def stiff_tally(stability: dict, seconds: float) -> str:
     for cell in stability.get("cells", []):
         key = (cell["entrant"], cell["family"])
         statuses.append(FAIL if key in failed else XPASS if key in xpassed else XFAIL if key in xfailed else PASS)
-    return tally_line(statuses, seconds, where="(entrant x family)")
+    return tally_line(statuses, seconds, of="entrant x family cells")
