@@ -83,8 +83,10 @@ def test_far_root_plugin_fails_and_names_scenes(tmp_path, capsys):
     assert code == 1
     failing = {n for n, v in verdicts(out).items() if v == "FAIL"}
     assert failing == set(SHIPPED_SCENES), out
-    assert all("hits custom_wrong" in line for line in out.splitlines()
-               if line.startswith("[") and line.split("] ", 1)[1].split(":")[0] in failing), out
+    lines = out.splitlines()
+    for k, line in enumerate(lines):  # each failing scene's first check line: the wrong rays
+        if line.startswith("[") and line.split("] ", 1)[1].split(":")[0] in failing:
+            assert lines[k + 1].startswith("    hits custom_wrong: ") and "wrong-root hits" in lines[k + 1], out
     assert "stiff: FAIL (" in out and "outside the required envelope" in out, "a plugin is gated by the envelopes"
     record = json.loads((tmp_path / "latest" / "results.json").read_text())["scenes"][0]
     assert record["metrics"]["hits"]["custom wrong root"] > 0
@@ -220,7 +222,8 @@ def test_junit_and_json_outputs(tmp_path, capsys):
     assert set(cases) == {("harness.far_sphere", s) for s in ("hits", "shading", "shadows")} | {
         ("harness.single_flat_sphere", "hits")}
     failure = cases[("harness.far_sphere", "hits")].find("failure")
-    assert "t_rel_err_p99 = " in failure.get("message") and "> 1e-05 (gate.t_rel_err_p99_max)" in failure.get("message")
+    assert "hits t_rel_err_p99: " in failure.get("message") and "; limit 1e-05: " in failure.get("message")
+    assert "Limit's reason (t_rel_err_p99 <= 1e-05, gate.t_rel_err_p99_max): " in failure.text
     assert cases[("harness.single_flat_sphere", "hits")].find("failure") is None
     assert suite.get("failures") == "2" and suite.get("tests") == "4"
     assert json.loads(results.read_text())["verdict"] == "fail"

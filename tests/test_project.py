@@ -81,7 +81,8 @@ def test_an_expected_stiff_failure_is_waived_and_named(tmp_path, capsys):
     spec = f"{tmp_path / 'long_d.py'}:intersect"
     base = ["stiff", "--family", "unnormalized", "--rays", "700", "--intersector", spec, "--reports", str(tmp_path)]
     assert main(base) == 1
-    assert "on unnormalized: outside the required envelope, errs at 10000 (" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "on unnormalized: outside the required envelope, " in out and "unit of t): 10000: " in out, out
     config = _project(tmp_path, '[[tool.sphere-harness.expect]]\nstiff = "unnormalized"\nverdict = "fail"\n'
                                 'reason = "our rays are unit length"\n')
     assert main([*base, "--config", str(config)]) == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -66,7 +67,10 @@ def test_cli_runs_a_plugin_and_writes_the_page(tmp_path, capsys):
     out = capsys.readouterr().out
     assert code == 1, out  # a plugin is gated by its precision class's required envelopes
     assert "tests.plugins.faulty:far_root (float64):" in out and "wrong rays" in out
-    assert "tests.plugins.faulty:far_root on far: outside the required envelope, errs at 10 (" in out
+    # Under its entrant, one line per failing family: the wrong rays of how many, at each value it must hold.
+    assert "    tests.plugins.faulty:far_root on far: outside the required envelope, " in out, out
+    assert re.search(r"rays wrong where it must hold every ray \(by distance / radius: 10: \d+ of \d+, ", out), out
+    assert re.search(r"^=== 1 failed, 3 passed of 4 entrant x family cells in \d+(\.\d+)? s ===$", out, re.M), out
     record = json.loads((tmp_path / "latest" / "results.json").read_text())["stability"]
     assert record["gated_entrants"] == ["rtg-f32"]
     far_root = {c["family"]: c for c in record["cells"] if c["entrant"] == "tests.plugins.faulty:far_root"}
