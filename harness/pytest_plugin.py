@@ -10,8 +10,9 @@ Installed with the package (entry point ``pytest11``), it provides the
 ``intersect`` has the plugin contract (README: "Your own intersector"). The
 test fails when a scene fails its gate, a reference is missing or stale, the
 stiff families leave their required envelopes, or the run regresses against
-the project's baseline, with the failing scenes, their worst checks and the
-report's path in the message. The project's ``[tool.sphere-harness]`` (in the
+the project's baseline; its message is the console's: each failing scene with
+one line per failing check (value, limit, how far over, counts), the tally
+and the report's path (:mod:`harness.report.console`). The project's ``[tool.sphere-harness]`` (in the
 pytest root's ``pyproject.toml``: expected failures with reasons, the
 baseline) applies; ``expect=`` adds expectations and ``baseline=`` names a
 baseline file. Reports go to ``--harness-reports DIR`` (default: pytest's

@@ -105,15 +105,20 @@ def mitsuba_text() -> str:
 
 
 def report_to_ci(markdown: str, annotations: list[str]) -> None:
-    """On GitHub Actions: append ``markdown`` to the job summary, the file ``GITHUB_STEP_SUMMARY`` names, and
-    where ``GITHUB_ACTIONS`` is ``true`` print the ``annotations`` (workflow commands: :mod:`harness.report.ci`)."""
+    """On GitHub Actions: append ``markdown`` to the job summary, the file ``GITHUB_STEP_SUMMARY`` names (a
+    warning on stderr where it cannot be written), and where ``GITHUB_ACTIONS`` is ``true`` print the
+    ``annotations`` (workflow commands: :mod:`harness.report.ci`)."""
     import os
 
+    from harness.errors import OutputError
     from harness.report import ci
 
     summary_file = os.environ.get("GITHUB_STEP_SUMMARY")
     if summary_file:
-        ci.append_step_summary(summary_file, markdown)
+        try:
+            ci.append_step_summary(summary_file, markdown)
+        except OutputError as e:  # the summary is an extra: the gate's verdict and exit code stand
+            print(f"warning: {e}", file=sys.stderr)
     if os.environ.get("GITHUB_ACTIONS") == "true":
         for line in annotations:
             print(line)

@@ -109,8 +109,11 @@ def stiff_annotations(stability: dict) -> list[str]:
 
 def stiff_step_summary(title: str, stability: dict, tally: str, report: str = "") -> str:
     """The job summary of ``harness stiff``: one row per failing entrant and family, then the tally."""
-    lines = [f"### {title}", "", "| entrant x family | what failed |", "| --- | --- |"]
-    for entrant, family, what in console.stiff_failures(stability):
+    failures = console.stiff_failures(stability)
+    lines = [f"### {title}", ""]
+    if failures:
+        lines += ["| entrant x family | what failed |", "| --- | --- |"]
+    for entrant, family, what in failures:
         lines.append(f"| {_cell(f'{entrant} on {family}')} | {_cell(what)} |")
     lines += ["", f"**{tally.strip('= ')}**"] + (["", f"report: `{report}`"] if report else [])
     return "\n".join(lines) + "\n\n"

@@ -165,9 +165,9 @@ def status_text(record: dict) -> str:
         where = (record.get("expectation") or {}).get("source") or "[expect] in the scene file"
         detail = f"expected to fail, passed: update {where}"
     elif status == XFAIL:
-        expectation = record.get("expectation") or {}
-        why = expectation.get("reason") or "[expect] in the scene file"
-        detail = f"expected: {why}; {len(failing)} of {len(checks)} checks over their limits"
+        reason = (record.get("expectation") or {}).get("reason")
+        why = f"expected to fail: {reason};" if reason else "expected to fail by [expect] in the scene file;"
+        detail = f"{why} {len(failing)} of {len(checks)} checks over their limits, {took}"
     elif failing:
         detail = f"{len(failing)} of {len(checks)} checks over their limits, {took}"
     else:
