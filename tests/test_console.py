@@ -15,12 +15,13 @@ import xml.etree.ElementTree as ET
 from importlib import metadata
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from harness import __version__
 from harness.cli import main
 from harness.report import ci, console
-from harness.results import ERROR, FAIL, PASS, XFAIL, XPASS
+from harness.results import ERROR, FAIL, PASS, XFAIL, XPASS, SceneResult, check_evidence
 
 ROOT = Path(__file__).parent.parent
 README = ROOT / "README.md"
@@ -140,6 +141,27 @@ def test_check_line_of_a_synthetic_record():
     assert console.check_line(record, check) == "hits t_rel_err_p99: 4.2e-05; limit 1e-05: 4.2x the limit"
     check = {"stage": "hits", "metric": "t_rel_err_max", "value": "nan", "limit": 1e-3, "passed": False}
     assert console.check_line(record, check) == "hits t_rel_err_max: not finite; limit 0.001"
+
+
+def test_evidence_points_at_the_worst_pixel():
+    """Row-major pixels: a non-finite t error is the worst; mirrors' and glass's pixels are the secondary
+    stage's; the smallest p-value is the z-test's worst."""
+    t = np.zeros((2, 3))
+    t[1, 2], t[0, 1] = 0.5, np.nan
+    index = np.zeros(6, dtype=int)
+    index[5] = -1  # a miss: not a hit on the exact sphere
+    abs_err = np.array([[0.1, 0.9, 0.0], [0.3, 0.0, 0.2]])
+    over = abs_err > 0.05
+    secondary = np.array([[False, True, False], [False, False, False]])
+    p_value = np.array([[0.5, 0.5, 1e-9], [0.5, 0.5, 0.5]])
+    maps = {"t_rel_err": t, "custom_index": index, "exact_index": np.zeros(6, dtype=int), "abs_err": abs_err,
+            "over_tolerance": over, "secondary_pixels": secondary, "p_value": p_value}
+    evidence = check_evidence(SceneResult("s", "", FAIL, maps=maps, thresholds={"t_rel_err_p99_max": 0.1}))
+    assert evidence["t_rel_err_max"]["pixel"] == [0, 1]
+    assert evidence["t_rel_err_p99"] == {"over": 1, "of": 5}  # the NaN; the 0.5 lies on the miss
+    assert evidence["pixel_fail_fraction"] == {"pixel": [1, 0], "value": 0.3}
+    assert evidence["secondary_fail_fraction"] == {"pixel": [0, 1], "value": 0.9}
+    assert evidence["mc_fail_fraction"]["pixel"] == [0, 2]
 
 
 # --- JUnit --------------------------------------------------------------------------------------------

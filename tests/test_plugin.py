@@ -82,7 +82,7 @@ def test_a_declared_precision_sets_the_limits(tmp_path, capsys):
     args = ["run", "far_sphere", "--intersector", f"{plugin}:intersect", "--reports", str(tmp_path / "r"),
             "--no-stiff"]
     assert main(args) == 1
-    assert "> 1e-07)" in capsys.readouterr().out  # float64's normal limit
+    assert "; limit 1e-07 rad: " in capsys.readouterr().out  # float64's normal limit
     assert main([*args, "--precision", "f32"]) == 0, capsys.readouterr().out
 
 
