@@ -242,3 +242,39 @@ def run_folder(run_dir: Path, keep: bool = False):
         if not keep:
             shutil.rmtree(run_dir, ignore_errors=True)
         raise
+
+
+# --- run folders ------------------------------------------------------------------------------------
+
+def new_run_dir(reports_dir: Path) -> Path:
+    """``reports/<UTC time>-<pid>``: two runs at once never share a folder."""
+    reports_dir.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    base = f"{stamp}-{os.getpid()}"
+    for k in range(1000):
+        path = reports_dir / (base if k == 0 else f"{base}-{k}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+    raise RuntimeError(f"cannot create a run folder in {reports_dir}")
+
+
+def point_latest(reports_dir: Path, run_dir: Path, name: str = "latest") -> Path:
+    """Make ``reports/<name>`` (default ``latest``) a relative symlink to ``run_dir``, atomically. Anything
+    there but a symlink (a folder or file of the user's) is refused, never replaced
+    (:func:`harness.outputs.check_reports_dir` refuses it before the run)."""
+    latest = reports_dir / name
+    if os.path.lexists(latest) and not latest.is_symlink():
+        raise OutputError(f"{latest}: --reports: not the symlink the harness points at the newest run; "
+                          f"move it out of {reports_dir}")
+    remove_stale_temps(reports_dir, name)
+    tmp = reports_dir / f"{temp_prefix(name)}link"
+    tmp.unlink(missing_ok=True)
+    os.symlink(run_dir.name, tmp)
+    try:
+        os.replace(tmp, latest)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return latest

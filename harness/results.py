@@ -6,7 +6,8 @@ verdict and exit code (:func:`run_verdict`, :func:`exit_code`: computed here
 only), the ``results.json`` schema (built by :func:`scene_record` and
 :func:`run_summary`, written by :func:`write_results`, read back by
 :func:`read_results`, all with :data:`SCHEMA_VERSION`), number formatting,
-and the run folders (:func:`new_run_dir`, :func:`point_latest`).
+and the run folders (:func:`harness.outputs.new_run_dir`, :func:`harness.outputs.point_latest`, also
+importable from here).
 
 The report, merge, JUnit, the suite and the CLI use it; it imports no renderer,
 no judge and no report.
@@ -16,7 +17,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 import uuid
 from dataclasses import asdict, dataclass, field
@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from harness import __version__, gate
-from harness.errors import InputError, OutputError
-from harness.outputs import remove_stale_temps, temp_prefix
+from harness.errors import InputError
+from harness.outputs import new_run_dir, point_latest  # noqa: F401  (the run folders, named here too)
 from harness.stiff.envelopes import EnvelopeViolation, judged_precision
 from harness.stiff.families import FAMILIES, VALUE_NAMES
 from harness.stiff.stability import StabilityResult
@@ -515,39 +515,3 @@ def read_results(run_dir: Path) -> dict:
         raise InputError(f"{path}: schema: expected {SCHEMA_VERSION}, got {found!r} "
                          "(written by another version of the harness: run it again)")
     return summary
-
-
-# --- run folders ------------------------------------------------------------------------------------
-
-def new_run_dir(reports_dir: Path) -> Path:
-    """``reports/<UTC time>-<pid>``: two runs at once never share a folder."""
-    reports_dir.mkdir(parents=True, exist_ok=True)
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    base = f"{stamp}-{os.getpid()}"
-    for k in range(1000):
-        path = reports_dir / (base if k == 0 else f"{base}-{k}")
-        try:
-            path.mkdir()
-            return path
-        except FileExistsError:
-            continue
-    raise RuntimeError(f"cannot create a run folder in {reports_dir}")
-
-
-def point_latest(reports_dir: Path, run_dir: Path, name: str = "latest") -> Path:
-    """Make ``reports/<name>`` (default ``latest``) a relative symlink to ``run_dir``, atomically. Anything
-    there but a symlink (a folder or file of the user's) is refused, never replaced
-    (:func:`harness.outputs.check_reports_dir` refuses it before the run)."""
-    latest = reports_dir / name
-    if os.path.lexists(latest) and not latest.is_symlink():
-        raise OutputError(f"{latest}: --reports: not the symlink the harness points at the newest run; "
-                          f"move it out of {reports_dir}")
-    remove_stale_temps(reports_dir, name)
-    tmp = reports_dir / f"{temp_prefix(name)}link"
-    tmp.unlink(missing_ok=True)
-    os.symlink(run_dir.name, tmp)
-    try:
-        os.replace(tmp, latest)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return latest

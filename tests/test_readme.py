@@ -44,3 +44,15 @@ def test_layout_names_every_module():
         p.name + "/" for p in root.iterdir() if p.is_dir() and (p / "__init__.py").is_file()}
     assert modules <= named, f"not in the README's layout: {sorted(modules - named)}"
     assert named - {"templates/", "harness/"} <= modules | {"templates/"}, sorted(named - modules)
+
+
+def test_contents_link_every_section_and_pictures_exist():
+    """The table of contents names every section, in order, and every picture the README shows is in the
+    repository (`make readme-pictures` regenerates them)."""
+    headings = re.findall(r"^## (.+)$", README, re.M)
+    assert headings[0] == "Contents"
+    linked = re.findall(r"\[([^\]]+)\]\(#[a-z0-9-]+\)", README.split("## Contents", 1)[1].split("\n## ", 1)[0])
+    assert linked == headings[1:]
+    root = Path(__file__).parent.parent
+    pictures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", README)
+    assert pictures and all((root / p).is_file() for p in pictures), pictures
