@@ -31,6 +31,7 @@ from harness.project import Expectation
 from harness.rays import primary_rays
 from harness.results import ERROR, SceneResult, status_of
 from harness.scene import REFERENCE_PEER, OutOfReach, Scene
+from harness.scene_file import expect_reason
 from harness.store import load_reference, reference_path, write_render
 
 
@@ -73,6 +74,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     ray_class = hits.ray_class.reshape(shape)
     metrics = {"hits": hits.metrics}
     diagnoses, examples = [d.record() for d in hits.diagnoses], list(hits.examples) + list(hits.reference_examples)
+    traced = {}
     if plan.has("shadows") or plan.has("secondary"):
         with clock("traced"):
             log = renderer.traced_rays(scene, rays, custom)
@@ -84,7 +86,10 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
                     metrics[stage] = judged["metrics"]
                     diagnoses += judged["diagnoses"]
                     examples += judged["examples"]
-    maps = {"ray_class": ray_class, "t_rel_err": hits.t_rel_err.reshape(shape)}
+                    traced[kind] = {"pixels": judged["pixels"], "wrong_rays": judged["wrong_rays"]}
+    maps = {"ray_class": ray_class, "t_rel_err": hits.t_rel_err.reshape(shape), "traced": traced,
+            "custom_label": hits.custom.label, "normal_err": hits.normal_err,
+            "custom_normal": None if custom.surface is None else custom.surface.n_world}
     maps.update(custom_t=custom.hits.t_param, custom_index=custom.hits.index, reference_t=reference.hits.t_param,
                 reference_index=reference.hits.index, exact_t=hits.oracle.t_float64, exact_index=hits.oracle.index)
     if plan.has("shading"):
@@ -120,7 +125,24 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         status_of(verdict.passed, expectation.verdict if expectation else scene.expected(intersector)),
         verdict, metrics, provenance, seconds=clock.total, thresholds=thresholds, precision=precision,
         stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples,
-        intersector=intersector.name, expectation=expectation.record() if expectation else None, maps=maps)
+        intersector=intersector.name,
+        expectation=expectation.record() if expectation else scene_expectation(scene, intersector), maps=maps)
+
+
+def scene_expectation(scene: Scene, intersector: Intersector) -> dict | None:
+    """The record of the scene's own ``[expect]`` entry that expects ``intersector`` to fail (the first of its
+    :attr:`~harness.entrants.Intersector.expectation_names` present), as a project's expectation records
+    itself: the verdict, the reason (:func:`harness.scene_file.expect_reason`) and where it is declared. None
+    where the scene expects it to pass."""
+    name = next((n for n in intersector.expectation_names if n in scene.expect), None)
+    if name is None or scene.expect[name] != "fail":
+        return None
+    path = Path(scene.path)
+    try:
+        shown = path.resolve().relative_to(Path.cwd().resolve())
+    except ValueError:
+        shown = path
+    return {"verdict": "fail", "reason": expect_reason(path, name), "source": f"{shown}: [expect] {name}"}
 
 
 def _reference_error(scene: Scene, intersector: Intersector, precision: str, e: ReferenceStoreError) -> SceneResult:

@@ -231,6 +231,35 @@ def _parse_expect(r: TableReader) -> dict[str, str]:
     return expect
 
 
+NO_EXPECT_REASON = "the scene file's [expect] table says so (no comment there gives the reason)"
+
+
+def expect_reason(path: Path, name: str) -> str:
+    """Why the scene file at ``path`` expects entrant ``name`` to fail, in its author's words: the comment
+    after ``name = "fail"`` in ``[expect]``, else the comment lines right above ``[expect]``, else
+    :data:`NO_EXPECT_REASON`. TOML keeps no comments, so the text is read again; the scene page shows it
+    beside the verdict that it makes expected."""
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return NO_EXPECT_REASON
+    heading = next((k for k, line in enumerate(lines) if line.strip() == "[expect]"), None)
+    if heading is None:
+        return NO_EXPECT_REASON
+    for line in lines[heading + 1:]:
+        key, _, rest = line.partition("=")
+        if line.lstrip().startswith("["):
+            break
+        if key.strip().strip('"') == name and "#" in rest:
+            return rest.split("#", 1)[1].strip()
+    above = []
+    for line in reversed(lines[:heading]):
+        if not line.lstrip().startswith("#"):
+            break
+        above.insert(0, line.lstrip()[1:].strip())
+    return " ".join(above) or NO_EXPECT_REASON
+
+
 def _array_of_tables(top: TableReader, name: str, required: bool = False) -> list:
     value = top.raw(name, [])
     if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):

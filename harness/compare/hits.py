@@ -76,6 +76,9 @@ class HitComparison:
     """The custom side's first rays of each error class, with the pixel (``row``, ``col``) each belongs to."""
     reference_examples: list[dict]
     """Mitsuba's first rays of each error class (``class`` prefixed ``Mitsuba:``), with their pixels."""
+    normal_err: np.ndarray | None = None
+    """(N,) angle (rad) between the entrant's normal and the exact one where it hits the exact sphere, NaN
+    elsewhere; None where the scene needs no surface (the report's per-pixel verdict and inspector)."""
 
 
 def arbitrate(custom: Classification, reference: Classification, same_answer: np.ndarray,
@@ -147,9 +150,12 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     }
     metrics.update({f"custom {k}": v for k, v in judged_custom.counts().items() if k != "correct"})
     metrics.update({f"Mitsuba {k}": v for k, v in judged_reference.counts().items() if k != "correct"})
+    normal_err = None
     if custom.surface is not None:
         metrics["normals_from_entrant"] = int(custom.hits.n_world is not None)
-        metrics["normal_err_max_rad"] = statistic(np.max, normal_errors(query, judged, oracle, custom.surface.n_world))
+        normal_err = np.full(count, np.nan)
+        normal_err[judged.same_sphere] = normal_errors(query, judged, oracle, custom.surface.n_world)
+        metrics["normal_err_max_rad"] = statistic(np.max, normal_err[judged.same_sphere])
         if reference.surface is not None:
             metrics["normal_err_vs_reference_max_rad"] = statistic(
                 np.max, _angle(custom.surface.n_world[both_same], reference.surface.n_world[both_same]))
@@ -160,7 +166,7 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     for example in theirs:
         example["class"] = f"Mitsuba: {example['class']}"
     return HitComparison(ray_class, t_rel_err, judged_custom, judged_reference, oracle, metrics,
-                         diagnose(query, judged, oracle), first, theirs)
+                         diagnose(query, judged, oracle), first, theirs, normal_err)
 
 
 def judge_reference(query, reference: Render, oracle: OracleResult, tolerances: dict[str, float]) -> Judgement:

@@ -15,28 +15,40 @@ import numpy as np
 
 from harness.compare.diagnose import diagnose, examples
 from harness.compare.judge import judge, oracle_for
-from harness.records import AMBIGUOUS, FALSE_HIT, FALSE_MISS, NONFINITE, OUT_OF_CONTRACT, SILHOUETTE
+from harness.records import AMBIGUOUS, FALSE_HIT, FALSE_MISS, LABELS, NONFINITE, OUT_OF_CONTRACT, SILHOUETTE
 
 SHADOW_ERRORS = (FALSE_HIT, FALSE_MISS, NONFINITE, OUT_OF_CONTRACT)
 """What is wrong for a shadow ray: occluded or not, and the contract; not which sphere or root."""
 EXAMPLES = 3
+WRONG_RAYS_MAX = 400
+"""Wrong rays per kind kept with their pixel, ray and answers for the scene page's inspector (the first ones):
+enough to explain every wrong pixel of a thin artefact, few enough that the page's data stays small (about
+0.2 kB a ray); the per-pixel counts cover them all."""
+SHADOW_LABELS = {FALSE_HIT: "false occlusion", FALSE_MISS: "leak", NONFINITE: "non-finite t",
+                 OUT_OF_CONTRACT: "blocker beyond tmax (out of contract)"}
+"""A shadow ray's errors in its own words (its ``false hit`` is an occlusion that is not there)."""
 
 
 def judge_traced(entries, kind: str, *, precision: str, band_ulps: float, silhouette_ulps: float) -> dict:
     """Judge a :class:`~harness.custom.shade.TraceLog`'s entries of one ``kind`` ('shadow' or 'secondary').
 
-    Returns ``{"metrics": ..., "examples": [...], "diagnoses": [...]}``: for shadows the counts
-    ``shadow_rays``, ``shadow_false_occlusions``, ``shadow_leaks``, ``shadow_contract_violations``,
-    ``shadow_ambiguous`` and ``shadow_wrong`` (their sum of errors); for secondary rays ``secondary_rays``,
-    ``secondary_wrong`` (every error: a wrong bounce) and ``secondary_ambiguous``."""
+    Returns ``{"metrics": ..., "examples": [...], "diagnoses": [...], "pixels": ..., "wrong_rays": [...]}``:
+    for shadows the counts ``shadow_rays``, ``shadow_false_occlusions``, ``shadow_leaks``,
+    ``shadow_contract_violations``, ``shadow_ambiguous`` and ``shadow_wrong`` (their sum of errors); for
+    secondary rays ``secondary_rays``, ``secondary_wrong`` (every error: a wrong bounce) and
+    ``secondary_ambiguous``. ``pixels``: per ray, the pixel it serves (-1: unknown), whether it is wrong and
+    whether the entrant found a blocker (``{"pixel", "wrong", "blocked"}`` arrays); ``wrong_rays``: the
+    first :data:`WRONG_RAYS_MAX` wrong rays with their pixel, ray, answer and the oracle's."""
     counts: dict[str, int] = {}
     first: list[dict] = []
     found: dict[str, dict] = {}
+    per_ray: dict[str, list[np.ndarray]] = {"pixel": [], "wrong": [], "blocked": []}
+    wrong_rays: list[dict] = []
 
     def add(key: str, value: int) -> None:
         counts[key] = counts.get(key, 0) + int(value)
 
-    for query, hits in entries:
+    for query, hits, pixels in entries:
         oracle = oracle_for(query)
         judged = judge(query, hits, oracle, precision=precision, band_ulps=band_ulps,
                        silhouette_ulps=silhouette_ulps)
@@ -51,6 +63,11 @@ def judge_traced(entries, kind: str, *, precision: str, band_ulps: float, silhou
         else:
             wrong = judged.wrong
         add(f"{kind}_wrong", wrong.sum())
+        per_ray["pixel"].append(np.asarray(pixels, dtype=np.int64))
+        per_ray["wrong"].append(np.asarray(wrong, dtype=bool))
+        per_ray["blocked"].append(np.asarray(hits.index) >= 0)
+        for i in np.flatnonzero(wrong)[:max(0, WRONG_RAYS_MAX - len(wrong_rays))]:
+            wrong_rays.append(_wrong_ray(kind, query, hits, oracle, int(label[i]), int(i), int(pixels[i])))
         for example in examples(query, judged, oracle, per_class=EXAMPLES):
             if len(first) < 2 * EXAMPLES and wrong[example["ray"]]:
                 first.append({"kind": kind, **example})
@@ -61,4 +78,17 @@ def judge_traced(entries, kind: str, *, precision: str, band_ulps: float, silhou
                   "text": f"{kind} rays: {d['first'].text}"
                           + (f" ({d['rays']} in all its passes)" if d["rays"] != d["first"].rays else "")}
                  for name, d in found.items()]
-    return {"metrics": counts, "examples": first, "diagnoses": diagnoses}
+    joined = {k: np.concatenate(v) if v else np.zeros(0, dtype=np.int64 if k == "pixel" else bool)
+              for k, v in per_ray.items()}
+    return {"metrics": counts, "examples": first, "diagnoses": diagnoses, "pixels": joined,
+            "wrong_rays": wrong_rays}
+
+
+def _wrong_ray(kind: str, query, hits, oracle, label: int, i: int, pixel: int) -> dict:
+    """One wrong traced ray as the scene page shows it: its pixel, what is wrong, the ray and both answers."""
+    return {"kind": kind, "pixel": pixel, "label": SHADOW_LABELS.get(label, LABELS[label]) if kind == "shadow"
+            else f"wrong bounce: {LABELS[label]}",
+            "origin": [float(x) for x in query.origins[i]], "direction": [float(x) for x in query.directions[i]],
+            "tmax": float(query.tmax),
+            "t": float(hits.t_param[i]), "index": int(hits.index[i]),
+            "exact_t": float(oracle.t_float64[i]), "exact_index": int(oracle.index[i])}

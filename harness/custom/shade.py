@@ -111,27 +111,32 @@ def _cosine_directions(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 class TraceLog:
-    """Every query the shader put to the intersector under test beyond the primary rays, with its answer, by
-    kind: ``shadow`` (one per light and lit point) and ``secondary`` (reflected and refracted rays). At most
-    ``max_rays`` rays per kind are kept (the first ones), so that a sampled scene's log stays small."""
+    """Every query the shader put to the intersector under test beyond the primary rays, with its answer and
+    the pixel (primary ray) each ray serves, by kind: ``shadow`` (one per light and lit point) and
+    ``secondary`` (reflected and refracted rays). At most ``max_rays`` rays per kind are kept (the first
+    ones), so that a sampled scene's log stays small. The pixels let the report say, per pixel, which of its
+    shadow or secondary rays the judge found wrong."""
 
     KINDS = ("shadow", "secondary")
 
     def __init__(self, max_rays: int = 1 << 18):
         self.max_rays = max_rays
-        self.entries: dict[str, list[tuple[Query, Hits]]] = {kind: [] for kind in self.KINDS}
+        self.entries: dict[str, list[tuple[Query, Hits, np.ndarray]]] = {kind: [] for kind in self.KINDS}
 
     def rays(self, kind: str) -> int:
-        return sum(len(q) for q, _ in self.entries[kind])
+        return sum(len(q) for q, _, _ in self.entries[kind])
 
-    def record(self, kind: str, query: Query, t, index) -> None:
+    def record(self, kind: str, query: Query, t, index, pixels=None) -> None:
+        """Keep ``query``'s rays with the answer (``t``, ``index``); ``pixels``: the primary ray of each
+        (-1 where unknown)."""
         room = self.max_rays - self.rays(kind)
         if room <= 0 or len(query) == 0:
             return
         keep = slice(0, min(room, len(query)))
+        pixels = np.full(len(query), -1, dtype=np.int64) if pixels is None else np.asarray(pixels, dtype=np.int64)
         self.entries[kind].append((
             Query(query.origins[keep], query.directions[keep], query.centers, query.radii, query.tmin, query.tmax),
-            Hits(np.asarray(t)[keep], np.asarray(index, dtype=np.int32)[keep])))
+            Hits(np.asarray(t)[keep], np.asarray(index, dtype=np.int32)[keep]), pixels[keep]))
 
 
 class NumpyShader:
@@ -154,13 +159,16 @@ class NumpyShader:
         env = scene.lights_of("constant")
         self.env = np.asarray(env[0].radiance) if env else None
         self.max_depth = scene.render.max_depth
+        # The primary ray (pixel) of each row being shaded, and of each shadow ray about to be traced: what the
+        # log records beside the rays (the seams' signatures stay as they are).
+        self._pixels = self._shadow_pixels = None
 
     def _trace(self, origins: np.ndarray, directions: np.ndarray) -> tuple[Rays, Hits, Surface]:
         rays = Rays(origins.astype(np.float32), directions.astype(np.float32), 0.0, np.inf)
         t, index = self.intersect(rays.origins, rays.directions, self.centers, self.radii, 0.0, np.inf)
         hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
         if self.log is not None:
-            self.log.record("secondary", rays.against(self.centers, self.radii), t, index)
+            self.log.record("secondary", rays.against(self.centers, self.radii), t, index, self._pixels)
         return rays, hits, surface_at(self.scene, rays, hits)
 
     def spawn(self, p: np.ndarray, n: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -174,11 +182,16 @@ class NumpyShader:
         o, d = origins.astype(np.float32), directions.astype(np.float32)
         t, blocker = self.intersect(o, d, self.centers, self.radii, 0.0, tmax)
         if self.log is not None:
-            self.log.record("shadow", Query(o, d, self.centers, self.radii, 0.0, float(tmax)), t, blocker)
+            self.log.record("shadow", Query(o, d, self.centers, self.radii, 0.0, float(tmax)), t, blocker,
+                            self._shadow_pixels)
         return np.asarray(blocker) < 0
 
-    def radiance(self, rays: Rays, hits: Hits, surface: Surface | None, depth: int) -> np.ndarray:
+    def radiance(self, rays: Rays, hits: Hits, surface: Surface | None, depth: int,
+                 pixels: np.ndarray | None = None) -> np.ndarray:
+        """Radiance along ``rays`` at path depth ``depth``; ``pixels``: the primary ray of each (default: they
+        are the primary rays)."""
         radiance = np.zeros((len(rays), 3))
+        pixels = np.arange(len(rays)) if pixels is None else pixels
         if depth > self.max_depth:
             return radiance
         kind = self.kinds[hits.index]  # index -1 picks the trailing "none"
@@ -195,6 +208,7 @@ class NumpyShader:
         for name, shader in (("diffuse", self._diffuse), ("mirror", self.mirror), ("dielectric", self._dielectric)):
             rows = np.flatnonzero(kind == name)
             if rows.size and (name != "diffuse" or self.scene.lights):
+                self._pixels = pixels[rows]
                 radiance[rows] = shader(d[rows], surface.p_world[rows], surface.n_world[rows],
                                         self.colours[hits.index[rows]], self.iors[hits.index[rows]], depth)
         return radiance
@@ -206,6 +220,7 @@ class NumpyShader:
         for light in self.scene.lights:
             if light.type == "constant":
                 directions = _cosine_directions(n_face, self.rng)
+                self._shadow_pixels = self._pixels
                 visible = self.visible(origins, directions, np.inf)
                 radiance[visible] += albedo[visible] * np.asarray(light.radiance)
                 continue
@@ -221,6 +236,7 @@ class NumpyShader:
             lit = np.flatnonzero(cos_theta > 0)
             if lit.size == 0:
                 continue
+            self._shadow_pixels = None if self._pixels is None else self._pixels[lit]
             if light.type == "point":
                 # Unnormalized, so the light is at t = 1 (Mitsuba's spawn_ray_to).
                 shadow_dirs = np.asarray(light.position) - origins[lit].astype(np.float32).astype(np.float64)
@@ -231,8 +247,9 @@ class NumpyShader:
         return radiance
 
     def _continue(self, origins, directions, depth) -> np.ndarray:
+        pixels = self._pixels  # the rows being shaded; radiance() below moves it to the next bounce's rows
         rays, hits, surface = self._trace(origins, directions)
-        return self.radiance(rays, hits, surface, depth + 1)
+        return self.radiance(rays, hits, surface, depth + 1, pixels)
 
     def mirror(self, d, p, n, reflectance, _ior, depth) -> np.ndarray:
         d_unit = d / np.linalg.norm(d, axis=1, keepdims=True)

@@ -26,10 +26,10 @@ import matplotlib
 matplotlib.use("Agg")  # no display; must precede pyplot
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.colors import ListedColormap, LogNorm, Normalize  # noqa: E402
 from matplotlib.ticker import LogFormatter  # noqa: E402
 
 from harness.compare.hits import CLASSES  # noqa: E402
+from harness.report import error_scale  # noqa: E402
 from harness.compare.stats import ConvergenceFit, convergence_slope, expected_slope  # noqa: E402
 from harness.report.canvas import (  # noqa: E402
     BAR_WIDTH_PX,
@@ -172,29 +172,97 @@ def save(fig, path: Path) -> None:
     plt.close(fig)
 
 
-def write_heatmap(path: Path, values: np.ndarray, label: str, *, floor: float = 1e-9) -> None:
-    """Per-pixel error map on a log colour scale with a colour bar; exact
-    zeros are drawn at the floor, non-finite values in magenta."""
+def write_error_map(path: Path, values: np.ndarray, tolerance: float, label: str, *,
+                    miss: np.ndarray | None = None, other: np.ndarray | None = None,
+                    over: np.ndarray | None = None, named: dict[float, str] | None = None,
+                    title: str = "") -> None:
+    """PNG of per-pixel errors ``values`` (H, W) on the fixed scale of :mod:`harness.report.error_scale`
+    anchored on ``tolerance``, with its colour bar (the tolerance and the values of ``named`` marked by a black
+    line and labelled), a legend of the colours off the scale, and the pixels of ``over`` (H, W, bool: those
+    the judge fails) outlined. ``miss`` and ``other``: masks drawn in their special colours."""
     values = np.asarray(values, dtype=np.float64)
-    finite = np.isfinite(values)
-    shown = np.where(finite, np.maximum(values, floor), np.nan)
-    top = float(np.nanmax(shown)) if finite.any() else floor
-    cmap = plt.get_cmap("magma").with_extremes(bad="#ff00ff")
-    norm = LogNorm(vmin=floor, vmax=max(top, floor * 10))
-    write_bar_map(path, cmap(norm(shown), bytes=True), cmap, norm, label)
-
-
-def write_class_map(path: Path, ray_class: np.ndarray) -> None:
-    """One colour per hit class (see :data:`harness.compare.hits.CLASSES`), with a legend of the counts."""
-    codes = sorted(CLASSES)
-    cmap = ListedColormap([CLASS_COLOURS[c] for c in codes])
-    rgba = cmap(Normalize(vmin=-0.5, vmax=len(codes) - 0.5)(ray_class), bytes=True)
-    entries = [(CLASS_COLOURS[c], f"{CLASSES[c]}: {int((ray_class == c).sum())}") for c in codes]
-    layout = map_layout(ray_class.shape[1], ray_class.shape[0], min_height=len(entries) * LEGEND_ROW_PX)
-    canvas = Canvas(layout.side_left + legend_side_px(entries), layout.height)
-    left, top, _, _ = layout.image
+    rgba = error_scale.error_rgba(values, tolerance, miss=miss, other=other)
+    cmap, norm = error_scale.colour_map(), error_scale.norm(tolerance)
+    marks = {tolerance: "tolerance", **(named or {})}
+    keys = ["zero"] + (["miss"] if miss is not None else []) + (["other"] if other is not None else []) + [
+        "nonfinite", "over"]
+    entries = [(error_scale.SPECIAL[k], error_scale.SPECIAL_LABELS[k]) for k in keys]
+    entries.append((error_scale.OUTLINE, "outline: fails its own test"))
+    layout = map_layout(values.shape[1], values.shape[0], title=bool(title),
+                        min_height=max(text_width(label) + 2 * MARGIN_PX, len(entries) * LEGEND_ROW_PX))
+    column_top, column_h = layout.column
+    ticks = _marked_ticks(bar_ticks(norm, column_h, plain_number), marks)
+    bar_right = layout.side_left + bar_side_px(ticks)
+    canvas = Canvas(bar_right + legend_side_px(entries), layout.height)
+    left, top, width, height = layout.image
     canvas.paste(left, top, rgba, layout.scale)
-    canvas.legend(layout.side_left + MARGIN_PX, layout.column[0], entries)
+    if over is not None and np.any(over):
+        ring = error_scale.outline(over, layout.scale)
+        block = canvas.image.crop((left, top, left + width, top + height))
+        pixels = np.asarray(block).copy()
+        pixels[ring] = [int(error_scale.OUTLINE[k:k + 2], 16) for k in (1, 3, 5)]
+        canvas.paste(left, top, pixels)
+    canvas.colour_bar((layout.side_left + MARGIN_PX, column_top, BAR_WIDTH_PX, column_h), cmap, norm, ticks, label,
+                      over=True, marks=tuple(marks))
+    canvas.legend(bar_right, column_top, entries)
+    if title:
+        canvas.text(left + width / 2, TITLE_PX / 2, title, size=SMALL_PX, anchor="mm")
+    canvas.save(path)
+
+
+def _marked_ticks(ticks, marks: dict[float, str]):
+    """``ticks`` with each value of ``marks`` a labelled major tick (``1e-4 tolerance``), the ticks within
+    0.3 decade of one dropped so that the labels do not overprint."""
+    from harness.report.canvas import Ticks
+
+    def near(value: float) -> bool:
+        return any(abs(math.log10(value) - math.log10(m)) < 0.3 for m in marks)
+
+    major = [(v, t) for v, t in ticks.major if not near(v)] + [(v, f"{plain_number(v)} {name}")
+                                                               for v, name in marks.items()]
+    return Ticks(sorted(major), [(v, "" if near(v) else t) for v, t in ticks.minor])
+
+
+CLASS_PANEL_PX = 200
+"""A hit-class panel is drawn at the integer scale that brings its longer side nearest this (at least 1x)."""
+CLASS_RING_MAX = 64
+"""A class with at most this many pixels in a panel has each of them ringed: one wrong ray is then a ring
+the eye finds, not one red pixel among 24,000."""
+CLASS_BACKGROUND = "#ececec"
+
+
+def write_class_panels(path: Path, ray_class: np.ndarray) -> None:
+    """Small multiples of the hit classes: all classes in one panel, then one panel per class (its pixels
+    in its colour on light grey, titled with its count), so that each class reads alone."""
+    codes = sorted(CLASSES)
+    height, width = ray_class.shape
+    scale = max(1, round(CLASS_PANEL_PX / max(width, height, 1)))
+    panel_w, panel_h = width * scale, height * scale
+    columns = min(len(codes) + 1, max(1, 1000 // (panel_w + MARGIN_PX)))
+    rows = math.ceil((len(codes) + 1) / columns)
+    cell_w, cell_h = panel_w + MARGIN_PX, panel_h + TITLE_PX
+    canvas = Canvas(MARGIN_PX + columns * cell_w, MARGIN_PX + rows * cell_h)
+    palette = np.array([[int(CLASS_COLOURS[c][k:k + 2], 16) for k in (1, 3, 5)] for c in codes], dtype=np.uint8)
+    background = np.array([int(CLASS_BACKGROUND[k:k + 2], 16) for k in (1, 3, 5)], dtype=np.uint8)
+    panels = [("all classes", None)] + [(f"{CLASSES[c]}: {int((ray_class == c).sum())}", c) for c in codes]
+    for k, (title, code) in enumerate(panels):
+        left = MARGIN_PX + (k % columns) * cell_w
+        top = MARGIN_PX + (k // columns) * cell_h
+        if code is None:
+            rgb = palette[np.searchsorted(codes, ray_class)]
+        else:
+            rgb = np.where((ray_class == code)[..., None], palette[codes.index(code)], background)
+        canvas.paste(left, top + TITLE_PX - 4, rgb, scale)
+        canvas.text(left, top + TITLE_PX / 2 - 2, title, size=SMALL_PX)
+        canvas.draw.rectangle([left - 1, top + TITLE_PX - 5, left + panel_w, top + TITLE_PX - 4 + panel_h],
+                              outline="#888888")
+        ys, xs = np.nonzero(ray_class == code) if code is not None else ((), ())
+        if 0 < len(ys) <= CLASS_RING_MAX and code not in (0, 1):
+            for y, x in zip(ys, xs):
+                cx, cy = left + (x + 0.5) * scale, top + TITLE_PX - 4 + (y + 0.5) * scale
+                radius = max(5, 2 * scale)
+                canvas.draw.ellipse([cx - radius, cy - radius, cx + radius, cy + radius],
+                                    outline=CLASS_COLOURS[code], width=2)
     canvas.save(path)
 
 

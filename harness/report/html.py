@@ -16,11 +16,9 @@ from pathlib import Path
 import jinja2
 
 from harness import results as results_layer
-from harness.compare.hits import CLASSES
-from harness.report.figures import plot_convergence, write_class_map, write_heatmap, write_pvalue_map, write_srgb_png
+from harness.report import scene_page
+from harness.report.figures import plot_convergence, write_pvalue_map, write_srgb_png
 from harness.report.stability import write_stability
-from harness.report.viewer_data import FILE_NAME as VIEWER_DATA
-from harness.report.viewer_data import write_viewer_data
 from harness.results import ERROR, SceneResult, StiffOutcome, format_number
 
 
@@ -35,7 +33,7 @@ def environment() -> jinja2.Environment:
     return env
 
 
-STATIC_FILES = ("style.css", "index.js", "viewer.js", "viewer.css")
+STATIC_FILES = ("style.css", "index.js", "viewer.js", "viewer.css", "inspector.js")
 """Shipped with the package, copied into every run folder: the pages are self-contained."""
 
 
@@ -96,9 +94,10 @@ def write_report(run_dir: Path, results: list[SceneResult], summary: dict, *, st
         scene_started = time.perf_counter()
         scene_dir = run_dir / result.name
         scene_dir.mkdir(parents=True, exist_ok=True)
-        record["files"].update(_write_figures(scene_dir, result))
+        files, extra = _write_figures(scene_dir, result)
+        record["files"].update(files)
         page = env.get_template("scene.html.j2").render(
-            run=summary, scene=record, classes=CLASSES, class_counts=_class_counts(result))
+            run=summary, scene=record, **scene_page.context(record, result, extra))
         (scene_dir / "index.html").write_text(page)
         _add_report_time(record, time.perf_counter() - scene_started)
     _add_report_time(summary, time.perf_counter() - started)
@@ -117,13 +116,9 @@ def _add_report_time(record: dict, seconds: float) -> None:
         record["seconds"] += seconds
 
 
-def _class_counts(result: SceneResult) -> dict[str, int]:
-    ray_class = result.maps["ray_class"]
-    return {CLASSES[c]: int((ray_class == c).sum()) for c in CLASSES}
-
-
-def _write_figures(scene_dir: Path, result: SceneResult) -> dict[str, str]:
-    """The figures this scene's stages have, as {key: file name}."""
+def _write_figures(scene_dir: Path, result: SceneResult) -> tuple[dict[str, str], dict]:
+    """The figures this scene's stages have, as {key: file name}, and what the scene page needs of them
+    (:func:`harness.report.scene_page.write_figures`)."""
     maps, files = result.maps, {}
 
     def out(key: str, name: str) -> Path:
@@ -133,15 +128,11 @@ def _write_figures(scene_dir: Path, result: SceneResult) -> dict[str, str]:
     if maps.get("custom") is not None:
         write_srgb_png(out("custom_png", "custom.png"), maps["custom"])
         write_srgb_png(out("reference_png", "reference.png"), maps["reference"])
-    if "abs_err" in maps:
-        write_heatmap(out("abs_err_png", "abs_err.png"), maps["abs_err"], "|custom - Mitsuba| (max over RGB)")
     if "p_value" in maps:
         write_pvalue_map(out("p_value_png", "p_value.png"), maps["p_value"], maps["alpha_pixel"])
     if "convergence" in maps:
         series = {label: (list(points), list(points.values())) for label, points in maps["convergence"].items()
                   if points}
         plot_convergence(out("convergence_png", "convergence.png"), series)
-    write_class_map(out("hit_classes_png", "hit_classes.png"), maps["ray_class"])
-    write_viewer_data(out("viewer_data_js", VIEWER_DATA), result.name, maps, maps["ray_class"].shape)
-    write_heatmap(out("t_rel_err_png", "t_rel_err.png"), maps["t_rel_err"], "relative t error against the exact root")
-    return files
+    extra = scene_page.write_figures(scene_dir, result, out)  # error maps, hit classes, the viewer's data
+    return files, extra

@@ -47,3 +47,9 @@ def nan_t(origins, directions, centers, radii, tmin, tmax):
 
 
 not_callable = 3
+
+
+def ignores_tmax(origins, directions, centers, radii, tmin, tmax):
+    """The closest hit beyond ``tmax`` too: right on primary rays (``tmax`` is inf there), wrong on shadow rays
+    toward a point light with something behind it (occluder_behind_light)."""
+    return correct(origins, directions, centers, radii, tmin, np.inf)

@@ -1,12 +1,17 @@
-// Scene page image viewer: flicker, split, exposure, difference, zoom and a
-// pixel inspector. Plain DOM and canvas, no network: the per-pixel data comes
-// from viewer_data.js (a <script src>, since file:// pages may not fetch JSON),
-// which harness/report/viewer_data.py writes.
+// Scene page image viewer: flicker, split, exposure, difference, the error
+// on its fixed scale, the hit classes one by one, zoom (and fit to width), a
+// walk through the worst pixels and a pixel inspector (inspector.js). Plain
+// DOM and canvas, no network: the per-pixel data comes from viewer_data.js (a
+// <script src>, since file:// pages may not fetch JSON), which
+// harness/report/viewer_data.py writes.
 "use strict";
 
 (function () {
   const ZOOMS = [1, 2, 4, 8, 16];
   const DEFAULT_WIDTH_PX = 400; // the default zoom is the largest that fits this
+  const WORST_ZOOM = 8; // stepping to a worst pixel zooms in at least this far, so that one pixel shows
+  const FIT_MIN_SHARE = 0.5; // fit beside the inspector unless that leaves less than this share of the section
+  const CLASS_OFF_RGB = [236, 236, 236]; // a hit class switched off (as the hit-class panels' background)
   const MISS = -1;
   const MISS_RGB = [34, 34, 34];
   const NONFINITE_RGB = [255, 0, 255]; // as in the report's PNGs: NaN cannot hide
@@ -22,7 +27,9 @@
     split: $("viewer-split"), exposure: $("viewer-exposure"), exposureValue: $("viewer-exposure-value"),
     diffExposure: $("viewer-diff-exposure"), diffExposureValue: $("viewer-diff-exposure-value"),
     zoomIn: $("viewer-zoom-in"), zoomOut: $("viewer-zoom-out"), zoomValue: $("viewer-zoom-value"),
-    hold: $("viewer-hold"), message: $("viewer-message"),
+    zoomFit: $("viewer-zoom-fit"), hold: $("viewer-hold"), message: $("viewer-message"),
+    worstPrev: $("viewer-worst-prev"), worstNext: $("viewer-worst-next"), worstPos: $("viewer-worst-pos"),
+    classToggles: $("viewer-class-toggles"), scale: $("viewer-scale"), inspector: $("viewer-inspector"),
   };
   const labels = { custom: root.dataset.customLabel, reference: root.dataset.referenceLabel };
 
@@ -96,13 +103,16 @@
   // ---- state ------------------------------------------------------------------
 
   const state = {
-    mode: "custom", // custom | reference | split | difference
+    mode: "custom", // custom | reference | split | difference | error | classes
     holds: new Set(), // why the reference is held on screen: "area" (hovered), "focus", "shift"
     exposure: 0, diffExposure: 0, zoom: 1, split: 0,
     hover: null, pinned: null, // {x, y} in image pixels
     pointerInside: false, overImage: false,
+    worst: -1, // the entry of the worst list shown last
+    classesOn: new Set(), // hit-class codes drawn in the classes view
   };
-  let data = null; // {width, height, classes, arrays, radiance}
+  let data = null; // {width, height, classes, arrays, radiance, ...}: viewer_data.js, decoded
+  let inspector = null;
 
   function held() {
     return state.holds.size > 0;
@@ -135,6 +145,56 @@
     }
   }
 
+  // ---- the error on its fixed scale (harness/report/error_scale.py) ----------
+
+  function hexRgb(hex) {
+    const h = hex.replace("#", "");
+    return [0, 2, 4].map((k) => parseInt(h.slice(k, k + 2), 16));
+  }
+
+  function errorScale() {
+    const scale = data.error_scale;
+    const colours = [];
+    for (let k = 0; k < scale.colours.length; k += 6) colours.push(hexRgb(scale.colours.slice(k, k + 6)));
+    const special = Object.fromEntries(Object.entries(scale.special).map(([k, v]) => [k, hexRgb(v)]));
+    return { ...scale, lut: colours, rgb: special,
+      logBottom: Math.log10(scale.bottom), logSpan: Math.log10(scale.top) - Math.log10(scale.bottom) };
+  }
+
+  // The error of pixel i that the error view shows, and what it is when it is no number.
+  function errorOf(i) {
+    const c = data.arrays.custom_index, e = data.arrays.exact_index, r = data.arrays.reference_index;
+    if (data.error_kind === "radiance") {
+      const a = data.arrays.custom.values, b = data.arrays.reference.values;
+      const value = Math.max(Math.abs(a[3 * i] - b[3 * i]), Math.abs(a[3 * i + 1] - b[3 * i + 1]),
+        Math.abs(a[3 * i + 2] - b[3 * i + 2]));
+      if (c && r && c.values[i] !== r.values[i]) return { kind: "other" };
+      if (c && r && c.values[i] === MISS && r.values[i] === MISS && value === 0) return { kind: "miss" };
+      return { value };
+    }
+    const ci = c ? c.values[i] : MISS, ei = e ? e.values[i] : MISS;
+    if (ci === MISS && ei === MISS) return { kind: "miss" };
+    if (ci !== ei || !data.arrays.custom_t || !data.arrays.exact_t) return { kind: "other" };
+    const t = data.arrays.custom_t.values[i], exact = data.arrays.exact_t.values[i];
+    return { value: Math.abs(t - exact) / Math.abs(exact) };
+  }
+
+  function errorRgb(i) {
+    const scale = data.scale, e = errorOf(i);
+    if (e.kind) return scale.rgb[e.kind];
+    if (!Number.isFinite(e.value)) return scale.rgb.nonfinite;
+    if (e.value === 0) return scale.rgb.zero;
+    const f = (Math.log10(e.value) - scale.logBottom) / scale.logSpan;
+    if (f > 1) return scale.rgb.over;
+    // As matplotlib's ListedColormap: index floor(f * N), the top end in the last colour.
+    return scale.lut[Math.min(scale.lut.length - 1, Math.max(0, Math.floor(f * scale.lut.length)))];
+  }
+
+  function classRgb(i) {
+    const code = data.arrays.ray_class ? data.arrays.ray_class.values[i] : 0;
+    return state.classesOn.has(code) ? hexRgb(data.class_colours[code]) : CLASS_OFF_RGB;
+  }
+
   function writeLinear(rgba, o, r, g, b) {
     if (!(Number.isFinite(r) && Number.isFinite(g) && Number.isFinite(b))) {
       writeRgb(rgba, o, NONFINITE_RGB);
@@ -162,12 +222,16 @@
       for (let x = 0; x < width; x++) {
         const i = y * width + x, o = 4 * i;
         if (mode === "difference") writeDifference(image.data, o, i, diffScale);
+        else if (mode === "error") writeRgb(image.data, o, errorRgb(i));
+        else if (mode === "classes") writeRgb(image.data, o, classRgb(i));
         else if (mode === "split") writeSide(image.data, o, x < state.split ? "custom" : "reference", i, scale);
         else writeSide(image.data, o, mode, i, scale);
       }
     }
     ctx.putImageData(image, 0, 0);
     el.divider.hidden = mode !== "split";
+    el.scale.hidden = mode !== "error";
+    el.classToggles.hidden = mode !== "classes";
     el.divider.style.left = `${state.split * state.zoom}px`;
     drawLabel(mode);
   }
@@ -179,26 +243,30 @@
       split: `◀ ${labels.custom} | ${labels.reference} ▶${what}`,
       difference: data.radiance ? `|${labels.custom} − ${labels.reference}|`
         : `sphere index: white where ${labels.custom} and ${labels.reference} differ`,
+      error: data.error_kind === "radiance" ? `|${labels.custom} − ${labels.reference}|, largest channel, fixed log scale`
+        : "relative t error against the exact root, fixed log scale",
+      classes: "hit classes (tick the ones to show)",
     };
     el.label.textContent = texts[mode];
     el.label.dataset.shown = mode;
     // Dim the exposure that does not apply to what is shown.
-    el.exposure.closest("label").classList.toggle("viewer-inactive", mode === "difference");
+    el.exposure.closest("label").classList.toggle("viewer-inactive", !["custom", "reference", "split"].includes(mode));
     el.diffExposure.closest("label").classList.toggle("viewer-inactive", mode !== "difference");
     for (const radio of root.querySelectorAll("input[name=viewer-mode]")) radio.checked = radio.value === state.mode;
   }
 
   // ---- zoom -------------------------------------------------------------------
 
-  function setZoom(zoom, anchor) {
+  // A zoom from the buttons is one of ZOOMS; fit to width may give any other.
+  function setZoom(zoom, anchor, fitted = false) {
     const old = state.zoom;
-    state.zoom = Math.min(ZOOMS[ZOOMS.length - 1], Math.max(ZOOMS[0], zoom));
+    state.zoom = Math.min(ZOOMS[ZOOMS.length - 1], Math.max(fitted ? 0.01 : ZOOMS[0], zoom));
     const w = `${data.width * state.zoom}px`, h = `${data.height * state.zoom}px`;
     el.canvas.style.width = w; el.canvas.style.height = h;
     el.frame.style.width = w; el.split.style.width = w;
-    el.zoomValue.textContent = `${state.zoom}×`;
-    el.zoomOut.disabled = state.zoom === ZOOMS[0];
-    el.zoomIn.disabled = state.zoom === ZOOMS[ZOOMS.length - 1];
+    el.zoomValue.textContent = fitted ? `fit (${HarnessInspector.number(state.zoom)}×)` : `${state.zoom}×`;
+    el.zoomOut.disabled = state.zoom <= ZOOMS[0];
+    el.zoomIn.disabled = state.zoom >= ZOOMS[ZOOMS.length - 1];
     el.divider.style.left = `${state.split * state.zoom}px`;
     placeMarker();
     // Keep the image point under the cursor where it was (wheel zoom).
@@ -210,92 +278,51 @@
   }
 
   function stepZoom(direction, anchor) {
-    const k = ZOOMS.indexOf(state.zoom) + direction;
-    if (k >= 0 && k < ZOOMS.length) setZoom(ZOOMS[k], anchor);
+    // The next zoom of ZOOMS up or down from the present one (which fit may have put between two).
+    const next = direction > 0 ? ZOOMS.find((z) => z > state.zoom) : [...ZOOMS].reverse().find((z) => z < state.zoom);
+    if (next !== undefined) setZoom(next, anchor);
   }
 
-  // ---- pixel inspector --------------------------------------------------------
+  // The width the image may take: beside the inspector, or the whole section when that is too narrow.
+  function fitWidth() {
+    const section = root.clientWidth;
+    const beside = section - el.inspector.getBoundingClientRect().width - 28;
+    return beside >= FIT_MIN_SHARE * section ? beside : section;
+  }
+
+  function fitToWidth() {
+    setZoom(fitWidth() / data.width, null, true);
+    // A vertical scroll bar, if the fitted image is taller than the box, takes width from it: fit again.
+    const bar = el.scroll.offsetWidth - el.scroll.clientWidth;
+    if (bar > 0) setZoom((fitWidth() - bar) / data.width, null, true);
+  }
+
+  // ---- the worst pixels -------------------------------------------------------
+
+  // Pin worst pixel k, zoom in far enough to see it, centre the viewer on it.
+  function goWorst(k) {
+    const list = data.worst || [];
+    if (!list.length) return;
+    state.worst = ((k % list.length) + list.length) % list.length;
+    const entry = list[state.worst];
+    state.pinned = { x: entry.x, y: entry.y };
+    if (state.zoom < WORST_ZOOM) setZoom(WORST_ZOOM);
+    el.scroll.scrollLeft = (entry.x + 0.5) * state.zoom - el.scroll.clientWidth / 2;
+    el.scroll.scrollTop = (entry.y + 0.5) * state.zoom - el.scroll.clientHeight / 2;
+    el.worstPos.textContent = `${state.worst + 1} of ${list.length}`;
+    for (const row of document.querySelectorAll("#worst tbody tr")) {
+      row.classList.toggle("current", Number(row.dataset.index) === state.worst);
+    }
+    showInspected();
+  }
+
+  // ---- pixel inspector (inspector.js) -----------------------------------------
 
   function pixelAt(event) {
     const rect = el.canvas.getBoundingClientRect();
     const x = Math.floor((event.clientX - rect.left) / rect.width * data.width);
     const y = Math.floor((event.clientY - rect.top) / rect.height * data.height);
     return x >= 0 && y >= 0 && x < data.width && y < data.height ? { x, y } : null;
-  }
-
-  // The shortest text that reads back as the same value: 9 digits at most for
-  // float32, JavaScript's own shortest form for float64.
-  function formatFloat(value, dtype) {
-    if (Number.isNaN(value)) return "nan";
-    if (!Number.isFinite(value)) return value > 0 ? "inf" : "-inf";
-    if (dtype === "float32") {
-      for (let p = 1; p <= 9; p++) {
-        const text = value.toPrecision(p);
-        if (Math.fround(Number(text)) === value) return String(Number(text));
-      }
-    }
-    return String(value);
-  }
-
-  function cell(key, text) {
-    const td = root.querySelector(`[data-k="${key}"]`);
-    if (td) td.textContent = text;
-  }
-
-  const CHANNELS = ["r", "g", "b"];
-  const RGB_ROWS = ["custom", "reference", "difference"];
-  const HIT_ROWS = ["custom", "reference", "exact"];
-
-  function inspect(pixel) {
-    if (!pixel) {
-      cell("pixel", "–");
-      cell("class", "");
-      for (const row of RGB_ROWS) CHANNELS.forEach((c) => cell(`${row}-${c}`, ""));
-      for (const row of HIT_ROWS) ["index", "t", "t-err"].forEach((c) => cell(`${row}-${c}`, ""));
-      return;
-    }
-    const i = pixel.y * data.width + pixel.x;
-    cell("pixel", `(${pixel.x}, ${pixel.y})`);
-    const rayClass = data.arrays.ray_class;
-    cell("class", rayClass ? data.classes[rayClass.values[i]] || "" : "");
-    inspectRadiance(i);
-    inspectHits(i);
-  }
-
-  // Linear values as stored, before exposure and encoding.
-  function inspectRadiance(i) {
-    const custom = data.arrays.custom, reference = data.arrays.reference;
-    CHANNELS.forEach((c, k) => {
-      const j = 3 * i + k;
-      cell(`custom-${c}`, custom ? formatFloat(custom.values[j], custom.dtype) : "n/a");
-      cell(`reference-${c}`, reference ? formatFloat(reference.values[j], reference.dtype) : "n/a");
-      // A difference of two floats is exact in float64.
-      cell(`difference-${c}`, custom && reference
-        ? formatFloat(Math.abs(custom.values[j] - reference.values[j]), "float64") : "n/a");
-    });
-  }
-
-  function inspectHits(i) {
-    const exact = hitOf("exact", i);
-    for (const row of HIT_ROWS) {
-      const hit = hitOf(row, i);
-      cell(`${row}-index`, hit.index === null ? "n/a" : hit.index === MISS ? "miss" : String(hit.index));
-      cell(`${row}-t`, hit.t === null ? "n/a" : formatFloat(hit.t, hit.tType));
-      cell(`${row}-t-err`, row === "exact" ? "" : relativeError(hit, exact));
-    }
-  }
-
-  function hitOf(side, i) {
-    const index = data.arrays[`${side}_index`], t = data.arrays[`${side}_t`];
-    return { index: index ? index.values[i] : null, t: t ? t.values[i] : null, tType: t ? t.dtype : null };
-  }
-
-  // |t - t_exact| / |t_exact|, only where both name the same sphere.
-  function relativeError(hit, exact) {
-    if (hit.t === null || exact.t === null || hit.index === null || hit.index === MISS || hit.index !== exact.index) {
-      return "–";
-    }
-    return (Math.abs(hit.t - exact.t) / Math.abs(exact.t)).toPrecision(3);
   }
 
   function placeMarker() {
@@ -310,7 +337,7 @@
   }
 
   function showInspected() {
-    inspect(state.pinned || state.hover);
+    inspector.show(state.pinned || state.hover);
     placeMarker();
   }
 
@@ -369,6 +396,8 @@
     const actions = {
       f: flicker, c: () => setMode("custom"), r: () => setMode("reference"),
       s: () => setMode("split"), d: () => setMode("difference"),
+      e: () => setMode("error"), h: () => setMode("classes"), w: fitToWidth,
+      n: () => goWorst(state.worst + 1), p: () => goWorst(state.worst - 1),
       "+": () => stepZoom(1), "=": () => stepZoom(1), "-": () => stepZoom(-1),
       "]": () => nudgeExposure(1), "[": () => nudgeExposure(-1),
     };
@@ -409,6 +438,19 @@
     }
     el.zoomIn.addEventListener("click", () => stepZoom(1));
     el.zoomOut.addEventListener("click", () => stepZoom(-1));
+    el.zoomFit.addEventListener("click", fitToWidth);
+    el.worstNext.addEventListener("click", () => goWorst(state.worst + 1));
+    el.worstPrev.addEventListener("click", () => goWorst(state.worst - 1));
+    for (const button of document.querySelectorAll("#worst .worst-go")) {
+      button.addEventListener("click", () => goWorst(Number(button.closest("tr").dataset.index)));
+    }
+    for (const box of el.classToggles.querySelectorAll("input[data-class]")) {
+      box.addEventListener("change", () => {
+        const code = Number(box.dataset.class);
+        if (box.checked) state.classesOn.add(code); else state.classesOn.delete(code);
+        draw();
+      });
+    }
 
     el.hold.addEventListener("pointerenter", () => setHold("area", true));
     el.hold.addEventListener("pointerleave", () => setHold("area", false));
@@ -447,6 +489,34 @@
     window.addEventListener("blur", () => setHold("shift", false));
   }
 
+  // The error view's colour bar: the scale as a gradient, the tolerance marked, the colours off the scale.
+  function drawScale() {
+    const scale = data.scale;
+    const stops = [];
+    for (let k = 0; k < scale.lut.length; k += 15) stops.push(`rgb(${scale.lut[k].join(",")})`);
+    stops.push(`rgb(${scale.lut[scale.lut.length - 1].join(",")})`);
+    $("viewer-scale-bar").style.background = `linear-gradient(to right, ${stops.join(", ")})`;
+    const at = (Math.log10(scale.tolerance) - scale.logBottom) / scale.logSpan;
+    const mark = $("viewer-scale-tolerance");
+    mark.style.left = `${100 * at}%`;
+    mark.dataset.value = String(scale.tolerance);
+    const what = data.error_kind === "radiance" ? "pixel_abs_tol" : "t_rel_err_p99_max";
+    $("viewer-scale-tolerance-label").textContent = `${what} = ${HarnessInspector.number(scale.tolerance)} (the mark)`;
+    $("viewer-scale-bottom").textContent = HarnessInspector.number(scale.bottom);
+    $("viewer-scale-top").textContent = HarnessInspector.number(scale.top);
+    const special = $("viewer-scale-special");
+    special.textContent = "";
+    for (const [key, label] of Object.entries(scale.special_labels)) {
+      const item = document.createElement("span");
+      item.dataset.special = key;
+      const swatch = document.createElement("span");
+      swatch.className = "swatch";
+      swatch.style.background = scale.special[key];
+      item.append(swatch, ` ${label}`);
+      special.appendChild(item);
+    }
+  }
+
   // ---- start ------------------------------------------------------------------
 
   function fail(text) {
@@ -463,7 +533,17 @@
     }
     const arrays = await decodeArrays(raw.arrays);
     const radiance = Boolean(arrays.custom && arrays.reference);
-    data = { width: raw.width, height: raw.height, classes: raw.classes, arrays, radiance };
+    data = { ...raw, arrays, radiance };
+    if (data.error_kind === "radiance" && !radiance) data.error_kind = "t";
+    data.scale = errorScale();
+    inspector = HarnessInspector.create(el.inspector, data);
+    for (const box of el.classToggles.querySelectorAll("input[data-class]")) {
+      if (box.checked) state.classesOn.add(Number(box.dataset.class));
+    }
+    drawScale();
+    const worst = data.worst || [];
+    el.worstPrev.disabled = el.worstNext.disabled = worst.length === 0;
+    el.worstPos.textContent = worst.length ? `${worst.length} pixels` : "none";
     el.canvas.width = data.width;
     el.canvas.height = data.height;
     // Tests and tools read the pixels back; this also keeps the small canvas on the CPU.

@@ -1,0 +1,189 @@
+"""Per-pixel verdicts and the worst pixels of a scene, for its page: read from the judge's own per-ray and
+per-pixel results in a :class:`~harness.results.SceneResult`'s maps, never judged again.
+
+A pixel fails where any of the tests that look at it one by one fails (:data:`CRITERIA`): its primary ray is
+wrong (the hit stage), its radiance is over the per-pixel tolerance (the shading stage: ``|custom - Mitsuba|
+> pixel_abs_tol + pixel_rel_tol |Mitsuba|`` in some channel, as :mod:`harness.compare.images` decides), its
+z-test fails (a Monte Carlo scene), its ``t`` is further from the exact root than ``t_rel_err_max``, its normal
+further from the exact one than ``normal_err_max_rad``, or a shadow or secondary ray traced for it is wrong.
+The page's inspector shows these bits (:func:`verdict_bits`), and the list of the worst pixels
+(:func:`worst_pixels`) ranks the same tests, each as its value over its limit.
+
+Checks over the whole image (the 99th percentile of the ``t`` error, the share of failing pixels) are not a
+pixel's verdict: a pixel under every limit passes though the scene may fail its p99 check.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from harness.compare.hits import BOTH_WRONG, CUSTOM_WRONG, REFERENCE_WRONG
+from harness.records import LABELS
+
+CRITERIA = ("primary", "radiance", "t", "normal", "shadow", "secondary")
+"""The per-pixel tests, in the order the worst list ranks failures of equal size; bit ``k`` of a pixel's
+verdict is set where test ``k`` fails (:func:`verdict_bits`)."""
+BITS = {name: 1 << k for k, name in enumerate(CRITERIA)}
+PER_CRITERION = 8
+"""Pixels each test contributes to the worst list at most, so that one test's thousand failing pixels do not
+hide another's single one."""
+SPREAD_PX = 3
+"""Two entries of one test in the worst list lie more than this many pixels apart (each way): a failing
+region shows once, by its worst pixel, and the list moves on to the next region."""
+WORST_MAX = 30
+"""Entries of the worst list: a page's worth; the bits and the error maps cover every pixel."""
+
+
+def _flat(values, size: int) -> np.ndarray | None:
+    return None if values is None or np.size(values) != size else np.asarray(values).reshape(size)
+
+
+def radiance_ratio(custom: np.ndarray, reference: np.ndarray, abs_tol: float, rel_tol: float) -> np.ndarray:
+    """Per pixel, the largest channel's ``|custom - Mitsuba| / (abs_tol + rel_tol |Mitsuba|)``: over 1 is over
+    the per-pixel tolerance (inf where the custom value is not finite)."""
+    c, r = np.asarray(custom, dtype=np.float64), np.asarray(reference, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        ratio = (np.abs(c - r) / (abs_tol + rel_tol * np.abs(r))).max(axis=-1)
+    return np.where(np.isfinite(c).all(axis=-1), ratio, np.inf)
+
+
+def measures(maps: dict, thresholds: dict, size: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per test of :data:`CRITERIA` that this scene has, ``(fails, ratio)`` per pixel (flattened, row-major):
+    whether the judge failed the pixel on it, and its value over its limit (inf for a wrong ray; NaN where the
+    test does not apply to the pixel)."""
+    out = {}
+    ray_class = _flat(maps["ray_class"], size)
+    wrong = np.isin(ray_class, (CUSTOM_WRONG, BOTH_WRONG))
+    out["primary"] = (wrong, np.where(wrong, np.inf, np.nan))
+    over = _flat(maps.get("over_tolerance"), size)
+    if over is not None and maps.get("custom") is not None:
+        ratio = radiance_ratio(maps["custom"], maps["reference"], thresholds["pixel_abs_tol"],
+                               thresholds["pixel_rel_tol"]).reshape(size)
+        # Pixels whose hits differ, or whose Mitsuba hit is wrong, are not judged on radiance (images.py).
+        judged = over | ((_flat(maps["custom_index"], size) == _flat(maps["reference_index"], size))
+                         & (ray_class != REFERENCE_WRONG))
+        out["radiance"] = (over, np.where(judged, ratio, np.nan))
+    elif maps.get("p_value") is not None:
+        p = np.asarray(maps["p_value"], dtype=np.float64).reshape(size)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out["radiance"] = (p < maps["alpha_pixel"], maps["alpha_pixel"] / p)
+    same = _flat(maps["custom_index"], size) == _flat(maps["exact_index"], size)
+    same &= _flat(maps["exact_index"], size) >= 0
+    t_ratio = np.where(same, _flat(maps["t_rel_err"], size) / thresholds["t_rel_err_max"], np.nan)
+    with np.errstate(invalid="ignore"):
+        out["t"] = (~(t_ratio <= 1) & same, t_ratio)
+    normal = _flat(maps.get("normal_err"), size)
+    if normal is not None:
+        n_ratio = normal / thresholds["normal_err_max_rad"]
+        with np.errstate(invalid="ignore"):
+            out["normal"] = (~(n_ratio <= 1) & ~np.isnan(normal), n_ratio)
+    for kind, stage in (("shadow", "shadow"), ("secondary", "secondary")):
+        counts = traced_counts(maps, kind, size)
+        if counts is not None:
+            bad = counts["wrong"] > 0
+            out[stage] = (bad, np.where(bad, np.inf, np.nan))
+    return out
+
+
+def traced_counts(maps: dict, kind: str, size: int) -> dict[str, np.ndarray] | None:
+    """Per pixel, how many ``kind`` rays were traced for it, how many the judge found wrong and how many the
+    entrant found blocked (``{"rays", "wrong", "blocked"}``); None where the scene traced none of that kind."""
+    traced = maps.get("traced", {}).get(kind)
+    if traced is None:
+        return None
+    rays = traced["pixels"]
+    known = (rays["pixel"] >= 0) & (rays["pixel"] < size)
+    pixel = rays["pixel"][known]
+    return {"rays": np.bincount(pixel, minlength=size),
+            "wrong": np.bincount(pixel, weights=rays["wrong"][known], minlength=size).astype(np.int64),
+            "blocked": np.bincount(pixel, weights=rays["blocked"][known], minlength=size).astype(np.int64)}
+
+
+def verdict_bits(tests: dict[str, tuple[np.ndarray, np.ndarray]], size: int) -> np.ndarray:
+    """(size,) uint8: bit :data:`BITS` ``[test]`` set where the pixel fails that test."""
+    bits = np.zeros(size, dtype=np.uint8)
+    for name, (fails, _) in tests.items():
+        bits[np.asarray(fails, dtype=bool)] |= BITS[name]
+    return bits
+
+
+def worst_pixels(maps: dict, thresholds: dict, tests: dict, width: int) -> list[dict]:
+    """The pixels to look at first: for each test, its :data:`PER_CRITERION` largest values over their limit
+    (wrong rays first), no two within :data:`SPREAD_PX` of each other, one entry per pixel (the tests that
+    fail there too listed with it); failing pixels before passing ones (the nearest misses), each group by
+    value over limit; at most :data:`WORST_MAX`. Each entry: ``x``, ``y``, ``test`` (the test it ranks by),
+    ``test_passed``, ``ratio`` (its value / limit, None for a wrong ray), ``text``, ``also`` (the other tests
+    that fail there) and ``passed`` (the pixel's verdict: no test fails there)."""
+    names = sorted(tests, key=lambda n: (not np.any(tests[n][0]), CRITERIA.index(n)))
+    entries: dict[int, dict] = {}
+    for name in names:
+        fails, ratio = tests[name]
+        ranked = np.where(np.isnan(ratio), -np.inf, ratio)
+        rows = np.flatnonzero(np.isfinite(ratio) | np.asarray(fails, dtype=bool))
+        rows = rows[np.argsort(-ranked[rows], kind="stable")]  # largest first; ties in row-major order
+        chosen: list[tuple[int, int]] = []
+        for i in rows:
+            if len(chosen) == PER_CRITERION:
+                break
+            y, x = divmod(int(i), width)
+            if int(i) in entries or any(max(abs(x - cx), abs(y - cy)) <= SPREAD_PX for cx, cy in chosen):
+                continue
+            chosen.append((x, y))
+            value = float(ratio[i])
+            entries[int(i)] = {"x": x, "y": y, "test": name, "test_passed": not bool(fails[i]),
+                               "ratio": None if math.isinf(value) and bool(fails[i]) else value,
+                               "text": describe(name, int(i), maps, thresholds, value), "rank": float(ranked[i])}
+    for i, entry in entries.items():
+        entry["also"] = [n for n in CRITERIA if n in tests and n != entry["test"] and bool(tests[n][0][i])]
+        entry["passed"] = entry["test_passed"] and not entry["also"]  # the pixel's verdict: every test passes
+    ordered = sorted(entries.values(), key=lambda e: (e["passed"], e["test_passed"], -e.pop("rank"),
+                                                      CRITERIA.index(e["test"])))
+    return ordered[:WORST_MAX]
+
+
+def describe(test: str, i: int, maps: dict, thresholds: dict, ratio: float) -> str:
+    """One phrase for pixel ``i``'s value on ``test``."""
+    if test == "primary":
+        return f"primary ray: {LABELS[int(np.asarray(maps['custom_label']).reshape(-1)[i])]}"
+    if test in ("shadow", "secondary"):
+        size = np.size(maps["ray_class"])
+        counts = traced_counts(maps, test, size)
+        wrong = [r for r in maps["traced"][test]["wrong_rays"] if r["pixel"] == i]
+        what = f": {wrong[0]['label']}" if wrong else ""
+        return f"{counts['wrong'][i]} of {counts['rays'][i]} {test} rays wrong{what}"
+    if test == "radiance" and maps.get("p_value") is not None:
+        p = float(np.asarray(maps["p_value"]).reshape(-1)[i])
+        side = "below" if ratio > 1 else "above"
+        return f"z-test p = {number(p)}, {side} alpha_pixel = {number(maps['alpha_pixel'])}"
+    if test == "radiance":
+        return f"radiance off by {number(ratio)}× its tolerance"
+    if test == "t":
+        raw = np.asarray(maps["t_rel_err"]).reshape(-1)[i]
+        return f"t error {number(float(raw))}, {number(ratio)}× t_rel_err_max"
+    raw = np.asarray(maps["normal_err"]).reshape(-1)[i]
+    return f"normal off by {number(float(raw))} rad, {number(ratio)}× normal_err_max_rad"
+
+
+def number(value: float) -> str:
+    """The scene page's one number format: four significant digits, trailing zeros dropped, in scientific
+    notation below 1e-3 and from 1e4 (``0.1235``, ``1.235e-7``, ``2e5``), integers below 1e5 as they are; the
+    viewer writes the same (``static/inspector.js``, ``format``)."""
+    if value is None:
+        return "–"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return str(value)
+    value = float(value)
+    if math.isnan(value):
+        return "nan"
+    if math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    if value == 0:
+        return "0"
+    if value.is_integer() and abs(value) < 1e5:
+        return str(int(value))
+    if 1e-3 <= abs(value) < 1e4:
+        return f"{value:.4g}"
+    mantissa, exponent = f"{value:.3e}".split("e")
+    return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"

@@ -1,0 +1,154 @@
+"""What a scene's page shows beyond its ``results.json`` record: the checks ranked worst first with how far
+each is from its limit, the error maps on fixed scales, the hit classes one by one, the worst pixels, and the
+per-pixel data of the viewer and its inspector. :mod:`harness.report.html` calls it for every judged scene.
+
+Why this order on the page: a reader opens a scene page to learn what failed and where. So the top is a
+compact summary (verdict, the expectation that makes a failure expected, the stages) and the checks table,
+failing checks first; then the worst pixels, each a click away in the viewer; the figures follow.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from harness.compare.hits import CLASSES
+from harness.report import error_scale
+from harness.report.figures import CLASS_COLOURS, write_class_panels, write_error_map
+from harness.report.pixels import (
+    BITS,
+    CRITERIA,
+    measures,
+    number,
+    traced_counts,
+    verdict_bits,
+    worst_pixels,
+)
+from harness.report.viewer_data import FILE_NAME as VIEWER_DATA
+from harness.report.viewer_data import write_viewer_data
+from harness.results import SceneResult
+
+
+def severity(value: float, limit: float) -> float:
+    """``value / limit`` as the gate ranks checks (:attr:`harness.gate.Check.severity`): inf where the value
+    is not finite, or over a limit of 0."""
+    if not math.isfinite(value):
+        return math.inf
+    if limit == 0:
+        return math.inf if value > 0 else 0.0
+    return value / limit
+
+
+def how_far(value: float, limit: float, passed: bool) -> str:
+    """How far a check's value is from its limit, in words: ``14.8× the limit`` (over it), ``0.42 of the
+    limit`` (within it), ``128 over a limit of 0``."""
+    if not math.isfinite(value):
+        return "not finite"
+    if limit == 0:
+        return f"{number(value)} over a limit of 0" if value > 0 else "at the limit (0)"
+    ratio = value / limit
+    return f"{number(ratio)}× the limit" if not passed else f"{number(ratio)} of the limit"
+
+
+def check_rows(checks: list[dict]) -> list[dict]:
+    """The checks of a scene record, failing ones first, each group worst first (by value over limit), with
+    ``ratio`` and ``how_far``."""
+    rows = [{**c, "ratio": severity(float(c["value"]), float(c["limit"])),
+             "how_far": how_far(float(c["value"]), float(c["limit"]), c["passed"])} for c in checks]
+    return sorted(rows, key=lambda c: (c["passed"], -c["ratio"]))
+
+
+def _error_maps(maps: dict, thresholds: dict) -> list[dict]:
+    """The error maps this scene has: key, file, values, tolerance, masks, caption."""
+    shape = np.shape(maps["ray_class"])
+    c_index = np.asarray(maps["custom_index"]).reshape(shape)
+    e_index = np.asarray(maps["exact_index"]).reshape(shape)
+    r_index = np.asarray(maps["reference_index"]).reshape(shape)
+    out = []
+    if "abs_err" in maps:
+        tol = thresholds["pixel_abs_tol"]
+        both_miss = (c_index < 0) & (r_index < 0) & (np.asarray(maps["abs_err"]) == 0)
+        out.append({"key": "abs_err_png", "file": "abs_err.png", "values": maps["abs_err"], "tolerance": tol,
+                    "miss": both_miss, "other": (c_index != r_index), "over": maps.get("over_tolerance"),
+                    "label": "|custom - Mitsuba|, largest channel", "named": {},
+                    "caption": f"radiance error, log scale {number(tol / 1e3)} .. {number(tol * 1e3)} anchored on "
+                               f"pixel_abs_tol = {number(tol)} (the black line); outlined: over the per-pixel "
+                               f"tolerance pixel_abs_tol + pixel_rel_tol × |Mitsuba|; purple: the hits differ, "
+                               f"the hit stage judges the pixel"})
+    same = (c_index == e_index) & (e_index >= 0)
+    tol, worst = thresholds["t_rel_err_p99_max"], thresholds["t_rel_err_max"]
+    t_err = np.where(same, maps["t_rel_err"], np.nan)
+    out.append({"key": "t_rel_err_png", "file": "t_rel_err.png", "values": t_err, "tolerance": tol,
+                "miss": (c_index < 0) & (e_index < 0), "other": ~same & ~((c_index < 0) & (e_index < 0)),
+                "over": ~(t_err <= worst) & same, "label": "relative t error against the exact root",
+                "named": {worst: "max"} if worst != tol else {},
+                "caption": f"relative t error, log scale anchored on t_rel_err_p99_max = {number(tol)} (the limit "
+                           f"of the 99th percentile); outlined: over t_rel_err_max = {number(worst)}, a single "
+                           f"ray's limit; purple: another sphere than the exact one"})
+    if maps.get("normal_err") is not None:
+        tol = thresholds["normal_err_max_rad"]
+        normal = np.asarray(maps["normal_err"], dtype=np.float64).reshape(shape)
+        out.append({"key": "normal_err_png", "file": "normal_err.png", "values": np.where(same, normal, np.nan),
+                    "tolerance": tol, "miss": (c_index < 0) & (e_index < 0),
+                    "other": ~same & ~((c_index < 0) & (e_index < 0)), "over": ~(normal <= tol) & same,
+                    "label": "angle to the exact normal (rad)", "named": {},
+                    "caption": f"normal error, log scale anchored on normal_err_max_rad = {number(tol)} rad; "
+                               f"outlined: over it; purple: another sphere than the exact one"})
+    return out
+
+
+def write_figures(scene_dir: Path, result: SceneResult, out) -> dict:
+    """The scene's error maps, hit-class panels and viewer data (``out(key, name)``: the path of figure
+    ``key`` named ``name``, recorded in the scene's files); returns what the page template needs beyond the
+    record."""
+    maps, thresholds = result.maps, result.thresholds
+    shape = np.shape(maps["ray_class"])
+    height, width = shape
+    size = height * width
+    figures = []
+    for spec in _error_maps(maps, thresholds):
+        write_error_map(out(spec["key"], spec["file"]), spec["values"], spec["tolerance"], spec["label"],
+                        miss=spec["miss"], other=spec["other"], over=spec["over"], named=spec["named"])
+        figures.append({"key": spec["key"], "file": spec["file"], "caption": spec["caption"],
+                        "tolerance": spec["tolerance"], "bottom": error_scale.scale_range(spec["tolerance"])[0],
+                        "top": error_scale.scale_range(spec["tolerance"])[1]})
+    write_class_panels(out("hit_classes_png", "hit_classes.png"), maps["ray_class"])
+
+    tests = measures(maps, thresholds, size)
+    worst = worst_pixels(maps, thresholds, tests, width)
+    view = dict(maps, verdict=verdict_bits(tests, size))
+    for kind in ("shadow", "secondary"):
+        counts = traced_counts(maps, kind, size)
+        if counts is not None:
+            view.update({f"{kind}_{k}": v for k, v in counts.items() if kind == "shadow" or k != "blocked"})
+    error_kind = "radiance" if "abs_err" in maps else "t"
+    tolerance = thresholds["pixel_abs_tol"] if error_kind == "radiance" else thresholds["t_rel_err_p99_max"]
+    extra = {
+        "tolerances": {k: thresholds[k] for k in ("pixel_abs_tol", "pixel_rel_tol", "t_rel_err_max",
+                                                  "t_rel_err_p99_max", "normal_err_max_rad")},
+        "alpha_pixel": maps.get("alpha_pixel"),
+        "criteria": {name: BITS[name] for name in CRITERIA if name in tests},
+        "worst": worst,
+        "traced_wrong": [r for kind in ("shadow", "secondary")
+                         for r in maps.get("traced", {}).get(kind, {}).get("wrong_rays", [])],
+        "error_kind": error_kind, "error_scale": error_scale.scale_record(tolerance),
+        "class_colours": {str(code): colour for code, colour in CLASS_COLOURS.items()},
+    }
+    write_viewer_data(out("viewer_data_js", VIEWER_DATA), result.name, view, shape, extra)
+    return {"error_figures": figures, "worst": worst, "tests": sorted(tests, key=CRITERIA.index)}
+
+
+TEST_NAMES = {"primary": "primary ray", "radiance": "radiance", "t": "t error", "normal": "normal",
+              "shadow": "shadow rays", "secondary": "secondary rays"}
+
+
+def context(record: dict, result: SceneResult, extra: dict) -> dict:
+    """The scene template's variables beyond ``run`` and ``scene``."""
+    ray_class = result.maps["ray_class"]
+    checks = check_rows(record["checks"])
+    names = dict(TEST_NAMES, radiance="z-test" if result.maps.get("p_value") is not None else "radiance")
+    return {"classes": CLASSES, "class_counts": {CLASSES[c]: int((ray_class == c).sum()) for c in CLASSES},
+            "class_colours": CLASS_COLOURS, "test_names": names, "pixel_number": number,
+            "checks": checks, "failing": [c for c in checks if not c["passed"]], **extra}
