@@ -88,7 +88,8 @@ def test_scale_record_is_what_the_viewer_draws():
 @pytest.mark.parametrize("value, text", [
     (0.0, "0"), (19200, "19200"), (0.123456, "0.1235"), (1.23456e-7, "1.235e-7"), (1e-7, "1e-7"),
     (2.5e-4, "2.5e-4"), (12345.6, "1.235e4"), (0.001, "0.001"), (float("inf"), "inf"), (float("nan"), "nan"),
-    (-3.14159, "-3.142"), (2e5, "2e5"), ("text", "text"),
+    (-3.14159, "-3.142"), (2e5, "2e5"), ("text", "text"), (9999.7, "1e4"), (0.00099999, "0.001"),
+    (1234.56, "1235"), (0.1, "0.1"),
 ])
 def test_one_number_format(value, text):
     assert number(value) == text

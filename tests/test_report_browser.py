@@ -10,6 +10,7 @@ import os
 import pytest
 
 from harness.cli import main
+from harness.report.pixels import number
 from tests.browser_setup import find_chromium
 from tests.conftest import SHIPPED_SCENES
 
@@ -212,6 +213,13 @@ def _hover(page, x: int, y: int) -> None:
 
 
 def _inspector(page) -> dict[str, str]:
+    """The inspector's cells: every digit of a number (its data-v), the text of anything else."""
+    return page.evaluate("Object.fromEntries(Array.from(document.querySelectorAll('#viewer [data-k]'))"
+                         ".map(e => [e.dataset.k, e.dataset.v ?? e.textContent.trim()]))")
+
+
+def _inspector_text(page) -> dict[str, str]:
+    """The inspector's cells as shown (numbers to 4 significant digits)."""
     return page.evaluate("Object.fromEntries(Array.from(document.querySelectorAll('#viewer [data-k]'))"
                          ".map(e => [e.dataset.k, e.textContent.trim()]))")
 
@@ -400,7 +408,7 @@ def test_viewer_inspector_shaded(browser, report, zoom):
         assert cells["pixel"] == f"({x}, {y})"
         for k, channel in enumerate("rgb"):
             c, r = float(custom["rgb"][y, x, k]), float(reference["rgb"][y, x, k])
-            # Shown at full precision: read back, each rounds to the EXR's float32.
+            # Every digit in data-v: read back, each rounds to the EXR's float32.
             assert np.float32(float(cells[f"custom-{channel}"])) == np.float32(c)
             assert np.float32(float(cells[f"reference-{channel}"])) == np.float32(r)
             assert float(cells[f"reference-{channel}"]) == pytest.approx(r, rel=1e-6, abs=1e-12)
@@ -410,6 +418,9 @@ def test_viewer_inspector_shaded(browser, report, zoom):
             assert np.float32(float(cells[f"{row}-t"])) == side["t"][y, x], (row, x, y)
         assert _index(cells["exact-index"]) == exact_index[y, x]
         assert float(cells["exact-t"]) == exact_t[y, x], "float64, shortest round-trip form"
+        shown = _inspector_text(page)
+        for key in ("custom-r", "reference-g", "difference-b", "custom-t", "exact-t"):
+            assert shown[key] == number(float(cells[key])), "shown: the page's one format (4 digits)"
         if custom["index"][y, x] == exact_index[y, x] >= 0:
             rel = abs(float(custom["t"][y, x]) - exact_t[y, x]) / abs(exact_t[y, x])
             assert float(cells["custom-t-err"]) == pytest.approx(rel, rel=2e-3, abs=1e-30)
@@ -487,7 +498,9 @@ def test_viewer_shows_na_for_missing_hit_data(browser, report, tmp_path):
 
     from harness.report.viewer_data import GLOBAL
 
-    for name in ("style.css", "viewer.js", "viewer.css"):
+    from harness.report.html import STATIC_FILES
+
+    for name in STATIC_FILES:
         shutil.copyfile(report / name, tmp_path / name)
     scene_dir = tmp_path / SHADED
     shutil.copytree(report / SHADED, scene_dir)

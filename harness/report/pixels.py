@@ -183,7 +183,8 @@ def number(value: float) -> str:
         return "0"
     if value.is_integer() and abs(value) < 1e5:
         return str(int(value))
-    if 1e-3 <= abs(value) < 1e4:
-        return f"{value:.4g}"
-    mantissa, exponent = f"{value:.3e}".split("e")
+    rounded = float(f"{value:.3e}")  # the format is chosen by the value as shown: 9999.7 is 1e4
+    if 1e-3 <= abs(rounded) < 1e4:
+        return f"{rounded:.4g}"
+    mantissa, exponent = f"{rounded:.3e}".split("e")
     return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"

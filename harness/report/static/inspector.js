@@ -23,8 +23,9 @@
     if (!Number.isFinite(value)) return value > 0 ? "inf" : "-inf";
     if (value === 0) return "0";
     if (Number.isInteger(value) && Math.abs(value) < 1e5) return String(value);
-    if (Math.abs(value) >= 1e-3 && Math.abs(value) < 1e4) return String(Number(value.toPrecision(4)));
-    const [mantissa, exponent] = value.toExponential(3).split("e");
+    const rounded = Number(value.toExponential(3)); // the format is chosen by the value as shown: 9999.7 is 1e4
+    if (Math.abs(rounded) >= 1e-3 && Math.abs(rounded) < 1e4) return String(rounded);
+    const [mantissa, exponent] = rounded.toExponential(3).split("e");
     return `${mantissa.replace(/\.?0+$/, "")}e${Number(exponent)}`;
   }
 

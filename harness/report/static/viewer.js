@@ -398,6 +398,7 @@
       s: () => setMode("split"), d: () => setMode("difference"),
       e: () => setMode("error"), h: () => setMode("classes"), w: fitToWidth,
       n: () => goWorst(state.worst + 1), p: () => goWorst(state.worst - 1),
+      Escape: () => { state.pinned = null; showInspected(); },
       "+": () => stepZoom(1), "=": () => stepZoom(1), "-": () => stepZoom(-1),
       "]": () => nudgeExposure(1), "[": () => nudgeExposure(-1),
     };
