@@ -40,9 +40,9 @@ def test_a_value_has_the_same_colour_whatever_else_is_in_the_image():
 
 def test_within_the_tolerance_is_blue_over_it_orange():
     below, above = error_scale.error_rgba(np.array([0.99e-4, 1.01e-4]), 1e-4)
-    r, g, b = _rgb(below)
+    r, _, b = _rgb(below)
     assert b > r, "within the tolerance: the blue half"
-    r, g, b = _rgb(above)
+    r, _, b = _rgb(above)
     assert r > b, "over it: the orange half"
     # Scaled with the tolerance: 100x the tolerance has one colour whatever the tolerance.
     assert _rgb(error_scale.error_rgba(np.array([1e-3]), 1e-5)) == _rgb(error_scale.error_rgba(np.array([1e-7]), 1e-9))

@@ -496,9 +496,8 @@ def test_viewer_shows_na_for_missing_hit_data(browser, report, tmp_path):
     """Older results without the exact oracle's arrays: the inspector says n/a."""
     import shutil
 
-    from harness.report.viewer_data import GLOBAL
-
     from harness.report.html import STATIC_FILES
+    from harness.report.viewer_data import GLOBAL
 
     for name in STATIC_FILES:
         shutil.copyfile(report / name, tmp_path / name)

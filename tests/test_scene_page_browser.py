@@ -17,8 +17,15 @@ from harness.cli import main
 from harness.report import error_scale
 from harness.report.pixels import number
 from harness.report.viewer_data import GLOBAL, decode_array
-from tests.test_report_browser import _canvas_rgb, _hover, _inspector, _inspector_text, _open_viewer, _zoom
-from tests.test_report_browser import browser  # noqa: F401  (the module's browser fixture)
+from tests.test_report_browser import (
+    _canvas_rgb,
+    _hover,
+    _inspector,
+    _inspector_text,
+    _open_viewer,
+    _zoom,
+    browser,  # noqa: F401  (the module's browser fixture)
+)
 
 pytestmark = pytest.mark.browser
 

@@ -29,8 +29,8 @@ import numpy as np  # noqa: E402
 from matplotlib.ticker import LogFormatter  # noqa: E402
 
 from harness.compare.hits import CLASSES  # noqa: E402
-from harness.report import error_scale  # noqa: E402
 from harness.compare.stats import ConvergenceFit, convergence_slope, expected_slope  # noqa: E402
+from harness.report import error_scale  # noqa: E402
 from harness.report.canvas import (  # noqa: E402
     BAR_WIDTH_PX,
     LEGEND_ROW_PX,

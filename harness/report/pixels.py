@@ -67,7 +67,7 @@ def measures(maps: dict, thresholds: dict, size: int) -> dict[str, tuple[np.ndar
         out["radiance"] = (over, np.where(judged, ratio, np.nan))
     elif maps.get("p_value") is not None:
         p = np.asarray(maps["p_value"], dtype=np.float64).reshape(size)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # p = 0 or tiny: inf
             out["radiance"] = (p < maps["alpha_pixel"], maps["alpha_pixel"] / p)
     same = _flat(maps["custom_index"], size) == _flat(maps["exact_index"], size)
     same &= _flat(maps["exact_index"], size) >= 0

@@ -148,7 +148,8 @@ def context(record: dict, result: SceneResult, extra: dict) -> dict:
     """The scene template's variables beyond ``run`` and ``scene``."""
     ray_class = result.maps["ray_class"]
     checks = check_rows(record["checks"])
-    names = dict(TEST_NAMES, radiance="z-test" if result.maps.get("p_value") is not None else "radiance")
+    names = dict(TEST_NAMES, radiance="z-test p (fails under)" if result.maps.get("p_value") is not None
+                 else "radiance")
     return {"classes": CLASSES, "class_counts": {CLASSES[c]: int((ray_class == c).sum()) for c in CLASSES},
             "class_colours": CLASS_COLOURS, "test_names": names, "pixel_number": number,
             "checks": checks, "failing": [c for c in checks if not c["passed"]], **extra}
