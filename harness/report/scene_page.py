@@ -78,14 +78,14 @@ def _error_maps(maps: dict, thresholds: dict) -> list[dict]:
                                f"tolerance pixel_abs_tol + pixel_rel_tol × |Mitsuba|; purple: the hits differ, "
                                f"the hit stage judges the pixel"})
     same = (c_index == e_index) & (e_index >= 0)
-    tol, worst = thresholds["t_rel_err_p99_max"], thresholds["t_rel_err_max"]
+    tol, ray_limit = thresholds["t_rel_err_p99_max"], thresholds["t_rel_err_max"]
     t_err = np.where(same, maps["t_rel_err"], np.nan)
     out.append({"key": "t_rel_err_png", "file": "t_rel_err.png", "values": t_err, "tolerance": tol,
                 "miss": (c_index < 0) & (e_index < 0), "other": ~same & ~((c_index < 0) & (e_index < 0)),
-                "over": ~(t_err <= worst) & same, "label": "relative t error against the exact root",
-                "named": {worst: "max"} if worst != tol else {},
+                "over": ~(t_err <= ray_limit) & same, "label": "relative t error against the exact root",
+                "named": {ray_limit: "max"} if ray_limit != tol else {},
                 "caption": f"relative t error, log scale anchored on t_rel_err_p99_max = {number(tol)} (the limit "
-                           f"of the 99th percentile); outlined: over t_rel_err_max = {number(worst)}, a single "
+                           f"of the 99th percentile); outlined: over t_rel_err_max = {number(ray_limit)}, a single "
                            f"ray's limit; purple: another sphere than the exact one"})
     if maps.get("normal_err") is not None:
         tol = thresholds["normal_err_max_rad"]
