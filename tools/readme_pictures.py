@@ -19,7 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "docs" / "img"
 SCENES = ["single_flat_sphere", "far_sphere", "three_overlapping_spheres", "mirror_ball", "far_small_sphere"]
-PLUGIN = f"{ROOT / 'tests' / 'plugins' / 'faulty.py'}:far_root"
+PLUGIN = "tests.plugins.faulty:far_root"
 VIEWPORT = {"width": 1400, "height": 900}
 PICTURES = {"index.png": "index.html", "scene.png": None, "stability.png": "stability.html"}
 """Picture -> page of the run (None: the page of the first failing scene)."""
@@ -28,7 +28,8 @@ PICTURES = {"index.png": "index.html", "scene.png": None, "stability.png": "stab
 def run_harness(reports: Path) -> Path:
     """The run folder of ``harness run`` of :data:`PLUGIN` on :data:`SCENES` (it fails: exit 1)."""
     done = subprocess.run([sys.executable, "-m", "harness", "run", *SCENES, "--intersector", PLUGIN,
-                           "--reports", str(reports)], cwd=ROOT, capture_output=True, text=True)
+                           "--scenes", "reference_scenes", "--reports", str(reports)],
+                          cwd=ROOT, capture_output=True, text=True)
     if done.returncode != 1:
         sys.exit(f"readme_pictures: expected a failing run (exit 1), got {done.returncode}:\n{done.stderr}")
     return (reports / "latest").resolve()
