@@ -29,7 +29,7 @@ def run_harness(reports: Path) -> Path:
     """The run folder of ``harness run`` of :data:`PLUGIN` on :data:`SCENES` (it fails: exit 1)."""
     done = subprocess.run([sys.executable, "-m", "harness", "run", *SCENES, "--intersector", PLUGIN,
                            "--scenes", "reference_scenes", "--reports", str(reports)],
-                          cwd=ROOT, capture_output=True, text=True)
+                          cwd=ROOT, capture_output=True, text=True, check=False)
     if done.returncode != 1:
         sys.exit(f"readme_pictures: expected a failing run (exit 1), got {done.returncode}:\n{done.stderr}")
     return (reports / "latest").resolve()
