@@ -743,3 +743,48 @@ def test_index_links_to_the_stiff_page_and_charts_the_suite(browser, index_runs)
     page.wait_for_load_state("load")
     assert page.url.endswith("/stability.html") and page.locator("h1").inner_text().startswith("Stability")
     assert problems == []
+
+
+def _check_index_consistent(page, summary: dict) -> None:
+    """No page contradicts itself: under a passing headline no row or badge is styled as failing; a row's style
+    is its status; a failing row names a failed stage or check; every stage badge is a stage with a check."""
+    records = {s["name"]: s for s in summary["scenes"]}
+    headline = page.locator("h1").first.inner_text().strip().lower()
+    rows = page.locator("table.scenes tbody tr[data-name]")
+    for k in range(rows.count()):
+        row = rows.nth(k)
+        name = row.get_attribute("data-name")
+        if name not in records:
+            continue  # the stiff row
+        record = records[name]
+        assert row.get_attribute("data-status") == record["status"], name
+        badges = [row.locator(".stage").nth(i) for i in range(row.locator(".stage").count())]
+        stages = [b.inner_text().strip() for b in badges]
+        assert set(stages) <= set(record["checked_stages"]), (name, stages, record["checked_stages"])
+        failed = [s for b, s in zip(badges, stages) if "failed" in b.get_attribute("class").split()]
+        assert set(failed) == set(record["failed_stages"]) & set(stages), (name, failed)
+        if record["status"] == "pass":
+            assert not failed and "fail" not in row.locator(".badge").first.get_attribute("class").split(), name
+    if headline == "pass":
+        assert page.locator("table.scenes .badge.fail, table.scenes .stage.failed").count() == 0
+
+
+def test_no_page_contradicts_itself(browser, report, index_runs):
+    """A failing run (naive-f32 on every shipped scene), a passing and a failing run of a plugin: the index and
+    every scene page of each agree with results.json and with their own headline."""
+    for run in (report, *index_runs):
+        summary = json.loads((run / "results.json").read_text())
+        page, problems = _open(browser, run / "index.html")
+        _check_index_consistent(page, summary)
+        assert problems == []
+        for record in summary["scenes"]:
+            if record["status"] == "error":
+                continue
+            scene, problems = _open(browser, run / record["name"] / "index.html")
+            heading = scene.locator("h1").first.inner_text()
+            assert heading.strip().lower().endswith(record["status"]), (record["name"], heading)
+            failing_rows = scene.locator("table.checks tr.fail, table.checks .badge.fail").count()
+            assert (failing_rows > 0) == (record["status"] in ("fail", "xfail")), (record["name"], failing_rows)
+            assert problems == []
+            scene.close()
+        page.close()
