@@ -71,6 +71,8 @@ def test_fixture_passes_a_good_intersector_and_fails_a_broken_one(pytester, tmp_
                                  "expect[0].reason: missing required key"])
     out = result.stdout.str()
     assert "During handling of the above exception" not in out and "Traceback" not in out, out
+    # pytest's own short summary (-ra) repeats each message, whole where CI is set: the failures section counts.
+    out = out.split("short test summary info", 1)[0]
     for once in ("hits custom_wrong: 10,316 of 19,200 rays", "=== 1 failed in ", "not implemented yet",
                  "its process exited with code 0", "expect[0].reason: missing required key"):
         assert out.count(once) == 1, f"{once!r} printed {out.count(once)} times:\n{out}"
