@@ -106,24 +106,25 @@ def _primary_tmin(good, size):
     return intersect
 
 
-def _false_occlusion(good, size):
+def _shadow_fault(good, size, flipped_when_hit: bool):
+    """On a share ``size`` of the finite shadow rays whose answer is a miss (``flipped_when_hit`` False: a
+    false occlusion at ``tmax / 2`` on sphere 0) or a hit (True: a leak, answered as a miss)."""
     def intersect(o, d, c, r, tmin, tmax):
         t, i = good(o, d, c, r, tmin, tmax)
         if not (_is_shadow(tmin) and math.isfinite(tmax)):
             return t, i
-        block = (i < 0) & _share(len(i), size)
-        return np.where(block, tmax / 2, t).astype(t.dtype), np.where(block, 0, i)
+        flip = ((i >= 0) == flipped_when_hit) & _share(len(i), size)
+        return (np.where(flip, np.inf if flipped_when_hit else tmax / 2, t).astype(t.dtype),
+                np.where(flip, -1 if flipped_when_hit else 0, i))
     return intersect
+
+
+def _false_occlusion(good, size):
+    return _shadow_fault(good, size, flipped_when_hit=False)
 
 
 def _leaks(good, size):
-    def intersect(o, d, c, r, tmin, tmax):
-        t, i = good(o, d, c, r, tmin, tmax)
-        if not (_is_shadow(tmin) and math.isfinite(tmax)):
-            return t, i
-        leak = (i >= 0) & _share(len(i), size)
-        return np.where(leak, np.inf, t).astype(t.dtype), np.where(leak, -1, i)
-    return intersect
+    return _shadow_fault(good, size, flipped_when_hit=True)
 
 
 def _length_misses(good, size):
