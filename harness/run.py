@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from harness import gate
-from harness.compare import metrics as metrics_registry
 from harness.compare.hits import REFERENCE_WRONG, check_reference_trust, compare_hits
 from harness.compare.images import compare_images
 from harness.compare.reach import peer_limits
+from harness.compare.sampled import sampled_metrics
 from harness.compare.stats import convergence_slope, expected_slope, z_test
 from harness.compare.traced import judge_traced
 from harness.custom.render import CustomRenderer
@@ -285,11 +285,9 @@ IMAGE_METRICS = {"deterministic": ("abs", "rel", "rmse", "psnr", "flip", "ciede2
 
 
 def image_metrics(custom: np.ndarray, reference: np.ndarray, plan) -> dict[str, float]:
+    """The stage's :data:`IMAGE_METRICS`, on a bounded sample of a large image (:mod:`harness.compare.sampled`),
+    and ``measured_pixels``: how many pixels they cover."""
     names = IMAGE_METRICS["monte_carlo" if plan.has("monte_carlo") else "deterministic"]
-    values = {}
-    for name in names:
-        try:
-            values[name] = metrics_registry.compute(name, custom, reference).value
-        except ValueError:  # FLIP refuses an all-black reference without exposures
-            values[name] = float("nan")
+    values, sample = sampled_metrics(names, custom, reference)
+    values["measured_pixels"] = sample.pixels
     return values

@@ -244,12 +244,12 @@ def test_flip_lit_range_is_flips_rule_and_black_pixels_do_not_move_it(tonemapper
     to about 24 stops."""
     lit = rng.uniform(0.05, 0.6, (33, 33, 3))
     own = _flips_own_exposures(lit, tonemapper.lower())
-    mine = metrics._lit_exposures(lit.astype(np.float32) @ _LUMINANCE, tonemapper.lower(), None)
+    mine = metrics.lit_exposures(lit.astype(np.float32) @ _LUMINANCE, tonemapper.lower(), None)
     assert mine["startExposure"] == pytest.approx(own["startExposure"], abs=1e-5)
     assert mine["stopExposure"] == pytest.approx(own["stopExposure"], abs=1e-5)
     assert mine["numExposures"] == own["numExposures"]
     on_black = _on_black(lit, 99)
-    assert metrics._lit_exposures(on_black.astype(np.float32) @ _LUMINANCE, tonemapper.lower(), None) == mine
+    assert metrics.lit_exposures(on_black.astype(np.float32) @ _LUMINANCE, tonemapper.lower(), None) == mine
     assert _flips_own_exposures(on_black, tonemapper.lower())["numExposures"] > 20
 
 
@@ -271,9 +271,9 @@ def test_flip_ignores_float_noise_on_a_black_background(rng):
 def test_flip_exposure_count_is_bounded():
     luminance = np.full(1001, 1e-3, dtype=np.float32)
     luminance[0] = 1e5  # about 27 stops above the median
-    assert metrics._lit_exposures(luminance, "aces", None)["numExposures"] == metrics.FLIP_MAX_EXPOSURES
-    assert metrics._lit_exposures(luminance, "aces", 12)["numExposures"] == 12
-    assert metrics._lit_exposures(np.full(9, 0.5, dtype=np.float32), "aces", None)["numExposures"] == 2
+    assert metrics.lit_exposures(luminance, "aces", None)["numExposures"] == metrics.FLIP_MAX_EXPOSURES
+    assert metrics.lit_exposures(luminance, "aces", 12)["numExposures"] == 12
+    assert metrics.lit_exposures(np.full(9, 0.5, dtype=np.float32), "aces", None)["numExposures"] == 2
 
 
 # --- monotonicity ---------------------------------------------------------------------------

@@ -65,7 +65,7 @@ DEFAULT_EPSILON = 1e-2
 FLIP_TONEMAPPERS = ("ACES", "Hable", "Reinhard")
 """The tone mappers HDR-FLIP knows."""
 
-_FLIP_MIN_REFERENCE_LUMINANCE = 2.0 * float(np.finfo(np.float32).eps)
+FLIP_MIN_REFERENCE_LUMINANCE = 2.0 * float(np.finfo(np.float32).eps)
 """HDR-FLIP's automatic exposure range is ``log2(x / Y_max)`` to ``log2(x / max(Y_median, 2^-23))``;
 with ``Y_max`` below 2^-23 the range is reversed and the native library calls ``exit()``, taking the
 Python process with it. A reference darker than this (with a margin of 2) needs explicit exposures."""
@@ -266,19 +266,19 @@ def flip_error(test: np.ndarray, reference: np.ndarray, *, ppd: float | None = N
     if start_exposure is None:
         luminance = r32 @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)  # FLIP's linearRGBToLuminance
         y_max = float(luminance.max(initial=0.0))
-        if not y_max >= _FLIP_MIN_REFERENCE_LUMINANCE:
+        if not y_max >= FLIP_MIN_REFERENCE_LUMINANCE:
             raise ValueError(
                 f"flip: the reference is (nearly) black (largest luminance {y_max:.3g} < "
-                f"{_FLIP_MIN_REFERENCE_LUMINANCE:.3g}), so FLIP cannot choose its exposure range; "
+                f"{FLIP_MIN_REFERENCE_LUMINANCE:.3g}), so FLIP cannot choose its exposure range; "
                 "pass start_exposure and stop_exposure")
         if auto_exposure == "lit":
-            parameters.update(_lit_exposures(luminance, parameters["tonemapper"], num_exposures))
+            parameters.update(lit_exposures(luminance, parameters["tonemapper"], num_exposures))
     with threadpool_limits(limits=FLIP_THREADS, user_api="openmp"):
         error_map, mean, _ = flip.evaluate(r32, t32, "HDR", applyMagma=False, parameters=parameters)
     return _result(mean, np.asarray(error_map, dtype=np.float64)[..., 0], bad)
 
 
-def _lit_exposures(luminance: np.ndarray, tonemapper: str, num_exposures: int | None) -> dict[str, float | int]:
+def lit_exposures(luminance: np.ndarray, tonemapper: str, num_exposures: int | None) -> dict[str, float | int]:
     """FLIP's exposure range and count (paper section 2.1) with the median taken over the lit pixels:
     start ``log2(x_max / Y_max)``, stop ``log2(x_max / median(Y > FLIP_LIT_LUMINANCE))``, ``x_max`` the
     tone mapper's input that it maps to 0.85; ``max(2, ceil(stop - start))`` exposures, at most
