@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from harness import results as results_layer
@@ -92,12 +92,20 @@ def _run_suite(scenes, intersector, reports_dir, run_dir, part, project, baselin
                command, refresh_command, stiff, on_progress, sweep_dir, import_seconds) -> SuiteResult:
     from harness.report.html import write_report  # imported (and timed) by run_suite
 
-    results = []
+    from harness.report.html import write_scene_figures
+
+    results, records, figures = [], [], {}
     for done, scene in enumerate(scenes):
         if on_progress:
             on_progress(done, len(scenes), scene.name)
-        results.append(run_scene(scene, intersector, run_dir / scene.name,
-                                 expectation=project.scene_expectation(intersector, scene.name)))
+        result = run_scene(scene, intersector, run_dir / scene.name,
+                           expectation=project.scene_expectation(intersector, scene.name))
+        records.append(results_layer.scene_record(result))
+        if result.status != ERROR:
+            # The figures now, and the per-pixel maps dropped: the run holds one scene's maps at a time.
+            figures[scene.name] = write_scene_figures(run_dir / scene.name, result)
+            result = replace(result, maps={})
+        results.append(result)
     if on_progress:
         on_progress(len(scenes), len(scenes), "report")
     families = sorted({f for scene in scenes for f in scene.stiff})
@@ -109,7 +117,7 @@ def _run_suite(scenes, intersector, reports_dir, run_dir, part, project, baselin
             timings[stage] = timings.get(stage, 0.0) + seconds
     timings["stiff"] = time.perf_counter() - started
     summary = results_layer.run_summary(
-        [results_layer.scene_record(r) for r in results], command=command, intersector=intersector.name,
+        records, command=command, intersector=intersector.name,
         refresh_command=refresh_command, stability=results_layer.stiff_record(stability) if stability else None,
         timings=timings, shard=shard)
     if baseline is not None:
@@ -122,7 +130,7 @@ def _run_suite(scenes, intersector, reports_dir, run_dir, part, project, baselin
     add_previous(summary, run_dir, find_previous_run(reports_dir, intersector.name, [r.name for r in results],
                                                      exclude=[run_dir.parent if part else run_dir]))
     # write_report adds its own time (figures, pages) to the "report" stage, which holds the EXRs so far.
-    index = write_report(run_dir, results, summary, stability=stability, sweep_dir=sweep_dir)
+    index = write_report(run_dir, results, summary, stability=stability, sweep_dir=sweep_dir, figures=figures)
     if not part:
         point_latest(reports_dir, run_dir)
     return SuiteResult(results, stability, run_dir, index, summary)

@@ -11,6 +11,7 @@ import json
 import math
 import shutil
 import time
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
@@ -95,12 +96,13 @@ def write_stiff_report(run_dir: Path, outcome: StiffOutcome, summary: dict) -> P
 
 
 def write_report(run_dir: Path, results: list[SceneResult], summary: dict, *, stability: StiffOutcome | None = None,
-                 sweep_dir: Path | None = None) -> Path:
+                 sweep_dir: Path | None = None, figures: dict[str, SceneFigures] | None = None) -> Path:
     """Write figures, ``results.json`` and the pages of a run whose ``results.json`` content is ``summary``
     (:func:`harness.results.run_summary` of ``results``); return the index page. The figures' file names and the
     time spent here (see :func:`_add_report_time`) are added to ``summary`` and its scene records, in place.
     ``stability``: the stiff stage, if run. ``sweep_dir``: a ``harness sweep`` run, copied into ``sweep/``
-    (self-contained)."""
+    (self-contained). ``figures``: scenes' figures already written (:func:`write_scene_figures`), whose
+    results may then have dropped their maps; the others' are written here."""
     started = time.perf_counter()
     by_name = {r.name: r for r in results}
     copy_static(run_dir)
@@ -115,20 +117,21 @@ def write_report(run_dir: Path, results: list[SceneResult], summary: dict, *, st
     env = environment()
     if stability:
         write_stability(run_dir, env, summary, summary["stability"], stability.result)
+    figures = dict(figures or {})
     for record in summary["scenes"]:
         result = by_name[record["name"]]
         if result.status == ERROR:
             continue
         scene_started = time.perf_counter()
         scene_dir = run_dir / result.name
-        scene_dir.mkdir(parents=True, exist_ok=True)
-        files, extra = _write_figures(scene_dir, result)
-        record["files"].update(files)
-        record["files"].update(write_thumbnails(scene_dir, result.maps))
+        if result.name not in figures:
+            figures[result.name] = write_scene_figures(scene_dir, result)
+        made = figures[result.name]
+        record["files"].update(made.files)
         page = env.get_template("scene.html.j2").render(
-            run=summary, scene=record, **scene_page.context(record, result, extra))
+            run=summary, scene=record, **scene_page.context(record, made.extra))
         (scene_dir / "index.html").write_text(page)
-        _add_report_time(record, time.perf_counter() - scene_started)
+        _add_report_time(record, made.seconds + time.perf_counter() - scene_started)
     write_index_figures(run_dir, summary)
     _add_report_time(summary, time.perf_counter() - started)
     results_layer.write_results(run_dir, summary)  # after the figures: it lists their files and the time they took
@@ -162,6 +165,28 @@ def _add_report_time(record: dict, seconds: float) -> None:
     record["timings"]["report"] = record["timings"].get("report", 0.0) + seconds
     if "seconds" in record:
         record["seconds"] += seconds
+
+
+@dataclass(frozen=True)
+class SceneFigures:
+    """A scene's figures as written: their files, what its page needs of them, the seconds they took."""
+
+    files: dict[str, str]
+    extra: dict
+    seconds: float
+
+
+def write_scene_figures(scene_dir: Path, result: SceneResult) -> SceneFigures:
+    """Write a judged scene's figures, thumbnails and viewer data into ``scene_dir``. The run writes them as
+    soon as a scene is judged (:mod:`harness.suite`) and then drops its per-pixel maps, so that a run holds
+    one scene's maps at a time, not every scene's; the page, which needs the whole run's summary, follows in
+    :func:`write_report`."""
+    started = time.perf_counter()
+    scene_dir.mkdir(parents=True, exist_ok=True)
+    files, extra = _write_figures(scene_dir, result)
+    files.update(write_thumbnails(scene_dir, result.maps))
+    extra.update(scene_page.map_context(result))
+    return SceneFigures(files, extra, time.perf_counter() - started)
 
 
 def _write_figures(scene_dir: Path, result: SceneResult) -> tuple[dict[str, str], dict]:

@@ -144,12 +144,18 @@ TEST_NAMES = {"primary": "primary ray", "radiance": "radiance", "t": "t error", 
               "shadow": "shadow rays", "secondary": "secondary rays"}
 
 
-def context(record: dict, result: SceneResult, extra: dict) -> dict:
-    """The scene template's variables beyond ``run`` and ``scene``."""
+def map_context(result: SceneResult) -> dict:
+    """What the scene template needs of ``result``'s maps beyond its figures: the count of each hit class,
+    and the name of the radiance test."""
     ray_class = result.maps["ray_class"]
-    checks = check_rows(record["checks"])
     names = dict(TEST_NAMES, radiance="z-test p (fails under)" if result.maps.get("p_value") is not None
                  else "radiance")
-    return {"classes": CLASSES, "class_counts": {CLASSES[c]: int((ray_class == c).sum()) for c in CLASSES},
-            "class_colours": CLASS_COLOURS, "test_names": names, "pixel_number": number,
+    return {"class_counts": {CLASSES[c]: int((ray_class == c).sum()) for c in CLASSES}, "test_names": names}
+
+
+def context(record: dict, extra: dict) -> dict:
+    """The scene template's variables beyond ``run`` and ``scene``; ``extra``: its figures' (with
+    :func:`map_context`)."""
+    checks = check_rows(record["checks"])
+    return {"classes": CLASSES, "class_colours": CLASS_COLOURS, "pixel_number": number,
             "checks": checks, "failing": [c for c in checks if not c["passed"]], **extra}
