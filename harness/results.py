@@ -26,6 +26,14 @@ import numpy as np
 
 from harness import __version__, gate
 from harness.errors import InputError
+from harness.exit_codes import (  # noqa: F401  (the documented exit codes, importable from here too)
+    EXIT_FAIL,
+    EXIT_INPUT,
+    EXIT_INTERNAL,
+    EXIT_INTERRUPTED,
+    EXIT_PASS,
+    EXIT_STALE,
+)
 from harness.outputs import new_run_dir, point_latest  # noqa: F401  (the run folders, named here too)
 from harness.stiff.envelopes import EnvelopeViolation, judged_precision
 from harness.stiff.families import FAMILIES, VALUE_NAMES
@@ -46,13 +54,6 @@ failure: the expectation is out of date)."""
 FAILING = (FAIL, XPASS)
 STATUS_ORDER = (ERROR, FAIL, XPASS, XFAIL, PASS)
 """Worst first: the order of the report's rows and of the status counts."""
-
-EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
-EXIT_INTERNAL, EXIT_INTERRUPTED = 4, 130
-"""The documented exit codes (README): every scene passes; a scene fails its gate (or passes against its
-``[expect]``), or the stiff stage leaves its thresholds; bad input or a missing, unreadable, invalid or
-untrustworthy reference; a stale reference; a bug of the harness; interrupted by SIGINT or SIGTERM (130, as
-shells report SIGINT)."""
 
 
 def status_of(passed: bool, expected: str) -> str:

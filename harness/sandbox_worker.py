@@ -14,7 +14,9 @@ The wire: each message is a pickle (protocol 5) behind an 8-byte little-endian l
 Worker to host: ``("ready", attributes)``, ``("ok", result, seconds)``, ``("raised", type_name, message)``,
 ``("missing", why)`` (the plugin cannot be imported), ``("ended", how)`` (the function raised ``SystemExit`` or ``KeyboardInterrupt``: it tried to end the run) or
 ``("bad", message)`` (a result that is not arrays). This module imports only numpy and the standard library,
-so a worker starts in a fraction of a second.
+so a worker starts in a fraction of a second; numpy only where arrays are handled (and in :func:`main`, before
+the memory cap), since the host's command line imports this module through :mod:`harness.sandbox` for its
+limits and ``harness --help`` loads no numpy.
 """
 
 from __future__ import annotations
@@ -29,8 +31,6 @@ import struct
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
 
 HEADER = struct.Struct("<Q")
 
@@ -114,6 +114,8 @@ def attributes(function) -> dict:
 
 
 def _read_only(value):
+    import numpy as np
+
     if isinstance(value, np.ndarray):
         value.setflags(write=False)
     return value
@@ -121,6 +123,8 @@ def _read_only(value):
 
 def _as_arrays(result):
     """The function's result as a tuple of numpy arrays, or a message saying why it is not one."""
+    import numpy as np
+
     if not (isinstance(result, tuple) and len(result) in (2, 3)):
         return None, f"must return a tuple (t, index) or (t, index, normals), got {type(result).__name__}"
     arrays = []
@@ -184,6 +188,8 @@ def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the host's to handle: it ends this process
     read_fd, write_fd = int(argv[0]), int(argv[1])
     die_with_parent()
+    import numpy  # noqa: F401  (before the cap, as when this module imported it: the cap is what the plugin adds)
+
     limit_memory(int(argv[2]))
     try:
         _, module_name, function_name, cwd = receive(read_fd)

@@ -1,5 +1,9 @@
 """A folder of scenes, ``<folder>/<name>/scene.toml``: which scenes it holds, and all of them loaded and
-checked before anything runs or is written."""
+checked before anything runs or is written.
+
+The scene model (numpy) is imported where scenes are loaded, not with this module: the command line's parser
+reads :data:`DEFAULT_SCENES_DIR`, and ``harness --help`` stays free of numpy.
+"""
 
 from __future__ import annotations
 
@@ -8,11 +12,12 @@ import os
 import stat
 import zlib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from harness import entrants
 from harness.errors import InputError
-from harness.scene import REFERENCE_PEER, Scene
-from harness.scene_file import load_scene
+
+if TYPE_CHECKING:
+    from harness.scene import Scene
 
 SCENE_FILE = "scene.toml"
 DEFAULT_SCENES_DIR = Path(__file__).resolve().parent.parent / "reference_scenes"
@@ -44,6 +49,10 @@ def scene_paths(scenes_dir: Path, names: list[str] | None = None) -> list[Path]:
 def load_scenes(paths: list[Path]) -> list[Scene]:
     """Every scene, validated (its ``[expect]`` names against the entrant registry too) before anything is
     run or written."""
+    from harness import entrants
+    from harness.scene import REFERENCE_PEER
+    from harness.scene_file import load_scene
+
     scenes = [load_scene(p) for p in paths]
     for scene in scenes:
         entrants.check_expectations(scene.path, scene.expect)

@@ -56,3 +56,37 @@ def test_an_internal_error_is_one_line_exit_4(monkeypatch, capsys):
     err = capsys.readouterr().err
     assert err.startswith("internal error: ZeroDivisionError: division by zero (at test_cli.py:")
     assert err.count("\n") == 1 and "please report it" in err and "Traceback" not in err
+
+
+HEAVY_PACKAGES = ("numpy", "mitsuba", "drjit", "matplotlib", "colour")
+"""What ``harness --help`` must not load: numpy alone took about 170 ms of its 0.66 s (issue 15, point 4)."""
+
+HELP_IMPORTS = f"""
+import contextlib, io, sys
+from harness.cli import COMMANDS, build_parser
+for argv in [["--help"]] + [[name, "--help"] for name in COMMANDS]:
+    with contextlib.redirect_stdout(io.StringIO()) as out:
+        try:
+            build_parser().parse_args(argv)
+        except SystemExit:
+            pass
+    assert "usage: harness" in out.getvalue(), argv
+print(sorted(m for m in sys.modules if m.split(".")[0] in {set(HEAVY_PACKAGES)!r}))
+"""
+
+
+def test_help_loads_no_numpy_nor_a_renderer():
+    """Building the parser and printing every command's --help imports none of :data:`HEAVY_PACKAGES`: the
+    heavy modules are imported inside the commands (a fresh interpreter, since this one has them loaded)."""
+    result = subprocess.run([sys.executable, "-c", HELP_IMPORTS], capture_output=True, text=True, timeout=120,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]", f"--help imported {result.stdout.strip()}"
+
+
+def test_bench_help_defaults_are_the_workloads():
+    """The bench parser's plain numbers (kept free of numpy) are :mod:`harness.bench.workload`'s."""
+    from harness.bench import workload
+    from harness.cli import bench
+
+    assert (bench.DEFAULT_SEED, bench.QUICK_RAYS) == (workload.DEFAULT_SEED, workload.QUICK_RAYS)

@@ -10,12 +10,14 @@ from harness.cli.common import (
     write_out,
 )
 from harness.errors import InputError
-from harness.results import EXIT_PASS
+from harness.exit_codes import EXIT_PASS
+
+DEFAULT_SEED, QUICK_RAYS = 0, 1 << 14
+""":mod:`harness.bench.workload`'s, as plain numbers so that the parser loads no numpy (``harness --help``);
+tests/test_cli.py holds them equal."""
 
 
 def add_parsers(subparsers) -> None:
-    from harness.bench.workload import DEFAULT_SEED, QUICK_RAYS
-
     p = subparsers.add_parser("bench", help="throughput of every intersector backend, Mitsuba, the oracle "
                                             "and the memory bound on the same rays")
     p.add_argument("--rays", type=int, default=None, metavar="N", help=f"rays per sphere count (default 2^20; "

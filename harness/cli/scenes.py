@@ -14,7 +14,7 @@ from harness.cli.common import (
 )
 from harness.errors import HarnessError, InputError
 from harness.progress import Progress
-from harness.results import EXIT_FAIL, EXIT_INPUT, EXIT_PASS, EXIT_STALE
+from harness.exit_codes import EXIT_FAIL, EXIT_INPUT, EXIT_PASS, EXIT_STALE
 
 
 def add_parsers(sub) -> None:

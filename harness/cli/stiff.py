@@ -21,7 +21,7 @@ from harness.cli.common import (
 )
 from harness.errors import InputError
 from harness.progress import Progress
-from harness.results import EXIT_FAIL, EXIT_PASS
+from harness.exit_codes import EXIT_FAIL, EXIT_PASS
 
 
 def add_parsers(sub) -> None:
