@@ -41,8 +41,9 @@ How a ray is handed over (Mitsuba rays cover ``[0, maxt]``; there is no tmin):
 
 Which sphere was hit comes from shape identity, as in
 :mod:`harness.reference.render`: sphere ``k`` is the shape with id
-``sphere_{k:03d}`` (``si.shape == mi.ShapePtr(shape)`` in the JIT variant,
-``si.shape.id()`` in the scalar one). The Mitsuba scene is built with
+``sphere_{k:03d}`` (the hit shape's registry id looked up in one pass in the
+JIT variant, :func:`harness.reference.render.sphere_indices`; ``si.shape.id()``
+in the scalar one). The Mitsuba scene is built with
 ``mi.load_dict`` and cached per (variant, centres, radii), so repeated calls
 with the same spheres do not reload it, and switching variants back and forth
 keeps each variant's scenes. The Mitsuba variant that was active before a
@@ -100,6 +101,7 @@ from harness.entrants import Intersector
 from harness.errors import InputError
 from harness.records import MISS
 from harness.reference.mitsuba_env import load_mitsuba
+from harness.reference.render import registry_ids, sphere_indices
 from harness.reference.scene_spec import SPHERE_ID, sphere_index_of
 
 SCALAR_VARIANT = "scalar_rgb"
@@ -239,12 +241,10 @@ def _trace_llvm(mi, shapes, shape_index, mi_scene, start, direction, maxt):
                    mi.Vector3f(*(mi.Float(np.ascontiguousarray(x)) for x in direction.T)))
     ray.maxt = mi.Float(maxt)
     si = mi_scene.ray_intersect(ray)
-    index = dr.full(mi.Int32, MISS, len(start))
-    for shape, k in zip(shapes, shape_index):
-        index = dr.select(si.shape == mi.ShapePtr(shape), k, index)
-    valid, t_dist = si.is_valid(), mi.Float(si.t)
-    dr.eval(valid, index, t_dist)  # one kernel for all three
-    return np.array(valid, dtype=bool), np.array(index, dtype=np.int32), np.array(t_dist, dtype=np.float32)
+    valid, hit_ids, t_dist = si.is_valid(), registry_ids(mi, si.shape), mi.Float(si.t)
+    dr.eval(valid, hit_ids, t_dist)  # one kernel for all three
+    index = sphere_indices(mi, np.array(hit_ids), shapes, shape_index)
+    return np.array(valid, dtype=bool), index, np.array(t_dist, dtype=np.float32)
 
 
 def _trace_scalar(mi, shapes, shape_index, mi_scene, start, direction, maxt):

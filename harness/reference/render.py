@@ -5,8 +5,10 @@ Mitsuba assumes unit-length directions and has no ``tmin`` (its rays cover
 ``[0, maxt]``), so each ray is handed over as origin ``o + tmin d`` with
 direction ``d / |d|``, and Mitsuba's distance is converted back:
 ``t_param = tmin + t_dist / |d|``. Which sphere was hit comes from shape
-identity (``si.shape == shape``) and the shape's id, not from the
-``shape_index`` AOV, which in JIT variants is a registry id.
+identity and the shape's id (``sphere_{k:03d}``), not from the
+``shape_index`` AOV: in the JIT variants :func:`sphere_indices` looks the hit
+shape's registry id up in one pass (:func:`registry_ids`), in the scalar ones
+the hit shape's ``id()`` names it.
 """
 
 from __future__ import annotations
@@ -135,13 +137,36 @@ def trace_hits(mi, mi_scene, rays: Rays) -> tuple[Hits, Surface]:
     return Hits(t_param, index), Surface(p, n)
 
 
+def registry_ids(mi, shapes):
+    """Dr.Jit's pointer-registry ids (a lazy ``UInt32`` array) of a JIT variant's ``ShapePtr`` array, or of a
+    list of shapes. A JIT array of class pointers holds, per lane, the id of the instance in Dr.Jit's pointer
+    registry, 0 for none (drjit/jit.h: ``JitArray::Type`` is ``UInt32`` for a class), and ``si.shape ==
+    mi.ShapePtr(shape)`` compares these ids; here they are read as the integers they are."""
+    import drjit as dr
+
+    return dr.reinterpret_array(mi.UInt32, shapes if isinstance(shapes, mi.ShapePtr) else mi.ShapePtr(shapes))
+
+
+def sphere_indices(mi, hit_ids: np.ndarray, shapes: list, shape_index: list[int]) -> np.ndarray:
+    """int32 sphere index of each hit shape, from its registry id (``hit_ids``, :func:`registry_ids` of
+    ``si.shape``, evaluated): ``shape_index[k]`` where the id is that of ``shapes[k]``, :data:`MISS` for id 0
+    (no shape) or any shape not in ``shapes``. One table look-up for every ray and every sphere, where
+    comparing ``si.shape`` with each shape in turn was a kernel (and a transfer) per sphere: the same
+    answer, since it is the same ids that are compared."""
+    own = np.array(registry_ids(mi, shapes), dtype=np.int64) if shapes else np.zeros(0, dtype=np.int64)
+    hit_ids = np.asarray(hit_ids, dtype=np.int64)
+    table = np.full(max(int(own.max(initial=0)), int(hit_ids.max(initial=0))) + 1, MISS, dtype=np.int32)
+    table[own] = shape_index
+    table[0] = MISS  # a lane with no shape, whatever the list held
+    return table[hit_ids]
+
+
 def _trace_vectorized(mi, mi_scene, start, unit, shapes, shape_index):
     ray = mi.Ray3f(mi.Point3f(*start.T), mi.Vector3f(*unit.T))
     si = mi_scene.ray_intersect(ray)
     valid = np.array(si.is_valid(), dtype=bool)
-    index = np.full(len(start), MISS, dtype=np.int32)
-    for shape, k in zip(shapes, shape_index):
-        index[np.array(si.shape == mi.ShapePtr(shape), dtype=bool) & valid] = k
+    index = np.where(valid, sphere_indices(mi, np.array(registry_ids(mi, si.shape)), shapes, shape_index), MISS)
+    index = index.astype(np.int32)
     t_dist = np.array(si.t, dtype=np.float64)
     p = np.array(si.p, dtype=np.float64).T
     n = np.array(si.n, dtype=np.float64).T
