@@ -93,3 +93,57 @@ def test_cli_bad_options_exit_2(tmp_path, capsys, args, message):
 
 def test_mitsuba_entrants_resolve_by_name():
     assert resolve("mitsuba-llvm").name == "mitsuba-llvm"
+
+
+def test_a_large_count_streams_in_batches_with_the_statistics_of_one_pass(monkeypatch):
+    """Rays past BATCH_RAYS a sweep value come in batches, and the cell's counts and order statistics are
+    those of all its rays; below it, the very rays and numbers of one case per sweep value."""
+    from harness.entrants import resolve
+    from harness.stiff import families, measure as measure_module
+
+    entrant = resolve("rtg-f32")
+    whole = measure_module.measure([entrant], ["far"], seed=3, n_rays=3000)
+    monkeypatch.setattr(families, "BATCH_RAYS", 100)
+    monkeypatch.setattr(measure_module, "iter_cases",
+                        lambda name, **kw: families.iter_cases(name, batch_rays=100, **kw))
+    batched = measure_module.measure([entrant], ["far"], seed=3, n_rays=3000)
+    a, b = whole.cell("rtg-f32", "far"), batched.cell("rtg-f32", "far")
+    assert a.rays == b.rays == 3000
+    assert len(b.sweep.parameter) == len(a.sweep.parameter), "one sweep entry per value, not per batch"
+    assert b.sweep.rays == a.sweep.rays
+    # Other rays (each batch its own generator), the same family: the statistics agree to sampling noise.
+    assert sum(b.counts.values()) == sum(a.counts.values()) == 3000
+    assert abs(b.ulp_median - a.ulp_median) <= 1.0 + 0.5 * a.ulp_median
+
+
+def test_order_statistics_are_exact_then_within_their_histogram_bound(monkeypatch):
+    import math
+
+    import numpy as np
+
+    from harness.stiff import stability
+
+    rng = np.random.default_rng(11)
+    values = np.concatenate([np.zeros(50), rng.lognormal(0.0, 3.0, 20_000), [np.inf]])
+    exact = stability.OrderStatistics()
+    for part in np.array_split(values, 7):
+        exact.add(part)
+    finite = values
+    assert exact.exact and exact.quantile(0.5) == float(np.median(finite))
+    assert exact.quantile(0.99) == float(np.percentile(finite, 99)) and exact.maximum() == math.inf
+    monkeypatch.setattr(stability, "EXACT_VALUES_MAX", 1000)
+    binned = stability.OrderStatistics()
+    for part in np.array_split(values, 7):
+        binned.add(part)
+    assert not binned.exact and binned.count == values.size and binned.maximum() == math.inf
+    ordered = np.sort(values)
+    for q in (0.001, 0.5, 0.99):
+        rank = math.floor(q * (values.size - 1))
+        got, want = binned.quantile(q), ordered[rank]
+        assert want == 0 and got == 0 or abs(math.log2(got / want)) <= 1 / stability.BINS_PER_OCTAVE, (q, got, want)
+    try:
+        binned.add([-1.0])
+    except ValueError:
+        pass
+    else:
+        raise AssertionError("a negative value must be refused")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import time
 from pathlib import Path
@@ -24,11 +25,23 @@ from harness.progress import Progress
 from harness.exit_codes import EXIT_FAIL, EXIT_PASS
 
 
+def ray_count(text: str) -> int:
+    """``--rays``: a whole number, written plainly or as ``1e8``."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (value.is_integer() and abs(value) <= 2**53):
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}")
+    return int(value)  # the command itself refuses one below 1
+
+
 def add_parsers(sub) -> None:
     p = sub.add_parser("stiff", help="measure intersectors on the stiff and extreme ray families")
     intersector_options(p, "an entrant (repeat for several; default: every registered one and Mitsuba's)")
     p.add_argument("--family", action="append", default=None, metavar="NAME", help="a family (default: all)")
-    p.add_argument("--rays", type=int, default=None, metavar="N", help="rays per family (default: 10000)")
+    p.add_argument("--rays", type=ray_count, default=None, metavar="N",
+                   help="rays per family (default: 10000; 1e8 is fine: they come in batches, memory stays bounded)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
     p.add_argument("--calibrate", action="store_true",
@@ -62,10 +75,10 @@ def cmd_stiff(args) -> int:
     for family in args.family or []:
         if family not in FAMILIES:
             raise InputError(f"--family: unknown family {family!r} (families: {', '.join(FAMILIES)})")
-    if args.rays is not None and args.rays < 1:
-        raise InputError(f"--rays: must be >= 1, got {args.rays}")
     if args.seed is not None and args.seed < 0:
         raise InputError(f"--seed: must be >= 0 (a seed of numpy's generator), got {args.seed}")
+    if args.rays is not None and args.rays < 1:
+        raise InputError(f"--rays: must be >= 1, got {args.rays}")
     if args.calibrate and (args.intersector or args.family or args.rays or args.seed is not None):
         raise InputError("--calibrate measures the defaults: give it no --intersector, --family, --rays or --seed")
     project = load_project(args.config)

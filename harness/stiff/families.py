@@ -413,15 +413,33 @@ def _rays_per_value(n_rays: int, n_values: int) -> list[int]:
     return [max(1, base + (i < extra)) for i in range(n_values)]
 
 
+BATCH_RAYS = 1 << 18
+"""Most rays of one generated case: a sweep value with more rays comes in batches of this many (each from its
+own seeded generator), so that ``harness stiff --rays 1e8`` holds a batch at a time, about 0.2 GB of rays,
+oracle and answers, whatever the count. Every count up to it gives the very rays it always did."""
+
+
 def generate(name: str, *, seed: int = 0, n_rays: int = 10_000) -> list[Case]:
     """All cases of a family: n_rays rays in total, split evenly over its sweep values (at least 1 per value),
     deterministic for a seed. Unknown name -> ValueError listing the valid names."""
+    return [case for _, case in iter_cases(name, seed=seed, n_rays=n_rays, batch_rays=None)]
+
+
+def iter_cases(name: str, *, seed: int = 0, n_rays: int = 10_000, batch_rays: int | None = BATCH_RAYS):
+    """:func:`generate`'s cases one at a time, as ``(sweep value's position, case)``: a sweep value with more
+    than ``batch_rays`` rays (None: no limit) in batches of at most that many, batch ``b`` drawn from the
+    generator seeded ``[seed, family, value, b]``; one with fewer in one case, from ``[seed, family, value]``
+    as always."""
     family = FAMILIES.get(name)
     if family is None:
         raise ValueError(f"unknown family {name!r}: expected one of {', '.join(FAMILIES)}")
     if n_rays < 1:
         raise ValueError(f"n_rays must be >= 1, got {n_rays}")
     family_key = zlib.crc32(name.encode())
-    counts = _rays_per_value(n_rays, len(family.sweep))
-    return [family.make(np.random.default_rng([seed, family_key, i]), count, value)
-            for i, (value, count) in enumerate(zip(family.sweep, counts))]
+    for i, (value, count) in enumerate(zip(family.sweep, _rays_per_value(n_rays, len(family.sweep)))):
+        if batch_rays is None or count <= batch_rays:
+            yield i, family.make(np.random.default_rng([seed, family_key, i]), count, value)
+            continue
+        for b, start in enumerate(range(0, count, batch_rays)):
+            size = min(batch_rays, count - start)
+            yield i, family.make(np.random.default_rng([seed, family_key, i, b]), size, value)

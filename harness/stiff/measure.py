@@ -19,8 +19,8 @@ from harness.errors import PluginError
 from harness.records import LABELS
 from harness.results import StiffOutcome
 from harness.stiff.envelopes import check_envelopes, envelope_records, load_required
-from harness.stiff.families import FAMILIES, Case, generate
-from harness.stiff.stability import Cell, StabilityResult
+from harness.stiff.families import FAMILIES, Case, iter_cases
+from harness.stiff.stability import Cell, OrderStatistics, StabilityResult
 from harness.stiff.thresholds import check, load_thresholds
 
 DEFAULT_RAYS = 10_000
@@ -40,63 +40,79 @@ def _judge_case(entrant: Intersector, case: Case, oracle) -> tuple[Judgement | N
 def measure(entrants: list[Intersector], families: list[str] | None = None, *,
             seed: int = DEFAULT_SEED, n_rays: int = DEFAULT_RAYS, on_progress=None) -> StabilityResult:
     """Run every entrant through every family (default: all); ``on_progress(done,
-    total, label)`` is called after each family."""
+    total, label)`` is called after each family. The rays come in batches
+    (:func:`harness.stiff.families.iter_cases`) and every statistic is accumulated
+    (:class:`harness.stiff.stability.OrderStatistics`), so memory is bounded whatever ``n_rays``."""
     families = list(FAMILIES) if families is None else families
     cells: dict[tuple[str, str], Cell] = {}
     seconds = {"oracle": 0.0, **{e.name: 0.0 for e in entrants}}
-    ulps: dict[tuple[str, str], list[np.ndarray]] = {}
-    rels: dict[tuple[str, str], list[np.ndarray]] = {}
+    ulps: dict[tuple[str, str], OrderStatistics] = {}
+    rels: dict[tuple[str, str], OrderStatistics] = {}
     for done, family in enumerate(families):
         if on_progress:
             on_progress(done, len(families), family)
-        for case in generate(family, seed=seed, n_rays=n_rays):
+        sweeps: dict[tuple[str, int], _SweepValue] = {}
+        for position, case in iter_cases(family, seed=seed, n_rays=n_rays):
             start = time.perf_counter()
             oracle = oracle_for(case.query)
             seconds["oracle"] += time.perf_counter() - start
             for entrant in entrants:
-                cell = cells.setdefault((entrant.name, family), Cell(entrant.name, family, ""))
+                key = (entrant.name, family)
+                cell = cells.setdefault(key, Cell(entrant.name, family, ""))
                 start = time.perf_counter()
                 judged, crash = _judge_case(entrant, case, oracle)
                 seconds[entrant.name] += time.perf_counter() - start
                 n = len(case.origins)
                 cell.rays += n
-                sweep = cell.sweep
-                sweep.parameter.append(case.parameter)
-                sweep.rays.append(n)
+                value = sweeps.setdefault((entrant.name, position), _SweepValue(case.parameter))
+                value.rays += n
                 if judged is None:
                     cell.crashed = cell.crashed or crash
                     cell.counts["non-finite"] = cell.counts.get("non-finite", 0) + n
-                    sweep.wrong.append(n)
-                    sweep.ambiguous.append(0)
-                    sweep.rel_err_median.append(float("nan"))
-                    sweep.rel_err_max.append(float("nan"))
+                    value.wrong += n
+                    value.crashed = True
                     continue
                 classification, rel, cell.precision = judged.classification, judged.accurate_rel_err, judged.precision
                 for label, count in classification.counts().items():
                     cell.counts[label] = cell.counts.get(label, 0) + count
-                sweep.wrong.append(int(classification.wrong.sum()))
-                sweep.ambiguous.append(int((classification.label == LABELS.index("ambiguous")).sum()))
-                sweep.rel_err_median.append(float(np.median(rel)) if rel.size else float("nan"))
-                sweep.rel_err_max.append(float(np.max(rel)) if rel.size else float("nan"))
-                ulps.setdefault((entrant.name, family), []).append(
+                value.wrong += int(classification.wrong.sum())
+                value.ambiguous += int((classification.label == LABELS.index("ambiguous")).sum())
+                value.rel.add(rel)
+                ulps.setdefault(key, OrderStatistics()).add(
                     classification.ulp_error[np.isfinite(classification.ulp_error) & ~classification.in_band])
-                rels.setdefault((entrant.name, family), []).append(rel)
+                rels.setdefault(key, OrderStatistics()).add(rel)
                 cell.in_band += int(classification.in_band.sum())
+        for (name, _), value in sorted(sweeps.items(), key=lambda item: item[0][1]):
+            value.append_to(cells[(name, family)].sweep)
     if on_progress:
         on_progress(len(families), len(families), "done")
-    for key, parts in ulps.items():
-        values = np.concatenate(parts)
-        if values.size:
-            cell = cells[key]
-            cell.ulp_median, cell.ulp_p99, cell.ulp_max = (
-                float(np.median(values)), float(np.percentile(values, 99)), float(values.max()))
-    for key, parts in rels.items():
-        values = np.concatenate(parts)
-        if values.size:
-            cell = cells[key]
-            cell.rel_median, cell.rel_p99, cell.rel_max = (
-                float(np.median(values)), float(np.percentile(values, 99)), float(values.max()))
+    for key, stats in ulps.items():
+        if stats.count:
+            cells[key].ulp_median, cells[key].ulp_p99, cells[key].ulp_max = (
+                stats.quantile(0.5), stats.quantile(0.99), stats.maximum())
+    for key, stats in rels.items():
+        if stats.count:
+            cells[key].rel_median, cells[key].rel_p99, cells[key].rel_max = (
+                stats.quantile(0.5), stats.quantile(0.99), stats.maximum())
     return StabilityResult(seed, n_rays, families, [e.name for e in entrants], cells, seconds)
+
+
+class _SweepValue:
+    """One sweep value's counts over its batches, for one entrant."""
+
+    def __init__(self, parameter: float):
+        self.parameter, self.rays, self.wrong, self.ambiguous, self.crashed = parameter, 0, 0, 0, False
+        self.rel = OrderStatistics()
+
+    def append_to(self, sweep) -> None:
+        sweep.parameter.append(self.parameter)
+        sweep.rays.append(self.rays)
+        sweep.wrong.append(self.wrong)
+        sweep.ambiguous.append(self.ambiguous)
+        # A value on which the entrant crashed has no error to show (as when it crashed on the only batch).
+        shown = self.rel.count and not self.crashed
+        sweep.rel_err_median.append(self.rel.quantile(0.5) if shown else float("nan"))
+        sweep.rel_err_max.append(self.rel.maximum() if shown else float("nan"))
 
 
 def stiff_stage(entrants: list[Intersector], families: list[str] | None = None, seed: int | None = None,

@@ -8,7 +8,10 @@ Filled by :func:`harness.stiff.measure.measure`; checked by
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
+
+import numpy as np
 
 from harness.records import ERRORS, FALSE_HIT, FALSE_MISS, LABELS
 
@@ -79,3 +82,71 @@ class StabilityResult:
 
     def cell(self, entrant: str, family: str) -> Cell:
         return self.cells[(entrant, family)]
+
+
+EXACT_VALUES_MAX = 1 << 22
+"""Values an :class:`OrderStatistics` keeps exactly (32 MiB of float64): every count the stiff stage measures by
+default (10^4 rays a family) and up to about 4 M rays a cell; past it, a histogram."""
+
+BINS_PER_OCTAVE = 1024
+"""Histogram bins per factor of 2: a quantile taken from it lies within a factor ``2^(1/2048)`` (0.034 %) of a
+value of the right rank, far finer than the factors of 2 to 10 between the stiff thresholds' steps."""
+
+
+class OrderStatistics:
+    """Median, 99th percentile and maximum of a stream of non-negative values, in bounded memory. Exact (numpy's
+    ``median`` and ``percentile``, linear interpolation) while at most :data:`EXACT_VALUES_MAX` values came in;
+    past that, from a histogram of :data:`BINS_PER_OCTAVE` logarithmic bins per octave (zeros and infinities
+    apart): the value of each quantile's rank to within a factor ``2^(1/2048)``. The maximum is always exact."""
+
+    def __init__(self):
+        self.count = 0
+        self._parts: list[np.ndarray] = []
+        self._keys = np.zeros(0, dtype=np.int64)
+        self._counts = np.zeros(0, dtype=np.int64)
+        self._zeros = self._infinities = 0
+        self._max = -math.inf
+
+    def add(self, values) -> None:
+        values = np.asarray(values, dtype=np.float64).ravel()
+        if values.size == 0:
+            return
+        if np.isnan(values).any() or (values < 0).any():
+            raise ValueError("OrderStatistics: values must be non-negative numbers")
+        self.count += values.size
+        self._max = max(self._max, float(values.max()))
+        if self._parts is not None:
+            self._parts.append(values)
+            if self.count <= EXACT_VALUES_MAX:
+                return
+            values, self._parts = np.concatenate(self._parts), None
+        self._zeros += int(np.count_nonzero(values == 0))
+        self._infinities += int(np.count_nonzero(values == np.inf))
+        finite = values[(values > 0) & (values < np.inf)]
+        merged = np.concatenate([self._keys, np.floor(np.log2(finite) * BINS_PER_OCTAVE).astype(np.int64)])
+        weights = np.concatenate([self._counts, np.ones(finite.size, dtype=np.int64)])
+        self._keys, inverse = np.unique(merged, return_inverse=True)
+        self._counts = np.bincount(inverse, weights=weights).astype(np.int64)
+
+    @property
+    def exact(self) -> bool:
+        return self._parts is not None
+
+    def maximum(self) -> float:
+        return self._max if self.count else math.nan
+
+    def quantile(self, q: float) -> float:
+        """The ``q`` quantile (0.5: the median), NaN with no values."""
+        if self.count == 0:
+            return math.nan
+        if self.exact:
+            values = np.concatenate(self._parts)
+            return float(np.median(values)) if q == 0.5 else float(np.percentile(values, 100 * q))
+        rank = int(math.floor(q * (self.count - 1)))
+        if rank < self._zeros:
+            return 0.0
+        cumulative = self._zeros + np.cumsum(self._counts)
+        k = int(np.searchsorted(cumulative, rank, side="right"))
+        if k >= len(self._keys):
+            return math.inf
+        return float(2.0 ** ((self._keys[k] + 0.5) / BINS_PER_OCTAVE))
