@@ -191,8 +191,10 @@ def _render_of(channels: dict[str, np.ndarray], spp: int) -> Render:
     # Only read_render gets here unchecked (the old file that `harness reference` replaces): no cast of NaN.
     index = np.where(np.isfinite(index) & (np.abs(index) < 2**31), index, -1).astype(np.int32)
     hits = Hits(flat("hit.t"), index)
-    surface = Surface(np.stack([flat(f"hit.P.{a}") for a in _XYZ], axis=1),
-                      np.stack([flat(f"hit.N.{a}") for a in _XYZ], axis=1))
+    # Float32 as stored (Mitsuba's own precision): half the memory of float64, and the same values wherever
+    # they meet float64 (harness.compare.hits promotes them).
+    surface = Surface(np.stack([channels[f"hit.P.{a}"].reshape(-1) for a in _XYZ], axis=1).astype(np.float32),
+                      np.stack([channels[f"hit.N.{a}"].reshape(-1) for a in _XYZ], axis=1).astype(np.float32))
     return Render(hits, surface, rgb(""), rgb("var."), spp)
 
 

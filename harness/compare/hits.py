@@ -224,4 +224,6 @@ def normal_errors(query, judged: Judgement, oracle: OracleResult, n_world: np.nd
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angles (rad) between the rows of ``a`` and ``b``, in float64 whatever their precision."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     return np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
