@@ -64,9 +64,14 @@ def image_plane_half_extent(camera: Camera) -> tuple[float, float]:
     return half * aspect, half
 
 
+RAYS_BLOCK = 1 << 18
+"""Pixels whose rays are computed at a time."""
+
+
 def primary_rays(camera: Camera) -> Rays:
     """One ray through each pixel centre (see :func:`rays_through`)."""
-    return rays_through(camera, np.full((camera.width * camera.height, 2), 0.5))
+    centre = np.broadcast_to(np.array([0.5, 0.5]), (camera.width * camera.height, 2))  # no copy per pixel
+    return rays_through(camera, centre)
 
 
 def rays_through(camera: Camera, pixel_offsets: np.ndarray) -> Rays:
@@ -79,17 +84,23 @@ def rays_through(camera: Camera, pixel_offsets: np.ndarray) -> Rays:
     image plane is at ``t_param = 1``."""
     forward, right, up = camera_frame(camera)
     half_w, half_h = image_plane_half_extent(camera)
-    rows, cols = np.divmod(np.arange(camera.width * camera.height), camera.width)
-    x = (cols + pixel_offsets[:, 0]) / camera.width
-    y = (rows + pixel_offsets[:, 1]) / camera.height
-    u = (2 * x - 1) * half_w
-    v = (1 - 2 * y) * half_h
-    offsets = u[:, None] * right + v[:, None] * up
     eye = np.asarray(camera.eye, dtype=np.float64)
-    if camera.type == "orthographic":
-        origins = eye + offsets
-        directions = np.broadcast_to(camera.near_clip * forward, offsets.shape)
-    else:
-        directions = camera.near_clip * forward + offsets
-        origins = np.broadcast_to(eye, directions.shape)
-    return Rays(origins.astype(np.float32), directions.astype(np.float32), PRIMARY_T_MIN, np.inf)
+    count = camera.width * camera.height
+    origins, directions = np.empty((count, 3), dtype=np.float32), np.empty((count, 3), dtype=np.float32)
+    # Block by block: the float64 temporaries (about 100 bytes a pixel) stay the size of a block; every value
+    # is elementwise, so the rays are the same bits as in one pass.
+    for start in range(0, count, RAYS_BLOCK):
+        pixel = np.arange(start, min(start + RAYS_BLOCK, count))
+        rows, cols = np.divmod(pixel, camera.width)
+        x = (cols + pixel_offsets[pixel, 0]) / camera.width
+        y = (rows + pixel_offsets[pixel, 1]) / camera.height
+        u = (2 * x - 1) * half_w
+        v = (1 - 2 * y) * half_h
+        offsets = u[:, None] * right + v[:, None] * up
+        if camera.type == "orthographic":
+            origins[pixel] = eye + offsets
+            directions[pixel] = camera.near_clip * forward
+        else:
+            directions[pixel] = camera.near_clip * forward + offsets
+            origins[pixel] = eye
+    return Rays(origins, directions, PRIMARY_T_MIN, np.inf)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -71,3 +72,17 @@ def test_directions_are_not_normalized(tmp_path):
     forward = -rays.directions[:, 2]
     np.testing.assert_allclose(forward, 1.0, rtol=1e-6)  # image plane at distance near_clip = 1
     assert np.linalg.norm(rays.directions, axis=1).max() > 1.2
+
+
+@pytest.mark.parametrize("name", ["orthographic_view", "close_wide_camera"])
+def test_rays_computed_block_by_block_are_those_of_one_pass(monkeypatch, name):
+    """Blocks bound the float64 temporaries; the rays must be the same bits as with one block."""
+    from harness import rays as rays_module
+    from harness.scene_file import load_scene
+
+    scene = load_scene(Path("reference_scenes") / name / "scene.toml")
+    whole = rays_module.primary_rays(scene.camera)
+    monkeypatch.setattr(rays_module, "RAYS_BLOCK", 1000)  # not a divisor of the pixel count: a short last block
+    blocks = rays_module.primary_rays(scene.camera)
+    assert blocks.origins.tobytes() == whole.origins.tobytes(), name
+    assert blocks.directions.tobytes() == whole.directions.tobytes(), name
