@@ -47,6 +47,11 @@ issue 6 (Dr.Jit float32 at least 2x Mitsuba's ``ray_intersect_preliminary``
 at 1 and 8 spheres, at least half the streaming bound at 1 sphere) and a
 breakdown of the Dr.Jit call (Python tracing, kernel time from Dr.Jit's kernel
 history, the rest) are printed and written to JSON with a log-log plot.
+
+``harness bench --scale`` (:mod:`harness.bench.scale`) measures the harness's own
+commands instead: ``harness run`` against ``harness reference`` on generated scenes
+over an image-size and a sphere-count ladder, the Dr.Jit kernel's compile time by
+sphere count and the sphere count where Mitsuba's BVH overtakes the brute-force kernel.
 """
 
 from harness.bench.measure import run_bench

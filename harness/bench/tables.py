@@ -125,3 +125,102 @@ def plot(record: dict, path: Path) -> None:
     axes[1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
+
+
+# --- harness bench --scale ---------------------------------------------------------------------------------
+
+SCALE_COLUMNS = ("scene", "pixels", "spheres", "reference s (min/median)", "run s (min/median)", "ratio (median)",
+                 "run peak MiB", "reference peak MiB", "load avg")
+"""The columns of the scale table; ``load avg``: the median of the 1-minute load averages taken before each
+timed command of the rung."""
+
+
+def _pair(summary: dict) -> str:
+    if summary["median_s"] is None:
+        return "failed"
+    return f"{summary['min_s']:.2f} / {summary['median_s']:.2f}"
+
+
+def _cells(rows: list[list[str]]) -> list[str]:
+    """Aligned columns (the first left, the others right); a short row's last cell (a note such as "refused
+    by limit X") runs on unaligned and does not widen its column."""
+    n = len(rows[0])
+    widths = [max(len(row[k]) for row in rows if len(row) == n) for k in range(n)]
+    out = []
+    for row in rows:
+        cells = [cell.ljust(w) if k == 0 else cell.rjust(w) for k, (cell, w) in enumerate(zip(row, widths))]
+        if len(row) < n:
+            cells[-1] = row[-1]
+        out.append("  ".join(cells + row[n:]).rstrip())
+    return out
+
+
+def format_scale(record: dict) -> str:
+    """The table of ``harness bench --scale`` (:mod:`harness.bench.scale`): one line a rung, then the
+    compile times and the crossover; every number from ``record``."""
+    cfg = record["config"]
+    rows = [list(SCALE_COLUMNS)]
+    refusals, failures = [], []
+    for r in record["rungs"]:
+        head = [r["name"], str(r["pixels"]), str(r["spheres"])]
+        if r["refused"]:
+            refusals.append(f"  {r['name']}: refused by limit {r['refused']['limit']} ({r['refused']['message']})")
+            rows.append(head + [f"refused by limit {r['refused']['limit']}"])
+            continue
+        s = r["summary"]
+        ratio = "-" if s["ratio_median"] is None else f"{s['ratio_median']:.2f}"
+        rows.append(head + [_pair(s["reference"]), _pair(s["run"]), ratio, f"{s['run']['peak_mib']:.0f}",
+                            f"{s['reference']['peak_mib']:.0f}", f"{s['load_avg_median']:.2f}"])
+        for command in ("reference", "run"):
+            for sample in r[command]:
+                if not sample["ok"]:
+                    failures.append(f"  {r['name']}: {command} exit {sample['exit_code']}: {sample['last_line']}")
+    lines = [f"wall time of `harness reference` and `harness run --no-stiff` (child processes), min / median of "
+             f"{cfg['repeats']}, ratio = median run / median reference; peak resident memory of the child; "
+             "1-minute load average before each command (median)", *_cells(rows)]
+    if refusals:
+        lines += ["", "refused by the scene validator (harness/scene_limits.py):", *refusals]
+    if failures:
+        lines += ["", "commands that did not finish as expected:", *failures]
+    lines += ["", f"Dr.Jit kernel compile time by sphere count: first call of {cfg['compile_intersector']} in a "
+                  f"fresh process with an empty kernel cache, {cfg['compile_rays']} rays, min / median of "
+                  f"{cfg['repeats']}"]
+    rows = [["spheres", "first call s", "second call s", "LLVM compile s", "load avg"]]
+    for c in record["compile"]:
+        if c.get("skipped"):
+            rows.append([str(c["spheres"]), f"not measured: {c['skipped']}"])
+            continue
+        if c["refused"]:
+            rows.append([str(c["spheres"]), f"refused by limit {c['refused']['limit']}"])
+            continue
+        rows.append([str(c["spheres"])] + [f"{c[k]['min']:.3f} / {c[k]['median']:.3f}" for k in
+                                           ("first_call_s", "second_call_s", "llvm_compile_s")]
+                    + [f"{c['load_avg_median']:.2f}"])
+        if c["disk_cache_hit"]:
+            rows[-1].append("(found in the disk cache: not a cold compile)")
+    lines += ["  " + line for line in _cells(rows)] if len(rows) > 1 else ["  (no sphere counts in this ladder)"]
+    cross = record["crossover"]
+    if cross is not None:
+        lines += ["", f"crossover: rays/s of {cross['custom']} (brute force) over {cross['mitsuba']} (BVH), "
+                      f"{cross['rays']} rays, median of interleaved rounds"]
+        if cross["skipped"]:
+            lines.append(f"  not measured: {cross['skipped']}")
+        rows = [["spheres", "custom rays/s", "Mitsuba rays/s", "custom / Mitsuba", "load avg"]]
+        for row in cross["rows"]:
+            e = row["entries"]
+            rows.append([str(row["spheres"]), _si(e[cross["custom"]]["rays_per_s"]),
+                         _si(e[cross["mitsuba"]]["rays_per_s"]), f"{row['custom_over_mitsuba']:.3g}",
+                         f"{row['load_avg'][0]:.2f}"])
+        if cross["rows"]:
+            lines += ["  " + line for line in _cells(rows)]
+        bracket = cross["bracket"]
+        if cross["crossing_spheres"] is not None:
+            lines.append(f"  Mitsuba's BVH is faster from about {cross['crossing_spheres']:.0f} spheres "
+                         f"(custom faster at {bracket[0]}, Mitsuba at {bracket[1]}; interpolated log-log)")
+        elif bracket is not None:
+            lines.append(f"  Mitsuba's BVH is faster already at {bracket[1]} spheres")
+        elif cross["rows"]:
+            tail = (f"; counts from {cross['refused_from']['spheres']} refused by limit "
+                    f"{cross['refused_from']['limit']}") if cross["refused_from"] else ""
+            lines.append(f"  no crossover: custom faster up to {cross['rows'][-1]['spheres']} spheres{tail}")
+    return "\n".join(lines)

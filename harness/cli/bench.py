@@ -28,7 +28,15 @@ def add_parsers(subparsers) -> None:
     p.add_argument("--quick", action="store_true", help="a small smoke run: 2^14 rays, 1 and 8 spheres, 1 repeat")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="folder for the plot and the JSON (default: reports/bench-<UTC time>/)")
-    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="the JSON (default: DIR/bench.json)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE",
+                   help="the JSON (default: DIR/bench.json; with --scale DIR/scale.json)")
+    p.add_argument("--scale", action="store_true",
+                   help="wall time and peak memory of `harness run` against `harness reference` over image sizes "
+                        "and sphere counts, Dr.Jit's compile time and the brute-force / BVH crossover "
+                        "(see --ladder; --repeats default 3)")
+    p.add_argument("--ladder", choices=("quick", "full"), default=None,
+                   help="--scale's scenes: full (the default) or quick (a 64 x 48 image, 1 to 8 spheres; the "
+                        "default with --quick)")
 
 
 def bench_options(args) -> tuple[int, list[int], int]:
@@ -57,6 +65,10 @@ def bench_options(args) -> tuple[int, list[int], int]:
 
 def cmd_bench(args) -> int:
     """``harness bench``: measure, print the tables, write the JSON and the plot. Returns 0."""
+    if args.scale:
+        return cmd_scale(args)
+    if args.ladder is not None:
+        raise InputError("--ladder: only with --scale")
     import json
 
     from harness.bench import format_tables, plot, run_bench
@@ -84,6 +96,37 @@ def cmd_bench(args) -> int:
     record["figure"] = str(figure)
     write_out(json_path, json.dumps(record, indent=1), "--json")
     print(f"\nplot: {figure}\njson: {json_path}")
+    return EXIT_PASS
+
+
+def cmd_scale(args) -> int:
+    """``harness bench --scale``: measure the ladder, print its tables, write the JSON. Returns 0."""
+    import json
+
+    from harness.bench.scale import DEFAULT_REPEATS, LADDERS, run_scale
+    from harness.bench.tables import format_scale
+    from harness.outputs import check_output_file
+
+    for option, value in (("--rays", args.rays), ("--spheres", args.spheres)):
+        if value is not None:
+            raise InputError(f"{option}: not used by --scale (its ladders are fixed: --ladder quick|full)")
+    ladder = LADDERS[args.ladder or ("quick" if args.quick else "full")]
+    repeats = args.repeats if args.repeats is not None else DEFAULT_REPEATS
+    if repeats < 1:
+        raise InputError(f"--repeats: must be >= 1, got {repeats}")
+    if args.seed < 0:
+        raise InputError(f"--seed: must be >= 0 (a seed of numpy's generator), got {args.seed}")
+    folder = args.out if args.out is not None else new_bench_dir(DEFAULT_REPORTS_DIR)
+    json_path = args.json if args.json is not None else folder / "scale.json"
+    check_output_file(json_path, "--json")
+    print(f"harness bench --scale: ladder {ladder.name}, {len(ladder.rungs)} scenes, {repeats} repeats, "
+          f"seed {args.seed}", flush=True)
+    record = run_scale(ladder, repeats, args.seed, log=lambda s: print(f"  {s}", flush=True))
+    print(f"machine: {record['machine']}; measured in {record['seconds']:.0f} s")
+    print(format_scale(record))
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    write_out(json_path, json.dumps(record, indent=1), "--json")
+    print(f"\njson: {json_path}")
     return EXIT_PASS
 
 
