@@ -24,11 +24,12 @@ import numpy as np
 
 from harness.compare import metrics as registry
 
-PIXELS_MAX = 1 << 20
-"""The most pixels the image metrics are computed on (1024 x 1024): about 5 s of FLIP and CIEDE2000 on two
-cores at the measured 4.4 us a pixel; an image up to this size is measured whole."""
+PIXELS_MAX = 1 << 18
+"""The most pixels the image metrics are computed on (512 x 512, five times the largest shipped scene): about
+1.2 s of FLIP and CIEDE2000 on two cores at the measured 4.4 us a pixel, where a 1024 x 768 image would take
+3.5 s, more than Mitsuba's whole render of it (measured 4.6 s); an image up to this size is measured whole."""
 
-TILE = 256
+TILE = 128
 """Edge of a sampled tile in pixels: wide enough for FLIP's spatial filters (at 67 pixels per degree its
 widest, the edge detector's, reaches about 11 pixels), small enough that 16 tiles spread over the image."""
 
