@@ -133,3 +133,66 @@ def test_lights_add_shadow_rays_and_only_sampled_lights_need_random_numbers(kern
 def _lines(result) -> str:
     """What the console says of ``result`` (an assertion's message)."""
     return "\n".join(scene_lines(scene_record(result)))
+
+
+# --- the sphere loop: unrolled or symbolic, the same radiance and, looped, one kernel for any count ----
+
+def _shade_both_ways(scene, name: str):
+    intersector = DRJIT_INTERSECTORS[name]
+    rays = primary_rays(scene.camera)
+    hits = Hits(*intersector(rays.origins, rays.directions, *scene.sphere_arrays(), rays.t_min, rays.t_max))
+    return [drjit_shade.shade(scene, rays, hits, None, intersector, np.random.default_rng(0), looped=looped)
+            for looped in (False, True)]
+
+
+@pytest.mark.parametrize("name", SHIPPED_SCENES)
+def test_the_symbolic_sphere_loop_shades_the_same_bits(name):
+    scene = _shipped(name)
+    unrolled, looped = _shade_both_ways(scene, "rtg-f32-drjit")
+    differ = np.any(unrolled.view(np.uint64) != looped.view(np.uint64), axis=1)
+    assert not differ.any(), f"scene {name}: {int(differ.sum())} pixels differ, first {int(np.argmax(differ))}"
+
+
+BASES = {"directional_sun": ["olive", "terracotta"], "mirror_ball": ["red", "green", "mirror"]}
+"""Scenes to add spheres to, and the materials of the added ones: diffuse spheres under a sun (shadow
+rays), a mirror ball among flat spheres (secondary rays)."""
+
+
+def _with_spheres(base: str, count: int, seed: int = 0, width: int = 32, height: int = 24):
+    """``base`` with ``count`` spheres in all, the added ones small and random; a small image."""
+    rng = np.random.default_rng(seed)
+
+    def mutate(data):
+        data["camera"].update(width=width, height=height)
+        for _ in range(count - len(data["sphere"])):
+            data["sphere"].append({"center": [float(x) for x in rng.uniform([-4, 0, -6], [4, 3, 1])],
+                                   "radius": float(rng.uniform(0.05, 0.3)), "material": str(rng.choice(BASES[base]))})
+
+    return _variant(mutate, base)
+
+
+@pytest.mark.parametrize("base", sorted(BASES))
+@pytest.mark.parametrize("name", sorted(DRJIT_INTERSECTORS))
+def test_the_symbolic_sphere_loop_shades_the_same_bits_with_every_formulation(name, base):
+    scene = _with_spheres(base, 40, seed=1)
+    unrolled, looped = _shade_both_ways(scene, name)
+    differ = np.any(unrolled.view(np.uint64) != looped.view(np.uint64), axis=1)
+    assert not differ.any(), f"{name}, {base} with 40 spheres (seed 1): {int(differ.sum())} pixels differ"
+
+
+@pytest.mark.parametrize("base", sorted(BASES))
+def test_the_looped_shading_kernel_is_the_same_whatever_the_sphere_count(base, kernels):
+    import drjit as dr
+
+    def launched(count: int):
+        scene = _with_spheres(base, count)
+        intersector = DRJIT_INTERSECTORS["rtg-f32-drjit"]
+        rays = primary_rays(scene.camera)
+        hits = Hits(*intersector(rays.origins, rays.directions, *scene.sphere_arrays(), rays.t_min, rays.t_max))
+        dr.kernel_history()  # clears it
+        drjit_shade.shade(scene, rays, hits, None, intersector, np.random.default_rng(0), looped=True)
+        return [(k["hash"], k["operation_count"]) for k in dr.kernel_history() if "operation_count" in k][-1]
+
+    kernels()
+    few, many = launched(6), launched(300)
+    assert few == many, f"{base}: the shading kernel of 6 spheres is {few}, of 300 {many} (hash, operations)"

@@ -10,17 +10,27 @@ intersector (numpy in, numpy out)::
     intersect(origins, directions, centers, radii, tmin, tmax) -> (t, index)
 
 How a call runs: the (N, 3) ray arrays are handed to Dr.Jit without a copy
-and the kernel gathers their components; the Python loop over the spheres in
+and the kernel gathers their components; the loop over the spheres of
 :func:`harness.custom.intersect.closest_hit` builds one traced expression,
 evaluated once by ``dr.eval`` at the end, so the whole brute-force search is
 a single kernel that reads each ray once and writes ``t`` and the index once.
-The spheres' centres and radii, ``tmin`` and ``tmax`` enter as opaque scalars
-(kernel parameters, not literals), so one compiled kernel serves every call
-with the same formulation, precision and number of usable spheres; only a new
-sphere count compiles a new kernel (about 0.05 s for 8 spheres, 1.5 s for 256
-in float32; Dr.Jit also caches kernels on disk). The shader on Dr.Jit,
-:mod:`harness.custom.drjit_shade`, traces these same lines for its
-secondary and shadow rays.
+That loop takes one of two forms, with the same bits (:meth:`DrJitIntersector.trace`):
+
+* **unrolled** (up to :data:`UNROLLED_MAX_SPHERES` usable spheres): the Python
+  loop traces one copy of the test per sphere, with each sphere's centre and
+  radius an opaque scalar (a kernel parameter, not a literal). The fastest
+  kernel, but one per sphere count, and its compile time grows with the count
+  (0.04 s at 8 spheres, 0.2 s at 32, 11-13 s at 1024);
+* **looped** (above it): a Dr.Jit symbolic loop (:func:`looped_closest_hit`)
+  over blocks of :data:`SPHERES_PER_ITERATION` spheres gathered from one array,
+  with the number of blocks a kernel parameter: one kernel for every sphere
+  count, compiled in about 0.1 s, 1.1-1.9x the unrolled kernel's time.
+
+``tmin`` and ``tmax`` are kernel parameters too, so one compiled kernel serves
+every call with the same formulation, precision and loop form (and, unrolled,
+number of usable spheres), and Dr.Jit's disk cache of kernels serves the next
+run. The shader on Dr.Jit, :mod:`harness.custom.drjit_shade`, traces these same
+lines for its secondary and shadow rays.
 
 Device: ``llvm`` (``drjit.llvm``, CPU) unless ``cuda`` is available
 (``drjit.cuda``) or ``HARNESS_DRJIT_DEVICE`` names one. The code does not
@@ -63,7 +73,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness import llvm
-from harness.custom.intersect import FORMULATIONS, Formulation, closest_hit, usable_spheres
+from harness.custom.intersect import FORMULATIONS, Formulation, closest_hit, sphere_hit, usable_spheres
 from harness.entrants import Intersector
 from harness.errors import InputError
 from harness.records import MISS
@@ -75,6 +85,22 @@ DRJIT_SUFFIX = "-drjit"
 """``rtg-f32`` on Dr.Jit is ``rtg-f32-drjit``."""
 PARAMETER_CACHE_SIZE = 64
 SPHERE_CACHE_SIZE = 8
+UNROLLED_MAX_SPHERES = 32
+"""Up to this many usable spheres :meth:`DrJitIntersector.trace` unrolls the sphere loop in Python (one
+traced copy of the test per sphere, the kernel compiled anew for each sphere count), above it traces a
+Dr.Jit symbolic loop (one kernel for every count). Measured with Dr.Jit 1.5.0, libLLVM 19 on a shared
+2-core Zen 4 machine: the first compile of the unrolled kernel took 0.04 s at 8 spheres, 0.14-0.22 s at
+32, 0.25-0.47 s at 64, 1.3-4.9 s at 256, 12.9 s at 1024 (rtg-f32: 0.2 s, 0.4 s, 1.9 s, 11-13 s from 32
+up), that of the looped kernel 0.04-0.12 s at any count; the looped kernel's time over the unrolled
+one's on 200k rays (best of 7-15, one thread): rtg-f32 1.5x at 8 spheres, 1.3x at 32, 1.2x at 64, 1.1x
+at 128 and 256, 0.9x at 1024; rtg-f64 1.6x, 1.4x, 1.3x, 1.2x at 8, 32, 64, 256; naive-f32 (one
+division, so the loop's gathers weigh more) 2.2x, 1.9x, 1.8x, 1.6x. So the unrolled loop is kept where
+it compiles in a fifth of a second or less."""
+SPHERES_PER_ITERATION = 8
+"""Spheres tested in one iteration of the symbolic loop, their values read by one packet gather (the
+last block padded with NaN spheres, which no ray hits). Measured as above (rtg-f32): 1.2x the
+unrolled kernel's time at 64 spheres against 1.3x with 16 per iteration and 1.5x with one (no
+packet)."""
 
 
 _available: set[str] = set()
@@ -132,6 +158,7 @@ class DrJitBackend:
         self.dr, self.device, self.precision = dr, device, precision
         self.dtype = DTYPES[precision]
         self.Float = module.Float if precision == "f32" else module.Float64
+        self.FloatX = module.ArrayXf if precision == "f32" else module.ArrayXf64
         self.Int = module.Int32
         self.UInt = module.UInt32
         self.inf = float("inf")
@@ -211,21 +238,95 @@ class DrJitBackend:
         not depend on it, so one kernel serves every call."""
         return self.dr.gather(array_type, array_type(values), self.dr.arange(self.UInt, len(values)))
 
-    def spheres(self, centers, radii) -> list:
-        """The usable spheres as ``(k, (cx, cy, cz), r)`` kernel parameters (the
-        last few sphere sets are remembered: a renderer asks again and again)."""
+    def spheres(self, centers, radii) -> SphereSet:
+        """The usable spheres of ``centers`` (M, 3) and ``radii`` (M,) for :meth:`DrJitIntersector.trace`
+        (the last few sphere sets are remembered: a renderer asks again and again)."""
         centers = np.asarray(centers)
         radii = np.asarray(radii)
         key = (centers.dtype.str, centers.tobytes(), radii.dtype.str, radii.tobytes())
         found = self._spheres.get(key)
         if found is None:
-            found = [(k, tuple(self.dr.opaque(self.Float, float(self.dtype(x))) for x in center),
-                      self.dr.opaque(self.Float, float(self.dtype(radius))))
-                     for k, center, radius in usable_spheres(centers, radii)]
-            self._spheres[key] = found
+            found = self._spheres[key] = SphereSet(self, centers, radii)
             while len(self._spheres) > SPHERE_CACHE_SIZE:
                 self._spheres.pop(next(iter(self._spheres)))
         return found
+
+
+class SphereSet:
+    """The usable spheres of a scene (:func:`~harness.custom.intersect.usable_spheres`) in a backend's
+    precision, in the two forms a kernel reads them in, each made at its first use.
+
+    Iterating gives ``(k, (cx, cy, cz), r)`` with each value a kernel parameter (what
+    :func:`~harness.custom.intersect.closest_hit` unrolls over); :meth:`packed` gives them as one
+    array that a symbolic loop gathers from."""
+
+    def __init__(self, xp: DrJitBackend, centers: np.ndarray, radii: np.ndarray):
+        usable = list(usable_spheres(centers, radii))
+        self.xp = xp
+        self.index = np.array([k for k, _, _ in usable], dtype=np.int32)
+        """The scene index of each usable sphere."""
+        self.centers = np.array([c for _, c, _ in usable], dtype=xp.dtype).reshape(-1, 3)
+        self.radii = np.array([r for _, _, r in usable], dtype=xp.dtype)
+        self._parameters: list | None = None
+        self._packed: dict = {}
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __iter__(self):
+        if self._parameters is None:
+            opaque, Float = self.xp.dr.opaque, self.xp.Float
+            self._parameters = [(int(k), tuple(opaque(Float, float(x)) for x in center), opaque(Float, float(r)))
+                                for k, center, r in zip(self.index, self.centers, self.radii)]
+        return iter(self._parameters)
+
+    def packed(self, block: int) -> tuple:
+        """``(data, index, blocks)``: ``data`` the Float array ``cx, cy, cz, r`` of each sphere in turn,
+        padded with NaN spheres to whole blocks of ``block``; ``index`` the Int32 scene index of each
+        sphere; ``blocks`` the number of blocks as a kernel parameter (UInt32), so that the kernel
+        does not depend on the number of spheres.
+
+        ``data`` is copied into memory of Dr.Jit's own: a numpy buffer that Dr.Jit maps is not known
+        to be aligned, and Dr.Jit then reads it with one gather per value instead of a packet load."""
+        found = self._packed.get(block)
+        if found is None:
+            xp = self.xp
+            padding = -len(self) % block
+            data = np.full((len(self) + padding, 4), np.nan, dtype=xp.dtype)
+            data[:len(self), :3], data[:len(self), 3] = self.centers, self.radii
+            found = self._packed[block] = (xp.Float(data.reshape(-1).tolist()), xp.Int(self.index),
+                                           xp.dr.opaque(xp.UInt, len(data) // block))
+        return found
+
+
+def looped_closest_hit(xp: DrJitBackend, formulation: Formulation, o, d, spheres: SphereSet, n: int, tmin, tmax,
+                       block: int = SPHERES_PER_ITERATION):
+    """:func:`harness.custom.intersect.closest_hit` as a Dr.Jit symbolic loop (``drjit.while_loop``)
+    over blocks of ``block`` spheres, so that the traced kernel is the same whatever the number of
+    spheres. Bit for bit the unrolled result: the same :func:`~harness.custom.intersect.sphere_hit`
+    lines for each sphere in the same order, the same update of the closest hit (a later sphere
+    replaces it only if strictly closer, so the earlier one wins a tie); the NaN spheres that pad
+    the last block are never hit and change nothing. The loop keeps each ray's position of its
+    closest sphere in the packed array, mapped to the scene index once, after the loop."""
+    dr = xp.dr
+    data, scene_index, blocks = spheres.packed(block)
+    no_slot = 0xFFFFFFFF
+
+    def body(i, closest_t, closest_slot, t_limit):
+        values = dr.gather(xp.FloatX, data, i, shape=(4 * block, n))  # one packet gather per block
+        for b in range(block):
+            center, radius = (values[4 * b], values[4 * b + 1], values[4 * b + 2]), values[4 * b + 3]
+            t = sphere_hit(xp, formulation, o, d, center, radius, tmin, t_limit)
+            closer = t < closest_t
+            closest_t = dr.select(closer, t, closest_t)
+            closest_slot = dr.select(closer, i * block + b, closest_slot)
+            t_limit = xp.minimum(t_limit, closest_t)
+        return i + 1, closest_t, closest_slot, t_limit
+
+    state = (dr.zeros(xp.UInt, n), dr.full(xp.Float, xp.inf, n), dr.full(xp.UInt, no_slot, n), tmax)
+    _, closest_t, closest_slot, _ = dr.while_loop(state, lambda i, *_: i < blocks, body, label="spheres")
+    hit = closest_slot != no_slot
+    return closest_t, dr.select(hit, dr.gather(xp.Int, scene_index, closest_slot, hit), MISS)
 
 
 @dataclass(frozen=True)
@@ -248,10 +349,29 @@ class DrJitIntersector:
             raise InputError(f"{self.name}: {reason}")
         return _backend(device, self.precision)
 
-    def trace(self, xp: DrJitBackend, o, d, spheres, n: int, tmin: float, tmax: float):
+    def trace(self, xp: DrJitBackend, o, d, spheres: SphereSet, n: int, tmin: float, tmax: float, *,
+              looped: bool | None = None):
         """``(t, index)`` as Dr.Jit arrays (traced, not evaluated) for component
-        arrays ``o``, ``d`` and ``spheres`` from :meth:`DrJitBackend.spheres`."""
-        return closest_hit(xp, self.formulation, o, d, spheres, n, xp.parameter(tmin), xp.parameter(tmax))
+        arrays ``o``, ``d`` and ``spheres`` from :meth:`DrJitBackend.spheres`: the
+        sphere loop unrolled, or a symbolic loop (:func:`looped_closest_hit`) if
+        ``looped``; None: looped above :data:`UNROLLED_MAX_SPHERES`. Both give the
+        same bits."""
+        run = looped_closest_hit if self.prepare(spheres, looped) else closest_hit
+        return run(xp, self.formulation, o, d, spheres, n, xp.parameter(tmin), xp.parameter(tmax))
+
+    @staticmethod
+    def prepare(spheres: SphereSet, looped: bool | None = None) -> bool:
+        """Whether :meth:`trace` runs the symbolic loop for ``spheres`` (``looped`` as there), with
+        the kernel parameters or arrays it reads made now: call it before tracing inside a Dr.Jit
+        symbolic loop, where new parameters cannot be made."""
+        if looped is None:
+            looped = len(spheres) > UNROLLED_MAX_SPHERES
+        looped = bool(looped and len(spheres))
+        if looped:
+            spheres.packed(SPHERES_PER_ITERATION)
+        else:
+            iter(spheres)
+        return looped
 
     def __call__(self, origins, directions, centers, radii, tmin, tmax):
         o = np.asarray(origins, dtype=np.float32)
@@ -261,7 +381,7 @@ class DrJitIntersector:
         dtype, n = DTYPES[self.precision], len(o)
         xp = self.backend()
         spheres = xp.spheres(np.asarray(centers).reshape(-1, 3), np.asarray(radii).reshape(-1))
-        if n == 0 or not spheres:  # nothing to trace (and a zero-sized Dr.Jit array aborts Dr.Jit 1.5)
+        if n == 0 or not len(spheres):  # nothing to trace (and a zero-sized Dr.Jit array aborts Dr.Jit 1.5)
             return np.full(n, np.inf, dtype=dtype), np.full(n, MISS, dtype=np.int32)
         o_dr, d_dr = xp.rays(o, d)
         t, index = self.trace(xp, o_dr, d_dr, spheres, n, float(tmin), float(tmax))

@@ -54,32 +54,39 @@ NONE, FLAT, DIFFUSE, MIRROR, DIELECTRIC = range(len(_KINDS))
 
 
 def shade(scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, intersector,
-          rng: np.random.Generator | None = None) -> np.ndarray:
+          rng: np.random.Generator | None = None, *, looped: bool | None = None) -> np.ndarray:
     """Radiance (N, 3) float64 along each ray, as :func:`harness.custom.shade.shade`,
     on Dr.Jit with ``intersector``'s kernel (a ``*-drjit`` intersector) tracing every
-    secondary and shadow ray. ``surface`` is recomputed in the kernel and not read."""
+    secondary and shadow ray. ``surface`` is recomputed in the kernel and not read.
+    ``looped``: how the kernel loops over the spheres, as in
+    :meth:`~harness.custom.drjit_backend.DrJitIntersector.trace` (None: by their number)."""
     kernel = kernel_of(intersector)
     xp = kernel.backend()
     n = len(rays)
     if n == 0:
         return np.zeros((0, 3))
     seed = None if rng is None else int(rng.integers(2**63))
-    tracer = _Tracer(scene, kernel, xp, n, seed)
+    tracer = _Tracer(scene, kernel, xp, n, seed, looped)
     radiance = tracer.radiance(rays, hits)
     xp.dr.eval(radiance)
     return np.stack([np.asarray(c, dtype=np.float64) for c in (radiance.x, radiance.y, radiance.z)], axis=1)
 
 
 class _Tracer:
-    """One traced kernel: the scene's constants as literals, the rays as inputs."""
+    """One traced kernel: the rays and the per-sphere tables as inputs, the number of spheres
+    as a kernel parameter (so that one kernel serves every sphere count when the
+    sphere loop is a symbolic one), the lights and material kinds as literals."""
 
-    def __init__(self, scene: Scene, kernel: DrJitIntersector, xp: DrJitBackend, n: int, seed: int | None):
+    def __init__(self, scene: Scene, kernel: DrJitIntersector, xp: DrJitBackend, n: int, seed: int | None,
+                 looped: bool | None = None):
         self.scene, self.kernel, self.xp, self.n = scene, kernel, xp, n
         self.dr = xp.dr
         self.m = importlib.import_module(f"drjit.{xp.device}")
         centers, radii = scene.sphere_arrays()
         self.spheres = xp.spheres(centers, radii)
+        self.looped = kernel.prepare(self.spheres, looped)  # before a loop may need them
         self.miss_slot = len(scene.spheres)
+        self.miss = self.dr.opaque(self.m.Int32, self.miss_slot)
         for tmax in (float("inf"), 1.0 - numpy_shade.SHADOW_EPSILON):  # made before a loop may need them
             xp.parameter(tmax)
         xp.parameter(0.0)
@@ -132,12 +139,12 @@ class _Tracer:
         xp, m = self.xp, self.m
         cast = xp.Float
         t, index = self.kernel.trace(xp, (cast(o.x), cast(o.y), cast(o.z)), (cast(d.x), cast(d.y), cast(d.z)),
-                                     self.spheres, self.n, tmin, tmax)
-        return m.Float64(t), self.dr.select(index < 0, self.miss_slot, index)
+                                     self.spheres, self.n, tmin, tmax, looped=self.looped)
+        return m.Float64(t), self.dr.select(index < 0, self.miss, index)
 
     def visible(self, o, d, tmax: float):
         _, index = self.intersect(o, d, 0.0, tmax)
-        return index == self.miss_slot
+        return index == self.miss
 
     def radiance(self, rays: Rays, hits: Hits):
         """The path loop of the module docstring; returns Array3f64."""
