@@ -112,3 +112,29 @@ def test_the_loop_is_chosen_by_the_number_of_usable_spheres(rng, kernels):
     kernel = kernel_of(DRJIT_INTERSECTORS[name])
     spheres = kernel.backend().spheres(np.zeros((limit + 1, 3), np.float32), np.r_[np.ones(limit), 0.0])
     assert len(spheres) == limit and not kernel.prepare(spheres), "a sphere of radius 0 does not count"
+
+
+def _at_offset(values: np.ndarray, offset_bytes: int) -> np.ndarray:
+    """A copy of ``values`` starting ``offset_bytes`` past a 64-byte boundary."""
+    buffer = np.empty(values.nbytes + 128, dtype=np.uint8)
+    start = -buffer.ctypes.data % 64 + offset_bytes
+    out = buffer[start:start + values.nbytes].view(values.dtype)
+    out[...] = values
+    return out
+
+
+def test_a_kernel_reading_an_aligned_array_does_not_depend_on_the_input_buffer(kernels):
+    """Dr.Jit compiles a kernel that loads a mapped numpy buffer for the buffer's alignment; the
+    aligned copy makes it one kernel (the shader reads the hits this way)."""
+    import drjit as dr
+
+    xp = kernel_of(DRJIT_INTERSECTORS["rtg-f64-drjit"]).backend()
+    values = np.arange(1000, dtype=np.float64)
+    launched = {}
+    for offset in (0, 8, 16, 48):
+        for label, convert in (("aligned", lambda v: xp.aligned(v, xp.Float)), ("mapped", xp.Float)):
+            kernels()
+            dr.eval(convert(_at_offset(values, offset)) * 2.0 + 1.0)
+            launched.setdefault(label, set()).update(h for h, _ in kernels())
+    assert len(launched["aligned"]) == 1, f"aligned copies: kernels {launched['aligned']}"
+    assert len(launched["mapped"]) == 2, "Dr.Jit 1.5 compiles a mapped buffer's kernel for its alignment"

@@ -23,6 +23,7 @@ from harness.run import run_scene
 from harness.scene_file import load_scene, parse_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from tests.conftest import SHIPPED_SCENES
+from tests.test_drjit_backend import _at_offset
 
 pytestmark = pytest.mark.skipif(unavailable_reason("llvm") is not None,
                                 reason=f"Dr.Jit LLVM backend: {unavailable_reason('llvm')}")
@@ -184,15 +185,16 @@ def test_the_symbolic_sphere_loop_shades_the_same_bits_with_every_formulation(na
 def test_the_looped_shading_kernel_is_the_same_whatever_the_sphere_count(base, kernels):
     import drjit as dr
 
-    def launched(count: int):
+    def launched(count: int, offset_bytes: int):
         scene = _with_spheres(base, count)
         intersector = DRJIT_INTERSECTORS["rtg-f32-drjit"]
         rays = primary_rays(scene.camera)
-        hits = Hits(*intersector(rays.origins, rays.directions, *scene.sphere_arrays(), rays.t_min, rays.t_max))
+        t, index = intersector(rays.origins, rays.directions, *scene.sphere_arrays(), rays.t_min, rays.t_max)
+        hits = Hits(_at_offset(t, offset_bytes), _at_offset(index, offset_bytes))  # nor on the hits' alignment
         dr.kernel_history()  # clears it
         drjit_shade.shade(scene, rays, hits, None, intersector, np.random.default_rng(0), looped=True)
         return [(k["hash"], k["operation_count"]) for k in dr.kernel_history() if "operation_count" in k][-1]
 
     kernels()
-    few, many = launched(6), launched(300)
+    few, many = launched(6, 0), launched(300, 16)
     assert few == many, f"{base}: the shading kernel of 6 spheres is {few}, of 300 {many} (hash, operations)"

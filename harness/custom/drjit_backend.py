@@ -230,13 +230,16 @@ class DrJitBackend:
             out.append(tuple(dr.gather(self.Float, flat, stride + i) for i in range(3)))
         return out[0], out[1]
 
-    def gathered(self, values: np.ndarray, array_type):
-        """A 1-D numpy array as ``array_type``, read by the kernel through a gather.
+    def aligned(self, values: np.ndarray, array_type):
+        """A 1-D numpy array as ``array_type``, copied first to a 64-byte boundary (:func:`aligned_copy`).
+
         Dr.Jit maps a numpy buffer as it is, and a kernel that loads it directly
-        is compiled for the buffer's alignment: measured, the shading kernel was
-        compiled anew at most calls (about 0.5 s at 120 spheres). A gather does
-        not depend on it, so one kernel serves every call."""
-        return self.dr.gather(array_type, array_type(values), self.dr.arange(self.UInt, len(values)))
+        is compiled for the buffer's alignment (64 bytes or not: measured, two
+        kernel hashes), where numpy's allocations are 16-byte aligned and only
+        sometimes 64: the shading kernel then missed Dr.Jit's caches at random,
+        in a run and across runs (about 0.5 s at 120 spheres). A gather over
+        ``arange`` does not help: Dr.Jit simplifies it to the array itself."""
+        return array_type(aligned_copy(values))
 
     def spheres(self, centers, radii) -> SphereSet:
         """The usable spheres of ``centers`` (M, 3) and ``radii`` (M,) for :meth:`DrJitIntersector.trace`
@@ -286,15 +289,16 @@ class SphereSet:
         sphere; ``blocks`` the number of blocks as a kernel parameter (UInt32), so that the kernel
         does not depend on the number of spheres.
 
-        ``data`` is copied into memory of Dr.Jit's own: a numpy buffer that Dr.Jit maps is not known
-        to be aligned, and Dr.Jit then reads it with one gather per value instead of a packet load."""
+        ``data`` is 64-byte aligned (:meth:`DrJitBackend.aligned`): from a buffer that is not, Dr.Jit
+        reads a packet with one gather per value instead of one load (measured: 1.9-2.1x the kernel
+        time at 64 spheres)."""
         found = self._packed.get(block)
         if found is None:
             xp = self.xp
             padding = -len(self) % block
             data = np.full((len(self) + padding, 4), np.nan, dtype=xp.dtype)
             data[:len(self), :3], data[:len(self), 3] = self.centers, self.radii
-            found = self._packed[block] = (xp.Float(data.reshape(-1).tolist()), xp.Int(self.index),
+            found = self._packed[block] = (xp.aligned(data.reshape(-1), xp.Float), xp.Int(self.index),
                                            xp.dr.opaque(xp.UInt, len(data) // block))
         return found
 
@@ -327,6 +331,21 @@ def looped_closest_hit(xp: DrJitBackend, formulation: Formulation, o, d, spheres
     _, closest_t, closest_slot, _ = dr.while_loop(state, lambda i, *_: i < blocks, body, label="spheres")
     hit = closest_slot != no_slot
     return closest_t, dr.select(hit, dr.gather(xp.Int, scene_index, closest_slot, hit), MISS)
+
+
+ALIGNMENT_BYTES = 64
+"""The alignment Dr.Jit 1.5 (LLVM backend) takes a mapped numpy buffer as aligned at: below it,
+it marks the buffer unaligned (see :meth:`DrJitBackend.aligned`)."""
+
+
+def aligned_copy(values: np.ndarray) -> np.ndarray:
+    """A C-contiguous copy of ``values`` starting at a multiple of :data:`ALIGNMENT_BYTES`."""
+    values = np.asarray(values)
+    buffer = np.empty(values.nbytes + ALIGNMENT_BYTES, dtype=np.uint8)
+    offset = -buffer.ctypes.data % ALIGNMENT_BYTES
+    out = buffer[offset:offset + values.nbytes].view(values.dtype).reshape(values.shape)
+    out[...] = values
+    return out
 
 
 @dataclass(frozen=True)

@@ -151,8 +151,8 @@ class _Tracer:
         dr, m = self.dr, self.m
         o_components, d_components = self.xp.rays(rays.origins, rays.directions)
         o, d = (self.vec(*(m.Float64(c) for c in v)) for v in (o_components, d_components))
-        t = self.xp.gathered(np.asarray(hits.t_param, dtype=np.float64), m.Float64)
-        index = self.xp.gathered(np.where(hits.index < 0, self.miss_slot, hits.index).astype(np.int32), m.Int32)
+        t = self.xp.aligned(np.asarray(hits.t_param, dtype=np.float64), m.Float64)
+        index = self.xp.aligned(np.where(hits.index < 0, self.miss_slot, hits.index).astype(np.int32), m.Int32)
         state = (o, d, t, index, self.vec(0.0, 0.0, 0.0), self.vec(1.0, 1.0, 1.0), m.Bool(True), m.UInt32(1))
         if self.rng is not None:
             state += (self.rng,)
