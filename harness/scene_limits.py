@@ -70,9 +70,10 @@ LIMITS = {limit.name: limit for limit in (
           "side on two cores (measured: the numpy renderer 0.9 M samples/s, Mitsuba's llvm path tracer "
           "1.6-3.8 M/s); 5x the largest shipped reference (12.6 M)"),
     Limit("spheres_max", 512, "512",
-          "every side is brute force, O(rays x spheres), and the Dr.Jit entrants unroll the loop over the "
-          "spheres into one kernel: compiling it took 2.4 s at 128 spheres, 12 s at 512, 30 s at 1000 "
-          "(measured, two cores); 4x many_spheres (120)"),
+          "every side is brute force, O(rays x spheres); the Dr.Jit entrants' kernel no longer grows with the "
+          "spheres above 32 (a symbolic loop: first compile 0.05-0.12 s at any count up to 10^4, where the "
+          "unrolled loop took 11-59 s at 1024; measured, two cores), so compiling no longer sets this limit; "
+          "4x many_spheres (120)"),
     Limit("lights_max", 64, "64",
           "the reference renders each delta light of a diffuse scene alone (a Mitsuba scene load and render "
           "each: 2.1 s for 32 lights at 16 x 12 pixels, measured) and the custom shader traces one shadow pass "

@@ -14,17 +14,19 @@ and the kernel gathers their components; the loop over the spheres of
 :func:`harness.custom.intersect.closest_hit` builds one traced expression,
 evaluated once by ``dr.eval`` at the end, so the whole brute-force search is
 a single kernel that reads each ray once and writes ``t`` and the index once.
-That loop takes one of two forms, with the same bits (:meth:`DrJitIntersector.trace`):
+That loop takes one of two forms, with the same bits (:meth:`DrJitIntersector.trace`;
+``tests/test_drjit_backend.py`` checks both):
 
 * **unrolled** (up to :data:`UNROLLED_MAX_SPHERES` usable spheres): the Python
   loop traces one copy of the test per sphere, with each sphere's centre and
   radius an opaque scalar (a kernel parameter, not a literal). The fastest
   kernel, but one per sphere count, and its compile time grows with the count
-  (0.04 s at 8 spheres, 0.2 s at 32, 11-13 s at 1024);
+  (0.04 s at 8 spheres, 0.2 s at 32, 11-59 s at 1024);
 * **looped** (above it): a Dr.Jit symbolic loop (:func:`looped_closest_hit`)
   over blocks of :data:`SPHERES_PER_ITERATION` spheres gathered from one array,
   with the number of blocks a kernel parameter: one kernel for every sphere
-  count, compiled in about 0.1 s, 1.1-1.9x the unrolled kernel's time.
+  count, compiled in about 0.1 s; its kernel takes 1.25-1.6x the unrolled one's
+  time at 64 spheres, 0.9-1.3x at 1024.
 
 ``tmin`` and ``tmax`` are kernel parameters too, so one compiled kernel serves
 every call with the same formulation, precision and loop form (and, unrolled,
@@ -87,20 +89,20 @@ PARAMETER_CACHE_SIZE = 64
 SPHERE_CACHE_SIZE = 8
 UNROLLED_MAX_SPHERES = 32
 """Up to this many usable spheres :meth:`DrJitIntersector.trace` unrolls the sphere loop in Python (one
-traced copy of the test per sphere, the kernel compiled anew for each sphere count), above it traces a
+traced copy of the test per sphere, a kernel compiled anew for each sphere count), above it traces a
 Dr.Jit symbolic loop (one kernel for every count). Measured with Dr.Jit 1.5.0, libLLVM 19 on a shared
-2-core Zen 4 machine: the first compile of the unrolled kernel took 0.04 s at 8 spheres, 0.14-0.22 s at
-32, 0.25-0.47 s at 64, 1.3-4.9 s at 256, 12.9 s at 1024 (rtg-f32: 0.2 s, 0.4 s, 1.9 s, 11-13 s from 32
-up), that of the looped kernel 0.04-0.12 s at any count; the looped kernel's time over the unrolled
-one's on 200k rays (best of 7-15, one thread): rtg-f32 1.5x at 8 spheres, 1.3x at 32, 1.2x at 64, 1.1x
-at 128 and 256, 0.9x at 1024; rtg-f64 1.6x, 1.4x, 1.3x, 1.2x at 8, 32, 64, 256; naive-f32 (one
-division, so the loop's gathers weigh more) 2.2x, 1.9x, 1.8x, 1.6x. So the unrolled loop is kept where
-it compiles in a fifth of a second or less."""
+2-core Zen 4 machine, 64 x 48 rays for compile times, kernel times from Dr.Jit's kernel history on 200k
+rays (best of 7-15 interleaved runs): the first compile of the unrolled kernel took 0.04-0.05 s at 8
+spheres, 0.14-0.23 s at 32, 0.25-0.47 s at 64, 1.3-4.9 s at 256 and 11-59 s at 1024, that of the looped
+kernel 0.05-0.12 s at any count (up to 10^4 spheres). The looped kernel's time over the unrolled one's:
+rtg-f32 1.4x at 8 spheres, 1.3x at 32, 1.25x at 64, 0.9-1.15x at 1024; rtg-f64 1.4x, 1.3x at 64, 0.95x
+at 1024; naive-f32 (one division per sphere, so the loop's reads weigh more) 1.9x, 1.6x at 64, 1.3x at
+1024; 8-11x at 1 sphere (a whole block of 8 for one). So the unrolled loop is kept while it compiles in
+about a fifth of a second or less."""
 SPHERES_PER_ITERATION = 8
 """Spheres tested in one iteration of the symbolic loop, their values read by one packet gather (the
-last block padded with NaN spheres, which no ray hits). Measured as above (rtg-f32): 1.2x the
-unrolled kernel's time at 64 spheres against 1.3x with 16 per iteration and 1.5x with one (no
-packet)."""
+last block padded with NaN spheres, which no ray hits). Measured as above (rtg-f32, 64 spheres, one
+thread): 1.2x the unrolled kernel's time, against 1.3x with 16 per iteration and 1.6x with one."""
 
 
 _available: set[str] = set()
@@ -236,9 +238,10 @@ class DrJitBackend:
         Dr.Jit maps a numpy buffer as it is, and a kernel that loads it directly
         is compiled for the buffer's alignment (64 bytes or not: measured, two
         kernel hashes), where numpy's allocations are 16-byte aligned and only
-        sometimes 64: the shading kernel then missed Dr.Jit's caches at random,
-        in a run and across runs (about 0.5 s at 120 spheres). A gather over
-        ``arange`` does not help: Dr.Jit simplifies it to the array itself."""
+        sometimes 64: the shading kernel, which loads the hits so, then missed
+        Dr.Jit's caches at random, in a run and across runs (each miss a compile:
+        about 0.5 s at 120 spheres unrolled). A gather over ``arange`` does not
+        help: Dr.Jit simplifies it to the array itself (measured)."""
         return array_type(aligned_copy(values))
 
     def spheres(self, centers, radii) -> SphereSet:

@@ -24,6 +24,12 @@ counted as Mitsuba's ``max_depth``. The differences are of form, not of model:
   spheres, the path loop only with mirrors or glass and ``max_depth > 1``,
   random numbers only where a light or the glass samples.
   ``tests/test_drjit_shade.py`` checks this on the kernels' operation counts.
+* **One kernel for any number of spheres** above
+  :data:`~harness.custom.drjit_backend.UNROLLED_MAX_SPHERES`: every ray the kernel
+  traces runs the intersector's sphere loop (unrolled or a symbolic loop, with the
+  same bits), and the sphere count and the per-sphere tables are kernel inputs,
+  not literals. ``tests/test_drjit_shade.py`` checks the kernel hash at 6 and 300
+  spheres.
 * **Random numbers** come from Dr.Jit's PCG32 (one stream per ray, seeded from
   the caller's numpy generator), so samples differ from the numpy shader's;
   both estimate the same mean and are gated against Mitsuba alike.
