@@ -24,6 +24,12 @@ counted as Mitsuba's ``max_depth``. The differences are of form, not of model:
   spheres, the path loop only with mirrors or glass and ``max_depth > 1``,
   random numbers only where a light or the glass samples.
   ``tests/test_drjit_shade.py`` checks this on the kernels' operation counts.
+* **One kernel for any number of spheres** above
+  :data:`~harness.custom.drjit_backend.UNROLLED_MAX_SPHERES`: every ray the kernel
+  traces runs the intersector's sphere loop (unrolled or a symbolic loop, with the
+  same bits), and the sphere count and the per-sphere tables are kernel inputs,
+  not literals. ``tests/test_drjit_shade.py`` checks the kernel hash at 6 and 300
+  spheres.
 * **Random numbers** come from Dr.Jit's PCG32 (one stream per ray, seeded from
   the caller's numpy generator), so samples differ from the numpy shader's;
   both estimate the same mean and are gated against Mitsuba alike.
@@ -54,32 +60,39 @@ NONE, FLAT, DIFFUSE, MIRROR, DIELECTRIC = range(len(_KINDS))
 
 
 def shade(scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, intersector,
-          rng: np.random.Generator | None = None) -> np.ndarray:
+          rng: np.random.Generator | None = None, *, looped: bool | None = None) -> np.ndarray:
     """Radiance (N, 3) float64 along each ray, as :func:`harness.custom.shade.shade`,
     on Dr.Jit with ``intersector``'s kernel (a ``*-drjit`` intersector) tracing every
-    secondary and shadow ray. ``surface`` is recomputed in the kernel and not read."""
+    secondary and shadow ray. ``surface`` is recomputed in the kernel and not read.
+    ``looped``: how the kernel loops over the spheres, as in
+    :meth:`~harness.custom.drjit_backend.DrJitIntersector.trace` (None: by their number)."""
     kernel = kernel_of(intersector)
     xp = kernel.backend()
     n = len(rays)
     if n == 0:
         return np.zeros((0, 3))
     seed = None if rng is None else int(rng.integers(2**63))
-    tracer = _Tracer(scene, kernel, xp, n, seed)
+    tracer = _Tracer(scene, kernel, xp, n, seed, looped)
     radiance = tracer.radiance(rays, hits)
     xp.dr.eval(radiance)
     return np.stack([np.asarray(c, dtype=np.float64) for c in (radiance.x, radiance.y, radiance.z)], axis=1)
 
 
 class _Tracer:
-    """One traced kernel: the scene's constants as literals, the rays as inputs."""
+    """One traced kernel: the rays and the per-sphere tables as inputs, the number of spheres
+    as a kernel parameter (so that one kernel serves every sphere count when the
+    sphere loop is a symbolic one), the lights and material kinds as literals."""
 
-    def __init__(self, scene: Scene, kernel: DrJitIntersector, xp: DrJitBackend, n: int, seed: int | None):
+    def __init__(self, scene: Scene, kernel: DrJitIntersector, xp: DrJitBackend, n: int, seed: int | None,
+                 looped: bool | None = None):
         self.scene, self.kernel, self.xp, self.n = scene, kernel, xp, n
         self.dr = xp.dr
         self.m = importlib.import_module(f"drjit.{xp.device}")
         centers, radii = scene.sphere_arrays()
         self.spheres = xp.spheres(centers, radii)
+        self.looped = kernel.prepare(self.spheres, looped)  # before a loop may need them
         self.miss_slot = len(scene.spheres)
+        self.miss = self.dr.opaque(self.m.Int32, self.miss_slot)
         for tmax in (float("inf"), 1.0 - numpy_shade.SHADOW_EPSILON):  # made before a loop may need them
             xp.parameter(tmax)
         xp.parameter(0.0)
@@ -132,20 +145,20 @@ class _Tracer:
         xp, m = self.xp, self.m
         cast = xp.Float
         t, index = self.kernel.trace(xp, (cast(o.x), cast(o.y), cast(o.z)), (cast(d.x), cast(d.y), cast(d.z)),
-                                     self.spheres, self.n, tmin, tmax)
-        return m.Float64(t), self.dr.select(index < 0, self.miss_slot, index)
+                                     self.spheres, self.n, tmin, tmax, looped=self.looped)
+        return m.Float64(t), self.dr.select(index < 0, self.miss, index)
 
     def visible(self, o, d, tmax: float):
         _, index = self.intersect(o, d, 0.0, tmax)
-        return index == self.miss_slot
+        return index == self.miss
 
     def radiance(self, rays: Rays, hits: Hits):
         """The path loop of the module docstring; returns Array3f64."""
         dr, m = self.dr, self.m
         o_components, d_components = self.xp.rays(rays.origins, rays.directions)
         o, d = (self.vec(*(m.Float64(c) for c in v)) for v in (o_components, d_components))
-        t = self.xp.gathered(np.asarray(hits.t_param, dtype=np.float64), m.Float64)
-        index = self.xp.gathered(np.where(hits.index < 0, self.miss_slot, hits.index).astype(np.int32), m.Int32)
+        t = self.xp.aligned(np.asarray(hits.t_param, dtype=np.float64), m.Float64)
+        index = self.xp.aligned(np.where(hits.index < 0, self.miss_slot, hits.index).astype(np.int32), m.Int32)
         state = (o, d, t, index, self.vec(0.0, 0.0, 0.0), self.vec(1.0, 1.0, 1.0), m.Bool(True), m.UInt32(1))
         if self.rng is not None:
             state += (self.rng,)
