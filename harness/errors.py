@@ -50,6 +50,11 @@ class PluginEnded(InputError):
     stage that tolerates a broken answer (the stiff stage counts it as wrong rays) does not tolerate this."""
 
 
+class ClusterError(InputError):
+    """The Dask cluster of ``--dask`` cannot do the work: its scheduler cannot be reached, it has no worker,
+    a worker cannot run this harness, or its workers died (exit code 2, as an unusable option)."""
+
+
 class ReferenceStoreError(InputError):
     """A stored reference is missing, unreadable or stale."""
 

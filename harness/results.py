@@ -50,8 +50,8 @@ STATUS_ORDER = (ERROR, FAIL, XPASS, XFAIL, PASS)
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
 EXIT_INTERNAL, EXIT_INTERRUPTED = 4, 130
 """The documented exit codes (README): every scene passes; a scene fails its gate (or passes against its
-``[expect]``), or the stiff stage leaves its thresholds; bad input or a missing, unreadable, invalid or
-untrustworthy reference; a stale reference; a bug of the harness; interrupted by SIGINT or SIGTERM (130, as
+``[expect]``), or the stiff stage leaves its thresholds; bad input (a ``--dask`` cluster that cannot do the work
+too) or a missing, unreadable, invalid or untrustworthy reference; a stale reference; a bug of the harness; interrupted by SIGINT or SIGTERM (130, as
 shells report SIGINT)."""
 
 

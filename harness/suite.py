@@ -60,7 +60,7 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
               refresh_command: str, stiff: bool = True, on_progress=None,
               sweep_dir: Path | None = None, import_seconds: float = 0.0, run_dir: Path | None = None,
               project: ProjectConfig | None = None, baseline: dict | None = None,
-              baseline_file: str = "", shard: dict | None = None) -> SuiteResult:
+              baseline_file: str = "", shard: dict | None = None, fanout=None) -> SuiteResult:
     """Run ``scenes`` against ``intersector``, the stiff families the stiff
     scenes name (unless ``stiff`` is False), and write the report; a
     ``sweep_dir`` (a ``harness sweep`` run) is copied in and shown on the index. ``import_seconds``: the
@@ -68,8 +68,10 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
     ``run_dir``: write there (a part of a larger run) instead of a new run folder that ``latest`` points at.
     ``project``: the project's expectations (:mod:`harness.project`); ``baseline``: its accepted state
     (:mod:`harness.baseline`, read from ``baseline_file``), whose regressions fail the run. ``shard``: the
-    run is a ``--shard K/N`` share (:func:`shard_record`). A write that fails for want of space or
-    permission removes the run folder (:func:`harness.outputs.run_folder`)."""
+    run is a ``--shard K/N`` share (:func:`shard_record`). ``fanout``: a :class:`harness.fanout.Fanout`
+    that runs the scenes and the stiff families on a Dask cluster (``--dask``), with the same results. A
+    write that fails for want of space or permission removes the run folder
+    (:func:`harness.outputs.run_folder`)."""
     project = project or ProjectConfig()
     began = time.perf_counter()
     from harness.report.html import write_report  # noqa: F401  (timed here: matplotlib and Jinja2 load)
@@ -85,24 +87,28 @@ def run_suite(scenes: list[Scene], intersector: Intersector, reports_dir: Path, 
     with run_folder(run_dir, keep=part):
         return _run_suite(scenes, intersector, reports_dir, run_dir, part, project, baseline, baseline_file, shard,
                           command=command, refresh_command=refresh_command, stiff=stiff, on_progress=on_progress,
-                          sweep_dir=sweep_dir, import_seconds=import_seconds)
+                          sweep_dir=sweep_dir, import_seconds=import_seconds, fanout=fanout)
 
 
 def _run_suite(scenes, intersector, reports_dir, run_dir, part, project, baseline, baseline_file, shard, *,
-               command, refresh_command, stiff, on_progress, sweep_dir, import_seconds) -> SuiteResult:
+               command, refresh_command, stiff, on_progress, sweep_dir, import_seconds, fanout) -> SuiteResult:
     from harness.report.html import write_report  # imported (and timed) by run_suite
 
-    results = []
-    for done, scene in enumerate(scenes):
-        if on_progress:
-            on_progress(done, len(scenes), scene.name)
-        results.append(run_scene(scene, intersector, run_dir / scene.name,
-                                 expectation=project.scene_expectation(intersector, scene.name)))
+    expectations = [project.scene_expectation(intersector, scene.name) for scene in scenes]
+    if fanout is not None:
+        results = fanout.run_scenes(scenes, intersector, run_dir, expectations, on_progress)
+    else:
+        results = []
+        for done, scene in enumerate(scenes):
+            if on_progress:
+                on_progress(done, len(scenes), scene.name)
+            results.append(run_scene(scene, intersector, run_dir / scene.name, expectation=expectations[done]))
     if on_progress:
         on_progress(len(scenes), len(scenes), "report")
     families = sorted({f for scene in scenes for f in scene.stiff})
     started = time.perf_counter()
-    stability = stiff_stage([intersector], families, expect=project.stiff_expectation) if families and stiff else None
+    measured = stiff_stage if fanout is None else fanout.stiff_stage
+    stability = measured([intersector], families, expect=project.stiff_expectation) if families and stiff else None
     timings = {"import": import_seconds}
     for result in results:
         for stage, seconds in result.timings.items():

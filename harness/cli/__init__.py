@@ -1,9 +1,9 @@
 """Command line: the only place that prints verdicts and chooses exit codes.
 
 Exit codes: 0 every scene passes; 1 a scene fails its gate; 2 bad input (a
-scene file, a plugin, an option) or a missing or unreadable reference; 3 a
-stale reference (the scene changed, or ``reference --check`` finds that the
-installed Mitsuba renders it differently); 4 an internal error of the harness
+scene file, a plugin, an option, a ``--dask`` cluster that cannot do the work)
+or a missing or unreadable reference; 3 a stale reference (the scene changed,
+or ``reference --check`` finds that the installed Mitsuba renders it differently); 4 an internal error of the harness
 (one line, with where to report it); 130 interrupted (SIGINT or SIGTERM).
 No Python traceback reaches the user: ``HARNESS_TRACEBACK=1`` shows one for
 an internal error.

@@ -61,6 +61,28 @@ def resolve_intersectors(args, specs) -> list:
     return [resolve(spec, args.precision, limits) for spec in specs]
 
 
+def dask_option(parser: argparse.ArgumentParser, work: str) -> None:
+    """``--dask ADDRESS``: fan ``work`` out over a Dask cluster (:mod:`harness.fanout`)."""
+    parser.add_argument("--dask", default=None, metavar="ADDRESS",
+                        help=f"run {work} on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:8786); "
+                             "the results are a local run's, every file is written here")
+
+
+def fanout_of(args):
+    """A context holding the :class:`harness.fanout.Fanout` of ``--dask``, or None without it (then Dask is
+    never imported)."""
+    import contextlib
+
+    if not getattr(args, "dask", None):
+        return contextlib.nullcontext(None)
+    from harness.fanout import connect
+    from harness.sandbox import DEFAULT_LIMITS, Limits
+
+    limits = (Limits(call_seconds=args.plugin_timeout, memory_mib=args.plugin_memory)
+              if hasattr(args, "plugin_timeout") else DEFAULT_LIMITS)
+    return connect(args.dask, limits)
+
+
 def command_line() -> str:
     return "harness " + " ".join(shlex.quote(a) for a in (sys.argv[1:] or ["run"]))
 

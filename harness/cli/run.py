@@ -14,6 +14,8 @@ from harness.cli.common import (
     SWEEP_LATEST,
     check_outputs,
     command_line,
+    dask_option,
+    fanout_of,
     intersector_options,
     mitsuba_text,
     report_to_ci,
@@ -45,6 +47,7 @@ def add_parsers(sub) -> None:
                    help="the project's pyproject.toml with [tool.sphere-harness] (default: ./pyproject.toml, if any)")
     p.add_argument("--baseline", type=Path, default=None, metavar="FILE",
                    help="fail on regressions against this baseline (default: the project's baseline, if recorded)")
+    dask_option(p, "the scenes and stiff families")
 
     p = sub.add_parser("baseline", help="record a run as the accepted state that later runs are compared with")
     p.add_argument("action", choices=("save",))
@@ -101,13 +104,16 @@ def cmd_run(args) -> int:
                    refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
                    sweep_dir=sweep if (sweep / "sweep.html").is_file() else None, import_seconds=import_seconds,
                    project=project, baseline=baseline, baseline_file=str(baseline_path or ""))
+    with fanout_of(args) as options["fanout"]:  # --dask: the scenes and families on a cluster
+        if len(intersectors) == 1:
+            outcome = run_suite(scenes, intersectors[0], args.reports, command=command_line(),
+                                on_progress=Progress("scenes"), shard=record, **options)
+        else:
+            outcome = run_matrix(scenes, intersectors, args.reports, command=command_line(),
+                                 on_progress=Progress("scenes"), **options)
     if len(intersectors) == 1:
-        outcome = run_suite(scenes, intersectors[0], args.reports, command=command_line(),
-                            on_progress=Progress("scenes"), shard=record, **options)
         suites, parts = [outcome], []
     else:
-        outcome = run_matrix(scenes, intersectors, args.reports, command=command_line(),
-                             on_progress=Progress("scenes"), **options)
         suites = outcome.suites
         parts = [(suite.summary["intersector"], suite.summary) for suite in suites]
     for suite in suites:

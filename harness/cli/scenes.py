@@ -9,6 +9,8 @@ from pathlib import Path
 from harness.cli.common import (
     DEFAULT_REPORTS_DIR,
     check_outputs,
+    dask_option,
+    fanout_of,
     scenes_option,
     write_out,
 )
@@ -26,6 +28,7 @@ def add_parsers(sub) -> None:
     mode.add_argument("--update", action="store_true", help="re-render the named scenes and show what changed")
     mode.add_argument("--check", action="store_true",
                       help="re-render in memory; report stored references that no longer match (exit 3)")
+    dask_option(p, "the renders")
 
     p = sub.add_parser("export", help="write a scene as Mitsuba 3 XML")
     p.add_argument("name", metavar="NAME")
@@ -78,44 +81,48 @@ def cmd_reference(args) -> int:
     choice = choose_variant(args.variant)
     if choice.note:
         print(choice.note)
-    stale = invalid = 0
-    progress = Progress("references")
-    for done, scene in enumerate(scenes):
-        progress(done, len(scenes), scene.name)
-        path = reference_path(scene)
-        if args.check:
-            try:  # the checks of `harness run`, with its messages
-                trusted_reference(scene, load_reference(scene)[0])
-            except (MissingReference, StaleReference):
-                pass  # re-rendered below: the difference says what changed
-            except ReferenceStoreError as e:
-                print(f"error: {e}", file=sys.stderr)
-                invalid += 1
+    with fanout_of(args) as fanout:  # --dask: every render started on a cluster, taken in order
+        renders = (fanout.render_references(scenes, choice.variant) if fanout
+                   else lambda k: render_reference(scenes[k], choice.variant))
+        stale = invalid = 0
+        progress = Progress("references")
+        for done, scene in enumerate(scenes):
+            progress(done, len(scenes), scene.name)
+            path = reference_path(scene)
+            if args.check:
+                try:  # the checks of `harness run`, with its messages
+                    trusted_reference(scene, load_reference(scene)[0])
+                except (MissingReference, StaleReference):
+                    pass  # re-rendered below: the difference says what changed
+                except ReferenceStoreError as e:
+                    print(f"error: {e}", file=sys.stderr)
+                    invalid += 1
+                    continue
+            render, provenance = renders(done)
+            old = None
+            if path.is_file():
+                try:
+                    old = read_render(path)
+                except HarnessError as e:
+                    print(f"{scene.name}: the stored reference is unreadable ({e})")
+            diff = diff_references(old[0], old[1], render, provenance) if old else None
+            if args.check:
+                if old is None or diff.changed:
+                    stale += 1
+                    print(f"{scene.name}: STALE "
+                          + ("(no readable reference)" if old is None else "; ".join(diff.lines)))
+                else:
+                    print(f"{scene.name}: matches Mitsuba {provenance['mitsuba_version']} {choice.variant}")
                 continue
-        render, provenance = render_reference(scene, choice.variant)
-        old = None
-        if path.is_file():
-            try:
-                old = read_render(path)
-            except HarnessError as e:
-                print(f"{scene.name}: the stored reference is unreadable ({e})")
-        diff = diff_references(old[0], old[1], render, provenance) if old else None
-        if args.check:
-            if old is None or diff.changed:
-                stale += 1
-                print(f"{scene.name}: STALE " + ("(no readable reference)" if old is None else "; ".join(diff.lines)))
-            else:
-                print(f"{scene.name}: matches Mitsuba {provenance['mitsuba_version']} {choice.variant}")
-            continue
-        # What Mitsuba rendered is held to what a stored reference may hold, so no run refuses it later.
-        fix = (f"Mitsuba {provenance['mitsuba_version']} {choice.variant} renders the scene so: check its values "
-               f"(`harness export {scene.name}` shows what Mitsuba is given)")
-        check_reference(path, render, provenance, scene, fix)
-        trusted_reference(scene, render, fix=fix)
-        write_render(path, render, (scene.camera.height, scene.camera.width), provenance)
-        change = "new" if old is None else ("unchanged" if not diff.changed else "; ".join(diff.lines))
-        print(f"{scene.name}: wrote {path} (Mitsuba {provenance['mitsuba_version']} {choice.variant}, "
-              f"{provenance['integrator']}): {change}")
+            # What Mitsuba rendered is held to what a stored reference may hold, so no run refuses it later.
+            fix = (f"Mitsuba {provenance['mitsuba_version']} {choice.variant} renders the scene so: check its values "
+                   f"(`harness export {scene.name}` shows what Mitsuba is given)")
+            check_reference(path, render, provenance, scene, fix)
+            trusted_reference(scene, render, fix=fix)
+            write_render(path, render, (scene.camera.height, scene.camera.width), provenance)
+            change = "new" if old is None else ("unchanged" if not diff.changed else "; ".join(diff.lines))
+            print(f"{scene.name}: wrote {path} (Mitsuba {provenance['mitsuba_version']} {choice.variant}, "
+                  f"{provenance['integrator']}): {change}")
     progress(len(scenes), len(scenes), "done")
     return worst_exit_code([EXIT_INPUT] * bool(invalid) + [EXIT_STALE] * bool(stale))
 

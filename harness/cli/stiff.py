@@ -13,6 +13,8 @@ from harness.cli.common import (
     SWEEP_LATEST,
     check_outputs,
     command_line,
+    dask_option,
+    fanout_of,
     intersector_options,
     report_to_ci,
     resolve_intersectors,
@@ -38,6 +40,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write results.json here")
     p.add_argument("--config", type=Path, default=None, metavar="FILE",
                    help="the project's pyproject.toml with [tool.sphere-harness] (default: ./pyproject.toml, if any)")
+    dask_option(p, "the families")
 
     p = sub.add_parser("sweep", help="error against run time of every entrant on the scenes")
     scenes_option(p)
@@ -71,8 +74,10 @@ def cmd_stiff(args) -> int:
     project = load_project(args.config)
     check_outputs(args, RUN_OVERHEAD_BYTES, latest=(STIFF_LATEST,))
     entrants = resolve_intersectors(args, args.intersector or registry())
-    outcome = stiff_stage(entrants, args.family, args.seed, args.rays, on_progress=Progress("stiff families"),
-                          expect=project.stiff_expectation)
+    with fanout_of(args) as fanout:  # --dask: a family per task on a cluster
+        outcome = (fanout.stiff_stage if fanout else stiff_stage)(
+            entrants, args.family, args.seed, args.rays, on_progress=Progress("stiff families"),
+            expect=project.stiff_expectation)
     if args.calibrate:
         print(f"wrote {write_thresholds(outcome.result)}")
         outcome = dataclasses.replace(outcome, violations=[], thresholds=load_thresholds())

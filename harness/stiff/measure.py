@@ -107,6 +107,13 @@ def stiff_stage(entrants: list[Intersector], families: list[str] | None = None, 
     expectation is out of date)."""
     result = measure(entrants, families, seed=DEFAULT_SEED if seed is None else seed,
                      n_rays=DEFAULT_RAYS if rays is None else rays, on_progress=on_progress)
+    return outcome_of(result, entrants, expect)
+
+
+def outcome_of(result: StabilityResult, entrants: list[Intersector], expect=None) -> StiffOutcome:
+    """The measurement ``result`` of ``entrants`` checked against their calibrated thresholds or the
+    required envelopes, with the expectations of ``expect`` (:func:`stiff_stage`); shared by a fanned-out
+    stage (:mod:`harness.fanout`), which measures the families on a cluster and judges here."""
     thresholds = load_thresholds()
     required = load_required()
     envelopes = check_envelopes(result, entrants, required, calibrated=set(thresholds))

@@ -79,3 +79,21 @@ class StabilityResult:
 
     def cell(self, entrant: str, family: str) -> Cell:
         return self.cells[(entrant, family)]
+
+
+def join(parts: list[StabilityResult], families: list[str]) -> StabilityResult:
+    """One measurement from ``parts`` that measured the same entrants, seed and rays on disjoint families
+    (one part per family, measured apart: :mod:`harness.fanout`), as one :func:`harness.stiff.measure.measure`
+    of ``families`` would record it: the cells family by family in ``families``' order, each family's cells
+    in the entrants' order, and the seconds added up."""
+    first = parts[0]
+    by_family = {family: part for part in parts for family in part.families}
+    cells: dict[tuple[str, str], Cell] = {}
+    for family in families:
+        part = by_family[family]
+        cells.update({key: cell for key, cell in part.cells.items() if key[1] == family})
+    seconds: dict[str, float] = {}
+    for part in parts:
+        for key, value in part.seconds.items():
+            seconds[key] = seconds.get(key, 0.0) + value
+    return StabilityResult(first.seed, first.rays_per_family, list(families), list(first.entrants), cells, seconds)
