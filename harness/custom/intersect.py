@@ -140,7 +140,9 @@ def closest_hit(xp: ArrayBackend, formulation: Formulation, o, d, spheres, n: in
     sphere of ``spheres`` (``(k, (cx, cy, cz), r)`` with backend scalars) in
     turn, searching up to the closest hit so far. On a tie the earlier sphere
     wins. Returns ``(t, index)``: ``xp.inf`` and ``MISS`` where nothing is hit.
-    On Dr.Jit this Python loop traces one kernel for all the spheres."""
+    On Dr.Jit this Python loop traces one kernel for all the spheres, unrolled; above
+    :data:`harness.custom.drjit_backend.UNROLLED_MAX_SPHERES` the backend runs the same lines in a
+    symbolic loop instead (``looped_closest_hit``), with the same tie rule and the same bits."""
     closest_t = xp.full(n, xp.inf)
     closest_index = xp.full_index(n, MISS)
     t_limit = xp.full(n, tmax)
