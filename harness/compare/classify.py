@@ -17,7 +17,7 @@ The ambiguity band. With ``w = band_ulps`` ulps, a disagreement is
 
 * the exact ray passes within ``w`` of its silhouette (``|gap| <= w``, with
   the oracle's ``gap`` = distance of the centre from the line minus r, to a
-  few ulps: :attr:`harness.oracle.exact.OracleResult.silhouette_gap`);
+  few ulps: :meth:`harness.oracle.exact.OracleResult.pair_geometry`);
 * the origin lies within ``w`` of its surface (``| |o - c| - r | <= w``: an
   outward ray from a rounded surface point may have a genuine tiny root);
 * two spheres' exact roots lie within ``w`` of each other along the ray
@@ -118,15 +118,36 @@ def ulp_distance(a: np.ndarray, b: np.ndarray, precision: str) -> np.ndarray:
 
 
 def ulp_unit(origins, centre_distance, precision: str) -> np.ndarray:
-    """(N, M) one ulp of the module docstring in world units, ``eps (|o - c| + |o|)``, from the oracle's
-    (N, M) ``|o - c|`` (:attr:`OracleResult.centre_distance`: computed once there, not again per entrant)."""
+    """One ulp of the module docstring in world units, ``eps (|o - c| + |o|)``, from the oracle's ``|o - c|``
+    (:meth:`OracleResult.geometry_at`: computed once there, not again per entrant): (N,) for one sphere per ray,
+    or (N, M) from an (N, M) ``centre_distance``."""
     o = np.asarray(origins, dtype=np.float64)
-    return EPS[precision] * (centre_distance + np.linalg.norm(o, axis=1)[:, None])
+    norm = np.linalg.norm(o, axis=1)
+    centre_distance = np.asarray(centre_distance, dtype=np.float64)
+    return EPS[precision] * (centre_distance + (norm[:, None] if centre_distance.ndim == 2 else norm))
 
 
 def band_width(origins, centre_distance, precision: str, band_ulps: float = DEFAULT_BAND_ULPS) -> np.ndarray:
-    """(N, M) ``w`` of the module docstring, world units."""
+    """``w`` of the module docstring, world units, shaped as ``centre_distance`` (:func:`ulp_unit`)."""
     return band_ulps * ulp_unit(origins, centre_distance, precision)
+
+
+class _Side:
+    """One answer's sphere along each ray (the entrant's or the oracle's): the oracle's gap and centre distance
+    there (:meth:`OracleResult.geometry_at`) and the ulp and band widths they give; NaN where it names none."""
+
+    def __init__(self, which, oracle: OracleResult, origins, radii, precision: str, band_ulps: float):
+        self.which = which
+        self.gap, centre_distance = oracle.geometry_at(which)
+        self.unit = ulp_unit(origins, centre_distance, precision)
+        self.width = band_ulps * self.unit
+        radius = np.full(len(which), np.nan)
+        named = which >= 0
+        radius[named] = radii[which[named]]
+        with np.errstate(invalid="ignore"):
+            self.near_edge = (np.abs(self.gap) <= self.width) | (np.abs(centre_distance - radius) <= self.width)
+        # The silhouette's own scale keeps the distance finite for an origin at the centre (|o - c| + |o| = 0).
+        self.silhouette_unit = np.maximum(self.unit, EPS[precision] * radius)
 
 
 def classify(t, index, oracle: OracleResult, origins, directions, centers, radii, tmin: float,
@@ -150,8 +171,8 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
     d = np.asarray(directions, dtype=np.float64)
     c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
     r = np.asarray(radii, dtype=np.float64).reshape(-1)
-    unit = ulp_unit(o, oracle.centre_distance, precision)
-    width = band_ulps * unit
+    # Only the pairs of each ray with the sphere of either answer: O(N), never (rays x spheres).
+    mine, exact = (_Side(which, oracle, o, r, precision, band_ulps) for which in (index, exact_index))
     if same.any():
         # The other root of the same sphere: -2 b'/a - t_near (Vieta), in float64. Nearer to it than to the
         # exact root is the wrong root, unless the two lie within the band of each other (a grazing ray).
@@ -162,19 +183,14 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
         length = np.linalg.norm(d[same], axis=1)
         other = 2 * centre - oracle.t_float64[same]
         wrong_root = ((np.abs(t[same] - other) < np.abs(t[same] - oracle.t_float64[same]))
-                      & (np.abs(other - oracle.t_float64[same]) * length > width[rows, k]))
+                      & (np.abs(other - oracle.t_float64[same]) * length > exact.width[rows]))
         label[rows[wrong_root]] = WRONG_ROOT
     with np.errstate(invalid="ignore"):
         outside = entrant_hit & np.isfinite(t) & ~((t >= tmin) & (t <= tmax))
     label[outside | (~entrant_hit & (t != np.inf))] = OUT_OF_CONTRACT
     label[(entrant_hit & ~np.isfinite(t)) | np.isnan(t)] = NONFINITE
 
-    near_edge = ((np.abs(oracle.silhouette_gap) <= width)
-                 | (np.abs(oracle.centre_distance - r[None, :]) <= width))
-    in_band = np.zeros(n, dtype=bool)
-    for which in (index, exact_index):
-        ok = which >= 0
-        in_band[ok] |= near_edge[np.flatnonzero(ok), which[ok]]
+    in_band = mine.near_edge | exact.near_edge
     disputed = np.flatnonzero(np.isin(label, ERRORS) & (label != NONFINITE) & (label != OUT_OF_CONTRACT))
     ambiguous = in_band[disputed]
     both = (index[disputed] >= 0) & (exact_index[disputed] >= 0) & (index[disputed] != exact_index[disputed])
@@ -183,10 +199,11 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
         # Exact roots of the two spheres along the ray, from the oracle (never the entrant's own code).
         t_a = sphere_roots(o[sub], d[sub], c, r, tmin, index[sub])
         t_b = sphere_roots(o[sub], d[sub], c, r, tmin, exact_index[sub])
-        tie_width = np.maximum(width[sub, index[sub]], width[sub, exact_index[sub]])
+        tie_width = np.maximum(mine.width[sub], exact.width[sub])
         ambiguous[both] |= np.abs(t_a - t_b) * np.linalg.norm(d[sub], axis=1) <= tie_width
     ends = [e for e in (tmin, tmax) if np.isfinite(e)]
-    for which in (index, exact_index) if ends else ():
+    for side in (mine, exact) if ends else ():
+        which = side.which
         rows = np.flatnonzero(~ambiguous & (which[disputed] >= 0))
         sub = disputed[rows]
         if sub.size == 0:
@@ -194,7 +211,7 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
         # A root of either sphere within the band of tmin or tmax: the answer tips with the last ulp.
         roots = root_pairs(o[sub], d[sub], c, r, which[sub])
         length = np.linalg.norm(d[sub], axis=1)
-        tol = width[sub, which[sub]]
+        tol = side.width[sub]
         with np.errstate(invalid="ignore"):
             at_end = np.zeros(sub.size, dtype=bool)
             for root in roots:
@@ -204,9 +221,7 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
     label[disputed[ambiguous]] = AMBIGUOUS
     in_band[disputed[ambiguous]] = True
 
-    # The silhouette's own scale keeps the distance finite for an origin at the centre (|o - c| + |o| = 0).
-    silhouette_unit = np.maximum(unit, EPS[precision] * r[None, :])
-    silhouette = _silhouette_ulps(label, index, exact_index, oracle.silhouette_gap, silhouette_unit)
+    silhouette = _silhouette_ulps(label, mine, exact)
     shallow = np.isin(label, (FALSE_HIT, FALSE_MISS, WRONG_SPHERE)) & (np.abs(silhouette) <= silhouette_ulps)
     label[shallow] = SILHOUETTE
     silhouette[~np.isin(label, (FALSE_HIT, FALSE_MISS, SILHOUETTE))] = np.nan
@@ -216,16 +231,16 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
     return Classification(label, ulp, in_band, silhouette)
 
 
-def _silhouette_ulps(label, index, exact_index, gap, unit) -> np.ndarray:
+def _silhouette_ulps(label, mine: _Side, exact: _Side) -> np.ndarray:
     """(N,) signed distance of the exact ray from the disputed sphere's silhouette, in ulps: the entrant's
     sphere for a false hit, the oracle's for a false miss, the nearer of the two silhouettes for a wrong
     sphere; NaN for every other ray."""
     out = np.full(len(label), np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
-        for code, which in ((FALSE_HIT, index), (FALSE_MISS, exact_index)):
+        for code, side in ((FALSE_HIT, mine), (FALSE_MISS, exact)):
             rows = np.flatnonzero(label == code)
-            out[rows] = gap[rows, which[rows]] / unit[rows, which[rows]]
+            out[rows] = side.gap[rows] / side.silhouette_unit[rows]
         rows = np.flatnonzero(label == WRONG_SPHERE)
-        mine, theirs = (gap[rows, w[rows]] / unit[rows, w[rows]] for w in (index, exact_index))
-        out[rows] = np.where(np.abs(mine) <= np.abs(theirs), mine, theirs)
+        ours, theirs = (side.gap[rows] / side.silhouette_unit[rows] for side in (mine, exact))
+        out[rows] = np.where(np.abs(ours) <= np.abs(theirs), ours, theirs)
     return out

@@ -1,11 +1,11 @@
 """The exact oracle: for float32 or float64 rays and spheres, taken as exact
-values, the exact closest hit, its root correctly rounded, and each sphere's
-exact silhouette distance.
+values, the exact closest hit, its root correctly rounded, and on demand the
+exact silhouette distance of any ray-sphere pair.
 
 Method: a filter, as in Shewchuk's adaptive predicates or CGAL's filtered
-kernels. Every ray is first solved in vectorized double-word arithmetic
-(:mod:`harness.oracle.double_word`, about 106 bits), carrying a rigorous
-first-order error bound for each quantity, built from the published
+kernels. Every candidate ray-sphere pair is solved in vectorized double-word
+arithmetic (:mod:`harness.oracle.double_word`, about 106 bits), carrying a
+rigorous first-order error bound for each quantity, built from the published
 per-operation bounds and padded by a factor of 2. A ray is *certified* when
 the bounds decide everything: the sign of the discriminant, each root against
 ``tmin``/``tmax``, which sphere is closest, and the rounding of the root to the
@@ -15,21 +15,26 @@ rational arithmetic (:mod:`harness.oracle.rational`). Double-word rather than
 rationals throughout because it is about 10^4 times faster, and rather than
 plain float64 because the discriminant's cancellation needs the extra bits.
 
-Per sphere, float64 comes first (:func:`harness.oracle.prefilter.pair_terms`:
-``f``, ``|f x d|^2``, ``|f|^2`` for every ray), then double-word only where
-float64 cannot answer. The silhouette gap and centre distance: from float64
-for the *far misses* (:mod:`harness.oracle.far_miss`: pairs whose float64 gap
-is proven within 32 u of the exact one), from the double-word ``|f x d|^2``,
-``disc`` and ``|f|^2`` (:func:`_line_terms`) for the others
-(``exact_intersect(..., far_gaps=False)``: for every pair, as before). The
-root pass (``b``, error bounds, roots, their certification) runs only on the
-rays that the float64 prefilter (:mod:`harness.oracle.prefilter`) cannot rule
-out: those whose line misses the sphere by more than a rigorous bound on the
-float64 error, or whose sphere lies certainly outside ``[tmin, tmax]``, and
-for which the double-word pass would certainly have decided the same. The
-results are bit-identical with and without it
-(``exact_intersect(..., prefilter=False)``); neither switch changes the
-index, the rounded roots or ``fallback_rays``.
+Which pairs are solved: a conservative float64 bounding volume hierarchy
+(:mod:`harness.oracle.culling`) leaves out the spheres whose padded box the
+ray's line misses (each of them a miss that the double-word pass would
+certainly decide); the float64 prefilter (:mod:`harness.oracle.prefilter`)
+then leaves out the pairs whose line misses the sphere by more than a
+rigorous bound on the float64 error, or whose sphere lies certainly outside
+``[tmin, tmax]``, and for which the double-word pass would certainly have
+decided the same; the double-word root pass takes the rest. Every per-pair
+quantity is elementwise, so the passes run on flat arrays of (ray, sphere)
+pairs, and the certified hits are folded per ray in sphere order
+(:class:`_Best`). The results are bit-identical with and without the tree
+(``exact_intersect(..., cull=False)``: every pair) and with and without the
+prefilter (``prefilter=False``); neither switch changes the index, the
+rounded roots or ``fallback_rays``. Time O(rays x candidates), memory O(rays
++ spheres) per block of :data:`CHUNK` rays.
+
+The silhouette gap and the centre distance are not computed here but on
+demand, for the pairs asked (:meth:`OracleResult.pair_geometry`, from
+:mod:`harness.oracle.gaps`): the judge needs them only at the sphere of each
+answer.
 
 The discriminant is evaluated as ``disc = a r^2 - |f x d|^2`` (Lagrange's
 identity ``(f.d)^2 - (d.d)(f.f) = -|f x d|^2``), with ``f = o - c`` exact:
@@ -45,12 +50,13 @@ non-finite centre or radius, or radius <= 0, is never hit (``valid_sphere``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from functools import cached_property
 
 import numpy as np
 
+from harness.oracle import culling, gaps, prefilter, rational
 from harness.oracle import double_word as dw
-from harness.oracle import far_miss, prefilter, rational
+from harness.oracle.prefilter import tame
 
 PADDING = 2.0
 """Factor on every first-order bound, covering the neglected second-order terms."""
@@ -66,38 +72,70 @@ class OracleResult:
     """(N,) float32: the exact root correctly rounded to float32; inf on a miss."""
     t_float64: np.ndarray
     """(N,) float64: the exact root correctly rounded to float64; inf on a miss."""
-    silhouette_gap: np.ndarray
-    """(N, M) float64: distance of the sphere's centre from the ray's line minus
-    the radius (world units): negative where the line enters the sphere; NaN
-    for an invalid ray or sphere. Two kinds of pairs:
-
-    * *far misses* (:mod:`harness.oracle.far_miss`: the line passes at least
-      about 1.25 r from the centre and ``|o - c| <= 10 gap``; most pairs of a
-      scene with many spheres) take the float64 ``sqrt(|f x d|^2 / d.d) - r``:
-      proven within ``GAP_BOUND_U`` = 32 u of the exact gap (u = 2^-53), so
-      fewer than 32 ulps (measured against mpmath: at most 6.7 u, 6 ulps, on
-      random and aimed far misses, float32 and float64, scales 1e-30..1e18);
-    * all others, silhouettes included, the double-word discriminant: the
-      error is a few float64 ulps of the gap plus at most about 1e-30 |o - c|^2
-      / (line distance + radius), so about 1e-31 of the scale at a silhouette
-      (measured: 4 u of the gap on random pairs, 1e-32 (|o - c| + r) on
-      tangent rays).
-
-    ``exact_intersect(..., far_gaps=False)`` gives the double-word value for
-    every pair."""
-    centre_distance: np.ndarray
-    """(N, M) float64: |o - c|, the scale of the ambiguity band; NaN for an
-    invalid ray or sphere. For far misses the float64 ``sqrt(f.f)``, proven
-    within 3.51 u (measured: 2.4 u); otherwise from the double-word ``f.f``,
-    within 1.5 u (measured: 1.4 u)."""
     valid_ray: np.ndarray
     valid_sphere: np.ndarray
     fallback_rays: int
     """How many rays needed the rational fallback."""
+    origins: np.ndarray
+    """(N, 3) float64: the rays' origins (a copy), which :meth:`pair_geometry` reads."""
+    directions: np.ndarray
+    """(N, 3) float64: the rays' directions (a copy)."""
+    centers: np.ndarray
+    """(M, 3) float64: the spheres' centres (a copy)."""
+    radii: np.ndarray
+    """(M,) float64: the spheres' radii (a copy)."""
+    far_gaps: bool = True
+    """Whether :meth:`pair_geometry` takes far misses' gaps from float64 (:mod:`harness.oracle.gaps`)."""
 
     def t_rounded(self, precision: str) -> np.ndarray:
         """The exact root correctly rounded to ``precision`` ('f32' or 'f64')."""
         return self.t_float32 if precision == "f32" else self.t_float64
+
+    def pair_geometry(self, rows, spheres) -> tuple[np.ndarray, np.ndarray]:
+        """``(gap, centre_distance)``, (P,) float64 each, of the pairs (ray ``rows[j]``, sphere ``spheres[j]``):
+        the distance of the centre from the ray's line minus the radius (world units, negative where the line
+        enters the sphere) and ``|o - c|``; NaN for an invalid ray or sphere. Their accuracy:
+        :mod:`harness.oracle.gaps` (far misses from float64 within 32 u unless ``far_gaps`` is False, the
+        others from double-word). O(P)."""
+        return gaps.pair_geometry(self.origins, self.directions, self.centers, self.radii, rows, spheres,
+                                  far_gaps=self.far_gaps)
+
+    def geometry_at(self, spheres) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) ``(gap, centre_distance)`` of each ray ``i`` with sphere ``spheres[i]`` (:meth:`pair_geometry`);
+        NaN where ``spheres[i] < 0``. The values at the oracle's own spheres (``index``) are computed once and
+        kept: an entrant mostly names the same sphere."""
+        spheres = np.asarray(spheres, dtype=np.int64)
+        gap, distance = (x.copy() for x in self._at_index)
+        other = np.flatnonzero(spheres != self.index)
+        gap[other], distance[other] = np.nan, np.nan
+        asked = other[spheres[other] >= 0]
+        gap[asked], distance[asked] = self.pair_geometry(asked, spheres[asked])
+        return gap, distance
+
+    @cached_property
+    def _at_index(self) -> tuple[np.ndarray, np.ndarray]:
+        gap, distance = np.full(len(self.index), np.nan), np.full(len(self.index), np.nan)
+        rows = np.flatnonzero(self.index >= 0)
+        gap[rows], distance[rows] = self.pair_geometry(rows, self.index[rows])
+        return gap, distance
+
+    @cached_property
+    def _every_pair(self) -> tuple[np.ndarray, np.ndarray]:
+        n, m = len(self.origins), len(self.radii)
+        gap, distance = self.pair_geometry(np.repeat(np.arange(n), m), np.tile(np.arange(m), n))
+        return gap.reshape(n, m), distance.reshape(n, m)
+
+    @property
+    def silhouette_gap(self) -> np.ndarray:
+        """(N, M) float64: :meth:`pair_geometry`'s gap of every pair, computed on first use and kept: O(N M) time
+        and memory, for tests and small cases (the judge asks for the pairs it needs)."""
+        return self._every_pair[0]
+
+    @property
+    def centre_distance(self) -> np.ndarray:
+        """(N, M) float64: :meth:`pair_geometry`'s centre distance of every pair; O(N M), as
+        :attr:`silhouette_gap`."""
+        return self._every_pair[1]
 
 
 def _abs(x):
@@ -130,90 +168,8 @@ def _dw_to_f32(x) -> np.ndarray:
     return np.where(fix, toward, r).astype(np.float32)
 
 
-_CYCLIC = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
-"""(i, j, k): component i of f x d is f_j d_k - f_k d_j."""
-
-
-class _RayTerms(NamedTuple):
-    """What depends on the ray only, computed once per block (:func:`_ray_terms`)."""
-
-    d: tuple
-    """The float64 direction components, one contiguous (N,) array per axis."""
-    d_parts: tuple
-    """Dekker splits of the direction components, per axis."""
-    a: tuple
-    """d.d in double-word."""
-    a_parts: tuple
-    """Dekker split of ``a[0]``."""
-
-
-class _LineTerms(NamedTuple):
-    """Double-word quantities of one sphere and many rays that the silhouette gap needs
-    (:func:`_line_terms`); the root pass reuses them."""
-
-    f: tuple
-    """o - c per axis, exact."""
-    f_parts: tuple
-    """Dekker splits of ``f[i][0]``."""
-    x: tuple
-    """(f x d)_i per axis."""
-    x2: tuple
-    """(f x d)_i^2 per axis."""
-    cross2: tuple
-    """|f x d|^2."""
-    r2: tuple
-    """r^2 (scalars), exact."""
-    a_r2: tuple
-    """(d.d) r^2."""
-    disc: tuple
-    """a r^2 - |f x d|^2."""
-    ff: tuple
-    """|f|^2."""
-
-
-def _ray_terms(d_cols: tuple) -> _RayTerms:
-    """``a = d.d`` in double-word and the splits that every sphere's products reuse. Splitting an
-    operand once instead of at every product gives the same values (the same operations), faster."""
-    d_parts = tuple(dw.split(di) for di in d_cols)
-    a = dw.add(dw.add(dw.two_prod(d_cols[0], d_cols[0], d_parts[0], d_parts[0]),
-                      dw.two_prod(d_cols[1], d_cols[1], d_parts[1], d_parts[1])),
-               dw.two_prod(d_cols[2], d_cols[2], d_parts[2], d_parts[2]))
-    return _RayTerms(d_cols, d_parts, a, dw.split(a[0]))
-
-
-def _line_terms(o_cols, ray: _RayTerms, center, radius) -> _LineTerms:
-    """The double-word terms of one sphere (float64 ``center``, ``radius``) for all rays
-    (``o_cols``: the origins' components, each contiguous)."""
-    d, d_parts = ray.d, ray.d_parts
-    f = [dw.two_sum(o_cols[i], -center[i]) for i in range(3)]  # exact
-    f_parts = [dw.split(fi[0]) for fi in f]
-    cross2 = dw.from_float(np.zeros(len(o_cols[0])))
-    xs, x2s = [], []
-    for i, j, k in _CYCLIC:
-        x = dw.sub(dw.mul_fp(f[j], d[k], f_parts[j], d_parts[k]), dw.mul_fp(f[k], d[j], f_parts[k], d_parts[j]))
-        x2 = dw.square(x)
-        cross2 = dw.add(cross2, x2)
-        xs.append(x)
-        x2s.append(x2)
-    r2 = dw.two_prod(radius, radius)  # scalars: the same IEEE operations as on arrays
-    a_r2 = dw.mul(ray.a, r2, ray.a_parts)
-    disc = dw.sub(a_r2, cross2)
-    ff = dw.add(dw.add(dw.square(f[0], f_parts[0]), dw.square(f[1], f_parts[1])), dw.square(f[2], f_parts[2]))
-    return _LineTerms(tuple(f), tuple(f_parts), tuple(xs), tuple(x2s), cross2, r2, a_r2, disc, ff)
-
-
-def _gap_and_distance(terms: _LineTerms, a_float, radius):
-    """Silhouette gap and centre distance (world units), float64, for every ray of ``terms``
-    (``a_float``: ``dw.to_float(d.d)``)."""
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        centre_distance = np.sqrt(dw.to_float(terms.ff))
-        line_distance = np.sqrt(dw.to_float(terms.cross2) / a_float)
-        gap = -dw.to_float(terms.disc) / (a_float * (line_distance + radius))
-    return gap, centre_distance
-
-
-def _sphere_pass(ray: _RayTerms, terms: _LineTerms, tmin, tmax):
-    """Double-word solution for one sphere and the rays of ``ray`` and ``terms``, with
+def _sphere_pass(ray: gaps.RayTerms, terms: gaps.LineTerms, tmin, tmax):
+    """Double-word solution for the ray-sphere pairs of ``ray`` and ``terms`` (elementwise), with
     rigorous error bounds.
 
     Returns (decided, hit, t_dw, rel_err): ``decided`` where the bounds settle
@@ -232,7 +188,7 @@ def _sphere_pass(ray: _RayTerms, terms: _LineTerms, tmin, tmax):
 
     cross2 = terms.cross2
     err_cross2 = np.zeros(len(d[0]))
-    for (i, j, k), x, x2 in zip(_CYCLIC, terms.x, terms.x2):
+    for (i, j, k), x, x2 in zip(gaps.CYCLIC, terms.x, terms.x2):
         e = (dw.ERR_MUL_FP + dw.ERR_ADD) * _U2 * (f_abs[j] * d_abs[k] + f_abs[k] * d_abs[j])
         err_cross2 += (2 * _abs(x) + e) * e + dw.ERR_MUL * _U2 * x2[0]
     err_cross2 += 2 * dw.ERR_ADD * _U2 * cross2[0]
@@ -312,49 +268,93 @@ def check_range(origins, directions, centers, radii, tmin: float, tmax: float) -
             raise ValueError(f"exact_intersect: {name} = {end:g} lies outside [2^-200, 2^200]")
 
 
+CULL_MIN_SPHERES = 1
+"""Fewest tame valid spheres for which the tree is built (below, every pair is a candidate)."""
+
+
 def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: float, *,
-                    prefilter: bool = True, far_gaps: bool = True) -> OracleResult:
+                    prefilter: bool = True, far_gaps: bool = True, cull: bool = True) -> OracleResult:
     """The exact answer for rays against spheres (the intersector contract's
     inputs, float32 or float64), its root correctly rounded to float32 and to
     float64.
 
-    ``prefilter``: skip the double-word root pass for the ray-sphere pairs that
-    float64 proves to have no root in range and that pass to be decided
-    (:mod:`harness.oracle.prefilter`); the result is bit-identical either way,
-    ``False`` exists to check that.
+    ``cull``: solve each ray only against the spheres whose padded box its line
+    meets (:mod:`harness.oracle.culling`); ``prefilter``: skip the double-word
+    root pass for the pairs that float64 proves to have no root in range and
+    that pass to be decided (:mod:`harness.oracle.prefilter`). The result is
+    bit-identical either way; ``False`` exists to check that.
 
-    ``far_gaps``: take ``silhouette_gap`` and ``centre_distance`` from float64
-    for the pairs that float64 proves to be far misses, with a gap within
-    ``GAP_BOUND_U`` u of itself (:mod:`harness.oracle.far_miss`); ``False``
-    gives the double-word values for every pair, as before. Neither switch
-    changes ``index``, the rounded roots or ``fallback_rays``.
+    ``far_gaps``: :meth:`OracleResult.pair_geometry` takes the silhouette gap
+    and centre distance from float64 for the pairs that float64 proves to be
+    far misses (:mod:`harness.oracle.far_miss`); ``False`` gives the
+    double-word values for every pair. No switch changes ``index``, the
+    rounded roots or ``fallback_rays``.
     """
     check_range(origins, directions, centers, radii, tmin, tmax)
-    n, m = len(origins), len(np.reshape(radii, -1))
-    gaps, distances = np.full((n, m), np.nan), np.full((n, m), np.nan)
-    parts = [_exact_block(origins[i:i + CHUNK], directions[i:i + CHUNK], centers, radii, tmin, tmax,
-                          gaps[i:i + CHUNK], distances[i:i + CHUNK], prefilter, far_gaps)
-             for i in range(0, max(n, 1), CHUNK)]
-    if len(parts) == 1:
-        return parts[0]
-    # The (N, M) arrays were filled in place, block by block: only the per-ray outputs are joined.
-    return OracleResult(
-        *(np.concatenate([getattr(p, name) for p in parts]) for name in ("index", "t_float32", "t_float64")),
-        gaps, distances, np.concatenate([p.valid_ray for p in parts]),
-        parts[0].valid_sphere, sum(p.fallback_rays for p in parts))
+    o, d = (np.array(x, dtype=np.float64).reshape(-1, 3) for x in (origins, directions))
+    c = np.array(centers, dtype=np.float64).reshape(-1, 3)
+    r = np.array(radii, dtype=np.float64).reshape(-1)
+    valid_sphere = np.isfinite(c).all(axis=1) & np.isfinite(r) & (r > 0)
+    sphere_tame = tame(np.column_stack([c, r]))
+    tree = None
+    if cull and np.count_nonzero(valid_sphere & sphere_tame) >= CULL_MIN_SPHERES:
+        tame_rays = _valid_rays(o, d) & tame(o) & tame(d)
+        bound = float(np.abs(o[tame_rays]).max()) if tame_rays.any() else 0.0
+        tree = culling.SphereTree(c, r, np.flatnonzero(valid_sphere & sphere_tame),
+                                  np.flatnonzero(valid_sphere & ~sphere_tame), bound)
+    every = np.flatnonzero(valid_sphere)
+
+    def pairs(o_cols, d_cols, valid_ray, ray_tame):
+        if tree is None:
+            yield from culling.every_pair(np.flatnonzero(valid_ray), every)
+            return
+        yield from tree.candidates(o_cols, d_cols, np.flatnonzero(ray_tame))
+        yield from culling.every_pair(np.flatnonzero(valid_ray & ~ray_tame), every)
+
+    def fallback(i, o_i, d_i):
+        return rational.closest_hit(o_i, d_i, c, r, tmin, tmax, valid_sphere)
+
+    parts = [_solve_block(o[i:i + CHUNK], d[i:i + CHUNK], c, r, valid_sphere, sphere_tame, tmin, tmax, prefilter,
+                          pairs, fallback, i) for i in range(0, max(len(o), 1), CHUNK)]
+    index, t32, t64, valid_ray = (np.concatenate([p[j] for p in parts]) for j in range(4))
+    return OracleResult(index=index, t_float32=t32, t_float64=t64, valid_ray=valid_ray, valid_sphere=valid_sphere,
+                        fallback_rays=sum(p[4] for p in parts), origins=o, directions=d, centers=c, radii=r,
+                        far_gaps=far_gaps)
 
 
 def sphere_roots(origins, directions, centers, radii, tmin: float, spheres) -> np.ndarray:
     """(N,) float64: for each ray ``i``, the exact nearest root ``t >= tmin`` of sphere ``spheres[i]``
-    alone (the other spheres ignored), correctly rounded to float64; ``inf`` where it has none or the sphere
-    is invalid. What the judge needs to tell two spheres' roots apart along a ray
-    (:func:`harness.compare.classify.classify`) without calling an entrant's code."""
-    spheres = np.asarray(spheres, dtype=np.int64)
-    c, r = np.asarray(centers).reshape(-1, 3), np.asarray(radii).reshape(-1)
+    alone (the other spheres ignored), correctly rounded to float64; ``inf`` where it has none, the sphere
+    is invalid or ``spheres[i] < 0``. What the judge needs to tell two spheres' roots apart along a ray
+    (:func:`harness.compare.classify.classify`) without calling an entrant's code. One pass over the (ray,
+    sphere) pairs, as :func:`exact_intersect` with that sphere alone would give."""
+    spheres = np.asarray(spheres, dtype=np.int64).reshape(-1)
+    c = np.array(centers, dtype=np.float64).reshape(-1, 3)
+    r = np.array(radii, dtype=np.float64).reshape(-1)
+    rows = np.flatnonzero(spheres >= 0)
     out = np.full(len(spheres), np.inf)
-    for k in np.unique(spheres):
-        rows = np.flatnonzero(spheres == k)
-        out[rows] = exact_intersect(origins[rows], directions[rows], c[k:k + 1], r[k:k + 1], tmin, np.inf).t_float64
+    if rows.size == 0:
+        return out
+    own = spheres[rows]
+    o, d = (np.array(x, dtype=np.float64).reshape(-1, 3)[rows] for x in (origins, directions))
+    check_range(o, d, c[own], r[own], tmin, np.inf)
+    valid_sphere = np.isfinite(c).all(axis=1) & np.isfinite(r) & (r > 0)
+    sphere_tame = prefilter.tame(np.column_stack([c, r]))
+    for start in range(0, rows.size, CHUNK):
+        block_own = own[start:start + CHUNK]
+
+        def pairs(o_cols, d_cols, valid_ray, ray_tame, block_own=block_own):
+            mine = np.flatnonzero(valid_ray & valid_sphere[block_own])
+            yield mine, block_own[mine]
+
+        def fallback(i, o_i, d_i, block_own=block_own):
+            k = block_own[i]
+            index, root = rational.closest_hit(o_i, d_i, c[k:k + 1], r[k:k + 1], tmin, np.inf, valid_sphere[k:k + 1])
+            return (k if index >= 0 else -1), root
+
+        part = _solve_block(o[start:start + CHUNK], d[start:start + CHUNK], c, r, valid_sphere, sphere_tame, tmin,
+                            np.inf, True, pairs, fallback, start)
+        out[rows[start:start + CHUNK]] = part[2]
     return out
 
 
@@ -363,28 +363,31 @@ def root_pairs(origins, directions, centers, radii, spheres) -> tuple[np.ndarray
     interval), from the double-word discriminant ``a r^2 - |f x d|^2`` and the q-form, rounded to float64: to
     about 1e-30 relative away from tangency (near it the roots are ill-conditioned whatever the method). NaN
     where the line misses the sphere or it is invalid. What the judge needs to tell whether a disputed root
-    lies at an end of the search interval (:func:`harness.compare.classify.classify`)."""
-    spheres = np.asarray(spheres, dtype=np.int64)
+    lies at an end of the search interval (:func:`harness.compare.classify.classify`). Elementwise over the
+    pairs, in passes of :data:`harness.oracle.gaps.PAIR_CHUNK`."""
+    spheres = np.asarray(spheres, dtype=np.int64).reshape(-1)
     c, r = np.asarray(centers, dtype=np.float64).reshape(-1, 3), np.asarray(radii, dtype=np.float64).reshape(-1)
+    o_all, d_all = (np.asarray(x, dtype=np.float64).reshape(-1, 3) for x in (origins, directions))
     near, far = np.full(len(spheres), np.nan), np.full(len(spheres), np.nan)
-    for k in np.unique(spheres):
-        rows = np.flatnonzero(spheres == k)
-        o_cols = tuple(np.ascontiguousarray(np.asarray(origins, dtype=np.float64)[rows, i]) for i in range(3))
-        d_cols = tuple(np.ascontiguousarray(np.asarray(directions, dtype=np.float64)[rows, i]) for i in range(3))
-        ray = _ray_terms(d_cols)
-        terms = _line_terms(o_cols, ray, c[k], r[k])
+    for start in range(0, len(spheres), gaps.PAIR_CHUNK):
+        at = slice(start, start + gaps.PAIR_CHUNK)
+        o_cols, d_cols = (tuple(np.ascontiguousarray(x[at, i]) for i in range(3)) for x in (o_all, d_all))
+        k = spheres[at]
+        rk = r[k]
+        ray = gaps.ray_terms(d_cols)
+        terms = gaps.line_terms(o_cols, ray, tuple(np.ascontiguousarray(c[k, i]) for i in range(3)), rk)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             b = dw.add(dw.add(*(dw.mul_fp(terms.f[i], d_cols[i], terms.f_parts[i], ray.d_parts[i])
                                 for i in range(2))),
                        dw.mul_fp(terms.f[2], d_cols[2], terms.f_parts[2], ray.d_parts[2]))
-            real = (terms.disc[0] >= 0) & np.isfinite(r[k]) & (r[k] > 0)
+            real = (terms.disc[0] >= 0) & np.isfinite(rk) & (rk > 0)
             root = dw.sqrt((np.where(real, terms.disc[0], 0.0), np.where(real, terms.disc[1], 0.0)))
             sign = np.where(b[0] >= 0, 1.0, -1.0)
             q = dw.neg(dw.add(b, (sign * root[0], sign * root[1])))
             t_q = dw.to_float(dw.div(q, ray.a))
             t_c = dw.to_float(dw.div(dw.sub(terms.ff, terms.r2), q))
-        near[rows] = np.where(real, np.minimum(t_q, t_c), np.nan)
-        far[rows] = np.where(real, np.maximum(t_q, t_c), np.nan)
+            near[at] = np.where(real, np.minimum(t_q, t_c), np.nan)
+            far[at] = np.where(real, np.maximum(t_q, t_c), np.nan)
     return near, far
 
 
@@ -398,142 +401,96 @@ class _Best:
         self.index = np.full(n, -1, dtype=np.int32)
         self.undecided = np.zeros(n, dtype=bool)
 
-    def merge(self, rows, k: int, decided, hit, t, rel) -> None:
-        """Fold sphere ``k``'s pass over the rays ``rows`` (an index array or ``slice(None)``) in.
-        A certified hit whose enclosure overlaps the best one's is a near-tie: undecided."""
+    def fold(self, rows, k, t, rel) -> None:
+        """Fold certified hits in: of sphere(s) ``k`` on the distinct rays ``rows``, root enclosures ``t (1 +-
+        rel)``. A hit whose enclosure overlaps the best one's is a near-tie: undecided."""
         best_t = (self.t[0][rows], self.t[1][rows])
         best_rel, best_index = self.rel[rows], self.index[rows]
         with np.errstate(invalid="ignore"):
             lo, hi = t[0] - rel * np.abs(t[0]), t[0] + rel * np.abs(t[0])
             best_lo = best_t[0] - best_rel * np.abs(best_t[0])
             best_hi = best_t[0] + best_rel * np.abs(best_t[0])
-        overlap = hit & (best_index >= 0) & ~((hi < best_lo) | (lo > best_hi))
-        self.undecided[rows] |= ~decided | overlap
-        better = hit & ~overlap & ((best_index < 0) | (hi < best_lo))
+        overlap = (best_index >= 0) & ~((hi < best_lo) | (lo > best_hi))
+        self.undecided[rows] |= overlap
+        better = ~overlap & ((best_index < 0) | (hi < best_lo))
         self.t[0][rows] = np.where(better, t[0], best_t[0])
         self.t[1][rows] = np.where(better, t[1], best_t[1])
         self.rel[rows] = np.where(better, rel, best_rel)
         self.index[rows] = np.where(better, k, best_index)
 
-
-class _Float64Pass:
-    """Per block, the float64 work in front of the double-word pass: the terms of each pair
-    (:func:`harness.oracle.prefilter.pair_terms`), the prefilter's candidates and the far misses."""
-
-    def __init__(self, o, d, o_cols, d_cols, valid_ray, c, r):
-        self.valid_ray = valid_ray
-        self.o_cols, self.d_cols = o_cols, d_cols
-        self.a = prefilter.direction_norm2(self.d_cols)
-        self.ray_tame = valid_ray & prefilter.tame(o) & prefilter.tame(d)
-        self.sphere_tame = prefilter.tame(np.column_stack([c, r]))
-
-    def terms(self, center, radius) -> prefilter.PairTerms:
-        return prefilter.pair_terms(self.o_cols, self.d_cols, self.a, center, radius)
-
-    def root_rows(self, terms, k: int, radius, tmin, tmax) -> np.ndarray:
-        """(N,) bool: the valid rays that sphere ``k`` still needs the root pass for."""
-        if not self.sphere_tame[k]:
-            return self.valid_ray
-        need = np.zeros(len(self.valid_ray), dtype=bool)
-        need[prefilter.candidates(terms, self.d_cols, self.a, self.ray_tame, radius, tmin, tmax)] = True
-        return need & self.valid_ray
-
-    def far(self, terms, k: int, radius) -> far_miss.FarMiss:
-        pair_tame = self.ray_tame & self.sphere_tame[k]
-        return far_miss.far_misses(terms.cross2, self.a, terms.ff, radius, pair_tame)
+    def fold_in_sphere_order(self, hits) -> None:
+        """Fold the certified hits ``hits`` (a list of ``(rows, spheres, t_hi, t_lo, rel)`` arrays) ray by ray
+        in increasing sphere order, as one pass per sphere would: round ``j`` folds each ray's ``j``-th hit.
+        Pairs that are no hit leave the best hit alone, so their order does not matter."""
+        if not hits:
+            return
+        rows, spheres, t_hi, t_lo, rel = (np.concatenate(x) for x in zip(*hits))
+        if rows.size == 0:
+            return
+        order = np.lexsort((spheres, rows))
+        rows, spheres, t_hi, t_lo, rel = (x[order] for x in (rows, spheres, t_hi, t_lo, rel))
+        starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+        rank = np.arange(rows.size) - np.repeat(starts, np.diff(np.r_[starts, rows.size]))
+        by_rank = np.argsort(rank, kind="stable")
+        bounds = np.searchsorted(rank[by_rank], np.arange(rank.max() + 2))
+        for j in range(rank.max() + 1):
+            at = by_rank[bounds[j]:bounds[j + 1]]
+            self.fold(rows[at], spheres[at], (t_hi[at], t_lo[at]), rel[at])
 
 
-def _take(value, rows):
-    """``value`` (nested tuples of arrays and scalars) restricted to the rays ``rows``."""
-    if isinstance(value, tuple):
-        items = [_take(v, rows) for v in value]
-        return type(value)(*items) if hasattr(value, "_fields") else tuple(items)
-    return value[rows] if np.ndim(value) else value
+def _valid_rays(o, d) -> np.ndarray:
+    return np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1) & (np.abs(d).max(axis=1) > 0)
 
 
-def _double_word_pass(o_cols, ray: _RayTerms, a_float, center, radius, k: int, need_root, need_gap, gap, dist,
-                      best: _Best, tmin, tmax) -> None:
-    """Sphere ``k`` in double-word, on the rays that need it: the gap and centre distance where ``need_gap``
-    (written into ``gap``, ``dist``), the root pass where ``need_root`` (merged into ``best``). Every quantity is
-    elementwise, so computing it on a subset of the rays gives the same bits."""
-    need = need_root | need_gap
-    count = np.count_nonzero(need)
-    if count == 0:
-        return
-    # Gathering the ray terms (16 arrays) costs about as much as computing them for all: only below half.
-    everything = count > len(need) // 2
-    rows = slice(None) if everything else np.flatnonzero(need)
-    sub_ray = ray if everything else _take(ray, rows)
-    terms = _line_terms(o_cols[:, rows], sub_ray, center, radius)
-    gap_dw, dist_dw = _gap_and_distance(terms, a_float[rows], radius)
-    if everything:
-        np.copyto(gap, gap_dw, where=need_gap)
-        np.copyto(dist, dist_dw, where=need_gap)
-        root_rows = np.flatnonzero(need_root)
-    else:
-        gap_here = need_gap[rows]
-        gap[rows[gap_here]] = gap_dw[gap_here]
-        dist[rows[gap_here]] = dist_dw[gap_here]
-        root_rows = rows[need_root[rows]]
-    if root_rows.size == len(need):
-        best.merge(slice(None), k, *_sphere_pass(sub_ray, terms, tmin, tmax))
-    elif root_rows.size:
-        # Positions of the root rows within ``rows``: integer indices, taken once for every array.
-        at = root_rows if everything else np.flatnonzero(need_root[rows])
-        best.merge(root_rows, k, *_sphere_pass(_take(sub_ray, at), _take(terms, at), tmin, tmax))
-
-
-def _exact_block(origins, directions, centers, radii, tmin, tmax, gaps, distances, use_prefilter: bool = True,
-                 far_gaps: bool = True) -> OracleResult:
-    """One block of rays; ``gaps`` and ``distances`` are its rows of the (N, M) outputs, NaN-filled, written here."""
-    o = np.asarray(origins, dtype=np.float64)
-    d = np.asarray(directions, dtype=np.float64)
-    c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
-    r = np.asarray(radii, dtype=np.float64).reshape(-1)
+def _solve_block(o, d, c, r, valid_sphere, sphere_tame, tmin, tmax, use_prefilter: bool, pairs, fallback,
+                 first_row: int):
+    """One block of rays (float64 (n, 3) ``o``, ``d``) against the spheres: ``pairs(o_cols, d_cols,
+    valid_ray, ray_tame)`` yields the candidate (rays, spheres) index arrays (block rows); ``fallback(i, o_i,
+    d_i)`` solves block ray ``i`` exactly, ``(index, rational.Root or None)``. Returns ``(index, t_float32,
+    t_float64, valid_ray, fallback_rays)``."""
     n = len(o)
-    valid_ray = np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1) & (np.abs(d).max(axis=1) > 0)
-    valid_sphere = np.isfinite(c).all(axis=1) & np.isfinite(r) & (r > 0)
-
-    best = _Best(n)
-    safe_o = np.where(valid_ray[:, None], o, 0.0)
-    safe_d = np.where(valid_ray[:, None], d, 1.0)
-    # Component-major copies: every sphere reads each component many times, contiguous is faster.
-    o_cols, d_cols = np.ascontiguousarray(safe_o.T), np.ascontiguousarray(safe_d.T)
-    ray = _ray_terms(tuple(d_cols))
-    a_float = dw.to_float(ray.a)
-    float64 = _Float64Pass(safe_o, safe_d, o_cols, d_cols, valid_ray, c, r) if use_prefilter or far_gaps else None
-    every_ray = np.ones(n, dtype=bool)
-    for k in np.flatnonzero(valid_sphere):
-        pair = float64.terms(c[k], r[k]) if float64 is not None else None
-        # Without the prefilter every ray takes the root pass, invalid ones too (masked below), as it always did.
-        need_root = float64.root_rows(pair, k, r[k], tmin, tmax) if use_prefilter else every_ray
-        # Each column is assembled contiguous and written once: scattered writes into the (N, M) outputs are slow.
-        gap, dist = np.full(n, np.nan), np.full(n, np.nan)
-        need_gap = valid_ray
-        if far_gaps:
-            far = float64.far(pair, k, r[k])
-            np.copyto(gap, far.gap, where=far.far)
-            np.copyto(dist, far.centre_distance, where=far.far)
-            need_gap = valid_ray & ~far.far
-        _double_word_pass(o_cols, ray, a_float, c[k], r[k], k, need_root, need_gap, gap, dist, best, tmin, tmax)
-        gaps[:, k], distances[:, k] = gap, dist
+    valid_ray = _valid_rays(o, d)
+    ray_tame = valid_ray & prefilter.tame(o) & prefilter.tame(d)
+    # Component-major copies (contiguous per axis), invalid rays replaced by harmless values (masked below).
+    o_cols = np.ascontiguousarray(np.where(valid_ray[:, None], o, 0.0).T)
+    d_cols = np.ascontiguousarray(np.where(valid_ray[:, None], d, 1.0).T)
+    ray = gaps.ray_terms(tuple(d_cols))
+    a = prefilter.direction_norm2(d_cols)
+    best, hits = _Best(n), []
+    for rows_all, spheres_all in pairs(o_cols, d_cols, valid_ray, ray_tame):
+        for start in range(0, rows_all.size, gaps.PAIR_CHUNK):
+            rows, spheres = rows_all[start:start + gaps.PAIR_CHUNK], spheres_all[start:start + gaps.PAIR_CHUNK]
+            o_pair, center, radius = o_cols[:, rows], tuple(c[spheres, i] for i in range(3)), r[spheres]
+            if use_prefilter:
+                d_pair = d_cols[:, rows]
+                terms = prefilter.pair_terms(o_pair, d_pair, a[rows], center, radius)
+                need = prefilter.candidates(terms, d_pair, a[rows], ray_tame[rows] & sphere_tame[spheres], radius,
+                                            tmin, tmax)
+                if need.size == 0:
+                    continue
+                rows, spheres, o_pair = rows[need], spheres[need], o_pair[:, need]
+                center, radius = tuple(ci[need] for ci in center), radius[need]
+            decided, hit, t, rel = _sphere_pass(gaps.take(ray, rows), gaps.line_terms(o_pair, gaps.take(ray, rows),
+                                                                                      center, radius), tmin, tmax)
+            best.undecided[rows[~decided]] = True
+            hits.append((rows[hit], spheres[hit], t[0][hit], t[1][hit], rel[hit]))
+    best.fold_in_sphere_order(hits)
     undecided = best.undecided & valid_ray
     best_index = np.where(valid_ray, best.index, -1).astype(np.int32)
-    best_t, best_rel = best.t, best.rel
 
     hit = best_index >= 0
     t32 = np.full(n, np.inf, dtype=np.float32)
     t64 = np.full(n, np.inf)
     if hit.any():
-        t_hit = (best_t[0][hit], best_t[1][hit])
-        t32[hit], sure32 = _certified_round(t_hit, best_rel[hit], np.float32)
-        t64[hit], sure64 = _certified_round(t_hit, best_rel[hit], np.float64)
+        t_hit = (best.t[0][hit], best.t[1][hit])
+        t32[hit], sure32 = _certified_round(t_hit, best.rel[hit], np.float32)
+        t64[hit], sure64 = _certified_round(t_hit, best.rel[hit], np.float64)
         undecided[np.flatnonzero(hit)[~(sure32 & sure64)]] = True
 
     rows = np.flatnonzero(undecided)
     for i in rows:
-        index, root = rational.closest_hit(o[i], d[i], c, r, tmin, tmax, valid_sphere)
+        index, root = fallback(i, o[i], d[i])
         best_index[i] = index
         t32[i] = root.round(np.float32) if root is not None else np.inf
         t64[i] = root.round(np.float64) if root is not None else np.inf
-    return OracleResult(best_index, t32, t64, gaps, distances, valid_ray, valid_sphere, len(rows))
+    return best_index, t32, t64, valid_ray, len(rows)

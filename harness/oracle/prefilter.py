@@ -1,17 +1,18 @@
 """Float64 prefilter in front of the oracle's double-word root pass: the
 ray-sphere pairs whose outcome is certain without it.
 
-:func:`harness.oracle.exact.exact_intersect` solves every ray against every
-sphere in double-word arithmetic. For most pairs of a scene with many spheres
-the answer is a plain miss that float64 already proves; :func:`candidate_rays`
-returns, for one sphere, the rays that still need the root pass. A pair is
+:func:`harness.oracle.exact.exact_intersect` solves ray-sphere pairs (those
+that its culling, :mod:`harness.oracle.culling`, leaves) in double-word
+arithmetic. For most of them the answer is a plain miss that float64 already
+proves; :func:`candidate_rays` returns, for one sphere, the rays that still
+need the root pass (:func:`candidates`: for flat arrays of pairs). A pair is
 skipped only when the double-word pass would certainly have come to the same
 conclusion ("no root of this sphere in ``[tmin, tmax]``, decided"), so every
 result of the oracle (index, rounded roots, and ``fallback_rays``) stays
 bit-identical. The silhouette gap and centre distance are not decided here;
-:mod:`harness.oracle.far_miss` reuses the float64 terms of :func:`pair_terms`
-for the pairs that float64 gets within a few ulps, the others take them from
-double-word.
+:mod:`harness.oracle.gaps` reuses the float64 terms of :func:`pair_terms`
+for the pairs that float64 gets within a few ulps (:mod:`harness.oracle.far_miss`),
+the others take them from double-word.
 
 Notation: capitals are exact values of the inputs (float32 or float64 taken
 as exact), lower case their float64 evaluations, ``u = 2^-53``,
@@ -131,7 +132,8 @@ class PairTerms(NamedTuple):
     """``fl(|f x d|^2)``."""
     ff: np.ndarray
     """``fl(|f|^2)``."""
-    r2: float
+    r2: float | np.ndarray
+    """``fl(r r)``: a scalar for one sphere, (N,) for one sphere per ray."""
     ar2: np.ndarray
     """``fl(a fl(r r))``."""
     scale_m: np.ndarray
@@ -140,8 +142,9 @@ class PairTerms(NamedTuple):
 
 def pair_terms(o_cols, d_cols, a, center, radius) -> PairTerms:
     """:class:`PairTerms` of (3, N) float64 origins and directions (``a``: :func:`direction_norm2`) against one
-    sphere (float64 ``center``, ``radius``). Non-tame inputs may overflow here (silently): the tests that use these
-    terms leave such pairs out."""
+    sphere (float64 ``center``, ``radius``) or one sphere per ray (``center``: three (N,) arrays, ``radius``
+    (N,)): elementwise, the same bits either way. Non-tame inputs may overflow here (silently): the tests that use
+    these terms leave such pairs out."""
     with np.errstate(all="ignore"):
         f = [o_cols[i] - center[i] for i in range(3)]
         cross2 = _cross_norm2(f, d_cols)
@@ -166,7 +169,8 @@ def candidate_rays(o_cols, d_cols, a, ray_tame, center, radius, tmin: float, tma
 
 def candidates(terms: PairTerms, d_cols, a, ray_tame, radius, tmin: float, tmax: float) -> np.ndarray:
     """:func:`candidate_rays` for a tame sphere whose :func:`pair_terms` are known: the distance test on every ray,
-    the range test on the rest."""
+    the range test on the rest. With one sphere per ray (``radius`` (N,), :func:`pair_terms` likewise), the
+    candidate pairs: ``ray_tame`` then says whether ray and sphere are both tame."""
     with np.errstate(all="ignore"):  # only non-tame rays can overflow, and they are kept
         line_misses = (terms.cross2 - terms.ar2 > DISTANCE_FACTOR * terms.scale_m) & ray_tame
         rest = np.flatnonzero(~line_misses)
@@ -174,8 +178,14 @@ def candidates(terms: PairTerms, d_cols, a, ray_tame, radius, tmin: float, tmax:
             return rest
         out_of_range = _certainly_out_of_range([fi[rest] for fi in terms.f], d_cols[:, rest], a[rest],
                                                terms.ff[rest], terms.cross2[rest], terms.ar2[rest],
-                                               terms.scale_m[rest], radius, terms.r2, tmin, tmax)
+                                               terms.scale_m[rest], _at(radius, rest), _at(terms.r2, rest), tmin,
+                                               tmax)
     return rest[~(out_of_range & ray_tame[rest])]
+
+
+def _at(value, rows):
+    """A per-pair array restricted to ``rows``; a scalar (one sphere for every ray) as it is."""
+    return value[rows] if np.ndim(value) else value
 
 
 def _cross_norm2(f, d_cols):

@@ -1,0 +1,199 @@
+"""Conservative float64 culling in front of the oracle's per-pair passes: a
+bounding volume hierarchy of padded boxes over the spheres, and for each ray
+the spheres whose box its *line* meets.
+
+:func:`harness.oracle.exact.exact_intersect` takes the prefilter and the
+double-word root pass only on the pairs :meth:`SphereTree.candidates` yields:
+O(rays x candidates) instead of O(rays x spheres). A pair is left out only
+when the double-word root pass would certainly have decided it a miss
+(``miss_sure``): such a pair changes nothing in the oracle's merge, so
+``index``, the rounded roots and ``fallback_rays`` are bit-identical with and
+without the tree (``exact_intersect(..., cull=False)``). The test is on the
+whole line, not on ``[tmin, tmax]``: a sphere behind the origin may be
+tangent to the line, and the root pass would leave such a pair undecided
+(the rational fallback), so culling it by the search interval would change
+``fallback_rays``; the prefilter rules out such spheres as before.
+
+Notation as in :mod:`harness.oracle.prefilter` (capitals exact, ``u =
+2^-53``, ``gamma_n = n u / (1 - n u)``; Higham, *Accuracy and Stability of
+Numerical Algorithms*, 2nd ed., the standard model (2.4), Lemma 3.1).
+Everything here is for *tame* rays and spheres (the prefilter's window:
+components 0 or of magnitude in ``[2^-160, 2^160]``; every float32 is): the
+tree holds the tame valid spheres, the others are candidates of every ray
+(:attr:`SphereTree.always`), and a ray that is not tame takes every sphere
+(:func:`harness.oracle.exact.exact_intersect`). ``O`` bounds ``|o_i|`` over
+the rays (the largest origin component of the call).
+
+**1. A margin that decides.** If the exact line passes farther than ``R +
+P`` from the centre, ``P >= 14.5 u (|F| + R)``, the double-word pass decides
+``miss_sure``: then ``|X|^2 - A R^2 > A P^2 >= 210 u^2 A (FF + R^2) > 104
+u^2 M`` (``M = A (2 FF + R^2)``), and that pass evaluates ``DISC`` with an
+error and a bound ``err_disc`` each at most ``52 u^2 M`` (the prefilter's
+docstring). A leaf's cube of half-side ``R + P`` contains that ball; its pad
+is ``P = P_REL (O + max_i |C_i| + R)`` (``P_REL = 2^-30``; ``|F| + R <=
+sqrt(3) (O + max |C_i|) + R``, so a factor of 2^17 above what 1. needs, which
+also covers the rounding of ``P`` and of the leaf's corners).
+
+**2. The slab test, rounded.** For a box ``[lo, hi]`` (float64 corners) and
+a ray with ``D_i != 0`` the line enters slab ``i`` at ``a_i = (lo_i -
+O_i) / D_i`` (``D_i > 0``; ``(hi_i - O_i) / D_i`` otherwise) and leaves it at
+``b_i``; it meets the box iff ``max_i a_i <= min_j b_j`` (an axis with ``D_i
+= 0`` is all of the line or none of it, exactly). The computed ``fl(fl(lo_i
+- O_i) / D_i)`` is within ``gamma_2 |lo_i - O_i| / |D_i|`` of ``a_i``
+(plus ``2^-1074`` where the quotient underflows, ``2^-914`` world units at
+``|D_i| <= 2^160``), so it is at most the exact entry into the slab shrunk by
+``s_i = gamma_2 (|O_i| + max(|lo_i|, |hi_i|)) + 2^-914`` on each side, and
+likewise for the exits: a computed miss (``max > min``) proves that the exact
+line misses the box shrunk by ``s`` on every side. Each box is therefore
+padded, over what it must contain, by ``e = E_REL (O + max |corner|)``
+(``E_REL = 2^-50 = 8 u``, 4x ``gamma_2``, and ``e >= 2^-210`` for tame
+inputs), its corners rounded outward (``nextafter`` of the rounded value,
+below or above the exact one).
+
+**3. The tree.** A leaf is sphere ``k``'s cube of half-side ``R + P``, padded
+by ``e``; a node is the union of its children's boxes, padded by its own
+``e``. So every box shrunk by its ``s`` still contains what it must (a
+leaf: the ball of 1.; a node: its children), and if the exact line meets the
+ball of 1. it meets every box on the path from the root to the leaf shrunk by
+its ``s``: every slab test on that path reports a hit, and the sphere is a
+candidate. Contrapositive: a sphere that is not a candidate has an exact line
+distance above ``R + P``, a decided miss by 1.
+
+The tree is a complete binary tree over the spheres sorted by the Morton code
+of their centres (Karras, "Maximizing parallelism in the construction of
+BVHs, octrees, and k-d trees", HPG 2012, for the ordering; the fixed split
+into halves keeps it one ``minimum`` per level); the traversal is breadth
+first over (ray, node) pairs, vectorized, split where a level holds more than
+:data:`FRONTIER_MAX` pairs (memory stays bounded).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+P_REL = 2.0**-30
+"""The leaf pad ``P`` relative to ``O + max |C_i| + R``: at least 14.5 u (|F| + R) (module docstring, 1.), with a
+factor of 2^17 to spare; 1e-9 of the scene's scale is no culling lost."""
+E_REL = 2.0**-50
+"""The slab test's pad relative to ``O + max |corner|``: 4x ``gamma_2`` (module docstring, 2.)."""
+FRONTIER_MAX = 1 << 16
+"""Largest number of (ray, node) pairs tested at once: about 13 MB of temporaries; a larger level is split."""
+MORTON_BITS = 10
+"""Bits per axis of the Morton code (a 1024^3 grid over the centres' bounding box): the order only."""
+
+
+def _spread_bits(q: np.ndarray) -> np.ndarray:
+    """Bits 0..9 of ``q`` moved to bits 0, 3, 6, ..., 27 (the usual magic-number interleave)."""
+    q = q.astype(np.uint64) & np.uint64(0x3FF)
+    for shift, mask in ((16, 0x30000FF), (8, 0x300F00F), (4, 0x30C30C3), (2, 0x9249249)):
+        q = (q | (q << np.uint64(shift))) & np.uint64(mask)
+    return q
+
+
+def morton_order(centers: np.ndarray) -> np.ndarray:
+    """Indices that sort (K, 3) finite centres by their Morton code (stable)."""
+    low = centers.min(axis=0)
+    span = centers.max(axis=0) - low
+    scaled = (centers - low) / np.where(span > 0, span, 1.0)
+    q = np.clip((scaled * (2**MORTON_BITS - 1)).astype(np.int64), 0, 2**MORTON_BITS - 1)
+    code = _spread_bits(q[:, 0]) | (_spread_bits(q[:, 1]) << np.uint64(1)) | (_spread_bits(q[:, 2]) << np.uint64(2))
+    return np.argsort(code, kind="stable")
+
+
+def _pad(lo: np.ndarray, hi: np.ndarray, extra, origin_bound: float):
+    """(3, K) corners grown by ``extra`` (0 or (K,)) plus the slab pad ``e`` of each box (module docstring, 2.),
+    rounded outward."""
+    with np.errstate(over="ignore"):
+        corner = np.maximum(np.abs(lo), np.abs(hi)).max(axis=0) + extra
+        grow = extra + E_REL * (origin_bound + corner)
+        return np.nextafter(lo - grow, -np.inf), np.nextafter(hi + grow, np.inf)
+
+
+def line_meets(o, d, lo, hi) -> np.ndarray:
+    """(F,) bool: the computed slab test of the lines ``o + t d`` (t real) against the boxes ``[lo, hi]``, all
+    (3, F) float64, nonempty boxes (module docstring, 2.)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_lo = (lo - o) / d
+        t_hi = (hi - o) / d
+    enter, leave = np.minimum(t_lo, t_hi), np.maximum(t_lo, t_hi)
+    flat = d == 0
+    if flat.any():
+        inside = (lo <= o) & (o <= hi)
+        enter = np.where(flat, np.where(inside, -np.inf, np.inf), enter)
+        leave = np.where(flat, np.where(inside, np.inf, -np.inf), leave)
+    return enter.max(axis=0) <= leave.min(axis=0)
+
+
+def every_pair(rays: np.ndarray, spheres: np.ndarray, size: int = FRONTIER_MAX):
+    """Yield ``(rays, spheres)`` index arrays covering every pair of ``rays`` and ``spheres`` once, in chunks of
+    about ``size`` pairs (whole spheres' columns, at least one)."""
+    rays, spheres = np.asarray(rays, dtype=np.int64), np.asarray(spheres, dtype=np.int64)
+    if rays.size == 0:
+        return
+    step = max(1, size // rays.size)
+    for start in range(0, spheres.size, step):
+        group = spheres[start:start + step]
+        yield np.tile(rays, group.size), np.repeat(group, rays.size)
+
+
+class SphereTree:
+    """The tree over the tame valid spheres of a call (module docstring), for rays whose origin components are
+    at most ``origin_bound`` in magnitude."""
+
+    def __init__(self, centers: np.ndarray, radii: np.ndarray, in_tree: np.ndarray, always: np.ndarray,
+                 origin_bound: float):
+        """``centers`` (M, 3), ``radii`` (M,) float64; ``in_tree``: indices of the tame valid spheres;
+        ``always``: indices of the other valid spheres, candidates of every ray."""
+        self.always = np.asarray(always, dtype=np.int64)
+        self.origin_bound = float(origin_bound)
+        spheres = np.asarray(in_tree, dtype=np.int64)
+        if spheres.size:
+            spheres = spheres[morton_order(centers[spheres])]
+        self.leaf_sphere = spheres
+        leaves = 1 << max(int(spheres.size - 1).bit_length(), 0)
+        self.first_leaf = leaves
+        lo = np.full((3, 2 * leaves), np.inf)
+        hi = np.full((3, 2 * leaves), -np.inf)
+        if spheres.size:
+            c, r = centers[spheres].T, radii[spheres]
+            with np.errstate(over="ignore"):
+                # P of the module docstring, 1.: the leaf's cube holds the ball of radius R + P.
+                half = r + P_REL * ((self.origin_bound + np.abs(c).max(axis=0)) + r)
+            lo[:, leaves:leaves + spheres.size], hi[:, leaves:leaves + spheres.size] = _pad(c, c, half,
+                                                                                            self.origin_bound)
+        width = leaves // 2
+        while width >= 1:
+            child_lo, child_hi = lo[:, 2 * width:4 * width], hi[:, 2 * width:4 * width]
+            union_lo = np.minimum(child_lo[:, 0::2], child_lo[:, 1::2])
+            union_hi = np.maximum(child_hi[:, 0::2], child_hi[:, 1::2])
+            full = np.isfinite(union_lo[0])
+            node_lo, node_hi = _pad(union_lo[:, full], union_hi[:, full], 0.0, self.origin_bound)
+            lo[:, width:2 * width][:, full], hi[:, width:2 * width][:, full] = node_lo, node_hi
+            width //= 2
+        self.lo, self.hi = lo, hi
+        self.nonempty = np.isfinite(lo[0])
+
+    def candidates(self, o_cols: np.ndarray, d_cols: np.ndarray, rays: np.ndarray):
+        """Yield ``(rays, spheres)`` index arrays: the pairs of the rays ``rays`` (indices into the (3, N)
+        float64 ``o_cols``, ``d_cols``; tame, valid, ``|o_i| <= origin_bound``) and the tree's spheres whose
+        leaf box their line meets, then those rays against :attr:`always`. Each pair once, in no set order."""
+        rays = np.asarray(rays, dtype=np.int64)
+        yield from every_pair(rays, self.always)
+        if rays.size == 0 or self.leaf_sphere.size == 0:
+            return
+        stack = [(rays, np.ones(rays.size, dtype=np.int64))]
+        while stack:
+            ray, node = stack.pop()
+            meets = line_meets(o_cols[:, ray], d_cols[:, ray], self.lo[:, node], self.hi[:, node])
+            ray, node = ray[meets], node[meets]
+            if node.size == 0:
+                continue
+            if node[0] >= self.first_leaf:  # a complete tree: a frontier is one level
+                yield ray, self.leaf_sphere[node - self.first_leaf]
+                continue
+            child = (2 * node[:, None] + np.arange(2)).ravel()
+            ray = np.repeat(ray, 2)
+            keep = self.nonempty[child]
+            ray, child = ray[keep], child[keep]
+            stack.extend((ray[i:i + FRONTIER_MAX], child[i:i + FRONTIER_MAX])
+                         for i in range(0, child.size, FRONTIER_MAX))
