@@ -76,8 +76,9 @@ P_REL = 2.0**-30
 factor of 2^17 to spare; 1e-9 of the scene's scale is no culling lost."""
 E_REL = 2.0**-50
 """The slab test's pad relative to ``O + max |corner|``: 4x ``gamma_2`` (module docstring, 2.)."""
-FRONTIER_MAX = 1 << 16
-"""Largest number of (ray, node) pairs tested at once: about 13 MB of temporaries; a larger level is split."""
+FRONTIER_MAX = 1 << 13
+"""Largest number of (ray, node) pairs tested at once (a larger level is split): the temporaries stay in cache
+(measured on 10^4 spheres: 1.3x faster than 2^16, 1.1x than 2^12 or 2^14)."""
 MORTON_BITS = 10
 """Bits per axis of the Morton code (a 1024^3 grid over the centres' bounding box): the order only."""
 
@@ -109,19 +110,24 @@ def _pad(lo: np.ndarray, hi: np.ndarray, extra, origin_bound: float):
         return np.nextafter(lo - grow, -np.inf), np.nextafter(hi + grow, np.inf)
 
 
-def line_meets(o, d, lo, hi) -> np.ndarray:
-    """(F,) bool: the computed slab test of the lines ``o + t d`` (t real) against the boxes ``[lo, hi]``, all
-    (3, F) float64, nonempty boxes (module docstring, 2.)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_lo = (lo - o) / d
-        t_hi = (hi - o) / d
-    enter, leave = np.minimum(t_lo, t_hi), np.maximum(t_lo, t_hi)
-    flat = d == 0
-    if flat.any():
-        inside = (lo <= o) & (o <= hi)
-        enter = np.where(flat, np.where(inside, -np.inf, np.inf), enter)
-        leave = np.where(flat, np.where(inside, np.inf, -np.inf), leave)
-    return enter.max(axis=0) <= leave.min(axis=0)
+def line_meets(o, d, lo, hi, flat_possible: bool = True) -> np.ndarray:
+    """(F,) bool: the computed slab test of the lines ``o + t d`` (t real) against the boxes ``[lo, hi]``, each
+    a sequence of three (F,) float64 arrays (per axis), nonempty boxes (module docstring, 2.).
+    ``flat_possible=False`` promises that no direction component is 0 (one check less per axis)."""
+    enter, leave = None, None
+    for o_i, d_i, lo_i, hi_i in zip(o, d, lo, hi):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_lo = (lo_i - o_i) / d_i
+            t_hi = (hi_i - o_i) / d_i
+        near, far = np.minimum(t_lo, t_hi), np.maximum(t_lo, t_hi)
+        flat = d_i == 0 if flat_possible else None
+        if flat_possible and flat.any():  # all of the line in the slab, or none of it: exact
+            inside = (lo_i <= o_i) & (o_i <= hi_i)
+            near[flat] = np.where(inside[flat], -np.inf, np.inf)
+            far[flat] = np.where(inside[flat], np.inf, -np.inf)
+        enter = near if enter is None else np.maximum(enter, near, out=enter)
+        leave = far if leave is None else np.minimum(leave, far, out=leave)
+    return enter <= leave
 
 
 def every_pair(rays: np.ndarray, spheres: np.ndarray, size: int = FRONTIER_MAX):
@@ -181,10 +187,13 @@ class SphereTree:
         yield from every_pair(rays, self.always)
         if rays.size == 0 or self.leaf_sphere.size == 0:
             return
-        stack = [(rays, np.ones(rays.size, dtype=np.int64))]
+        flat_possible = bool((np.take(d_cols, rays, axis=1) == 0).any())
+        stack = [(rays[i:i + FRONTIER_MAX], np.ones(rays[i:i + FRONTIER_MAX].size, dtype=np.int64))
+                 for i in range(0, rays.size, FRONTIER_MAX)]
         while stack:
             ray, node = stack.pop()
-            meets = line_meets(o_cols[:, ray], d_cols[:, ray], self.lo[:, node], self.hi[:, node])
+            meets = line_meets(*([np.take(x, at) for x in table] for table, at in
+                                 ((o_cols, ray), (d_cols, ray), (self.lo, node), (self.hi, node))), flat_possible)
             ray, node = ray[meets], node[meets]
             if node.size == 0:
                 continue

@@ -268,8 +268,10 @@ def check_range(origins, directions, centers, radii, tmin: float, tmax: float) -
             raise ValueError(f"exact_intersect: {name} = {end:g} lies outside [2^-200, 2^200]")
 
 
-CULL_MIN_SPHERES = 1
-"""Fewest tame valid spheres for which the tree is built (below, every pair is a candidate)."""
+CULL_MIN_SPHERES = 2
+"""Fewest tame valid spheres for which the tree is built (below, every pair is a candidate): with one sphere the
+tree's only box is that sphere's, which the prefilter's line test already does better (measured: the tree costs
+10 % there; from 3 spheres on it costs nothing or saves, 1.8x at 3 spheres seen from outside their box)."""
 
 
 def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: float, *,
@@ -294,12 +296,13 @@ def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: floa
     o, d = (np.array(x, dtype=np.float64).reshape(-1, 3) for x in (origins, directions))
     c = np.array(centers, dtype=np.float64).reshape(-1, 3)
     r = np.array(radii, dtype=np.float64).reshape(-1)
-    valid_sphere = np.isfinite(c).all(axis=1) & np.isfinite(r) & (r > 0)
+    valid_sphere = gaps.valid_spheres(c, r)
     sphere_tame = tame(np.column_stack([c, r]))
+    valid_ray = gaps.valid_rays(o, d)
+    ray_tame = valid_ray & tame(o) & tame(d)
     tree = None
     if cull and np.count_nonzero(valid_sphere & sphere_tame) >= CULL_MIN_SPHERES:
-        tame_rays = _valid_rays(o, d) & tame(o) & tame(d)
-        bound = float(np.abs(o[tame_rays]).max()) if tame_rays.any() else 0.0
+        bound = float(np.abs(o[ray_tame]).max()) if ray_tame.any() else 0.0
         tree = culling.SphereTree(c, r, np.flatnonzero(valid_sphere & sphere_tame),
                                   np.flatnonzero(valid_sphere & ~sphere_tame), bound)
     every = np.flatnonzero(valid_sphere)
@@ -314,11 +317,12 @@ def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: floa
     def fallback(i, o_i, d_i):
         return rational.closest_hit(o_i, d_i, c, r, tmin, tmax, valid_sphere)
 
-    parts = [_solve_block(o[i:i + CHUNK], d[i:i + CHUNK], c, r, valid_sphere, sphere_tame, tmin, tmax, prefilter,
-                          pairs, fallback, i) for i in range(0, max(len(o), 1), CHUNK)]
-    index, t32, t64, valid_ray = (np.concatenate([p[j] for p in parts]) for j in range(4))
+    spheres = _Spheres(c, r, valid_sphere, sphere_tame)
+    parts = [_solve_block(o[i:i + CHUNK], d[i:i + CHUNK], valid_ray[i:i + CHUNK], ray_tame[i:i + CHUNK], spheres,
+                          tmin, tmax, prefilter, pairs, fallback) for i in range(0, max(len(o), 1), CHUNK)]
+    index, t32, t64 = (np.concatenate([p[j] for p in parts]) for j in range(3))
     return OracleResult(index=index, t_float32=t32, t_float64=t64, valid_ray=valid_ray, valid_sphere=valid_sphere,
-                        fallback_rays=sum(p[4] for p in parts), origins=o, directions=d, centers=c, radii=r,
+                        fallback_rays=sum(p[3] for p in parts), origins=o, directions=d, centers=c, radii=r,
                         far_gaps=far_gaps)
 
 
@@ -338,8 +342,10 @@ def sphere_roots(origins, directions, centers, radii, tmin: float, spheres) -> n
     own = spheres[rows]
     o, d = (np.array(x, dtype=np.float64).reshape(-1, 3)[rows] for x in (origins, directions))
     check_range(o, d, c[own], r[own], tmin, np.inf)
-    valid_sphere = np.isfinite(c).all(axis=1) & np.isfinite(r) & (r > 0)
-    sphere_tame = prefilter.tame(np.column_stack([c, r]))
+    valid_sphere = gaps.valid_spheres(c, r)
+    spheres = _Spheres(c, r, valid_sphere, prefilter.tame(np.column_stack([c, r])))
+    valid_ray = gaps.valid_rays(o, d)
+    ray_tame = valid_ray & prefilter.tame(o) & prefilter.tame(d)
     for start in range(0, rows.size, CHUNK):
         block_own = own[start:start + CHUNK]
 
@@ -352,8 +358,9 @@ def sphere_roots(origins, directions, centers, radii, tmin: float, spheres) -> n
             index, root = rational.closest_hit(o_i, d_i, c[k:k + 1], r[k:k + 1], tmin, np.inf, valid_sphere[k:k + 1])
             return (k if index >= 0 else -1), root
 
-        part = _solve_block(o[start:start + CHUNK], d[start:start + CHUNK], c, r, valid_sphere, sphere_tame, tmin,
-                            np.inf, True, pairs, fallback, start)
+        block = slice(start, start + CHUNK)
+        part = _solve_block(o[block], d[block], valid_ray[block], ray_tame[block], spheres, tmin, np.inf, True,
+                            pairs, fallback)
         out[rows[start:start + CHUNK]] = part[2]
     return out
 
@@ -421,7 +428,8 @@ class _Best:
     def fold_in_sphere_order(self, hits) -> None:
         """Fold the certified hits ``hits`` (a list of ``(rows, spheres, t_hi, t_lo, rel)`` arrays) ray by ray
         in increasing sphere order, as one pass per sphere would: round ``j`` folds each ray's ``j``-th hit.
-        Pairs that are no hit leave the best hit alone, so their order does not matter."""
+        Pairs that are no hit leave the best hit alone, so their order does not matter. Once per block, on a
+        fresh :class:`_Best`."""
         if not hits:
             return
         rows, spheres, t_hi, t_lo, rel = (np.concatenate(x) for x in zip(*hits))
@@ -433,47 +441,70 @@ class _Best:
         rank = np.arange(rows.size) - np.repeat(starts, np.diff(np.r_[starts, rows.size]))
         by_rank = np.argsort(rank, kind="stable")
         bounds = np.searchsorted(rank[by_rank], np.arange(rank.max() + 2))
-        for j in range(rank.max() + 1):
+        first = by_rank[bounds[0]:bounds[1]]  # each ray's first hit (the fold runs once per block): nothing to beat
+        self.t[0][rows[first]], self.t[1][rows[first]] = t_hi[first], t_lo[first]
+        self.rel[rows[first]], self.index[rows[first]] = rel[first], spheres[first]
+        for j in range(1, rank.max() + 1):
             at = by_rank[bounds[j]:bounds[j + 1]]
             self.fold(rows[at], spheres[at], (t_hi[at], t_lo[at]), rel[at])
 
 
-def _valid_rays(o, d) -> np.ndarray:
-    return np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1) & (np.abs(d).max(axis=1) > 0)
+class _Spheres:
+    """The spheres of a call, float64, with their validity and tameness, and contiguous centre components."""
+
+    def __init__(self, c, r, valid, tame_):
+        self.c, self.r, self.valid, self.tame = c, r, valid, tame_
+        self.c_cols = tuple(np.ascontiguousarray(c[:, i]) for i in range(3))
 
 
-def _solve_block(o, d, c, r, valid_sphere, sphere_tame, tmin, tmax, use_prefilter: bool, pairs, fallback,
-                 first_row: int):
-    """One block of rays (float64 (n, 3) ``o``, ``d``) against the spheres: ``pairs(o_cols, d_cols,
-    valid_ray, ray_tame)`` yields the candidate (rays, spheres) index arrays (block rows); ``fallback(i, o_i,
-    d_i)`` solves block ray ``i`` exactly, ``(index, rational.Root or None)``. Returns ``(index, t_float32,
-    t_float64, valid_ray, fallback_rays)``."""
+def _batches(chunks, size: int):
+    """Re-cut a stream of ``(rows, spheres)`` index arrays into batches of about ``size`` pairs (at most
+    ``size``): the passes' fixed cost per call then stays small next to their work."""
+    held, count = [], 0
+    for rows, spheres in chunks:
+        for start in range(0, rows.size, size):
+            held.append((rows[start:start + size], spheres[start:start + size]))
+            count += held[-1][0].size
+            if count >= size:
+                joined = tuple(np.concatenate(x) for x in zip(*held))
+                for cut in range(0, count, size):
+                    yield joined[0][cut:cut + size], joined[1][cut:cut + size]
+                held, count = [], 0
+    if count:
+        yield tuple(np.concatenate(x) for x in zip(*held))
+
+
+def _solve_block(o, d, valid_ray, ray_tame, spheres: _Spheres, tmin, tmax, use_prefilter: bool, pairs, fallback):
+    """One block of rays (float64 (n, 3) ``o``, ``d``, their validity and tameness) against the spheres:
+    ``pairs(o_cols, d_cols, valid_ray, ray_tame)`` yields the candidate (rays, spheres) index arrays (block
+    rows); ``fallback(i, o_i, d_i)`` solves block ray ``i`` exactly, ``(index, rational.Root or None)``.
+    Returns ``(index, t_float32, t_float64, fallback_rays)``."""
     n = len(o)
-    valid_ray = _valid_rays(o, d)
-    ray_tame = valid_ray & prefilter.tame(o) & prefilter.tame(d)
     # Component-major copies (contiguous per axis), invalid rays replaced by harmless values (masked below).
     o_cols = np.ascontiguousarray(np.where(valid_ray[:, None], o, 0.0).T)
     d_cols = np.ascontiguousarray(np.where(valid_ray[:, None], d, 1.0).T)
     ray = gaps.ray_terms(tuple(d_cols))
     a = prefilter.direction_norm2(d_cols)
+    def kept():  # the pairs the prefilter leaves to the root pass
+        for rows, ks in _batches(pairs(o_cols, d_cols, valid_ray, ray_tame), gaps.PAIR_CHUNK):
+            if not use_prefilter:
+                yield rows, ks
+                continue
+            d_pair, a_pair = np.take(d_cols, rows, axis=1), np.take(a, rows)
+            terms = prefilter.pair_terms(np.take(o_cols, rows, axis=1), d_pair, a_pair,
+                                         tuple(np.take(ci, ks) for ci in spheres.c_cols), np.take(spheres.r, ks))
+            need = prefilter.candidates(terms, d_pair, a_pair, ray_tame[rows] & spheres.tame[ks],
+                                        np.take(spheres.r, ks), tmin, tmax)
+            yield rows[need], ks[need]
+
     best, hits = _Best(n), []
-    for rows_all, spheres_all in pairs(o_cols, d_cols, valid_ray, ray_tame):
-        for start in range(0, rows_all.size, gaps.PAIR_CHUNK):
-            rows, spheres = rows_all[start:start + gaps.PAIR_CHUNK], spheres_all[start:start + gaps.PAIR_CHUNK]
-            o_pair, center, radius = o_cols[:, rows], tuple(c[spheres, i] for i in range(3)), r[spheres]
-            if use_prefilter:
-                d_pair = d_cols[:, rows]
-                terms = prefilter.pair_terms(o_pair, d_pair, a[rows], center, radius)
-                need = prefilter.candidates(terms, d_pair, a[rows], ray_tame[rows] & sphere_tame[spheres], radius,
-                                            tmin, tmax)
-                if need.size == 0:
-                    continue
-                rows, spheres, o_pair = rows[need], spheres[need], o_pair[:, need]
-                center, radius = tuple(ci[need] for ci in center), radius[need]
-            decided, hit, t, rel = _sphere_pass(gaps.take(ray, rows), gaps.line_terms(o_pair, gaps.take(ray, rows),
-                                                                                      center, radius), tmin, tmax)
-            best.undecided[rows[~decided]] = True
-            hits.append((rows[hit], spheres[hit], t[0][hit], t[1][hit], rel[hit]))
+    for rows, ks in _batches(kept(), gaps.PAIR_CHUNK):
+        sub_ray = gaps.take(ray, rows)
+        terms = gaps.line_terms(np.take(o_cols, rows, axis=1), sub_ray,
+                                tuple(np.take(ci, ks) for ci in spheres.c_cols), np.take(spheres.r, ks))
+        decided, hit, t, rel = _sphere_pass(sub_ray, terms, tmin, tmax)
+        best.undecided[rows[~decided]] = True
+        hits.append((rows[hit], ks[hit], t[0][hit], t[1][hit], rel[hit]))
     best.fold_in_sphere_order(hits)
     undecided = best.undecided & valid_ray
     best_index = np.where(valid_ray, best.index, -1).astype(np.int32)
@@ -493,4 +524,4 @@ def _solve_block(o, d, c, r, valid_sphere, sphere_tame, tmin, tmax, use_prefilte
         best_index[i] = index
         t32[i] = root.round(np.float32) if root is not None else np.inf
         t64[i] = root.round(np.float64) if root is not None else np.inf
-    return best_index, t32, t64, valid_ray, len(rows)
+    return best_index, t32, t64, len(rows)

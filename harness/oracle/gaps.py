@@ -123,6 +123,20 @@ def gap_and_distance(terms: LineTerms, a_float, radius):
     return gap, centre_distance
 
 
+def valid_rays(o, d) -> np.ndarray:
+    """(N,) bool: finite origin and direction, direction not zero (column by column: faster than over axis 1)."""
+    out = (d[:, 0] != 0) | (d[:, 1] != 0) | (d[:, 2] != 0)
+    for x in (o, d):
+        for i in range(3):
+            out &= np.isfinite(x[:, i])
+    return out
+
+
+def valid_spheres(c, r) -> np.ndarray:
+    """(M,) bool: finite centre and radius, radius > 0."""
+    return np.isfinite(c[:, 0]) & np.isfinite(c[:, 1]) & np.isfinite(c[:, 2]) & np.isfinite(r) & (r > 0)
+
+
 def take(value, rows):
     """``value`` (nested tuples of arrays and scalars) restricted to the entries ``rows``."""
     if isinstance(value, tuple):
@@ -143,25 +157,27 @@ def pair_geometry(origins, directions, centers, radii, rows, spheres, *, far_gap
     gap, distance = np.full(rows.size, np.nan), np.full(rows.size, np.nan)
     if rows.size == 0:
         return gap, distance
-    o, d = origins[rows], directions[rows]
-    c, r = centers[spheres], radii[spheres]
-    valid = (np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1) & (np.abs(d).max(axis=1) > 0)
-             & np.isfinite(c).all(axis=1) & np.isfinite(r) & (r > 0))
-    pair_tame = prefilter.tame(o) & prefilter.tame(d) & prefilter.tame(np.column_stack([c, r]))
-    todo = np.flatnonzero(valid)
-    for start in range(0, todo.size, PAIR_CHUNK):
-        at = todo[start:start + PAIR_CHUNK]
+    for start in range(0, rows.size, PAIR_CHUNK):
+        i, k = rows[start:start + PAIR_CHUNK], spheres[start:start + PAIR_CHUNK]
+        o, d, c, r = origins[i], directions[i], centers[k], radii[k]
+        valid = valid_rays(o, d) & valid_spheres(c, r)
+        at = np.flatnonzero(valid)
+        if at.size == 0:
+            continue
         o_cols, d_cols = np.ascontiguousarray(o[at].T), np.ascontiguousarray(d[at].T)
-        center, radius = tuple(np.ascontiguousarray(c[at, i]) for i in range(3)), r[at]
+        center, radius = tuple(np.ascontiguousarray(c[at, j]) for j in range(3)), r[at]
+        chunk_gap, chunk_distance = np.full(at.size, np.nan), np.full(at.size, np.nan)
         rest = np.arange(at.size)
         if far_gaps:
+            pair_tame = prefilter.tame(o[at]) & prefilter.tame(d[at]) & prefilter.tame(np.column_stack([c[at], radius]))
             a = prefilter.direction_norm2(d_cols)
             terms = prefilter.pair_terms(o_cols, d_cols, a, center, radius)
-            far = far_miss.far_misses(terms.cross2, a, terms.ff, radius, pair_tame[at])
-            gap[at[far.far]], distance[at[far.far]] = far.gap[far.far], far.centre_distance[far.far]
+            far = far_miss.far_misses(terms.cross2, a, terms.ff, radius, pair_tame)
+            chunk_gap[far.far], chunk_distance[far.far] = far.gap[far.far], far.centre_distance[far.far]
             rest = np.flatnonzero(~far.far)
         if rest.size:
-            ray = ray_terms(tuple(np.ascontiguousarray(d_cols[i, rest]) for i in range(3)))
-            terms = line_terms(o_cols[:, rest], ray, tuple(ci[rest] for ci in center), radius[rest])
-            gap[at[rest]], distance[at[rest]] = gap_and_distance(terms, dw.to_float(ray.a), radius[rest])
+            ray = ray_terms(tuple(np.ascontiguousarray(d_cols[j, rest]) for j in range(3)))
+            terms = line_terms(o_cols[:, rest], ray, tuple(cj[rest] for cj in center), radius[rest])
+            chunk_gap[rest], chunk_distance[rest] = gap_and_distance(terms, dw.to_float(ray.a), radius[rest])
+        gap[start + at], distance[start + at] = chunk_gap, chunk_distance
     return gap, distance

@@ -113,8 +113,11 @@ KAPPA = 2.0**-20
 
 def tame(rows: np.ndarray) -> np.ndarray:
     """(N, K) float64 -> (N,) bool: every component 0 or of magnitude in [TAME_MIN, TAME_MAX] (NaN is not)."""
-    magnitude = np.abs(rows)
-    return ((magnitude == 0) | ((magnitude >= TAME_MIN) & (magnitude <= TAME_MAX))).all(axis=1)
+    out = np.ones(len(rows), dtype=bool)
+    for column in np.asarray(rows).T:  # column by column: several times faster than a reduction over axis 1
+        magnitude = np.abs(column)
+        out &= (magnitude == 0) | ((magnitude >= TAME_MIN) & (magnitude <= TAME_MAX))
+    return out
 
 
 def direction_norm2(d_cols: np.ndarray) -> np.ndarray:
