@@ -127,3 +127,31 @@ def test_float64_ulp_distance_is_exact():
     assert ulp_distance(np.float64([-0.0]), np.float64([0.0]), "f64").tolist() == [0]
     tiny = np.nextafter(0.0, 1.0)
     assert ulp_distance(np.float64([-tiny]), np.float64([tiny]), "f64").tolist() == [2]
+
+
+def test_the_judge_asks_only_the_pairs_of_each_answer(monkeypatch, rng):
+    """O(N) memory: classifying never builds the oracle's (rays x spheres) arrays; it asks the oracle's gaps for
+    the ray's pair with the sphere of either answer only, the oracle's own once (the first entrant), then only
+    where an entrant names another sphere."""
+    from harness.oracle import OracleResult
+
+    def refuse(self):
+        raise AssertionError("classify built an (N, M) array")
+
+    monkeypatch.setattr(OracleResult, "_every_pair", property(refuse))
+    asked = []
+    pair_geometry = OracleResult.pair_geometry
+    monkeypatch.setattr(OracleResult, "pair_geometry",
+                        lambda self, rows, spheres: asked.append(len(rows)) or pair_geometry(self, rows, spheres))
+    o = (rng.uniform(-1, 1, (3000, 3)) + [0, 0, 12]).astype(np.float32)
+    d = (rng.uniform(-0.2, 0.2, (3000, 3)) + [0, 0, -1]).astype(np.float32)
+    c = rng.uniform(-2.5, 2.5, (300, 3)).astype(np.float32)
+    r = rng.uniform(0.1, 0.3, 300).astype(np.float32)
+    oracle = exact_intersect(o, d, c, r, 0.0, np.inf)
+    hits = int((oracle.index >= 0).sum())
+    for name, entrant in (("far_root", far_root), ("naive-f32", INTERSECTORS["naive-f32"])):
+        t, index = entrant(o, d, c, r, 0.0, np.inf)
+        asked.clear()
+        classify(t, index, oracle, o, d, c, r, 0.0, precision="f32")
+        other = int(((np.asarray(index) >= 0) & (np.asarray(index) != oracle.index)).sum())
+        assert sum(asked) <= (hits if name == "far_root" else 0) + other, (name, asked)
