@@ -14,6 +14,7 @@ Seeds: ``HARNESS_TEST_SEED`` (printed by each test and in the failure report).
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from fractions import Fraction
 
 import numpy as np
@@ -49,11 +50,22 @@ def first_difference(x, y, names=OUTPUTS) -> str | None:
     return None
 
 
+@contextmanager
+def tree_always():
+    """The tree built whatever the number of spheres (``exact.CULL_MIN_SPHERES`` is a speed choice)."""
+    kept = exact.CULL_MIN_SPHERES
+    exact.CULL_MIN_SPHERES = 1
+    try:
+        yield
+    finally:
+        exact.CULL_MIN_SPHERES = kept
+
+
 def assert_same_with_and_without_tree(o, d, c, r, tmin, tmax, context=""):
     args = (o, d, c, r, tmin, tmax)
     if refused(*args):
         return
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"), tree_always():
         difference = first_difference(exact_intersect(*args), exact_intersect(*args, cull=False))
     assert difference is None, f"{context} seed={SEED}: {difference}"
 
@@ -120,9 +132,8 @@ def test_identical_on_the_corpora(rng, dtype):
 
 
 @pytest.mark.parametrize("scene_name", SHIPPED_SCENES)
-def test_identical_on_shipped_scenes(scene_name, monkeypatch):
+def test_identical_on_shipped_scenes(scene_name):
     """Every shipped scene's primary rays, the tree built whatever the number of spheres."""
-    monkeypatch.setattr(exact, "CULL_MIN_SPHERES", 1)
     scene = load_scene(DEFAULT_SCENES_DIR / scene_name / SCENE_FILE)
     rays = primary_rays(scene.camera)
     c, r = scene.sphere_arrays()
@@ -164,7 +175,8 @@ def test_identity_check_catches_a_tree_that_culls_too_much(monkeypatch):
     c, r = spheres_in_a_box(rng, 200)
     o, d = camera(40, 30, (0.3, 0.2, 30.0))
     args = (o, d, c, r, 0.0, math.inf)
-    assert first_difference(exact_intersect(*args), exact_intersect(*args, cull=False)) is not None
+    with tree_always():
+        assert first_difference(exact_intersect(*args), exact_intersect(*args, cull=False)) is not None
 
 
 # --- what the tree leaves out -------------------------------------------------------------------------------------
@@ -308,7 +320,7 @@ def test_fold_equals_one_pass_per_sphere(cull):
     for dtype in (np.float32, np.float64):
         args = tuple(np.asarray(x, dtype=dtype) for x in (o, d, c, r))
         for tmin, tmax in ((0.0, math.inf), (-math.inf, math.inf), (0.5, 6.0)):
-            with np.errstate(all="ignore"):
+            with np.errstate(all="ignore"), tree_always():
                 got = exact_intersect(*args, tmin, tmax, cull=cull)
                 want = one_pass_per_sphere(*args, tmin, tmax)
             context = f"{dtype.__name__} [{tmin}, {tmax}] seed={SEED}"

@@ -31,7 +31,7 @@ u^2 M`` (``M = A (2 FF + R^2)``), and that pass evaluates ``DISC`` with an
 error and a bound ``err_disc`` each at most ``52 u^2 M`` (the prefilter's
 docstring). A leaf's cube of half-side ``R + P`` contains that ball; its pad
 is ``P = P_REL (O + max_i |C_i| + R)`` (``P_REL = 2^-30``; ``|F| + R <=
-sqrt(3) (O + max |C_i|) + R``, so a factor of 2^17 above what 1. needs, which
+sqrt(3) (O + max |C_i|) + R``, so more than 2^18 times what 1. needs, which
 also covers the rounding of ``P`` and of the leaf's corners).
 
 **2. The slab test, rounded.** For a box ``[lo, hi]`` (float64 corners) and
@@ -62,9 +62,9 @@ distance above ``R + P``, a decided miss by 1.
 The tree is a complete binary tree over the spheres sorted by the Morton code
 of their centres (Karras, "Maximizing parallelism in the construction of
 BVHs, octrees, and k-d trees", HPG 2012, for the ordering; the fixed split
-into halves keeps it one ``minimum`` per level); the traversal is breadth
-first over (ray, node) pairs, vectorized, split where a level holds more than
-:data:`FRONTIER_MAX` pairs (memory stays bounded).
+into halves keeps it one ``minimum`` per level); the traversal goes level by
+level over flat arrays of (ray, node) pairs, vectorized, in pieces of at most
+:data:`FRONTIER_MAX` pairs (memory stays bounded whatever the scene).
 """
 
 from __future__ import annotations
@@ -72,8 +72,8 @@ from __future__ import annotations
 import numpy as np
 
 P_REL = 2.0**-30
-"""The leaf pad ``P`` relative to ``O + max |C_i| + R``: at least 14.5 u (|F| + R) (module docstring, 1.), with a
-factor of 2^17 to spare; 1e-9 of the scene's scale is no culling lost."""
+"""The leaf pad ``P`` relative to ``O + max |C_i| + R``: at least 14.5 u (|F| + R) (module docstring, 1.), more than
+2^18 times over; 1e-9 of the scene's scale loses no culling worth having."""
 E_REL = 2.0**-50
 """The slab test's pad relative to ``O + max |corner|``: 4x ``gamma_2`` (module docstring, 2.)."""
 FRONTIER_MAX = 1 << 13

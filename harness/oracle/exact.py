@@ -268,10 +268,10 @@ def check_range(origins, directions, centers, radii, tmin: float, tmax: float) -
             raise ValueError(f"exact_intersect: {name} = {end:g} lies outside [2^-200, 2^200]")
 
 
-CULL_MIN_SPHERES = 2
-"""Fewest tame valid spheres for which the tree is built (below, every pair is a candidate): with one sphere the
-tree's only box is that sphere's, which the prefilter's line test already does better (measured: the tree costs
-10 % there; from 3 spheres on it costs nothing or saves, 1.8x at 3 spheres seen from outside their box)."""
+CULL_MIN_SPHERES = 64
+"""Fewest tame valid spheres for which the tree is built; below, every pair goes to the prefilter, which is then as
+fast (measured, benchmarks/oracle_throughput.py, spheres in a box seen from outside: the tree 0.6x to 1.0x as fast
+at 8 to 32 spheres, 1.4x to 1.6x at 64, 1.6x at 128, 4x to 5x at 512)."""
 
 
 def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: float, *,
