@@ -132,3 +132,32 @@ def test_root_pairs_is_one_sphere_at_a_time(monkeypatch):
     hit = exact_intersect(o, d, c, r, -math.inf, math.inf).index
     rows = np.flatnonzero(hit >= 0)
     assert np.isfinite(root_pairs(o[rows], d[rows], c, r, hit[rows])[0]).all()
+
+
+@pytest.mark.parametrize("far_gaps", [True, False])
+def test_geometry_kept_from_the_root_pass_is_pair_geometry(far_gaps):
+    """The gaps the root pass keeps at each certified answer (``known_at_index``) are :meth:`pair_geometry`'s bits,
+    on adversarial batches at the corners of the range, shipped scenes and many spheres (the tree); the rays left
+    to the rational fallback are not among them."""
+    from harness.rays import primary_rays
+    from harness.scene_file import load_scene
+    from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
+
+    rng = np.random.default_rng([SEED, 37])
+    calls = [adversarial_batch(rng, dtype, scale, 10.0 ** rng.integers(-3, 3), 20, 150) + (0.0, math.inf)
+             for dtype, scale in ((np.float32, 1.0), (np.float32, 1e-30), (np.float64, 1e18), (np.float64, 1e55))]
+    for name in ("many_spheres", "huge_ground_sphere", "near_clip_spheres"):
+        scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
+        rays = primary_rays(scene.camera)
+        calls.append((rays.origins[::3], rays.directions[::3], *scene.sphere_arrays(), rays.t_min, rays.t_max))
+    checked = 0
+    for call in calls:
+        with np.errstate(all="ignore"):
+            result = exact_intersect(*call, far_gaps=far_gaps)
+            known, gap, distance = result.known_at_index
+            rows = np.flatnonzero(known)
+            want = result.pair_geometry(rows, result.index[rows])
+        assert bits(gap[rows]) == bits(want[0]) and bits(distance[rows]) == bits(want[1])
+        assert np.isnan(gap[~known]).all() and (result.index[known] >= 0).all()
+        checked += rows.size
+    assert checked > 10_000

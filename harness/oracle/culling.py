@@ -142,6 +142,23 @@ def every_pair(rays: np.ndarray, spheres: np.ndarray, size: int = FRONTIER_MAX):
         yield np.tile(rays, group.size), np.repeat(group, rays.size)
 
 
+def batches(chunks, size: int):
+    """Re-cut a stream of ``(rows, spheres)`` index arrays into batches of about ``size`` pairs (at most
+    ``size``): the passes' fixed cost per call then stays small next to their work."""
+    held, count = [], 0
+    for rows, spheres in chunks:
+        for start in range(0, rows.size, size):
+            held.append((rows[start:start + size], spheres[start:start + size]))
+            count += held[-1][0].size
+            if count >= size:
+                joined = tuple(np.concatenate(x) for x in zip(*held))
+                for cut in range(0, count, size):
+                    yield joined[0][cut:cut + size], joined[1][cut:cut + size]
+                held, count = [], 0
+    if count:
+        yield tuple(np.concatenate(x) for x in zip(*held))
+
+
 class SphereTree:
     """The tree over the tame valid spheres of a call (module docstring), for rays whose origin components are
     at most ``origin_bound`` in magnitude."""

@@ -49,7 +49,7 @@ non-finite centre or radius, or radius <= 0, is never hit (``valid_sphere``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -86,6 +86,10 @@ class OracleResult:
     """(M,) float64: the spheres' radii (a copy)."""
     far_gaps: bool = True
     """Whether :meth:`pair_geometry` takes far misses' gaps from float64 (:mod:`harness.oracle.gaps`)."""
+    known_at_index: tuple | None = field(default=None, repr=False, compare=False)
+    """``(known, gap, centre_distance)``, (N,) each: :meth:`pair_geometry` at ``index`` where ``known``, kept from
+    the root pass (whose double-word terms give the same bits: a certified hit is never a far miss, whose test
+    proves the line misses); the others are computed when first asked."""
 
     def t_rounded(self, precision: str) -> np.ndarray:
         """The exact root correctly rounded to ``precision`` ('f32' or 'f64')."""
@@ -114,8 +118,11 @@ class OracleResult:
 
     @cached_property
     def _at_index(self) -> tuple[np.ndarray, np.ndarray]:
+        known = np.zeros(len(self.index), dtype=bool)
         gap, distance = np.full(len(self.index), np.nan), np.full(len(self.index), np.nan)
-        rows = np.flatnonzero(self.index >= 0)
+        if self.known_at_index is not None:
+            known, gap, distance = (x.copy() for x in self.known_at_index)
+        rows = np.flatnonzero((self.index >= 0) & ~known)
         gap[rows], distance[rows] = self.pair_geometry(rows, self.index[rows])
         return gap, distance
 
@@ -320,10 +327,11 @@ def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: floa
     spheres = _Spheres(c, r, valid_sphere, sphere_tame)
     parts = [_solve_block(o[i:i + CHUNK], d[i:i + CHUNK], valid_ray[i:i + CHUNK], ray_tame[i:i + CHUNK], spheres,
                           tmin, tmax, prefilter, pairs, fallback) for i in range(0, max(len(o), 1), CHUNK)]
-    index, t32, t64 = (np.concatenate([p[j] for p in parts]) for j in range(3))
+    index, t32, t64, _, known, gap, distance = (np.concatenate([np.atleast_1d(p[j]) for p in parts])
+                                                for j in range(7))
     return OracleResult(index=index, t_float32=t32, t_float64=t64, valid_ray=valid_ray, valid_sphere=valid_sphere,
                         fallback_rays=sum(p[3] for p in parts), origins=o, directions=d, centers=c, radii=r,
-                        far_gaps=far_gaps)
+                        far_gaps=far_gaps, known_at_index=(known, gap, distance))
 
 
 def sphere_roots(origins, directions, centers, radii, tmin: float, spheres) -> np.ndarray:
@@ -407,6 +415,10 @@ class _Best:
         self.rel = np.zeros(n)
         self.index = np.full(n, -1, dtype=np.int32)
         self.undecided = np.zeros(n, dtype=bool)
+        self.gap, self.distance = np.full(n, np.nan), np.full(n, np.nan)
+        """The best hit's silhouette gap and centre distance (:func:`harness.oracle.gaps.gap_and_distance` of the
+        root pass's terms: what :func:`harness.oracle.gaps.pair_geometry` gives, a certified hit never being a
+        far miss), kept for the judge."""
 
     def fold(self, rows, k, t, rel) -> None:
         """Fold certified hits in: of sphere(s) ``k`` on the distinct rays ``rows``, root enclosures ``t (1 +-
@@ -426,17 +438,18 @@ class _Best:
         self.index[rows] = np.where(better, k, best_index)
 
     def fold_in_sphere_order(self, hits) -> None:
-        """Fold the certified hits ``hits`` (a list of ``(rows, spheres, t_hi, t_lo, rel)`` arrays) ray by ray
-        in increasing sphere order, as one pass per sphere would: round ``j`` folds each ray's ``j``-th hit.
-        Pairs that are no hit leave the best hit alone, so their order does not matter. Once per block, on a
-        fresh :class:`_Best`."""
+        """Fold the certified hits ``hits`` (a list of ``(rows, spheres, t_hi, t_lo, rel, gap, distance)``
+        arrays) ray by ray in increasing sphere order, as one pass per sphere would: round ``j`` folds each ray's
+        ``j``-th hit. Pairs that are no hit leave the best hit alone, so their order does not matter. Once per
+        block, on a fresh :class:`_Best`."""
         if not hits:
             return
-        rows, spheres, t_hi, t_lo, rel = (np.concatenate(x) for x in zip(*hits))
+        rows, spheres, t_hi, t_lo, rel, gap, distance = (np.concatenate(x) for x in zip(*hits))
         if rows.size == 0:
             return
         order = np.lexsort((spheres, rows))
-        rows, spheres, t_hi, t_lo, rel = (x[order] for x in (rows, spheres, t_hi, t_lo, rel))
+        rows, spheres, t_hi, t_lo, rel, gap, distance = (x[order] for x in (rows, spheres, t_hi, t_lo, rel, gap,
+                                                                               distance))
         starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
         rank = np.arange(rows.size) - np.repeat(starts, np.diff(np.r_[starts, rows.size]))
         by_rank = np.argsort(rank, kind="stable")
@@ -447,6 +460,11 @@ class _Best:
         for j in range(1, rank.max() + 1):
             at = by_rank[bounds[j]:bounds[j + 1]]
             self.fold(rows[at], spheres[at], (t_hi[at], t_lo[at]), rel[at])
+        # Each (ray, sphere) pair is one hit at most, and the hits are sorted by it: find each best one.
+        key = rows * (int(spheres.max()) + 1) + spheres
+        have = np.flatnonzero(self.index >= 0)
+        at = np.searchsorted(key, have * (int(spheres.max()) + 1) + self.index[have])
+        self.gap[have], self.distance[have] = gap[at], distance[at]
 
 
 class _Spheres:
@@ -455,23 +473,6 @@ class _Spheres:
     def __init__(self, c, r, valid, tame_):
         self.c, self.r, self.valid, self.tame = c, r, valid, tame_
         self.c_cols = tuple(np.ascontiguousarray(c[:, i]) for i in range(3))
-
-
-def _batches(chunks, size: int):
-    """Re-cut a stream of ``(rows, spheres)`` index arrays into batches of about ``size`` pairs (at most
-    ``size``): the passes' fixed cost per call then stays small next to their work."""
-    held, count = [], 0
-    for rows, spheres in chunks:
-        for start in range(0, rows.size, size):
-            held.append((rows[start:start + size], spheres[start:start + size]))
-            count += held[-1][0].size
-            if count >= size:
-                joined = tuple(np.concatenate(x) for x in zip(*held))
-                for cut in range(0, count, size):
-                    yield joined[0][cut:cut + size], joined[1][cut:cut + size]
-                held, count = [], 0
-    if count:
-        yield tuple(np.concatenate(x) for x in zip(*held))
 
 
 def _solve_block(o, d, valid_ray, ray_tame, spheres: _Spheres, tmin, tmax, use_prefilter: bool, pairs, fallback):
@@ -486,7 +487,7 @@ def _solve_block(o, d, valid_ray, ray_tame, spheres: _Spheres, tmin, tmax, use_p
     ray = gaps.ray_terms(tuple(d_cols))
     a = prefilter.direction_norm2(d_cols)
     def kept():  # the pairs the prefilter leaves to the root pass
-        for rows, ks in _batches(pairs(o_cols, d_cols, valid_ray, ray_tame), gaps.PAIR_CHUNK):
+        for rows, ks in culling.batches(pairs(o_cols, d_cols, valid_ray, ray_tame), gaps.PAIR_CHUNK):
             if not use_prefilter:
                 yield rows, ks
                 continue
@@ -498,13 +499,14 @@ def _solve_block(o, d, valid_ray, ray_tame, spheres: _Spheres, tmin, tmax, use_p
             yield rows[need], ks[need]
 
     best, hits = _Best(n), []
-    for rows, ks in _batches(kept(), gaps.PAIR_CHUNK):
+    for rows, ks in culling.batches(kept(), gaps.PAIR_CHUNK):
         sub_ray = gaps.take(ray, rows)
         terms = gaps.line_terms(np.take(o_cols, rows, axis=1), sub_ray,
                                 tuple(np.take(ci, ks) for ci in spheres.c_cols), np.take(spheres.r, ks))
         decided, hit, t, rel = _sphere_pass(sub_ray, terms, tmin, tmax)
         best.undecided[rows[~decided]] = True
-        hits.append((rows[hit], ks[hit], t[0][hit], t[1][hit], rel[hit]))
+        gap, distance = gaps.gap_and_distance(terms, dw.to_float(sub_ray.a), np.take(spheres.r, ks))
+        hits.append((rows[hit], ks[hit], t[0][hit], t[1][hit], rel[hit], gap[hit], distance[hit]))
     best.fold_in_sphere_order(hits)
     undecided = best.undecided & valid_ray
     best_index = np.where(valid_ray, best.index, -1).astype(np.int32)
@@ -518,10 +520,13 @@ def _solve_block(o, d, valid_ray, ray_tame, spheres: _Spheres, tmin, tmax, use_p
         t64[hit], sure64 = _certified_round(t_hit, best.rel[hit], np.float64)
         undecided[np.flatnonzero(hit)[~(sure32 & sure64)]] = True
 
+    # The judge's geometry at each certified answer, from the root pass (the fallback's answers: on demand).
+    known = hit & ~undecided
+    gap, distance = np.where(known, best.gap, np.nan), np.where(known, best.distance, np.nan)
     rows = np.flatnonzero(undecided)
     for i in rows:
         index, root = fallback(i, o[i], d[i])
         best_index[i] = index
         t32[i] = root.round(np.float32) if root is not None else np.inf
         t64[i] = root.round(np.float64) if root is not None else np.inf
-    return best_index, t32, t64, len(rows)
+    return best_index, t32, t64, len(rows), known, gap, distance
