@@ -19,7 +19,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from hypothesis import seed
+from hypothesis import seed, settings
 
 import harness.oracle.culling as culling
 import harness.oracle.exact as exact
@@ -29,7 +29,14 @@ from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from tests.conftest import SEED, SHIPPED_SCENES
 from tests.test_oracle import adversarial_cases, random_cases
-from tests.test_oracle_prefilter import ADVERSARIAL_BATCHES, PROPERTY, adversarial_batch, clipping_range, refused
+from tests.test_oracle_prefilter import (
+    ADVERSARIAL_BATCHES,
+    ADVERSARIAL_BATCHES_EXHAUSTIVE,
+    PROPERTY,
+    adversarial_batch,
+    clipping_range,
+    refused,
+)
 
 OUTPUTS = ("index", "t_float32", "t_float64", "valid_ray", "valid_sphere")
 
@@ -102,6 +109,20 @@ def test_identical_on_adversarial_batches(dtype_name, scale_exp, d_exp, n_sphere
     dtype = np.dtype(dtype_name).type
     rng = np.random.default_rng([SEED, batch_seed, 3])
     o, d, c, r = adversarial_batch(rng, dtype, 10.0**scale_exp, 10.0**d_exp, n_spheres, 80)
+    tmin, tmax = clipping_range(rng, o, d, c, r, mode)
+    assert_same_with_and_without_tree(o, d, c, r, tmin, tmax, context=f"{dtype_name} 1e{scale_exp} |d| 1e{d_exp} "
+                                      f"{n_spheres} spheres {mode} batch_seed={batch_seed}")
+
+
+@pytest.mark.slow
+@seed(SEED)
+@settings(PROPERTY, max_examples=600)
+@ADVERSARIAL_BATCHES_EXHAUSTIVE
+def test_identical_on_adversarial_batches_exhaustive(dtype_name, scale_exp, d_exp, n_spheres, mode, batch_seed):
+    print(f"seed={SEED}")
+    dtype = np.dtype(dtype_name).type
+    rng = np.random.default_rng([SEED, batch_seed, 3])
+    o, d, c, r = adversarial_batch(rng, dtype, 10.0**scale_exp, 10.0**d_exp, n_spheres, 200)
     tmin, tmax = clipping_range(rng, o, d, c, r, mode)
     assert_same_with_and_without_tree(o, d, c, r, tmin, tmax, context=f"{dtype_name} 1e{scale_exp} |d| 1e{d_exp} "
                                       f"{n_spheres} spheres {mode} batch_seed={batch_seed}")

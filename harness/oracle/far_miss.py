@@ -2,13 +2,13 @@
 *far misses*: where float64 provably gets the gap to within ``GAP_BOUND_U``
 units ``u`` of itself.
 
-:func:`harness.oracle.exact.exact_intersect` reports, for every ray-sphere
-pair, the silhouette gap ``G = L - R`` (``L`` the distance of the centre from
-the ray's line) and the centre distance ``Delta = |O - C|``: the ambiguity band
-of :mod:`harness.compare.classify` compares them with ``w = 8 eps (|O - C| +
-|O|)``. In double-word arithmetic they cost most of the oracle's time on a
-scene with many spheres, yet for most pairs the line passes far from the
-sphere and float64 is accurate enough: this module proves, per pair, that the
+The oracle reports, for the ray-sphere pairs asked
+(:func:`harness.oracle.gaps.pair_geometry`), the silhouette gap ``G = L - R``
+(``L`` the distance of the centre from the ray's line) and the centre distance
+``Delta = |O - C|``: the ambiguity band of :mod:`harness.compare.classify`
+compares them with ``w = 8 eps (|O - C| + |O|)``. In double-word arithmetic
+they cost the most, yet for most pairs the line passes far from the sphere and
+float64 is accurate enough: this module proves, per pair, that the
 float64 gap has a relative error of at most ``K u`` (``K = GAP_BOUND_U``), so
 fewer than ``K`` float64 ulps (``ulp(G) > u |G|``), and the float64 centre
 distance at most ``3.51 u``. The other pairs keep the double-word values.
