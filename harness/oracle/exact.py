@@ -16,9 +16,9 @@ rationals throughout because it is about 10^4 times faster, and rather than
 plain float64 because the discriminant's cancellation needs the extra bits.
 
 Which pairs are solved: a conservative float64 bounding volume hierarchy
-(:mod:`harness.oracle.culling`) leaves out the spheres whose padded box the
-ray's line misses (each of them a miss that the double-word pass would
-certainly decide); the float64 prefilter (:mod:`harness.oracle.prefilter`)
+(:mod:`harness.oracle.culling`, from :data:`CULL_MIN_SPHERES` spheres on)
+leaves out the spheres whose padded box the ray's line misses (each of them a
+miss that the double-word pass would certainly decide); the float64 prefilter (:mod:`harness.oracle.prefilter`)
 then leaves out the pairs whose line misses the sphere by more than a
 rigorous bound on the float64 error, or whose sphere lies certainly outside
 ``[tmin, tmax]``, and for which the double-word pass would certainly have
@@ -31,10 +31,10 @@ prefilter (``prefilter=False``); neither switch changes the index, the
 rounded roots or ``fallback_rays``. Time O(rays x candidates), memory O(rays
 + spheres) per block of :data:`CHUNK` rays.
 
-The silhouette gap and the centre distance are not computed here but on
-demand, for the pairs asked (:meth:`OracleResult.pair_geometry`, from
+The silhouette gap and the centre distance are computed on demand, for the
+pairs asked (:meth:`OracleResult.pair_geometry`, from
 :mod:`harness.oracle.gaps`): the judge needs them only at the sphere of each
-answer.
+answer; those at the oracle's own certified answers come with the root pass.
 
 The discriminant is evaluated as ``disc = a r^2 - |f x d|^2`` (Lagrange's
 identity ``(f.d)^2 - (d.d)(f.f) = -|f x d|^2``), with ``f = o - c`` exact:
@@ -351,7 +351,7 @@ def sphere_roots(origins, directions, centers, radii, tmin: float, spheres) -> n
     o, d = (np.array(x, dtype=np.float64).reshape(-1, 3)[rows] for x in (origins, directions))
     check_range(o, d, c[own], r[own], tmin, np.inf)
     valid_sphere = gaps.valid_spheres(c, r)
-    spheres = _Spheres(c, r, valid_sphere, prefilter.tame(np.column_stack([c, r])))
+    sphere_set = _Spheres(c, r, valid_sphere, prefilter.tame(np.column_stack([c, r])))
     valid_ray = gaps.valid_rays(o, d)
     ray_tame = valid_ray & prefilter.tame(o) & prefilter.tame(d)
     for start in range(0, rows.size, CHUNK):
@@ -367,7 +367,7 @@ def sphere_roots(origins, directions, centers, radii, tmin: float, spheres) -> n
             return (k if index >= 0 else -1), root
 
         block = slice(start, start + CHUNK)
-        part = _solve_block(o[block], d[block], valid_ray[block], ray_tame[block], spheres, tmin, np.inf, True,
+        part = _solve_block(o[block], d[block], valid_ray[block], ray_tame[block], sphere_set, tmin, np.inf, True,
                             pairs, fallback)
         out[rows[start:start + CHUNK]] = part[2]
     return out
