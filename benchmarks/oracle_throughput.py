@@ -8,8 +8,9 @@ checked identical but for those gaps, which stay within their bound.
 
 Part 2, culling (:mod:`harness.oracle.culling`): random non-overlapping spheres in a box, seen by a pinhole camera
 outside it (about 50k rays), with and without the tree (``cull=False``; fewer rays at 10^4 spheres, where every pair
-is solved), rays/s and the peak of the traced memory (``tracemalloc``, which numpy reports its arrays to), results
-checked bit-identical on the rays both solved.
+is solved), rays/s (median of the repeats) and the peak of the traced memory (``tracemalloc``, which numpy reports
+its arrays to), results checked bit-identical on the rays both solved. Below ``CULL_MIN_SPHERES`` the default builds
+no tree either: the two then run the same code, and their ratio shows the noise.
 
     .venv/bin/python benchmarks/oracle_throughput.py [--rays N] [--spheres M ...] [--cull-spheres M ...]
 
@@ -27,6 +28,7 @@ import numpy as np
 
 from harness.custom.intersect import INTERSECTORS
 from harness.oracle import exact_intersect, far_miss
+from harness.oracle.exact import CULL_MIN_SPHERES
 
 
 def median_seconds(fn, repeats: int) -> float:
@@ -125,12 +127,12 @@ def camera_rays(width: int, height: int, half: float = 10.0):
     return origins.astype(np.float32), directions.astype(np.float32)
 
 
-def measured(fn):
-    """``(result, seconds, peak traced bytes)`` of one call."""
+def measured(fn, repeats: int):
+    """``(result, median seconds over repeats, peak traced bytes of one more call)``: tracemalloc slows numpy's
+    allocations, so the timed calls run without it."""
+    seconds = median_seconds(fn, repeats)
     tracemalloc.start()
-    start = time.perf_counter()
     result = fn()
-    seconds = time.perf_counter() - start
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return result, seconds, peak
@@ -147,17 +149,20 @@ def culling_part(args, rng) -> list[dict]:
         n_flat = n if m * n <= args.flat_pairs_max else max(args.flat_pairs_max // m, 1)
         flat_rows = np.linspace(0, n - 1, n_flat).astype(int)
         culled, cull_s, cull_peak = measured(lambda: exact_intersect(origins, directions, centers, radii, 0.0,
-                                                                     np.inf))
+                                                                     np.inf), args.repeats)
         flat, flat_s, flat_peak = measured(lambda: exact_intersect(origins[flat_rows], directions[flat_rows],
-                                                                   centers, radii, 0.0, np.inf, cull=False))
+                                                                   centers, radii, 0.0, np.inf, cull=False),
+                                           args.repeats)
         sub = exact_intersect(origins[flat_rows], directions[flat_rows], centers, radii, 0.0, np.inf)
         identical = same_bits(sub, flat)
         row = {"spheres": m, "rays": n, "culled_rays_per_s": n / cull_s, "culled_peak_mib": cull_peak / 2**20,
                "no_cull_rays": n_flat, "no_cull_rays_per_s": n_flat / flat_s, "no_cull_peak_mib": flat_peak / 2**20,
                "cull_speedup": (n / cull_s) / (n_flat / flat_s), "hits": int((culled.index >= 0).sum()),
-               "fallback_rays": culled.fallback_rays, "cull_bit_identical": identical}
+               "fallback_rays": culled.fallback_rays, "cull_bit_identical": identical,
+               "tree_built": m >= CULL_MIN_SPHERES}
         rows.append(row)
-        print(f"{m:5d} spheres in a box, {n} camera rays: {row['culled_rays_per_s']:.3g} rays/s with the tree "
+        tree = "with the tree" if row["tree_built"] else f"by default (no tree below {CULL_MIN_SPHERES} spheres)"
+        print(f"{m:5d} spheres in a box, {n} camera rays: {row['culled_rays_per_s']:.3g} rays/s {tree} "
               f"(peak {row['culled_peak_mib']:.1f} MiB), {row['no_cull_rays_per_s']:.3g} rays/s without it on "
               f"{n_flat} rays (peak {row['no_cull_peak_mib']:.1f} MiB): {row['cull_speedup']:.3g}x, "
               f"{'bit-identical' if identical else 'RESULTS DIFFER'} ({row['hits']} hits, "
