@@ -32,8 +32,9 @@ from harness.compare.diagnose import Diagnosis, diagnose, examples
 from harness.compare.judge import Judgement, judge, oracle_for, p99, statistic
 from harness.errors import ReferenceStoreError
 from harness.oracle import OracleResult
+from harness.oracle.exact import join_results
 from harness.rays import Rays, primary_rays
-from harness.records import Hits, Render
+from harness.records import Hits, Query, Render
 from harness.scene import Scene
 from harness.store import reference_path, refresh_command
 
@@ -96,21 +97,65 @@ def arbitrate(custom: Classification, reference: Classification, same_answer: np
     return ray_class
 
 
-def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *, precision: str,
-                 thresholds: dict[str, float], clock=None) -> HitComparison:
-    """Judge both sides' hits on ``rays``: the custom side in ``precision`` with ``thresholds`` (that class's,
-    the scene's overrides applied), Mitsuba in float32. ``clock``: an optional :class:`harness.run.StageClock`
-    that times the oracle apart."""
-    tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"], "silhouette_ulps": thresholds["silhouette_ulps_max"]}
-    query = rays.against(*scene.sphere_arrays())
+TILE_RAYS = 1 << 20
+"""Rays judged at a time by :func:`compare_hits`: the oracle's and the classification's float64 temporaries
+(about 400 bytes a ray) stay those of a tile, about 0.4 GB, whatever the image; only the per-ray answers are
+kept for the whole image. Every verdict is per ray, so the answers are the same bits as in one pass."""
+
+
+@dataclass(frozen=True)
+class _Tile:
+    oracle: OracleResult
+    custom: Judgement
+    reference: Judgement
+    normal_err: np.ndarray | None
+
+
+def _judge_tile(query: Query, custom: Render, reference: Render, rows: slice, precision: str,
+                tolerances: dict[str, float], clock) -> _Tile:
+    """The rays ``rows`` of ``query`` judged: the oracle, both sides' judgements and the custom normals' errors."""
+    sub = Query(query.origins[rows], query.directions[rows], query.centers, query.radii, query.tmin, query.tmax)
     if clock is not None:
         clock.start("oracle")
-    oracle = oracle_for(query)
+    oracle = oracle_for(sub)
     if clock is not None:
         clock.stop()
-    judged = judge(query, custom.hits, oracle, precision=precision, **tolerances)
+    n_world = custom.hits.n_world
+    mine = Hits(custom.hits.t_param[rows], custom.hits.index[rows], None if n_world is None else n_world[rows])
+    judged = judge(sub, mine, oracle, precision=precision, **tolerances)
+    theirs = judge(sub, Hits(reference.hits.t_param[rows].astype(np.float32), reference.hits.index[rows]), oracle,
+                   precision=REFERENCE_PRECISION, **tolerances)
+    normal_err = None
+    if custom.surface is not None:
+        normal_err = np.full(len(sub), np.nan)
+        normal_err[judged.same_sphere] = normal_errors(sub, judged, oracle, custom.surface.n_world[rows])
+    return _Tile(oracle, judged, theirs, normal_err)
+
+
+def _joined(parts: list[Judgement], hits: Hits) -> Judgement:
+    """One judgement of ``hits`` from its tiles' judgements, in order."""
+    if len(parts) == 1:
+        return parts[0]
+    fields = ("label", "ulp_error", "in_band", "silhouette_ulps")
+    classification = Classification(*(np.concatenate([getattr(p.classification, f) for p in parts]) for f in fields))
+    return Judgement(hits, classification, parts[0].precision, np.concatenate([p.rel_err for p in parts]),
+                     np.concatenate([p.same_sphere for p in parts]))
+
+
+def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *, precision: str,
+                 thresholds: dict[str, float], clock=None, tile_rays: int = TILE_RAYS) -> HitComparison:
+    """Judge both sides' hits on ``rays``: the custom side in ``precision`` with ``thresholds`` (that class's,
+    the scene's overrides applied), Mitsuba in float32, :data:`TILE_RAYS` rays at a time. ``clock``: an
+    optional :class:`harness.run.StageClock` that times the oracle apart."""
+    tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"], "silhouette_ulps": thresholds["silhouette_ulps_max"]}
+    query = rays.against(*scene.sphere_arrays())
+    tiles = [_judge_tile(query, custom, reference, slice(start, start + tile_rays), precision, tolerances, clock)
+             for start in range(0, max(len(query), 1), tile_rays)]
+    oracle = join_results([t.oracle for t in tiles], query.origins, query.directions)
+    judged = _joined([t.custom for t in tiles], custom.hits)
     judged_custom = judged.classification
-    reference_judgement = judge_reference(query, reference, oracle, tolerances)
+    reference_judgement = _joined([t.reference for t in tiles],
+                                  Hits(reference.hits.t_param.astype(np.float32), reference.hits.index))
     judged_reference = reference_judgement.classification
     same_answer = custom.hits.index == reference.hits.index
     ray_class = arbitrate(judged_custom, judged_reference, same_answer, reference.hits.hit)
@@ -153,8 +198,7 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     normal_err = None
     if custom.surface is not None:
         metrics["normals_from_entrant"] = int(custom.hits.n_world is not None)
-        normal_err = np.full(count, np.nan)
-        normal_err[judged.same_sphere] = normal_errors(query, judged, oracle, custom.surface.n_world)
+        normal_err = np.concatenate([t.normal_err for t in tiles])
         metrics["normal_err_max_rad"] = statistic(np.max, normal_err[judged.same_sphere])
         if reference.surface is not None:
             metrics["normal_err_vs_reference_max_rad"] = statistic(

@@ -150,7 +150,8 @@ def pair_geometry(origins, directions, centers, radii, rows, spheres, *, far_gap
     ``rows[j]``, sphere ``spheres[j]``): (P,) arrays each, NaN where the ray (a NaN or infinite component, or
     a zero direction) or the sphere (a non-finite centre or radius, or radius <= 0) is invalid.
 
-    ``origins``, ``directions``: (N, 3) float64; ``centers``: (M, 3), ``radii``: (M,) float64. O(P) time and
+    ``origins``, ``directions``: (N, 3), float64 or float32 (the rows read are promoted to float64);
+    ``centers``: (M, 3), ``radii``: (M,) float64. O(P) time and
     memory, in passes of :data:`PAIR_CHUNK` pairs."""
     rows = np.asarray(rows, dtype=np.int64).reshape(-1)
     spheres = np.asarray(spheres, dtype=np.int64).reshape(-1)
@@ -159,7 +160,9 @@ def pair_geometry(origins, directions, centers, radii, rows, spheres, *, far_gap
         return gap, distance
     for start in range(0, rows.size, PAIR_CHUNK):
         i, k = rows[start:start + PAIR_CHUNK], spheres[start:start + PAIR_CHUNK]
-        o, d, c, r = origins[i], directions[i], centers[k], radii[k]
+        # Rows promoted as read: the rays may be kept in their own precision (float32 is exact in float64).
+        o, d = np.asarray(origins[i], dtype=np.float64), np.asarray(directions[i], dtype=np.float64)
+        c, r = centers[k], radii[k]
         valid = valid_rays(o, d) & valid_spheres(c, r)
         at = np.flatnonzero(valid)
         if at.size == 0:

@@ -1,0 +1,52 @@
+"""The judge in tiles (harness/compare/hits.py TILE_RAYS): every number and per-ray verdict of compare_hits is
+the same bits whatever the tile size, on shipped scenes of each kind (flat, shaded, many spheres, a camera
+inside a sphere, rays at the near clip)."""
+
+import numpy as np
+import pytest
+
+from harness.compare.hits import compare_hits
+from harness.custom.render import CustomRenderer
+from harness.entrants import resolve
+from harness.rays import primary_rays
+from harness.scene_folder import DEFAULT_SCENES_DIR
+from harness.scene_file import load_scene
+from harness.store import load_reference
+
+SCENES = ("three_overlapping_spheres", "many_spheres", "camera_inside_sphere", "near_clip_spheres",
+          "huge_ground_sphere")
+
+
+def same(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("name", SCENES)
+@pytest.mark.parametrize("intersector", ["rtg-f32", "naive-f32"])
+def test_tiles_give_the_bits_of_one_pass(name, intersector):
+    scene = load_scene(DEFAULT_SCENES_DIR / name / "scene.toml")
+    reference, _ = load_reference(scene)
+    rays = primary_rays(scene.camera)
+    entrant = resolve(intersector)
+    custom = CustomRenderer(entrant).render(scene, rays)
+    precision = entrant.precision_of(custom.hits.t_param)
+    args = dict(precision=precision, thresholds=scene.gates[precision])
+    whole = compare_hits(scene, rays, custom, reference, tile_rays=len(rays), **args)
+    tiled = compare_hits(scene, rays, custom, reference, tile_rays=997, **args)  # a prime: a short last tile
+    where = f"scene {name}, {intersector}"
+    assert tiled.metrics == whole.metrics, where
+    for field in ("ray_class", "t_rel_err", "normal_err"):
+        assert same(getattr(tiled, field), getattr(whole, field)), (where, field)
+    for side in ("custom", "reference"):
+        for field in ("label", "ulp_error", "in_band", "silhouette_ulps"):
+            assert same(getattr(getattr(tiled, side), field), getattr(getattr(whole, side), field)), \
+                (where, side, field)
+    for field in ("index", "t_float32", "t_float64", "valid_ray"):
+        assert same(getattr(tiled.oracle, field), getattr(whole.oracle, field)), (where, field)
+    assert tiled.oracle.fallback_rays == whole.oracle.fallback_rays, where
+    spheres = np.where(whole.oracle.index >= 0, whole.oracle.index, 0)
+    for a, b in zip(tiled.oracle.geometry_at(spheres), whole.oracle.geometry_at(spheres)):
+        assert same(a, b), where
+    assert tiled.examples == whole.examples and tiled.reference_examples == whole.reference_examples, where
+    assert [d.record() for d in tiled.diagnoses] == [d.record() for d in whole.diagnoses], where
