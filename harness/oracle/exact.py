@@ -334,29 +334,6 @@ def exact_intersect(origins, directions, centers, radii, tmin: float, tmax: floa
                         far_gaps=far_gaps, known_at_index=(known, gap, distance))
 
 
-def join_results(parts: list[OracleResult], origins, directions) -> OracleResult:
-    """One result from ``parts``, the results of consecutive blocks of one query's rays against the same
-    spheres (the judge's tiles, :func:`harness.compare.hits.compare_hits`), as one call on all the rays gives
-    it: every answer is per ray, so the per-ray fields are joined and the fallback counts added. ``origins``,
-    ``directions``: the whole query's rays, kept as given rather than copied to float64
-    (:meth:`OracleResult.pair_geometry` promotes the rows it reads)."""
-    if len(parts) == 1:
-        return parts[0]
-    first = parts[0]
-
-    def joined(values):
-        return np.concatenate(list(values))
-
-    at_index = [p._at_index for p in parts]  # the geometry at each block's hits, computed or kept
-    return OracleResult(
-        index=joined(p.index for p in parts), t_float32=joined(p.t_float32 for p in parts),
-        t_float64=joined(p.t_float64 for p in parts), valid_ray=joined(p.valid_ray for p in parts),
-        valid_sphere=first.valid_sphere, fallback_rays=sum(p.fallback_rays for p in parts), origins=origins,
-        directions=directions, centers=first.centers, radii=first.radii, far_gaps=first.far_gaps,
-        known_at_index=(joined(p.index >= 0 for p in parts), joined(g for g, _ in at_index),
-                        joined(d for _, d in at_index)))
-
-
 def sphere_roots(origins, directions, centers, radii, tmin: float, spheres) -> np.ndarray:
     """(N,) float64: for each ray ``i``, the exact nearest root ``t >= tmin`` of sphere ``spheres[i]``
     alone (the other spheres ignored), correctly rounded to float64; ``inf`` where it has none, the sphere
