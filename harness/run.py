@@ -160,27 +160,40 @@ CANDIDATE_RAYS = 16
 second full pass (0.26 s on many_spheres, at most 0.07 s on the other shipped scenes)."""
 
 
+SAMPLE_RAYS = 1 << 12
+"""Rays of the strided sample that :func:`require_exact_hit` asks the RTG form first."""
+
+
 def require_exact_hit(scene: Scene) -> None:
     """A :class:`~harness.errors.SceneError` unless some primary ray of ``scene`` hits a sphere exactly (the
     oracle's answer) or the scene declares ``tests_misses = true``. A scene whose every ray misses tests
     nothing: both sides agree on every miss whatever they compute (a sphere float32 rounds away, a camera
     looking past everything), and it would pass.
 
-    Cheap first: up to :data:`CANDIDATE_RAYS` of the rays the float32 RTG form says hit go to the oracle,
-    each against the sphere the form names; only if none is confirmed does every ray, block by block, up to
-    the first exact hit."""
+    Cheap first: up to :data:`CANDIDATE_RAYS` of the rays the float32 RTG form says hit, among a strided
+    sample of :data:`SAMPLE_RAYS` rays and then among all, go to the oracle, each against the sphere the form
+    names; only if none is confirmed does every ray, block by block, up to the first exact hit."""
     if scene.tests_misses:
         return
     rays = primary_rays(scene.camera)
     centers, radii = scene.sphere_arrays()
-    _, index = resolve("rtg-f32")(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
-    likely = np.flatnonzero(np.asarray(index) >= 0)
-    rows = likely[np.linspace(0, len(likely) - 1, min(len(likely), CANDIDATE_RAYS)).astype(int)]
-    # A root of the sphere the RTG form names, exact and in [t_min, t_max], is an exact hit (maybe of a closer one).
-    roots = sphere_roots(rays.origins[rows], rays.directions[rows], centers, radii, rays.t_min,
-                         np.asarray(index)[rows])
-    if (roots <= rays.t_max).any():
-        return
+    # A strided sample first: the RTG form is brute force, and on all the rays of a large scene it would cost
+    # as much as the custom render itself (measured: 16 s of 1024 x 768 pixels with 1024 spheres).
+    sample = np.unique(np.linspace(0, len(rays) - 1, min(len(rays), SAMPLE_RAYS)).astype(np.int64))
+    for rows in (sample, np.arange(len(rays))):
+        _, index = resolve("rtg-f32")(rays.origins[rows], rays.directions[rows], centers, radii, rays.t_min,
+                                      rays.t_max)
+        likely = rows[np.asarray(index) >= 0]
+        picked = np.linspace(0, len(likely) - 1, min(len(likely), CANDIDATE_RAYS)).astype(int)
+        candidates, spheres = likely[picked], np.asarray(index)[np.asarray(index) >= 0][picked]
+        # A root of the sphere the RTG form names, exact and in [t_min, t_max], is an exact hit (maybe of a
+        # closer one).
+        roots = sphere_roots(rays.origins[candidates], rays.directions[candidates], centers, radii, rays.t_min,
+                             spheres)
+        if (roots <= rays.t_max).any():
+            return
+        if len(sample) == len(rays):
+            break
     for rows in (np.arange(i, min(i + CHUNK, len(rays))) for i in range(0, len(rays), CHUNK)):
         if rows.size and (exact_intersect(rays.origins[rows], rays.directions[rows], centers, radii,
                                           rays.t_min, rays.t_max).index >= 0).any():

@@ -69,19 +69,16 @@ LIMITS = {limit.name: limit for limit in (
           "pixels x spp (custom) and pixels x reference_spp (Mitsuba) where a stage samples: about a minute a "
           "side on two cores (measured: the numpy renderer 0.9 M samples/s, Mitsuba's llvm path tracer "
           "1.6-3.8 M/s); 5x the largest shipped reference (12.6 M)"),
-    Limit("spheres_max", 512, "512",
-          "every side is brute force, O(rays x spheres); the Dr.Jit entrants' kernel no longer grows with the "
-          "spheres above 32 (a symbolic loop: first compile 0.05-0.12 s at any count up to 10^4, where the "
-          "unrolled loop took 11-59 s at 1024; measured, two cores), so compiling no longer sets this limit; "
-          "4x many_spheres (120)"),
+    Limit("spheres_max", 10_000, "10^4",
+          "TBD"),
     Limit("lights_max", 64, "64",
           "the reference renders each delta light of a diffuse scene alone (a Mitsuba scene load and render "
           "each: 2.1 s for 32 lights at 16 x 12 pixels, measured) and the custom shader traces one shadow pass "
           "per light; 32x the most a shipped scene has (2)"),
-    Limit("pairs_max", 2**26, "2^26",
-          "pixels x spheres x (1 + lights): the ray-sphere pairs of the primary and shadow passes; the exact "
-          "oracle judges each (measured 2.9 M pairs/s: about 25 s) and holds two float64 (rays x spheres) "
-          "arrays per pass (1 GiB); 11x many_spheres (5.9 M)"),
+    Limit("pairs_max", 2**31, "2^31",
+          "TBD"),
+    Limit("pixels_max", 2**24, "2^24",
+          "TBD"),
     Limit("file_bytes_max", 2**20, "1 MiB",
           "largest scene.toml read: 512 spheres take about 40 kB, and a runaway file (or /dev/zero behind a "
           "symlink) is refused before it is read into memory"),

@@ -164,6 +164,19 @@ def test_the_exact_hit_check_finds_hits_with_and_without_candidates(tmp_path, mo
         run.require_exact_hit(load_scene(write_scene(tmp_path / "away", LOOKING_AWAY)))
 
 
+def test_a_sphere_the_strided_sample_misses_is_found_among_all_the_rays(tmp_path, monkeypatch):
+    """A sphere that covers a few pixels between the sample's rays: the check goes on to every ray."""
+    from harness import run
+    from harness.rays import primary_rays
+
+    monkeypatch.setattr(run, "SAMPLE_RAYS", 2)  # the first and the last pixel: both miss the small sphere
+    scene = load_scene(write_scene(tmp_path / "small", MINIMAL_SCENE.replace("radius = 1.0", "radius = 0.2")))
+    rays = primary_rays(scene.camera)
+    _, index = run.resolve("rtg-f32")(rays.origins, rays.directions, *scene.sphere_arrays(), rays.t_min, rays.t_max)
+    assert 0 < (index >= 0).sum() < 8, "the sphere should cover a few pixels, none at a corner"
+    run.require_exact_hit(scene)
+
+
 # --- the limits -------------------------------------------------------------------------------------------
 
 def test_the_readme_lists_every_limit_with_its_value():
