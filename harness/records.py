@@ -7,7 +7,7 @@ from the surface record (point and normal) and from the shaded colour.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -104,3 +104,7 @@ class Render:
     """(height, width, 3) per-sample variance of ``radiance`` where it is a
     Monte Carlo mean of ``spp`` samples; None where it is exact."""
     spp: int = 1
+    trace_log: object | None = field(default=None, compare=False, repr=False)
+    """The shadow and secondary rays its shading pass traced, with their answers, where that pass recorded
+    them (:class:`harness.custom.shade.TraceLog`: the custom renderer's deterministic numpy shading), so that
+    the judge need not trace them again."""

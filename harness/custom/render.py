@@ -70,8 +70,12 @@ class CustomRenderer:
         if not plan.has("shading"):
             return Render(hits, surface, None)
         if not plan.has("monte_carlo"):
-            radiance = self.shade(scene, rays, hits, surface, self.intersector)
-            return Render(hits, surface, radiance.reshape(shape))
+            if self.shade is not shade:
+                return Render(hits, surface, self.shade(scene, rays, hits, surface, self.intersector).reshape(shape))
+            # The numpy shader records the rays it traces: the very log traced_rays would trace again.
+            log = TraceLog()
+            radiance = shade(scene, rays, hits, surface, self.intersector, log=log)
+            return Render(hits, surface, radiance.reshape(shape), trace_log=log)
         spp = scene.render.spp if spp is None else spp
         mean, variance = self.estimate(scene, rays, hits, surface, spp, seed)
         return Render(hits, surface, mean.reshape(shape), variance.reshape(shape), spp)
@@ -82,6 +86,8 @@ class CustomRenderer:
         with its answer: what the judge checks beyond the primary rays. The numpy shader generates them,
         whichever shader renders: the Dr.Jit one traces such rays inside its kernel, with the same formula
         lines, where no contract call could record them."""
+        if render.trace_log is not None:  # recorded by the deterministic numpy shading of render()
+            return render.trace_log
         log = TraceLog()
         surface = render.surface
         if surface is None and scene.needs_surface:
