@@ -15,9 +15,6 @@ import numpy as np
 Vec3 = tuple[float, float, float]
 RGB = tuple[float, float, float]
 
-MAX_PIXELS = 4096 * 4096
-"""Memory guard: every pixel holds a ray and several float64 hit layers."""
-
 NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
 """Scene (folder) and material names: they become file names and HTML ids, so
 plain ASCII letters, digits, ``_ . -``, no path separators and no ``..``."""

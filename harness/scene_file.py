@@ -19,7 +19,6 @@ from pathlib import Path
 from harness import gate, scene_limits
 from harness.errors import SceneError
 from harness.scene import (
-    MAX_PIXELS,
     NAME_RE,
     REACH_METRICS,
     Camera,
@@ -292,8 +291,9 @@ def _parse_camera(r: TableReader) -> Camera:
     for name, value in (("width", width), ("height", height)):
         if value <= 0:
             raise r.fail(name, f"must be > 0, got {value}")
-    if width * height > MAX_PIXELS:
-        raise r.fail("width", f"{width} x {height} pixels exceeds the limit of {MAX_PIXELS}")
+    if width * height > scene_limits.value("pixels_max"):
+        raise r.fail("width", f"{width} x {height} pixels exceeds the limit of "
+                              f"{scene_limits.LIMITS['pixels_max'].shown} (pixels_max)")
     near_clip = r.number("near_clip", 1.0)
     if near_clip <= 0:
         raise r.fail("near_clip", f"must be > 0, got {near_clip}")

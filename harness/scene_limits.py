@@ -70,17 +70,26 @@ LIMITS = {limit.name: limit for limit in (
           "side on two cores (measured: the numpy renderer 0.9 M samples/s, Mitsuba's llvm path tracer "
           "1.6-3.8 M/s); 5x the largest shipped reference (12.6 M)"),
     Limit("spheres_max", 10_000, "10^4",
-          "TBD"),
+          "Mitsuba's scene build and the brute-force custom side: at 256 x 192 pixels with 10^4 spheres the "
+          "reference takes 20 s and 2 GB, `harness run` 20 s and 0.16 GB (measured, two cores; the oracle culls "
+          "with a sphere tree, the Dr.Jit kernels loop symbolically and compile in about 0.1 s at any count); "
+          "80x many_spheres (120)"),
     Limit("lights_max", 64, "64",
           "the reference renders each delta light of a diffuse scene alone (a Mitsuba scene load and render "
           "each: 2.1 s for 32 lights at 16 x 12 pixels, measured) and the custom shader traces one shadow pass "
           "per light; 32x the most a shipped scene has (2)"),
     Limit("pairs_max", 2**31, "2^31",
-          "TBD"),
+          "pixels x spheres x (1 + lights): the ray-sphere pairs of the primary and shadow passes, which the "
+          "lecture's brute-force search tests one by one (the numpy entrants about 60 M pairs/s: 2^31 pairs "
+          "take about 40 s; measured at 1024 x 768 with 1024 spheres and a light, 1.6 G pairs: `harness run` "
+          "53 s, Mitsuba's reference 31 s); the oracle culls, so it is not what sets this"),
     Limit("pixels_max", 2**24, "2^24",
-          "TBD"),
-    Limit("file_bytes_max", 2**20, "1 MiB",
-          "largest scene.toml read: 512 spheres take about 40 kB, and a runaway file (or /dev/zero behind a "
+          "4096 x 4096: what the run keeps for every pixel (the two renders, the rays, the per-ray verdicts "
+          "and the report's maps) is about 240 bytes a pixel, the judge's own temporaries staying those of "
+          "its 2^20-ray tiles: measured peak 3.9 GB at 4096 x 4096 with 3 flat spheres, 1.3 GB at "
+          "2048 x 1536 shaded"),
+    Limit("file_bytes_max", 2**22, "4 MiB",
+          "largest scene.toml read: 10^4 spheres take about 0.9 MB (`harness bench --scale`'s), and a runaway file (or /dev/zero behind a "
           "symlink) is refused before it is read into memory"),
 )}
 """Every limit a scene is held to, by name."""

@@ -24,7 +24,6 @@ from harness.bench.scale import LADDERS, Ladder, Rung, hidden_spheres, layout, r
 from harness.bench.tables import SCALE_COLUMNS, format_scale
 from harness.custom.drjit_backend import unavailable_reason
 from harness.errors import InputError
-from harness.scene import MAX_PIXELS
 from harness.scene_file import load_scene
 
 ROOT = Path(__file__).parent.parent
@@ -109,7 +108,7 @@ def test_refused_rungs_are_reported_not_run(tmp_path):
     too_many = int(scene_limits.value("spheres_max")) + 1
     rungs = [Rung("spheres", 16, 12, too_many)]
     spheres = min(64, int(scene_limits.value("spheres_max")))
-    side = math.isqrt(MAX_PIXELS)
+    side = math.isqrt(int(scene_limits.value("pixels_max")))
     if side * side * spheres * 2 > scene_limits.value("pairs_max"):  # one point light: 2 passes
         rungs.append(Rung("image", side, side, spheres))
     record = run_scale(Ladder("refused", tuple(rungs), (too_many,), (), 0), repeats=1, crossover=False)

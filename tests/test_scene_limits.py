@@ -102,7 +102,7 @@ def test_a_symlink_to_a_scene_file_is_followed(tmp_path):
 
 def test_a_file_past_the_size_limit_is_refused_unread(tmp_path, capsys):
     path = write_scene(tmp_path / "scenes" / "big", MINIMAL_SCENE + "#" * int(scene_limits.value("file_bytes_max")))
-    _refused(tmp_path, capsys, "run", path, "(file)", "larger than 1 MiB")
+    _refused(tmp_path, capsys, "run", path, "(file)", f"larger than {scene_limits.LIMITS['file_bytes_max'].shown}")
     at_limit = MINIMAL_SCENE + "#" * (int(scene_limits.value("file_bytes_max")) - len(MINIMAL_SCENE))
     load_scene(write_scene(tmp_path / "ok", at_limit))
 
@@ -196,19 +196,27 @@ AT_THE_LIMITS = {
     "lights_max": MINIMAL_SCENE + "".join(
         f'\n[[light]]\ntype = "point"\nposition = [{k * 0.01:.2f}, 3.0, 4.0]\nintensity = 0.1\n' for k in range(63)),
     "spheres_max": MINIMAL_SCENE + "".join(
-        f'\n[[sphere]]\ncenter = [{k % 32 * 0.1:.1f}, {k // 32 * 0.1:.1f}, -3.0]\nradius = 0.01\nmaterial = "red"\n'
-        for k in range(511)),
+        f'\n[[sphere]]\ncenter = [{k % 100 * 0.01:.2f}, {k // 100 * 0.01:.2f}, -3.0]\nradius = 0.001\nmaterial = "red"\n'
+        for k in range(int(scene_limits.value("spheres_max")) - 1)),
+    "pixels_max": _with(_with(MINIMAL_SCENE, "width = 16", "width = 4096"), "height = 12", "height = 4096"),
     "length_max": _with(MINIMAL_SCENE, "radius = 1.0", f"radius = {2.0**28}"),
     "length_min": _with(_with(MINIMAL_SCENE, "radius = 1.0", f"radius = {2.0**-28}"),
                         "up = [0.0, 1.0, 0.0]", f"up = [0.0, {2.0**-28}, 0.0]"),
     "float32_min": _with(MINIMAL_SCENE, "eye = [0.0, 0.0, 5.0]", f"eye = [{2.0**-126}, 0.0, 5.0]"),
 }
-"""One scene per limit, right at it: accepted (the corpus has each one past it, refused)."""
+"""One scene per limit, right at it: accepted (the corpus has each one past it, refused; spheres_max's, too large
+for a file of the corpus, is :func:`test_one_sphere_past_the_limit_is_refused`)."""
 
 
 @pytest.mark.parametrize("name", sorted(AT_THE_LIMITS))
 def test_a_scene_at_a_limit_is_accepted(tmp_path, name):
     load_scene(write_scene(tmp_path / name, AT_THE_LIMITS[name]))
+
+
+def test_one_sphere_past_the_limit_is_refused(tmp_path, capsys):
+    path = write_scene(tmp_path / "scenes" / "crowd", AT_THE_LIMITS["spheres_max"] + (
+        '\n[[sphere]]\ncenter = [0.5, 0.5, -4.0]\nradius = 0.001\nmaterial = "red"\n'))
+    _refused(tmp_path, capsys, "run", path, "sphere", "spheres_max")
 
 
 @pytest.mark.parametrize("exponent", [-28, 25])
