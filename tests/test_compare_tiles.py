@@ -50,3 +50,24 @@ def test_tiles_give_the_bits_of_one_pass(name, intersector):
         assert same(a, b), where
     assert tiled.examples == whole.examples and tiled.reference_examples == whole.reference_examples, where
     assert [d.record() for d in tiled.diagnoses] == [d.record() for d in whole.diagnoses], where
+
+
+@pytest.mark.parametrize("name", ["diffuse_shadows_ground", "mirror_ball", "many_spheres"])
+def test_traced_rays_in_tiles_are_judged_as_in_one_pass(name):
+    from harness.compare.traced import judge_traced
+
+    scene = load_scene(DEFAULT_SCENES_DIR / name / "scene.toml")
+    rays = primary_rays(scene.camera)
+    renderer = CustomRenderer(resolve("naive-f32"))
+    log = renderer.traced_rays(scene, rays, renderer.render(scene, rays))
+    for kind, entries in log.entries.items():
+        if not entries:
+            continue
+        args = dict(precision="f32", band_ulps=8.0, silhouette_ulps=32.0)
+        whole = judge_traced(entries, kind, tile_rays=1 << 30, **args)
+        tiled = judge_traced(entries, kind, tile_rays=613, **args)
+        where = f"scene {name}, {kind} rays"
+        assert tiled["metrics"] == whole["metrics"] and tiled["examples"] == whole["examples"], where
+        assert tiled["diagnoses"] == whole["diagnoses"] and tiled["wrong_rays"] == whole["wrong_rays"], where
+        for key in whole["pixels"]:
+            assert same(tiled["pixels"][key], whole["pixels"][key]), (where, key)

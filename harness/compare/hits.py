@@ -29,11 +29,11 @@ import numpy as np
 from harness.compare.classify import AMBIGUOUS as LABEL_AMBIGUOUS
 from harness.compare.classify import NONFINITE, OUT_OF_CONTRACT, SILHOUETTE, Classification
 from harness.compare.diagnose import Diagnosis, diagnose, examples
-from harness.compare.judge import Judgement, judge, oracle_for, p99, statistic
+from harness.compare.judge import TILE_RAYS, Judgement, judge, judge_in_tiles, oracle_for, p99, statistic
 from harness.errors import ReferenceStoreError
 from harness.oracle import OracleResult
 from harness.rays import Rays, primary_rays
-from harness.records import Hits, Query, Render
+from harness.records import Hits, Render
 from harness.scene import Scene
 from harness.store import reference_path, refresh_command
 
@@ -96,70 +96,6 @@ def arbitrate(custom: Classification, reference: Classification, same_answer: np
     return ray_class
 
 
-TILE_RAYS = 1 << 20
-"""Rays judged at a time by :func:`compare_hits`: the oracle's and the classification's float64 temporaries
-(about 400 bytes a ray) stay those of a tile, about 0.4 GB, whatever the image; only the per-ray answers are
-kept for the whole image. Every verdict is per ray, so the answers are the same bits as in one pass."""
-
-
-class _PerRay:
-    """The whole query's per-ray answers, filled tile by tile into arrays made on first use: no list of tiles to
-    join, so no second copy, and nothing of a tile kept beyond its answers."""
-
-    def __init__(self, n: int):
-        self.n, self.arrays = n, {}
-        self.fallback_rays = 0
-
-    def put(self, name: str, rows: slice, values) -> None:
-        values = np.asarray(values)
-        if name not in self.arrays:
-            self.arrays[name] = np.empty(self.n, dtype=values.dtype)
-        self.arrays[name][rows] = values
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.arrays[name]
-
-
-_CLASSIFICATION = ("label", "ulp_error", "in_band", "silhouette_ulps")
-
-
-def _judge_tile(query: Query, custom: Render, reference: Render, rows: slice, precision: str,
-                tolerances: dict[str, float], out: _PerRay, clock) -> OracleResult:
-    """Judge the rays ``rows`` of ``query`` and put the answers into ``out``: the oracle's, both sides'
-    judgements and the custom normals' errors. Returns the tile's oracle result (for its spheres' fields)."""
-    sub = Query(query.origins[rows], query.directions[rows], query.centers, query.radii, query.tmin, query.tmax)
-    if clock is not None:
-        clock.start("oracle")
-    oracle = oracle_for(sub)
-    if clock is not None:
-        clock.stop()
-    n_world = custom.hits.n_world
-    mine = Hits(custom.hits.t_param[rows], custom.hits.index[rows], None if n_world is None else n_world[rows])
-    theirs = Hits(reference.hits.t_param[rows].astype(np.float32), reference.hits.index[rows])
-    for side, hits, side_precision in (("custom", mine, precision), ("reference", theirs, REFERENCE_PRECISION)):
-        judged = judge(sub, hits, oracle, precision=side_precision, **tolerances)
-        for field in _CLASSIFICATION:
-            out.put(f"{side} {field}", rows, getattr(judged.classification, field))
-        out.put(f"{side} rel_err", rows, judged.rel_err)
-        out.put(f"{side} same_sphere", rows, judged.same_sphere)
-        if side == "custom" and custom.surface is not None:
-            normal_err = np.full(len(sub), np.nan)
-            normal_err[judged.same_sphere] = normal_errors(sub, judged, oracle, custom.surface.n_world[rows])
-            out.put("normal_err", rows, normal_err)
-    for field in ("index", "t_float32", "t_float64", "valid_ray"):
-        out.put(field, rows, getattr(oracle, field))
-    gap, distance = oracle.geometry_at(np.asarray(oracle.index))  # kept from the root pass where it can be
-    out.put("gap", rows, gap)
-    out.put("distance", rows, distance)
-    out.fallback_rays += oracle.fallback_rays
-    return oracle
-
-
-def _judgement(out: _PerRay, side: str, hits: Hits, precision: str) -> Judgement:
-    classification = Classification(*(out[f"{side} {field}"] for field in _CLASSIFICATION))
-    return Judgement(hits, classification, precision, out[f"{side} rel_err"], out[f"{side} same_sphere"])
-
-
 def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *, precision: str,
                  thresholds: dict[str, float], clock=None, tile_rays: int = TILE_RAYS) -> HitComparison:
     """Judge both sides' hits on ``rays``: the custom side in ``precision`` with ``thresholds`` (that class's,
@@ -167,18 +103,21 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     optional :class:`harness.run.StageClock` that times the oracle apart."""
     tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"], "silhouette_ulps": thresholds["silhouette_ulps_max"]}
     query = rays.against(*scene.sphere_arrays())
-    out = _PerRay(len(query))
-    for start in range(0, max(len(query), 1), tile_rays):
-        last = _judge_tile(query, custom, reference, slice(start, start + tile_rays), precision, tolerances, out, clock)
-    oracle = OracleResult(
-        index=out["index"], t_float32=out["t_float32"], t_float64=out["t_float64"], valid_ray=out["valid_ray"],
-        valid_sphere=last.valid_sphere, fallback_rays=out.fallback_rays, origins=query.origins,
-        directions=query.directions, centers=last.centers, radii=last.radii, far_gaps=last.far_gaps,
-        known_at_index=(out["index"] >= 0, out["gap"], out["distance"]))
-    judged = _judgement(out, "custom", custom.hits, precision)
+    theirs = Hits(reference.hits.t_param.astype(np.float32), reference.hits.index)
+
+    def normals(rows, sub, oracle, judged):
+        if custom.surface is None:
+            return {}
+        normal_err = np.full(len(sub), np.nan)
+        mine = judged["custom"]
+        normal_err[mine.same_sphere] = normal_errors(sub, mine, oracle, custom.surface.n_world[rows])
+        return {"normal_err": normal_err}
+
+    oracle, sides, per_ray = judge_in_tiles(query, {"custom": (custom.hits, precision),
+                                                    "reference": (theirs, REFERENCE_PRECISION)},
+                                            **tolerances, tile_rays=tile_rays, clock=clock, each_tile=normals)
+    judged, reference_judgement = sides["custom"], sides["reference"]
     judged_custom = judged.classification
-    reference_judgement = _judgement(out, "reference", Hits(reference.hits.t_param.astype(np.float32),
-                                                            reference.hits.index), REFERENCE_PRECISION)
     judged_reference = reference_judgement.classification
     same_answer = custom.hits.index == reference.hits.index
     ray_class = arbitrate(judged_custom, judged_reference, same_answer, reference.hits.hit)
@@ -221,7 +160,7 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     normal_err = None
     if custom.surface is not None:
         metrics["normals_from_entrant"] = int(custom.hits.n_world is not None)
-        normal_err = out["normal_err"]
+        normal_err = per_ray["normal_err"]
         metrics["normal_err_max_rad"] = statistic(np.max, normal_err[judged.same_sphere])
         if reference.surface is not None:
             metrics["normal_err_vs_reference_max_rad"] = statistic(

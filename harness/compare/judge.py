@@ -87,3 +87,75 @@ def judge(query: Query, hits: Hits, oracle: OracleResult, *, precision: str | No
         exact = oracle.t_float64[same]
         rel_err[same] = np.abs(t - exact) / np.abs(exact)
     return Judgement(hits, classification, precision, rel_err, same)
+
+
+TILE_RAYS = 1 << 20
+"""Rays judged at a time by :func:`judge_in_tiles`: the oracle's and the classification's float64 temporaries
+(about 400 bytes a ray) stay those of a tile, about 0.4 GB, whatever the image; only the per-ray answers are
+kept for the whole query. Every verdict is per ray, so the answers are the same bits as in one pass."""
+
+_CLASSIFICATION = ("label", "ulp_error", "in_band", "silhouette_ulps")
+
+
+class _PerRay:
+    """A query's per-ray answers, filled tile by tile into arrays made on first use: no list of tiles to join,
+    so no second copy, and nothing of a tile kept beyond its answers."""
+
+    def __init__(self, n: int):
+        self.n, self.arrays = n, {}
+
+    def put(self, name: str, rows: slice, values) -> None:
+        values = np.asarray(values)
+        if name not in self.arrays:
+            self.arrays[name] = np.empty(self.n, dtype=values.dtype)
+        self.arrays[name][rows] = values
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.arrays[name]
+
+
+def judge_in_tiles(query: Query, answers: dict[str, tuple[Hits, str]], *, band_ulps: float = DEFAULT_BAND_ULPS,
+                   silhouette_ulps: float = DEFAULT_SILHOUETTE_ULPS, tile_rays: int = TILE_RAYS, clock=None,
+                   each_tile=None) -> tuple[OracleResult, dict[str, Judgement], dict[str, np.ndarray]]:
+    """The oracle for ``query`` and each of ``answers`` (``{name: (hits, precision)}``) judged against it, as
+    :func:`oracle_for` and :func:`judge` on the whole query give them, :data:`TILE_RAYS` rays at a time.
+    ``clock``: an optional :class:`harness.run.StageClock` that times the oracle apart. ``each_tile(rows, sub,
+    oracle, judged)``: more per-ray arrays from each tile (``{name: (tile,) array}``), returned joined as the
+    third value. The oracle result keeps the query's rays as given (its pair queries promote the rows they read)."""
+    out, fallback_rays, last = _PerRay(len(query)), 0, None
+    for start in range(0, max(len(query), 1), tile_rays):
+        rows = slice(start, start + tile_rays)
+        sub = Query(query.origins[rows], query.directions[rows], query.centers, query.radii, query.tmin, query.tmax)
+        if clock is not None:
+            clock.start("oracle")
+        last = oracle_for(sub)
+        if clock is not None:
+            clock.stop()
+        judged = {}
+        for name, (hits, precision) in answers.items():
+            n_world = hits.n_world
+            mine = Hits(hits.t_param[rows], hits.index[rows], None if n_world is None else n_world[rows])
+            judged[name] = judge(sub, mine, last, precision=precision, band_ulps=band_ulps,
+                                 silhouette_ulps=silhouette_ulps)
+            for field in _CLASSIFICATION:
+                out.put(f"{name} {field}", rows, getattr(judged[name].classification, field))
+            out.put(f"{name} rel_err", rows, judged[name].rel_err)
+            out.put(f"{name} same_sphere", rows, judged[name].same_sphere)
+        for key, values in (each_tile(rows, sub, last, judged) if each_tile else {}).items():
+            out.put(f"extra {key}", rows, values)
+        for field in ("index", "t_float32", "t_float64", "valid_ray"):
+            out.put(field, rows, getattr(last, field))
+        gap, distance = last.geometry_at(np.asarray(last.index))  # kept from the root pass where it can be
+        out.put("gap", rows, gap)
+        out.put("distance", rows, distance)
+        fallback_rays += last.fallback_rays
+    oracle = OracleResult(
+        index=out["index"], t_float32=out["t_float32"], t_float64=out["t_float64"], valid_ray=out["valid_ray"],
+        valid_sphere=last.valid_sphere, fallback_rays=fallback_rays, origins=query.origins,
+        directions=query.directions, centers=last.centers, radii=last.radii, far_gaps=last.far_gaps,
+        known_at_index=(out["index"] >= 0, out["gap"], out["distance"]))
+    judgements = {name: Judgement(hits, Classification(*(out[f"{name} {f}"] for f in _CLASSIFICATION)),
+                                  judged[name].precision, out[f"{name} rel_err"], out[f"{name} same_sphere"])
+                  for name, (hits, _) in answers.items()}
+    extra = {key[len("extra "):]: values for key, values in out.arrays.items() if key.startswith("extra ")}
+    return oracle, judgements, extra

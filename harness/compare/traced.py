@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from harness.compare.diagnose import diagnose, examples
-from harness.compare.judge import judge, oracle_for
+from harness.compare.judge import TILE_RAYS, judge_in_tiles
 from harness.records import AMBIGUOUS, FALSE_HIT, FALSE_MISS, LABELS, NONFINITE, OUT_OF_CONTRACT, SILHOUETTE
 
 SHADOW_ERRORS = (FALSE_HIT, FALSE_MISS, NONFINITE, OUT_OF_CONTRACT)
@@ -29,7 +29,8 @@ SHADOW_LABELS = {FALSE_HIT: "false occlusion", FALSE_MISS: "leak", NONFINITE: "n
 """A shadow ray's errors in its own words (its ``false hit`` is an occlusion that is not there)."""
 
 
-def judge_traced(entries, kind: str, *, precision: str, band_ulps: float, silhouette_ulps: float) -> dict:
+def judge_traced(entries, kind: str, *, precision: str, band_ulps: float, silhouette_ulps: float,
+                 tile_rays: int = TILE_RAYS) -> dict:
     """Judge a :class:`~harness.custom.shade.TraceLog`'s entries of one ``kind`` ('shadow' or 'secondary').
 
     Returns ``{"metrics": ..., "examples": [...], "diagnoses": [...], "pixels": ..., "wrong_rays": [...]}``:
@@ -49,9 +50,10 @@ def judge_traced(entries, kind: str, *, precision: str, band_ulps: float, silhou
         counts[key] = counts.get(key, 0) + int(value)
 
     for query, hits, pixels in entries:
-        oracle = oracle_for(query)
-        judged = judge(query, hits, oracle, precision=precision, band_ulps=band_ulps,
-                       silhouette_ulps=silhouette_ulps)
+        # In tiles: a shadow pass of a large image has as many rays as it has pixels.
+        oracle, judged, _ = judge_in_tiles(query, {kind: (hits, precision)}, band_ulps=band_ulps,
+                                           silhouette_ulps=silhouette_ulps, tile_rays=tile_rays)
+        judged = judged[kind]
         label = judged.classification.label
         add(f"{kind}_rays", len(query))
         add(f"{kind}_ambiguous", np.isin(label, (AMBIGUOUS, SILHOUETTE)).sum())
