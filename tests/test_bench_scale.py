@@ -77,6 +77,10 @@ def test_table_has_every_column_and_ratios_from_the_measured_times(quick):
         assert row[:3] == [r["name"], str(r["pixels"]), str(r["spheres"])], row
         assert f"{s['ratio_median']:.2f}" in row and f"{s['load_avg_median']:.2f}" == row[-1], row
         assert f"{s['run']['peak_mib']:.0f}" in row and f"{s['reference']['peak_mib']:.0f}" in row, row
+        custom = statistics.median(x["custom_s"] for x in r["run"])
+        assert 0 < custom < statistics.median(run), "the custom stage is part of the run"
+        own = (statistics.median(run) - custom) / statistics.median(ref)
+        assert s["run"]["own_ratio_median"] == pytest.approx(own, rel=1e-12) and f"{own:.2f}" in row, row
 
 
 @needs_llvm

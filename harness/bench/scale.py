@@ -288,6 +288,16 @@ def timed_child(argv: list[str], cwd: Path, env: dict[str, str], log_path: Path)
             "last_line": (errors or lines or [""])[-1], "tail": lines[-5:]}
 
 
+def _custom_seconds(run_dir: Path) -> float | None:
+    """The ``custom`` stage's seconds of the run in ``run_dir`` (its ``results.json``): the custom render."""
+    import json
+
+    try:
+        return float(json.loads((run_dir / "results.json").read_text())["timings"]["custom"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def _harness(*args: str) -> list[str]:
     return [sys.executable, "-m", "harness", *args]
 
@@ -459,10 +469,18 @@ def run_scale(ladder: Ladder, repeats: int = DEFAULT_REPEATS, seed: int = 0, *,
                     log(f"measuring round {k + 1}/{repeats}: {command} {r['name']}")
                     sample = timed_child(commands[command](r), work, envs[command], work / "child.log")
                     sample["ok"] = sample["exit_code"] in EXPECTED_EXIT[command]
+                    if command == "run" and sample["ok"]:
+                        sample["custom_s"] = _custom_seconds(work / "reports" / "latest")
                     r[command].append(sample)
         for r in accepted:
             ref, run = _summary(r["reference"]), _summary(r["run"])
             ratio = (run["median_s"] / ref["median_s"]) if ref["median_s"] and run["median_s"] else None
+            custom = [x["custom_s"] for x in r["run"] if x.get("custom_s") is not None]
+            run["custom_median_s"] = statistics.median(custom) if custom else None
+            # The harness's own cost: the run without the subject's render (the brute-force custom side, which
+            # grows as pixels x spheres however the harness is written).
+            own = (run["median_s"] - run["custom_median_s"]) if ratio and custom else None
+            run["own_ratio_median"] = own / ref["median_s"] if own is not None else None
             loads = [s["load_avg"][0] for s in r["reference"] + r["run"]]
             r["summary"] = {"reference": ref, "run": run, "ratio_median": ratio,
                             "load_avg_median": statistics.median(loads), "load_avg_range": [min(loads), max(loads)]}

@@ -130,7 +130,7 @@ def plot(record: dict, path: Path) -> None:
 # --- harness bench --scale ---------------------------------------------------------------------------------
 
 SCALE_COLUMNS = ("scene", "pixels", "spheres", "reference s (min/median)", "run s (min/median)", "ratio (median)",
-                 "run peak MiB", "reference peak MiB", "load avg")
+                 "custom s", "ratio w/o custom", "run peak MiB", "reference peak MiB", "load avg")
 """The columns of the scale table; ``load avg``: the median of the 1-minute load averages taken before each
 timed command of the rung."""
 
@@ -169,14 +169,19 @@ def format_scale(record: dict) -> str:
             continue
         s = r["summary"]
         ratio = "-" if s["ratio_median"] is None else f"{s['ratio_median']:.2f}"
-        rows.append(head + [_pair(s["reference"]), _pair(s["run"]), ratio, f"{s['run']['peak_mib']:.0f}",
+        custom, own = s["run"].get("custom_median_s"), s["run"].get("own_ratio_median")
+        rows.append(head + [_pair(s["reference"]), _pair(s["run"]), ratio,
+                            "-" if custom is None else f"{custom:.2f}", "-" if own is None else f"{own:.2f}",
+                            f"{s['run']['peak_mib']:.0f}",
                             f"{s['reference']['peak_mib']:.0f}", f"{s['load_avg_median']:.2f}"])
         for command in ("reference", "run"):
             for sample in r[command]:
                 if not sample["ok"]:
                     failures.append(f"  {r['name']}: {command} exit {sample['exit_code']}: {sample['last_line']}")
     lines = [f"wall time of `harness reference` and `harness run --no-stiff` (child processes), min / median of "
-             f"{cfg['repeats']}, ratio = median run / median reference; peak resident memory of the child; "
+             f"{cfg['repeats']}, ratio = median run / median reference; custom s: the median run's custom render "
+             "(its `custom` stage), ratio w/o custom = (median run - that) / median reference: the harness's own "
+             "cost; peak resident memory of the child; "
              "1-minute load average before each command (median)", *_cells(rows)]
     if refusals:
         lines += ["", "refused by the scene validator (harness/scene_limits.py):", *refusals]
