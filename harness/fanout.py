@@ -186,9 +186,10 @@ class Fanout:
     # --- harness run ----------------------------------------------------------------------------------
 
     def run_scenes(self, scenes: list[Scene], intersector: Intersector, run_dir: Path, expectations: list,
-                   on_progress=None) -> list[SceneResult]:
+                   on_progress=None):
         """:func:`harness.run.run_scene` of each scene (with the project's expectation for it, or None) into
-        ``run_dir / scene.name``, on the cluster: the results in the scenes' order."""
+        ``run_dir / scene.name``, on the cluster: the results yielded one at a time in the scenes' order, so
+        that the caller holds one scene's maps at a time (:mod:`harness.suite`)."""
         from harness.run import run_scene, scene_expectation
         from harness.store import load_reference, reference_path
 
@@ -205,19 +206,20 @@ class Fanout:
                                         reference_path(scene).read_bytes()))
             remote.append(k)
         answers = self._in_order(futures, [f"scene {scenes[k].name}" for k in remote])
-        for k, (result, custom) in zip(remote, answers):
-            scene = scenes[k]
-            if expectations[k] is None:  # the scene's own [expect], its file named as seen from here
-                result = dataclasses.replace(result, expectation=scene_expectation(scene, intersector))
-            if custom is not None:
-                out_dir = run_dir / scene.name
-                out_dir.mkdir(parents=True, exist_ok=True)
-                write_bytes(out_dir / CUSTOM_NAME, custom)
-                shutil.copyfile(reference_path(scene), out_dir / REFERENCE_NAME)
-            results[k] = result
+        for k, scene in enumerate(scenes):
+            result, results[k] = results[k], None  # handed on, not kept: the caller drops its maps
+            if result is None:  # judged on the cluster: the next answer, in the scenes' order
+                result, custom = next(answers)
+                if expectations[k] is None:  # the scene's own [expect], its file named as seen from here
+                    result = dataclasses.replace(result, expectation=scene_expectation(scene, intersector))
+                if custom is not None:
+                    out_dir = run_dir / scene.name
+                    out_dir.mkdir(parents=True, exist_ok=True)
+                    write_bytes(out_dir / CUSTOM_NAME, custom)
+                    shutil.copyfile(reference_path(scene), out_dir / REFERENCE_NAME)
             if on_progress:
-                on_progress(sum(r is not None for r in results), len(scenes), scene.name)
-        return results
+                on_progress(k + 1, len(scenes), scene.name)
+            yield result
 
     # --- the stiff stage ------------------------------------------------------------------------------
 
