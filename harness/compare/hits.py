@@ -29,7 +29,7 @@ import numpy as np
 from harness.compare.classify import AMBIGUOUS as LABEL_AMBIGUOUS
 from harness.compare.classify import NONFINITE, OUT_OF_CONTRACT, SILHOUETTE, Classification
 from harness.compare.diagnose import Diagnosis, diagnose, examples
-from harness.compare.judge import TILE_RAYS, Judgement, judge, judge_in_tiles, oracle_for, p99, statistic
+from harness.compare.judge import TILE_RAYS, Judgement, judge_in_tiles, p99, statistic
 from harness.errors import ReferenceStoreError
 from harness.oracle import OracleResult
 from harness.rays import Rays, primary_rays
@@ -175,17 +175,10 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
                          diagnose(query, judged, oracle), first, theirs, normal_err)
 
 
-def judge_reference(query, reference: Render, oracle: OracleResult, tolerances: dict[str, float]) -> Judgement:
-    """Mitsuba's stored hits judged against ``oracle`` in float32 (:data:`REFERENCE_PRECISION`), with
-    ``tolerances`` (``band_ulps``, ``silhouette_ulps``)."""
-    return judge(query, Hits(reference.hits.t_param.astype(np.float32), reference.hits.index), oracle,
-                 precision=REFERENCE_PRECISION, **tolerances)
-
-
 def check_reference_trust(scene: Scene, reference: Render, judged: Classification, oracle: OracleResult,
                           fix: str | None = None) -> None:
     """Refuse the stored reference of ``scene`` (:class:`ReferenceStoreError`, exit code 2) when the oracle
-    contradicts its hits (``judged``: :func:`judge_reference`'s verdicts) on more than
+    contradicts its hits (``judged``: its verdicts in float32, :data:`REFERENCE_PRECISION`) on more than
     :data:`REFERENCE_WRONG_SHARE_MAX` of the rays that it or the oracle hits. ``fix``: what to do (default:
     re-render it)."""
     wrong = int(judged.wrong.sum())
@@ -204,11 +197,12 @@ def trusted_reference(scene: Scene, reference: Render, fix: str | None = None) -
     tolerances of the scene (what ``harness reference --check`` runs; ``harness run`` checks the verdicts
     it computes anyway)."""
     query = primary_rays(scene.camera).against(*scene.sphere_arrays())
-    oracle = oracle_for(query)
     gates = scene.gates[REFERENCE_PRECISION]
-    judged = judge_reference(query, reference, oracle, {"band_ulps": gates["ambiguity_band_ulps"],
-                                                        "silhouette_ulps": gates["silhouette_ulps_max"]})
-    check_reference_trust(scene, reference, judged.classification, oracle, fix)
+    theirs = Hits(reference.hits.t_param.astype(np.float32), reference.hits.index)
+    oracle, judged, _ = judge_in_tiles(query, {"reference": (theirs, REFERENCE_PRECISION)},
+                                       band_ulps=gates["ambiguity_band_ulps"],
+                                       silhouette_ulps=gates["silhouette_ulps_max"])
+    check_reference_trust(scene, reference, judged["reference"].classification, oracle, fix)
 
 
 def exact_normals(query, oracle: OracleResult, rows: np.ndarray) -> np.ndarray:
