@@ -155,3 +155,16 @@ def test_the_judge_asks_only_the_pairs_of_each_answer(monkeypatch, rng):
         classify(t, index, oracle, o, d, c, r, 0.0, precision="f32")
         other = int(((np.asarray(index) >= 0) & (np.asarray(index) != oracle.index)).sum())
         assert sum(asked) <= (hits if name == "far_root" else 0) + other, (name, asked)
+
+
+def test_a_nan_t_on_a_miss_is_non_finite():
+    """The classify docstring promises "NaN t anywhere": a miss (index -1) that returns NaN is non-finite, not
+    a correct miss (a mutant that only looked at hits survived the suite once)."""
+    o = np.array([[0.0, 0.0, 5.0], [0.0, 3.0, 5.0]], dtype=np.float32)
+    d = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]], dtype=np.float32)  # the second misses
+    c, r = np.zeros((1, 3), dtype=np.float32), np.ones(1, dtype=np.float32)
+    oracle = exact_intersect(o, d, c, r, 0.0, np.inf)
+    assert list(oracle.index) == [0, -1]
+    label = classify(np.array([np.nan, np.nan]), np.array([-1, -1]), oracle, o, d, c, r, 0.0,
+                     precision="f32").label
+    assert list(label) == [NONFINITE, NONFINITE], label

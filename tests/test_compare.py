@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import tomllib
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from harness import gate
 from harness.compare.hits import (
@@ -107,3 +109,47 @@ def test_every_threshold_has_a_reason():
     for t in gate.THRESHOLDS:
         assert len(t.reason) > 30, t.key
         assert t.stage in STAGES, t.key
+
+
+# --- mutants that once survived (issue 17): each channel, each statistic, each sign -------------------------
+
+
+@pytest.mark.parametrize("channel", [0, 1, 2])
+def test_a_difference_in_one_channel_alone_is_over_tolerance(channel):
+    """The pixel tolerance holds for every channel: an error in green or blue alone fails as red does."""
+    reference = np.full((2, 3, 3), 0.5)
+    custom = reference.copy()
+    custom[1, 2, channel] += 0.1  # far over abs_tol + rel_tol * 0.5
+    result = compare_images(custom, reference, hit_disagree=np.zeros((2, 3), dtype=bool), abs_tol=1e-3,
+                            rel_tol=1e-3)
+    assert result.over_tolerance.sum() == 1 and result.over_tolerance[1, 2], f"channel {channel}"
+    assert result.metrics["pixels_over_tol"] == 1 and result.abs_err[1, 2] == pytest.approx(0.1)
+
+
+def test_the_t_error_p99_is_the_99th_percentile_not_the_median():
+    """t_rel_err_p99 from compare_hits against np.percentile of errors computed from the exact roots: a
+    distribution whose median and 99th percentile differ by four orders of magnitude."""
+    from harness.compare.hits import compare_hits
+    from harness.oracle import exact_intersect
+    from harness.rays import primary_rays
+
+    scene = parse_scene(tomllib.loads(MINIMAL_SCENE), Path("minimal/scene.toml"))
+    rays = primary_rays(scene.camera)
+    centers, radii = scene.sphere_arrays()
+    exact = exact_intersect(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
+    hit = exact.index >= 0
+    rel = np.where(np.arange(len(rays)) % 10 == 0, 1e-3, 1e-7)  # 10 % of the rays far off: p99 is 1e-3
+    t = np.where(hit, exact.t_float64 * (1 + rel), np.inf)
+    render = Render(Hits(t, exact.index.copy()), None, None)
+    metrics = compare_hits(scene, rays, render, render, precision="f64",
+                           thresholds=scene.gates["f64"]).metrics
+    errors = np.abs(t[hit] - exact.t_float64[hit]) / exact.t_float64[hit]
+    assert metrics["t_rel_err_p99"] == pytest.approx(np.percentile(errors, 99), rel=1e-9)
+    assert metrics["t_rel_err_p99"] > 100 * np.median(errors)
+
+
+def test_a_flipped_normal_is_pi_off_not_exact():
+    from harness.compare.hits import _angle
+
+    n = np.array([[0.0, 0.0, 1.0], [0.6, 0.8, 0.0]])
+    assert np.allclose(_angle(n, -n), np.pi) and np.allclose(_angle(n, n), 0.0)
