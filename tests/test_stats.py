@@ -274,3 +274,24 @@ def test_write_pvalue_map_writes_png(tmp_path):
     path = tmp_path / "pvalue.png"
     write_pvalue_map(path, result.p_value, result.alpha_pixel)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("failing,passes", [(10, True), (11, False)])
+def test_the_z_test_at_its_allowance(failing, passes):
+    """4000 pixels, ``failing`` of them far off: 10 is Mitsuba's 0.25 % allowance exactly and passes, one more
+    fails, both in the z-test's own verdict and through the gate's mc_fail_fraction_max."""
+    from harness import gate
+
+    rng = np.random.default_rng(17)
+    shape, spp = (40, 100, 3), 64
+    reference = np.full(shape, 0.5)
+    variance = np.full(shape, 0.01)
+    test = reference + rng.normal(0.0, 1e-6, shape)  # every pixel well inside its noise
+    test.reshape(-1, 3)[:failing] += 1.0  # z of about 80: far past any Sidak-corrected alpha
+    result = z_test(test, variance, spp, reference, variance, spp)
+    assert result.passed is passes, (failing, result.pass_share)
+    fail_fraction = 1.0 - result.metrics()["pass_share"]
+    assert fail_fraction == pytest.approx(failing / 4000, abs=1e-12)
+    limit = {t.key: t.default_for("f32") for t in gate.THRESHOLDS}
+    verdict = gate.evaluate({"mc_fail_fraction": fail_fraction}, limit)
+    assert verdict.passed is passes, (failing, fail_fraction)
