@@ -105,10 +105,15 @@ def test_limits_and_reasons_are_per_precision():
     assert f64.checks[0].reason == gate.BY_KEY["t_rel_err_p99_max"].f64_reason != f32.checks[0].reason
 
 
-def test_every_threshold_has_a_reason():
+def test_every_threshold_has_its_own_reason_for_each_class():
+    """A reason per key, not one text pasted under several (it is what the report shows beside each check),
+    and float64's own where its default differs from float32's; every stage one the plan knows."""
+    reasons = [t.reason for t in gate.THRESHOLDS]
+    assert len(set(reasons)) == len(reasons), "two thresholds share one reason"
     for t in gate.THRESHOLDS:
-        assert len(t.reason) > 30, t.key
         assert t.stage in STAGES, t.key
+        if t.f64 is not None and t.f64 != t.default:
+            assert t.f64_reason and t.f64_reason != t.reason, f"{t.key}: float64's default needs its own reason"
 
 
 # --- mutants that once survived (issue 17): each channel, each statistic, each sign -------------------------

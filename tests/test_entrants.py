@@ -4,8 +4,6 @@ and invalid spheres and rays."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -350,17 +348,21 @@ def test_llvm_entrants_without_libllvm_are_input_errors(monkeypatch):
         assert "\n" not in message and name in message and "libLLVM" in message
 
 
-def test_llvm_throughput(rng, llvm_reason):
+def test_llvm_entrant_on_many_rays_agrees_with_the_oracle(rng, llvm_reason):
+    """100k rays in one call (its speed is `harness bench`'s to measure, not a test's): within the contract,
+    and every ray the exact oracle's answer or ambiguous."""
+    from harness.compare.classify import ERRORS, classify
+    from harness.oracle import exact_intersect
+
     entrant = get("mitsuba-llvm", llvm_reason)
     n = 100_000
     o = np.column_stack([rng.uniform(-5, 5, size=(n, 2)), np.full(n, 10.0)]).astype(F32)
     d = np.column_stack([rng.uniform(-1, 1, size=(n, 2)), np.full(n, -3.0)]).astype(F32)
     centers = arr([[0, 0, 0], [2, 0, 0], [-2, 1, 0], [0, -2, 1]])
     radii = arr([1, 0.5, 1, 0.7])
-    entrant(o, d, centers, radii, 0.0, INF)  # JIT compile
-    start = time.perf_counter()
     t, index = entrant(o, d, centers, radii, 0.0, INF)
-    elapsed = time.perf_counter() - start
     check_contract(t, index, n)
     assert 0 < np.sum(index != MISS) < n
-    assert elapsed < 1.0, f"{n} rays took {elapsed:.3f} s"
+    oracle = exact_intersect(o, d, centers, radii, 0.0, INF)
+    label = classify(t, index, oracle, o, d, centers, radii, 0.0, precision="f32").label
+    assert not np.isin(label, ERRORS).any(), f"{np.isin(label, ERRORS).sum()} rays wrong"

@@ -9,7 +9,7 @@ the exact root is at most 1e-12, and the sphere is the exact one.
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from harness.custom.intersect import INTERSECTORS
@@ -18,6 +18,9 @@ from harness.oracle import exact_intersect
 RTG64 = INTERSECTORS["rtg-f64"]
 BOUND = 1e-12
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True)
+MIN_CHECKED = 100
+"""Examples that must reach the assertions (out of SETTINGS' 150): a filter (``assume``) that discards most
+would otherwise leave a test that checks nothing and passes."""
 
 coord = st.floats(-100, 100, allow_nan=False, width=32)
 unit = st.floats(-1, 1, allow_nan=False)
@@ -45,32 +48,45 @@ def _exact(o, d, c, r):
     return exact_intersect(o, d, c, r, 0.0, np.inf)
 
 
-@SETTINGS
-@given(aimed_ray())
-def test_rtg_f64_within_its_bound_of_the_oracle(case):
-    o, d, c, r = case
-    exact = _exact(o, d, c, r)
-    if exact.index[0] < 0 or exact.silhouette_gap[0, 0] > -0.01 * r[0]:
-        return  # float32 rounding moved the ray out of the documented regime
-    t, index = RTG64(o, d, c, r, 0.0, np.inf)
-    assert index[0] == exact.index[0]
-    assert abs(t[0] - exact.t_float64[0]) <= BOUND * exact.t_float64[0]
+def test_rtg_f64_within_its_bound_of_the_oracle():
+    checked = []
+
+    @SETTINGS
+    @given(aimed_ray())
+    def check(case):
+        o, d, c, r = case
+        exact = _exact(o, d, c, r)
+        # float32 rounding may move the ray out of the documented regime: such examples are discarded, not passed
+        assume(exact.index[0] >= 0 and exact.silhouette_gap[0, 0] <= -0.01 * r[0])
+        t, index = RTG64(o, d, c, r, 0.0, np.inf)
+        assert index[0] == exact.index[0]
+        assert abs(t[0] - exact.t_float64[0]) <= BOUND * exact.t_float64[0]
+        checked.append(case)
+
+    check()
+    assert len(checked) >= MIN_CHECKED, f"only {len(checked)} examples inside the documented regime"
 
 
-@SETTINGS
-@given(aimed_ray(), st.integers(-8, 8), st.integers(-8, 8), st.integers(-8, 8))
-def test_translation_leaves_hits_unchanged(case, kx, ky, kz):
+def test_translation_leaves_hits_unchanged():
     """Moving scene and rays together by a vector of small integers (exact in
     float32 here) changes neither the sphere nor t beyond the bound."""
-    o, d, c, r = case
-    shift = np.float32([[kx, ky, kz]])
-    t0, i0 = RTG64(o, d, c, r, 0.0, np.inf)
-    t1, i1 = RTG64(o + shift, d, c + shift, r, 0.0, np.inf)
-    if not (np.array_equal(o + shift - shift, o) and np.array_equal(c + shift - shift, c)):
-        return  # the translation itself rounded: not the same scene
-    assert i0[0] == i1[0]
-    if i0[0] >= 0:
-        assert abs(t0[0] - t1[0]) <= BOUND * t0[0]
+    checked = []
+
+    @SETTINGS
+    @given(aimed_ray(), st.integers(-8, 8), st.integers(-8, 8), st.integers(-8, 8))
+    def check(case, kx, ky, kz):
+        o, d, c, r = case
+        shift = np.float32([[kx, ky, kz]])
+        assume(np.array_equal(o + shift - shift, o) and np.array_equal(c + shift - shift, c))  # same scene
+        t0, i0 = RTG64(o, d, c, r, 0.0, np.inf)
+        t1, i1 = RTG64(o + shift, d, c + shift, r, 0.0, np.inf)
+        assert i0[0] == i1[0]
+        if i0[0] >= 0:
+            assert abs(t0[0] - t1[0]) <= BOUND * t0[0]
+        checked.append(case)
+
+    check()
+    assert len(checked) >= MIN_CHECKED, f"only {len(checked)} translations were exact in float32"
 
 
 @SETTINGS
