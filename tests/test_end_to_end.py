@@ -31,19 +31,31 @@ def verdicts(out: str) -> dict[str, str]:
     return {line.split(":")[0]: line.split()[1] for line in lines if not line.startswith("stiff:")}
 
 
+EXPECTED_FAILURES = {
+    "naive-f32": {"far_small_sphere", "many_spheres", "orthographic_view"},
+    "stable-f32": {"far_small_sphere", "many_spheres", "orthographic_view"},
+}
+"""The scenes each intersector is known to fail, written here rather than read from the scenes' ``[expect]``
+tables (the harness's own data): the textbook float32 discriminant loses t at distance/radius 1000 and more
+(far_small_sphere, many_spheres' far rows, the orthographic camera 1000 units out). The test checks the tables
+say the same."""
+
+
 def expected(intersector: str, failing: set[str] = frozenset()) -> dict[str, str]:
-    """What each shipped scene should say: its [expect] entry decides XFAIL."""
+    """What each shipped scene should say: XFAIL where :data:`EXPECTED_FAILURES` lists it, FAIL for
+    ``failing`` (a failure no scene declares), PASS for the rest; and each scene's own ``[expect]`` entry
+    must agree with that list."""
+    known = EXPECTED_FAILURES.get(intersector, set())
     out = {}
     for name in SHIPPED_SCENES:
         scene = load_scene(DEFAULT_SCENES_DIR / name / "scene.toml")
-        if scene.expect.get(intersector) == "fail":
-            out[name] = "XFAIL"
-        else:
-            out[name] = "FAIL" if name in failing else "PASS"
+        assert (scene.expect.get(intersector) == "fail") == (name in known), f"{name}: [expect] {intersector}"
+        out[name] = "XFAIL" if name in known else "FAIL" if name in failing else "PASS"
     return out
 
 
 def test_default_passes_every_shipped_scene(tmp_path, capsys):
+    assert "rtg-f32" not in EXPECTED_FAILURES  # every scene, no expected failure
     code, out, _ = run(capsys, "run", "--reports", str(tmp_path))
     assert code == 0, out
     assert verdicts(out) == expected("rtg-f32")

@@ -7,6 +7,7 @@ import pytest
 
 from harness.custom.intersect import FORMULATIONS, INTERSECTORS, ray_intersect
 from harness.entrants import DEFAULT_INTERSECTOR
+from harness.oracle import exact_intersect
 
 NAMES = sorted(INTERSECTORS)
 UNIT = (np.zeros((1, 3), np.float32), np.ones(1, np.float32))  # unit sphere at the origin
@@ -107,7 +108,9 @@ def test_far_sphere_breaks_textbook_float32_only(rng):
     target = rng.uniform(-0.7, 0.7, (n, 3)) * [1, 1, 0]
     d = (target - o).astype(np.float32) / np.float32(1000)
     centers, radii = UNIT
-    exact, _ = INTERSECTORS["rtg-f64"](o, d, centers, radii, 0.0, np.inf)
+    oracle = exact_intersect(o, d, centers, radii, 0.0, np.inf)  # the exact roots, not another formulation's
+    assert (oracle.index == 0).all()
+    exact = oracle.t_float64
 
     def err(name):
         t, _ = INTERSECTORS[name](o, d, centers, radii, 0.0, np.inf)
