@@ -92,3 +92,34 @@ def stable_results(value):
     if isinstance(value, list):
         return [stable_results(v) for v in value]
     return value
+
+
+def check_report_file(path: Path, scene_name: str, shape: tuple[int, int]) -> str | None:
+    """What is wrong with a file a run lists for a scene (None if nothing): an EXR must hold the hit layers at
+    the scene's ``shape`` (height, width), a PNG must open (a render's not one flat colour), a page must name
+    its scene, a script must be a non-empty assignment. The content that matters, not only that it exists."""
+    import OpenEXR
+    from PIL import Image
+
+    if not path.is_file():
+        return "missing"
+    if path.suffix == ".exr":
+        with OpenEXR.File(str(path), separate_channels=True) as f:
+            channels = {name: np.array(c.pixels) for name, c in f.channels().items()}
+        if not {"hit.t", "hit.index"} <= set(channels):
+            return f"an EXR without the hit layers ({sorted(channels)})"
+        wrong = {name: c.shape for name, c in channels.items() if c.shape != tuple(shape)}
+        return None if not wrong else f"EXR layers of another size than {shape}: {wrong}"
+    if path.suffix == ".png":
+        with Image.open(path) as image:
+            image.load()
+            extrema = image.convert("RGB").getextrema()
+        # A render shows its spheres; a difference or error map may rightly be all one colour (no error).
+        render = path.stem in ("custom", "reference", "thumb_custom", "thumb_reference")
+        return None if not render or any(low != high for low, high in extrema) else "a render of one flat colour"
+    text = path.read_text(encoding="utf-8")
+    if path.suffix == ".html":
+        return None if scene_name in text and "</html>" in text else "a page that does not name its scene"
+    if path.suffix == ".js":
+        return None if "=" in text and len(text) > 100 else "an empty script"
+    return None

@@ -13,7 +13,7 @@ from harness.cli import main
 from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR
 from harness.store import REFERENCE_NAME, read_render
-from tests.conftest import MINIMAL_SCENE, SHIPPED_SCENES, write_scene
+from tests.conftest import MINIMAL_SCENE, SHIPPED_SCENES, check_report_file, write_scene
 
 FAR = "far_sphere"
 
@@ -67,8 +67,12 @@ def test_default_passes_every_shipped_scene(tmp_path, capsys):
     assert out.splitlines()[-1] == f"report: {tmp_path / run_dir.name / 'index.html'}"
     for record in results["scenes"]:
         page = tmp_path / "latest" / record["name"]
+        camera = load_scene(DEFAULT_SCENES_DIR / record["name"] / "scene.toml").camera
+        shape = (camera.height, camera.width)
         for f in record["files"].values():
-            assert (page.parent / f if f.endswith("index.html") else page / f).is_file(), f"{record['name']}/{f}"
+            path = page.parent / f if f.endswith("index.html") else page / f
+            problem = check_report_file(path, record["name"], shape)
+            assert problem is None, f"{record['name']}/{f}: {problem}"
         files, stages = record["files"], record["stages"]
         assert ("custom_png" in files) == ("shading" in stages), record["name"]
         assert ("p_value_png" in files) == ("convergence_png" in files) == ("monte_carlo" in stages), record["name"]
