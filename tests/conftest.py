@@ -123,3 +123,14 @@ def check_report_file(path: Path, scene_name: str, shape: tuple[int, int]) -> st
     if path.suffix == ".js":
         return None if "=" in text and len(text) > 100 else "an empty script"
     return None
+
+
+def write_readme_sample(readme: Path, start: str, args: list[str], printed: list[str]) -> None:
+    """Replace the ```text block after the marker ``start`` in ``readme`` with ``$ harness ARGS`` and the lines
+    a real run printed (the generated samples of the README: tests/test_console.py, tests/test_bench_scale.py)."""
+    text = readme.read_text()
+    head, rest = text.split(start, 1)
+    before, _, after = rest.split("```", 2)
+    block = "\n".join([f"$ harness {' '.join(args)}", *printed])
+    readme.write_text(f"{head}{start}{before}```text\n{block}\n```{after}")
+    print(f"wrote {len(printed)} lines into {readme}")

@@ -25,6 +25,7 @@ from harness.bench.tables import SCALE_COLUMNS, format_scale
 from harness.custom.drjit_backend import unavailable_reason
 from harness.errors import InputError
 from harness.scene_file import load_scene
+from tests.conftest import write_readme_sample
 
 ROOT = Path(__file__).parent.parent
 README = ROOT / "README.md"
@@ -198,12 +199,7 @@ def update_readme() -> None:
     printed = [lines[0]] + [line for line in lines[first_table:] if not line.startswith("json: ")]  # no progress
     while printed and printed[-1] == "":
         printed.pop()
-    text = README.read_text()
-    head, rest = text.split(SAMPLE_START, 1)
-    before, _, after = rest.split("```", 2)
-    block = "\n".join([f"$ harness {' '.join(args)}", *printed])
-    README.write_text(f"{head}{SAMPLE_START}{before}```text\n{block}\n```{after}")
-    print(f"wrote {len(printed)} lines into {README}")
+    write_readme_sample(README, SAMPLE_START, args, printed)
 
 
 if __name__ == "__main__":

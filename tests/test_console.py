@@ -22,6 +22,7 @@ from harness import __version__
 from harness.cli import main
 from harness.report import ci, console
 from harness.results import ERROR, FAIL, PASS, XFAIL, XPASS, SceneResult, check_evidence
+from tests.conftest import write_readme_sample
 
 ROOT = Path(__file__).parent.parent
 README = ROOT / "README.md"
@@ -273,12 +274,7 @@ def update_readme() -> None:
         printed = _run_sample(args, Path(tmp))
     printed = [re.sub(r"^report: .*/(\w+-\d+)/index\.html$", r"report: reports/\1/index.html", line)
                for line in printed]
-    text = README.read_text()
-    head, rest = text.split(SAMPLE_START, 1)
-    before, _, after = rest.split("```", 2)
-    block = "\n".join([f"$ harness {' '.join(args)}", *printed])
-    README.write_text(f"{head}{SAMPLE_START}{before}```text\n{block}\n```{after}")
-    print(f"wrote {len(printed)} lines into {README}")
+    write_readme_sample(README, SAMPLE_START, args, printed)
 
 
 if __name__ == "__main__":

@@ -264,18 +264,36 @@ def flip_error(test: np.ndarray, reference: np.ndarray, *, ppd: float | None = N
     t32 = np.ascontiguousarray(np.clip(t, 0.0, big), dtype=np.float32)
     r32 = np.ascontiguousarray(np.clip(r, 0.0, big), dtype=np.float32)
     if start_exposure is None:
-        luminance = r32 @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)  # FLIP's linearRGBToLuminance
-        y_max = float(luminance.max(initial=0.0))
-        if not y_max >= FLIP_MIN_REFERENCE_LUMINANCE:
-            raise ValueError(
-                f"flip: the reference is (nearly) black (largest luminance {y_max:.3g} < "
-                f"{FLIP_MIN_REFERENCE_LUMINANCE:.3g}), so FLIP cannot choose its exposure range; "
-                "pass start_exposure and stop_exposure")
+        luminance = _lit_luminance(r32)
         if auto_exposure == "lit":
             parameters.update(lit_exposures(luminance, parameters["tonemapper"], num_exposures))
     with threadpool_limits(limits=FLIP_THREADS, user_api="openmp"):
         error_map, mean, _ = flip.evaluate(r32, t32, "HDR", applyMagma=False, parameters=parameters)
     return _result(mean, np.asarray(error_map, dtype=np.float64)[..., 0], bad)
+
+
+def _lit_luminance(r32: np.ndarray) -> np.ndarray:
+    """FLIP's luminance (its ``linearRGBToLuminance``) of a prepared float32 reference; ``ValueError`` where it
+    is (nearly) black, for which FLIP cannot choose its exposures (and its native library would exit)."""
+    luminance = r32 @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+    y_max = float(luminance.max(initial=0.0))
+    if not y_max >= FLIP_MIN_REFERENCE_LUMINANCE:
+        raise ValueError(
+            f"flip: the reference is (nearly) black (largest luminance {y_max:.3g} < "
+            f"{FLIP_MIN_REFERENCE_LUMINANCE:.3g}), so FLIP cannot choose its exposure range; "
+            "pass start_exposure and stop_exposure")
+    return luminance
+
+
+def lit_exposure_options(reference: np.ndarray, tonemapper: str = "aces") -> dict[str, float | int]:
+    """The exposures :func:`flip_error` chooses by itself for ``reference`` ("lit"), as its keyword options:
+    so that parts of an image (:mod:`harness.compare.sampled`) are seen at the whole image's exposures.
+    ``ValueError`` for a (nearly) black reference."""
+    _, r, _ = _prepare(reference, reference)
+    r32 = np.ascontiguousarray(np.clip(r, 0.0, float(np.finfo(np.float32).max)), dtype=np.float32)
+    chosen = lit_exposures(_lit_luminance(r32), tonemapper.lower(), None)
+    return {"start_exposure": chosen["startExposure"], "stop_exposure": chosen["stopExposure"],
+            "num_exposures": chosen["numExposures"]}
 
 
 def lit_exposures(luminance: np.ndarray, tonemapper: str, num_exposures: int | None) -> dict[str, float | int]:

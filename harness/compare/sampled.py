@@ -11,7 +11,7 @@ for every run of a scene (no randomness) and the report says how many pixels wer
 Each metric on the sample is the one its definition gives for the sampled pixels taken together: a mean over
 equal tiles for the mean metrics, ``sqrt`` of the mean squared error for ``rmse``, PSNR from the mean squared
 error. FLIP's filters stop at a tile's edge (FLIP pads there), and its exposure range is taken once from the
-whole reference (:func:`harness.compare.metrics.lit_exposures`), so every tile is seen at the same exposures
+whole reference (:func:`harness.compare.metrics.lit_exposure_options`), so every tile is seen at the same exposures
 as the whole image would be.
 """
 
@@ -83,14 +83,9 @@ def sampled_metrics(names, test: np.ndarray, reference: np.ndarray, *,
     sample = sample or sample_tiles(height, width)
     values = {}
     for name in names:
-        options = {}
-        if name == "flip" and not sample.whole:
-            options = _flip_exposures(reference)
-            if options is None:
-                values[name] = float("nan")
-                continue
         per_tile = []
         try:
+            options = registry.lit_exposure_options(reference) if name == "flip" and not sample.whole else {}
             for top, left, h, w in sample.tiles:
                 per_tile.append(registry.compute(name, test[top:top + h, left:left + w],
                                                  reference[top:top + h, left:left + w], **options).value)
@@ -114,13 +109,3 @@ def _combine(name: str, per_tile: np.ndarray) -> float:
         return math.inf if mse == 0 else float(10.0 * math.log10(1.0 / mse))
     raise ValueError(f"sampled_metrics: no rule to combine tiles of {name!r}")
 
-
-def _flip_exposures(reference: np.ndarray) -> dict | None:
-    """FLIP's exposure options from the whole ``reference`` (None where it is black: FLIP would refuse it)."""
-    r = np.nan_to_num(np.asarray(reference, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0).clip(0.0)
-    luminance = r @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
-    if not float(luminance.max(initial=0.0)) >= registry.FLIP_MIN_REFERENCE_LUMINANCE:
-        return None
-    chosen = registry.lit_exposures(luminance, "aces", None)
-    return {"start_exposure": chosen["startExposure"], "stop_exposure": chosen["stopExposure"],
-            "num_exposures": chosen["numExposures"]}

@@ -104,7 +104,7 @@ class OrderStatistics:
         self._parts: list[np.ndarray] = []
         self._keys = np.zeros(0, dtype=np.int64)
         self._counts = np.zeros(0, dtype=np.int64)
-        self._zeros = self._infinities = 0
+        self._zeros = 0
         self._max = -math.inf
 
     def add(self, values) -> None:
@@ -121,7 +121,6 @@ class OrderStatistics:
                 return
             values, self._parts = np.concatenate(self._parts), None
         self._zeros += int(np.count_nonzero(values == 0))
-        self._infinities += int(np.count_nonzero(values == np.inf))
         finite = values[(values > 0) & (values < np.inf)]
         merged = np.concatenate([self._keys, np.floor(np.log2(finite) * BINS_PER_OCTAVE).astype(np.int64)])
         weights = np.concatenate([self._counts, np.ones(finite.size, dtype=np.int64)])
