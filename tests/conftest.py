@@ -114,15 +114,25 @@ def check_report_file(path: Path, scene_name: str, shape: tuple[int, int]) -> st
         with Image.open(path) as image:
             image.load()
             extrema = image.convert("RGB").getextrema()
-        # A render shows its spheres; a difference or error map may rightly be all one colour (no error).
-        render = path.stem in ("custom", "reference", "thumb_custom", "thumb_reference")
-        return None if not render or any(low != high for low, high in extrema) else "a render of one flat colour"
+        # A render shows its spheres and a chart its axes; a difference or error map may rightly be all one
+        # colour (no error).
+        drawn = path.stem in ("custom", "reference", "thumb_custom", "thumb_reference") or "sweep" in path.stem
+        return None if not drawn or any(low != high for low, high in extrema) else "an image of one flat colour"
     text = path.read_text(encoding="utf-8")
     if path.suffix == ".html":
         return None if scene_name in text and "</html>" in text else "a page that does not name its scene"
     if path.suffix == ".js":
         return None if "=" in text and len(text) > 100 else "an empty script"
     return None
+
+
+def drawn_png(path: Path) -> bool:
+    """Whether ``path`` is a PNG that opens and shows more than one colour (a chart, a map with content)."""
+    from PIL import Image
+
+    with Image.open(path) as image:
+        image.load()
+        return image.format == "PNG" and any(low != high for low, high in image.convert("RGB").getextrema())
 
 
 def write_readme_sample(readme: Path, start: str, args: list[str], printed: list[str]) -> None:

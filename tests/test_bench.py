@@ -13,6 +13,7 @@ from harness.bench.workload import workload
 from harness.cli.bench import bench_options
 from harness.custom.drjit_backend import unavailable_reason
 from harness.errors import InputError
+from tests.conftest import drawn_png
 
 needs_llvm = pytest.mark.skipif(unavailable_reason("llvm") is not None,
                                 reason=f"Dr.Jit LLVM backend: {unavailable_reason('llvm')}")
@@ -51,7 +52,7 @@ def test_quick_run_writes_every_entry(tmp_path, capsys):
     assert cli.main(["bench", "--quick", "--out", str(out), "--json", str(json_path)]) == 0
     printed = capsys.readouterr().out
     record = json.loads(json_path.read_text())
-    assert (out / "throughput.png").stat().st_size > 0 and record["figure"] == str(out / "throughput.png")
+    assert drawn_png(out / "throughput.png") and record["figure"] == str(out / "throughput.png")
     assert record["config"]["rays"] == 1 << 14 and record["config"]["spheres"] == [1, 8]
     expected = {f"{backend} {f}-{p}" for backend in ("drjit", "numpy") for f in ("naive", "stable", "rtg")
                 for p in ("f32", "f64")}

@@ -62,7 +62,9 @@ def test_default_passes_every_shipped_scene(tmp_path, capsys):
     assert "stiff: PASS" in out
     results = json.loads((tmp_path / "latest" / "results.json").read_text())
     assert results["verdict"] == "pass" and results["intersector"] == "rtg-f32"
-    assert results["stability"]["verdict"] == "pass" and (tmp_path / "latest" / "stability.html").is_file()
+    assert results["stability"]["verdict"] == "pass"
+    stability_page = (tmp_path / "latest" / "stability.html").read_text()
+    assert all(c["family"] in stability_page for c in results["stability"]["cells"]) and "</html>" in stability_page
     run_dir = (tmp_path / "latest").resolve()
     assert out.splitlines()[-1] == f"report: {tmp_path / run_dir.name / 'index.html'}"
     for record in results["scenes"]:

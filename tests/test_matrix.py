@@ -9,6 +9,7 @@ import xml.etree.ElementTree as ET
 
 from harness.cli import main
 from harness.results import worst_text
+from tests.conftest import check_report_file
 
 SCENES = ["single_flat_sphere", "near_clip_spheres"]
 
@@ -36,15 +37,17 @@ def test_two_intersectors_one_report_each_and_a_matrix(tmp_path, capsys):
     assert [e["verdict"] for e in summary["entrants"]] == ["pass", "fail"] and summary["verdict"] == "fail"
     run_dir = tmp_path / "r" / "latest"
     for entrant in summary["entrants"]:
-        assert (run_dir / entrant["dir"] / "index.html").is_file()
+        index = (run_dir / entrant["dir"] / "index.html").read_text()
         for scene in entrant["scenes"]:
-            assert (run_dir / scene["page"]).is_file() and float(scene["worst"]["fraction"]) >= 0
+            assert f'href="{scene["name"]}/index.html"' in index, (entrant["intersector"], scene["name"])
+            assert check_report_file(run_dir / scene["page"], scene["name"], None) is None, scene["page"]
+            assert float(scene["worst"]["fraction"]) >= 0
     page = (run_dir / "index.html").read_text()
     assert all(f'href="{e["dir"]}/index.html"' in page for e in summary["entrants"])
     # Per cell the custom thumbnail that flips to Mitsuba's, the worst check on one line, a sortable column.
     for entrant in summary["entrants"]:
         for scene in entrant["scenes"]:
-            assert (run_dir / scene["thumbnails"]["thumb_custom"]).is_file()
+            assert check_report_file(run_dir / scene["thumbnails"]["thumb_custom"], scene["name"], None) is None
             assert f'src="{scene["thumbnails"]["thumb_custom"]}"' in page
     assert page.count('class="flip"') == 2 * len(SCENES) and page.count('data-sort-type="number"') == 2
     for entrant in summary["entrants"]:

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import tempfile
 import types
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -341,7 +342,8 @@ def test_results_and_junit_written_through_the_run(tmp_path, capsys):
     link.symlink_to(target)
     assert run(tmp_path, "--reports", str(tmp_path / "reports"), "--json", str(link),
                "--junit", str(tmp_path / "j.xml")) == 0
-    assert link.is_symlink() and '"run_id"' in target.read_text() and (tmp_path / "j.xml").is_file()
+    assert link.is_symlink() and '"run_id"' in target.read_text()
+    assert list(ET.parse(tmp_path / "j.xml").getroot().iter("testcase")), "the JUnit file beside it has cases"
 
 
 # --- harness stiff -------------------------------------------------------------------------------------

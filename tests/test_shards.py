@@ -4,6 +4,7 @@ that are missing, duplicated, foreign, stale or crafted, and then writes nothing
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -44,7 +45,15 @@ def test_merged_shards_equal_one_run(tmp_path, capsys):
         merged_cells = {(c["entrant"], c["family"]): c for c in merged["stability"]["cells"]}
         assert stable_results(full_cells) == stable_results(merged_cells)
         for scene in SCENES:
-            assert (base / "merged" / "latest" / scene / "index.html").is_file()
+            # The merged scene page is the one-run page: same verdict, metrics, figures; only the footer's
+            # command line and the timings differ.
+            pages = [_page_content(base / run / "latest" / scene / "index.html") for run in ("full", "merged")]
+            assert pages[0] == pages[1], (intersector, scene)
+
+
+def _page_content(path: Path) -> str:
+    text = re.sub(r"[0-9.]+ s\b", "X s", path.read_text())
+    return re.sub(r"<footer>.*</footer>", "", text)
 
 
 def test_bad_shard_option(tmp_path, capsys):

@@ -18,6 +18,7 @@ from harness.compare.stats import (
 )
 from harness.estimators import RunningMeanVar, mean_var_of_samples, moments_to_mean_var
 from harness.report.figures import plot_convergence, write_pvalue_map
+from tests.conftest import drawn_png
 
 SEED = 20261213
 SHAPE = (48, 64, 3)
@@ -260,7 +261,7 @@ def test_plot_convergence_writes_png(tmp_path):
     fits = plot_convergence(path, {"unbiased": (spp, 1 / np.sqrt(spp)),
                                    "biased": (spp, np.sqrt(0.01 + 1 / spp)),
                                    "one point": ([4], [0.5])})
-    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 1000
+    assert drawn_png(path)
     assert fits["unbiased"].slope == pytest.approx(-0.5) and "one point" not in fits
 
 
@@ -273,7 +274,7 @@ def test_write_pvalue_map_writes_png(tmp_path):
     result = z_test(test_mean, test_var, TEST_SPP, *render(rng, truth, sigma, REF_SPP), REF_SPP)
     path = tmp_path / "pvalue.png"
     write_pvalue_map(path, result.p_value, result.alpha_pixel)
-    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 1000
+    assert drawn_png(path)
 
 
 @pytest.mark.parametrize("failing,passes", [(10, True), (11, False)])

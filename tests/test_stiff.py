@@ -75,7 +75,8 @@ def test_cli_runs_a_plugin_and_writes_the_page(tmp_path, capsys):
     assert record["gated_entrants"] == ["rtg-f32"]
     far_root = {c["family"]: c for c in record["cells"] if c["entrant"] == "tests.plugins.faulty:far_root"}
     assert far_root["far"]["counts"]["wrong root"] > 0
-    assert (tmp_path / "stiff-latest" / "stability.html").is_file()
+    page = (tmp_path / "stiff-latest" / "stability.html").read_text()
+    assert "tests.plugins.faulty:far_root" in page and "</html>" in page
     assert f"(the newest: {tmp_path / 'stiff-latest' / 'stability.html'})" in out
     assert not (tmp_path / "latest").exists(), "reports/latest is for runs with an index page"
 

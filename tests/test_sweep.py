@@ -7,6 +7,7 @@ from html.parser import HTMLParser
 
 from harness.cli import main
 from harness.sweep import pareto_front
+from tests.conftest import check_report_file
 
 
 class _Table(HTMLParser):
@@ -60,7 +61,7 @@ def test_sweep_command(tmp_path, capsys):
     assert not far["naive-f32"]["pareto"] or far["naive-f32"]["seconds"] < far["rtg-f32"]["seconds"]
     assert all(p["seconds"] > 0 for p in sweep["points"])
     for name in ("sweep.html", "sweep_suite.png", "sweep_far_small_sphere_t.png"):
-        assert (tmp_path / "sweep-latest" / name).is_file()
+        assert check_report_file(tmp_path / "sweep-latest" / name, "far_small_sphere", None) is None, name
     assert not (tmp_path / "latest").exists(), "reports/latest is for runs with an index page"
     assert f"(the newest: {tmp_path / 'sweep-latest' / 'sweep.html'};" in out
     page = (tmp_path / "sweep-latest" / "sweep.html").read_text()
@@ -68,7 +69,8 @@ def test_sweep_command(tmp_path, capsys):
     for scene in ("far_small_sphere", "single_flat_sphere"):
         wrong = any(p["wrong_fraction"] > 0 for p in sweep["points"] if p["scene"] == scene)
         assert (tmp_path / "sweep-latest" / f"sweep_{scene}_wrong.png").is_file() == wrong, scene
-        assert (tmp_path / "sweep-latest" / f"sweep_{scene}_t.png").is_file(), scene
+        assert check_report_file(tmp_path / "sweep-latest" / f"sweep_{scene}_t.png", scene, None) is None, scene
+        assert f'src="sweep_{scene}_t.png"' in page, scene
     assert page.count('class="column-head"') == 2, "no Monte Carlo scene: no pixel-error column"
     rows = _numbers(page)
     assert len(rows) == len(sweep["points"])
@@ -86,7 +88,8 @@ def test_monte_carlo_scenes_get_pixel_error_against_spp(tmp_path, capsys):
         assert [spp for spp, _ in custom] == [4, 16, 64], shader
         assert custom[0][1] > custom[1][1] > custom[2][1] > 0, f"{shader}: more samples, less error"
     assert any(p["entrant"].startswith("mitsuba-") for p in pixels)
-    assert (tmp_path / "sweep-latest" / "sweep_environment_lit_pixels.png").is_file()
+    chart = tmp_path / "sweep-latest" / "sweep_environment_lit_pixels.png"
+    assert check_report_file(chart, "environment_lit", None) is None
     rows = [r for r in _numbers((tmp_path / "sweep-latest" / "sweep.html").read_text()) if r["spp"]]
     assert len(rows) == len(pixels) and all(r["pixel RMSE"] for r in rows)
     assert all(r["wrong share"] == r["p99 rel. t error"] == "" for r in rows), "not measured: blank, never 0"
@@ -101,13 +104,15 @@ def test_run_shows_the_newest_sweep(tmp_path, capsys):
     assert main(["sweep", "far_sphere", "--repeats", "1", "--reports", str(tmp_path), "--intersector", "rtg-f32"]) == 0
     capsys.readouterr()
     assert (tmp_path / "latest").resolve() == run, "stiff and sweep leave reports/latest to harness run"
-    assert (run / "index.html").is_file()
-    assert (tmp_path / "stiff-latest" / "stability.html").is_file()
+    assert "far_sphere" in (run / "index.html").read_text()
+    assert "</html>" in (tmp_path / "stiff-latest" / "stability.html").read_text()
     results = json.loads((run / "results.json").read_text())
     assert results["sweep"]["page"] == "sweep/sweep.html"
-    assert (run / "sweep" / "sweep.html").is_file() and (run / "sweep" / "sweep_suite.png").is_file()
+    assert check_report_file(run / "sweep" / "sweep.html", "far_sphere", None) is None
+    assert check_report_file(run / "sweep" / "sweep_suite.png", "far_sphere", None) is None
     # The index draws the sweep's suite itself, one quantity per axis (harness/report/index_figures.py).
-    assert results["sweep"]["suite_chart"] == "sweep_chart.png" and (run / "sweep_chart.png").is_file()
+    assert results["sweep"]["suite_chart"] == "sweep_chart.png"
+    assert check_report_file(run / "sweep_chart.png", "far_sphere", None) is None
     index = (run / "index.html").read_text()
     assert 'src="sweep_chart.png"' in index and '<a href="sweep/sweep.html" class="sweep-link">' in index
     assert 'href="../index.html"' in (run / "sweep" / "sweep.html").read_text(), "the copy links back to its run"
