@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: report test test-all setup references bench bench-oracle readme-pictures clean
+.PHONY: report test test-all mutate setup references bench bench-oracle readme-pictures clean
 
 report: setup
 	$(BIN)/harness sweep --repeats 3 > /dev/null
@@ -16,6 +16,13 @@ test: setup
 
 test-all: setup
 	$(BIN)/python -m pytest
+
+# Mutation testing of the judge ([tool.mutmut] in pyproject.toml; not in `make test` or CI: about an hour on
+# two cores). Then the score per module; `python tools/mutation_scores.py --readme` puts it in the README.
+mutate: setup
+	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'
+	$(BIN)/mutmut run --max-children $(shell nproc)
+	$(BIN)/python tools/mutation_scores.py
 
 references: setup
 	$(BIN)/harness reference

@@ -1,0 +1,122 @@
+"""The mutation score of each judge module, from the last `make mutate` (mutmut 3's files under mutants/).
+
+Prints one row per module: mutants, killed, survived, recorded as equivalent (tools/equivalent_mutants.toml,
+each with its reason), the other outcomes (no test reached it, timeout, suspicious), and the score: killed
+over the non-equivalent mutants. ``--readme`` writes the table into README.md's "Mutation testing" section
+with the date and the commit it was measured on. Exits 1 if a module scores under ``GOAL`` or an
+equivalent entry names a mutant that no longer exists or is now killed (the record went stale).
+
+Run by `make mutate` after `mutmut run`; not part of `make test` (a full run takes long).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import subprocess
+import sys
+import tomllib
+from collections import Counter, defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+GOAL = 0.90
+"""Share of non-equivalent mutants a judge module's tests must kill (issue 17)."""
+EQUIVALENT = ROOT / "tools" / "equivalent_mutants.toml"
+MARKER = "<!-- mutation scores: python tools/mutation_scores.py --readme -->"
+
+# mutmut 3's exit-code meanings (mutmut/stats.py status_by_exit_code): 1 and 3 are kills.
+OUTCOME = {0: "survived", 1: "killed", 3: "killed", 5: "no tests", 33: "no tests", 34: "skipped",
+           36: "timeout", 24: "timeout", -24: "timeout", 152: "timeout", 255: "timeout", 37: "killed",
+           None: "not checked"}
+
+
+def module_of(key: str) -> str:
+    """``harness.gate.x_evaluate__mutmut_7`` and ``harness.gate.xǁThresholdǁreason_for__mutmut_1`` ->
+    ``harness.gate``: the dotted prefix before mutmut's mangled function name."""
+    return key.rsplit(".", 1)[0]
+
+
+def outcomes(mutants: Path) -> dict[str, str]:
+    """Every mutant's outcome, by name, from the ``.meta`` files mutmut writes beside each mutated module."""
+    found = {}
+    for meta in sorted(mutants.rglob("*.py.meta")):
+        for key, code in json.loads(meta.read_text())["exit_code_by_key"].items():
+            found[key] = OUTCOME.get(code, "suspicious")
+    return found
+
+
+def equivalents() -> dict[str, str]:
+    """Mutants recorded as equivalent: ``{name: reason}`` from :data:`EQUIVALENT`."""
+    if not EQUIVALENT.exists():
+        return {}
+    return {name: entry["reason"] for name, entry in tomllib.loads(EQUIVALENT.read_text())["mutant"].items()}
+
+
+def score_rows(found: dict[str, str], equivalent: dict[str, str]) -> list[dict]:
+    by_module: dict[str, Counter] = defaultdict(Counter)
+    for key, outcome in found.items():
+        by_module[module_of(key)]["equivalent" if key in equivalent and outcome == "survived" else outcome] += 1
+    rows = []
+    for module, counts in sorted(by_module.items()):
+        total = sum(counts.values())
+        judged = total - counts["equivalent"]
+        rows.append({"module": module, "mutants": total, "killed": counts["killed"],
+                     "survived": counts["survived"], "equivalent": counts["equivalent"],
+                     "other": total - counts["killed"] - counts["survived"] - counts["equivalent"],
+                     "score": counts["killed"] / judged if judged else 1.0})
+    return rows
+
+
+def table(rows: list[dict]) -> list[str]:
+    lines = ["| module | mutants | killed | survived | equivalent | other | score |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines += [f"| `{r['module']}` | {r['mutants']} | {r['killed']} | {r['survived']} | {r['equivalent']} "
+              f"| {r['other']} | {r['score']:.0%} |" for r in rows]
+    total = {k: sum(r[k] for r in rows) for k in ("mutants", "killed", "survived", "equivalent", "other")}
+    judged = total["mutants"] - total["equivalent"]
+    lines.append(f"| all | {total['mutants']} | {total['killed']} | {total['survived']} | {total['equivalent']} "
+                 f"| {total['other']} | {total['killed'] / max(judged, 1):.0%} |")
+    return lines
+
+
+def write_readme(lines: list[str]) -> None:
+    readme = ROOT / "README.md"
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                            text=True).stdout.strip()
+    today = datetime.date.today().isoformat()
+    head, rest = readme.read_text().split(MARKER, 1)
+    end = rest.index("\n", rest.index("| all |"))  # the block runs from the marker to the table's last row
+    body = f"\n\nMeasured {today} on commit `{commit}` (`make mutate`):\n\n" + "\n".join(lines)
+    readme.write_text(head + MARKER + body + rest[end:])
+    print(f"wrote the scores into {readme}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--mutants", type=Path, default=ROOT / "mutants")
+    parser.add_argument("--readme", action="store_true", help="write the table into README.md")
+    args = parser.parse_args(argv)
+    found, equivalent = outcomes(args.mutants), equivalents()
+    if not found:
+        print(f"no mutmut results under {args.mutants}: run `make mutate` first", file=sys.stderr)
+        return 2
+    rows = score_rows(found, equivalent)
+    lines = table(rows)
+    print("\n".join(lines))
+    stale = sorted(name for name in equivalent if found.get(name) != "survived")
+    for name in stale:
+        print(f"{EQUIVALENT.name}: {name} is {found.get(name, 'gone')}: remove its entry", file=sys.stderr)
+    low = [r["module"] for r in rows if r["score"] < GOAL]
+    survivors = sorted(k for k, v in found.items() if v == "survived" and k not in equivalent)
+    print(f"{len(survivors)} surviving mutants not recorded as equivalent (`mutmut show NAME` shows one)")
+    if low:
+        print(f"under the {GOAL:.0%} goal: {', '.join(low)}", file=sys.stderr)
+    if args.readme:
+        write_readme(lines)
+    return 1 if low or stale else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
