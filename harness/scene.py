@@ -43,7 +43,9 @@ class Camera:
 @dataclass(frozen=True)
 class Material:
     """``flat``: constant ``color`` (radiance), seen from outside the sphere.
-    ``diffuse``: Lambertian ``albedo``, lit from both sides.
+    ``diffuse``: Lambertian ``albedo``, lit from both sides (``two_sided``, Mitsuba's ``twosided``
+    ``diffuse``) or, with ``two_sided = False``, from outside only: black where the viewer is on the back
+    (inner) side, as Mitsuba's plain ``diffuse``.
     ``mirror``: ideal specular reflection scaled by ``reflectance``.
     ``dielectric``: smooth glass of index ``ior`` in air (Fresnel reflection and
     refraction); ``color`` is unused (1, 1, 1)."""
@@ -52,6 +54,17 @@ class Material:
     type: str
     color: RGB
     ior: float = 0.0
+    two_sided: bool = True
+    """Only ``diffuse`` may be one-sided (False); every other type is True."""
+
+    def content(self) -> dict:
+        """What the reference depends on, as :attr:`Scene.content_hash` hashes it: every field, but
+        ``two_sided`` only when False, so that the hash of every two-sided material (and so every stored
+        reference made before the field existed) stays what it was."""
+        fields = asdict(self)
+        if self.two_sided:
+            del fields["two_sided"]
+        return fields
 
 
 @dataclass(frozen=True)
@@ -199,7 +212,7 @@ class Scene:
         content = {
             "camera": asdict(self.camera),
             "spheres": [asdict(s) for s in self.spheres],
-            "materials": {n: asdict(self.materials[n]) for n in used},
+            "materials": {n: self.materials[n].content() for n in used},
             "lights": [asdict(light) for light in self.lights],
             "max_depth": self.render.max_depth,
             "reference_spp": self.render.reference_spp,

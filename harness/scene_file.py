@@ -313,6 +313,10 @@ def _parse_material(r: TableReader, name: str) -> Material:
     if kind not in MATERIAL_KEYS:
         raise r.fail("type", f"unknown material type {kind!r} (allowed: {', '.join(MATERIAL_KEYS)})")
     key = MATERIAL_KEYS[kind]
+    if "two_sided" in r.table and kind != "diffuse":
+        # Only Mitsuba's diffuse has a sidedness to choose (plain or in twosided); flat is its one-sided
+        # area emitter, mirror and glass are shaded on whichever side is hit.
+        raise r.fail("two_sided", f"only a diffuse material can be one-sided, not a {kind} one")
     if kind == "dielectric":
         r.check_keys({"type", "ior"})
         ior = r.number("ior")
@@ -323,11 +327,14 @@ def _parse_material(r: TableReader, name: str) -> Material:
         r.check_keys({"type"}, {key})
         colour = r.rgb(key) if key in r.table else (1.0, 1.0, 1.0)
     else:
-        r.check_keys({"type", key})
+        r.check_keys({"type", key}, {"two_sided"} if kind == "diffuse" else set())
         colour = r.rgb(key)
     if kind in ("diffuse", "mirror") and max(colour) > 1:
         raise r.fail(key, f"must be <= 1, got {list(colour)}")
-    return Material(name, kind, colour)
+    two_sided = r.raw("two_sided", True)
+    if not isinstance(two_sided, bool):
+        raise r.fail("two_sided", f"must be true or false, got {type_name(two_sided)}")
+    return Material(name, kind, colour, two_sided=two_sided)
 
 
 def _parse_sphere(r: TableReader, materials: dict[str, Material]) -> Sphere:

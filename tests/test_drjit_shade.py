@@ -119,6 +119,12 @@ def test_one_kernel_per_call_holding_only_the_needed_steps(kernels):
     assert deeper == shipped, "the path loop holds one segment whatever max_depth is"
 
 
+def test_the_back_side_test_is_traced_only_with_a_one_sided_material(kernels):
+    shipped = _shading_operations(_shipped("one_sided_diffuse"), kernels)
+    two_sided = _variant(lambda d: [m.pop("two_sided", None) for m in d["material"].values()], "one_sided_diffuse")
+    assert _shading_operations(two_sided, kernels) < shipped, "one_sided_diffuse made two-sided: fewer operations"
+
+
 def test_lights_add_shadow_rays_and_only_sampled_lights_need_random_numbers(kernels):
     one = _variant(lambda d: None, "directional_sun")
     two = _variant(lambda d: d["light"].append({"type": "point", "position": [0.0, 5.0, 0.0],

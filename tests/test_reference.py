@@ -3,13 +3,15 @@ exported XML is the same scene as the dict."""
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
+
 import numpy as np
 import pytest
 
 from harness.cli import main
 from harness.plan import plan_scene
 from harness.reference.render import SEED, SPP, load_scene_in_mitsuba, render_reference
-from harness.reference.scene_spec import scene_spec, to_xml
+from harness.reference.scene_spec import scene_spec, sphere_index_of, to_xml
 from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.store import load_reference
@@ -39,7 +41,7 @@ def test_stored_reference_is_reproduced(name, mitsuba_variant):
 
 
 @pytest.mark.parametrize("name", ["far_sphere", "diffuse_shadows_ground", "single_flat_sphere", "orthographic_view",
-                                  "mirror_ball", "directional_sun", "glass_ball"])
+                                  "mirror_ball", "directional_sun", "glass_ball", "one_sided_diffuse"])
 def test_exported_xml_renders_like_the_dict(name, tmp_path, mitsuba_variant, capsys):
     scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
     xml_path = tmp_path / f"{name}.xml"
@@ -59,6 +61,19 @@ def test_exported_xml_renders_like_the_dict(name, tmp_path, mitsuba_variant, cap
         "directional")) <= 1  # one sample at each pixel centre is exact then
     if stored.radiance is not None and exact:  # the XML's transform rounds as above
         np.testing.assert_allclose(b, stored.radiance, atol=1e-5)
+
+
+def test_one_sided_diffuse_exports_plain_diffuse():
+    """Mitsuba's diffuse is one-sided: a two-sided material is wrapped in ``twosided``, a one-sided one not."""
+    scene = load_scene(DEFAULT_SCENES_DIR / "one_sided_diffuse" / SCENE_FILE)
+    shapes = ET.fromstring(to_xml(scene_spec(scene))).iter("shape")
+    seen = {}
+    for shape in shapes:
+        material = scene.material_of(sphere_index_of(shape.get("id")))
+        bsdf = shape.find("bsdf")
+        inner = bsdf.find("bsdf") if material.two_sided else bsdf
+        seen[material.two_sided] = (bsdf.get("type"), inner.get("type"))
+    assert seen == {True: ("twosided", "diffuse"), False: ("diffuse", "diffuse")}
 
 
 def test_export_to_stdout(capsys):

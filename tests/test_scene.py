@@ -62,6 +62,18 @@ def test_content_hash_ignores_description_and_gate(tmp_path):
     assert a.content_hash == b.content_hash != c.content_hash
 
 
+def test_two_sided_defaults_to_true_and_only_false_enters_the_content_hash(tmp_path):
+    albedo = "albedo = [0.8, 0.2, 0.2]"
+    scenes = {value: load_scene(write_scene(tmp_path / value, MINIMAL_SCENE.replace(
+        albedo, albedo + ("" if value == "omitted" else f"\ntwo_sided = {value}"))))
+        for value in ("omitted", "true", "false")}
+    assert [s.materials["red"].two_sided for s in scenes.values()] == [True, True, False]
+    assert scenes["omitted"].content_hash == scenes["true"].content_hash != scenes["false"].content_hash
+    # A two-sided material hashes the fields it had before two_sided existed: every stored reference stays fresh.
+    assert set(scenes["true"].materials["red"].content()) == {"name", "type", "color", "ior"}
+    assert scenes["false"].materials["red"].content()["two_sided"] is False
+
+
 # (what to change in MINIMAL_SCENE, the key the error must name, a word of the reason)
 BAD_SCENES = {
     "syntax": (("fov = 40.0", "fov = = 40"), "(syntax)", "invalid TOML"),
@@ -96,6 +108,13 @@ BAD_SCENES = {
                          "material.red.ior", "[1, 4]"),
     "antialias not bool": (("intensity = 10.0", "intensity = 10.0\n[render]\nantialias = 1"),
                            "render.antialias", "true or false"),
+    "two_sided not bool": (("albedo = [0.8, 0.2, 0.2]", 'albedo = [0.8, 0.2, 0.2]\ntwo_sided = "no"'),
+                           "material.red.two_sided", "true or false"),
+    "two_sided on a mirror": (('type = "diffuse"\nalbedo = [0.8, 0.2, 0.2]', 'type = "mirror"\ntwo_sided = false'),
+                              "material.red.two_sided", "only a diffuse material"),
+    "two_sided on flat, even true": (('type = "diffuse"\nalbedo = [0.8, 0.2, 0.2]',
+                                      'type = "flat"\ncolor = 1.0\ntwo_sided = true'),
+                                     "material.red.two_sided", "only a diffuse material"),
     "spp zero": (("intensity = 10.0", "intensity = 10.0\n[render]\nspp = 0"), "render.spp", ">= 1"),
     "unknown stiff family": (('description = "test scene"', 'description = "x"\nstiff = ["nope"]'), "stiff",
                              "unknown family"),

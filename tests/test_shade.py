@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 
 import numpy as np
@@ -12,7 +13,9 @@ from harness.custom.render import render_custom
 from harness.custom.shade import shade, surface_at
 from harness.rays import Rays
 from harness.records import Hits
-from harness.scene_file import parse_scene
+from harness.scene_file import load_scene, parse_scene
+from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
+from harness.store import load_reference
 from tests.conftest import MINIMAL_SCENE
 
 
@@ -154,3 +157,68 @@ def test_environment_occlusion_is_unbiased(tmp_path):
     hits = Hits(*intersect(rays.origins, rays.directions, np.float32([[0, 0, 0]]), np.float32([1]), 0.0, np.inf))
     radiance = shade(scene, rays, hits, surface_at(scene, rays, hits), intersect, np.random.default_rng(0))
     np.testing.assert_allclose(radiance[0], np.array([0.8, 0.2, 0.2]) * 2.0)
+
+
+def _one_sided(data):
+    data["material"]["red"]["two_sided"] = False
+
+
+LIGHTS = {
+    "point inside": {"type": "point", "position": [0.0, 0.0, 0.0], "intensity": 10.0},
+    "point outside": {"type": "point", "position": [2.0, 3.0, 4.0], "intensity": 10.0},
+    "directional": {"type": "directional", "direction": [0.0, 0.0, -1.0], "irradiance": 3.0},
+    "constant": {"type": "constant", "radiance": 2.0},
+}
+
+
+@pytest.mark.parametrize("light", sorted(LIGHTS))
+def test_one_sided_diffuse_is_black_from_inside_and_two_sided_from_outside(tmp_path, light):
+    """Mitsuba's plain diffuse: no light unless the viewer is on the front (outer) side; from there the
+    same as the two-sided material."""
+    def lit(data):
+        data["light"] = [LIGHTS[light]]
+
+    two = _scene(tmp_path, lit)
+    one = _scene(tmp_path, lambda d: (lit(d), _one_sided(d)))
+    assert not one.materials["red"].two_sided and two.materials["red"].two_sided
+    intersect = INTERSECTORS["rtg-f64"]
+    inside = ((0, 0, 0.5), (0, 0, -1))  # hits the back of the sphere at (0, 0, -1), n.d = 1
+    assert _one_ray_sampled(one, *inside, intersect).tolist() == [0, 0, 0], light
+    if light == "point inside":  # the two-sided wall is lit there (test_two_sided_diffuse)
+        assert _one_ray_sampled(two, *inside, intersect).max() > 0
+    outside = ((0, 0, 5), (0, 0, -1))
+    np.testing.assert_array_equal(_one_ray_sampled(one, *outside, intersect),
+                                  _one_ray_sampled(two, *outside, intersect), err_msg=light)
+
+
+def _one_ray_sampled(scene, o, d, intersector):
+    """As :func:`_one_ray`, with a fixed seed for the environment's one sample."""
+    rays = Rays(np.float32([o]), np.float32([d]), 0.0, np.inf)
+    hits = Hits(*intersector(rays.origins, rays.directions, *scene.sphere_arrays(), 0.0, np.inf))
+    return shade(scene, rays, hits, surface_at(scene, rays, hits), intersector, np.random.default_rng(0))[0]
+
+
+def test_one_sided_diffuse_without_lights_needs_no_surface(tmp_path):
+    scene = _scene(tmp_path, lambda d: (_one_sided(d), d.pop("light")))
+    render = render_custom(scene, INTERSECTORS["rtg-f32"])
+    assert render.surface is None and not render.radiance.any()
+
+
+def test_shipped_one_sided_scene_is_black_where_mitsuba_sees_a_back_side():
+    """``one_sided_diffuse``: on the pixels that see the one-sided wall from inside, the stored Mitsuba
+    reference and the custom render are black; the two-sided wall is lit; and the same scene made two-sided
+    lights the one-sided wall, so that the scene tells the two apart."""
+    scene = load_scene(DEFAULT_SCENES_DIR / "one_sided_diffuse" / SCENE_FILE)
+    reference = load_reference(scene)[0]
+    custom = render_custom(scene, INTERSECTORS["rtg-f32"])
+    walls = {name: np.flatnonzero(reference.hits.index == k) for k, name in enumerate(("one", "two"))}
+    lit_share_min = 0.8  # of a lit wall's pixels: each wall has a ball's shadow on it (11 % on the left one)
+    assert min(len(rows) for rows in walls.values()) > 0.2 * len(reference.hits.index)
+    for name, image in (("reference", reference.radiance), ("custom", custom.radiance)):
+        flat = image.reshape(-1, 3)
+        assert not flat[walls["one"]].any(), f"{name}: the one-sided wall seen from inside is black"
+        assert (flat[walls["two"]].max(axis=1) > 0).mean() > lit_share_min, f"{name}: the two-sided wall is lit"
+    two_sided = dataclasses.replace(scene, materials={n: dataclasses.replace(m, two_sided=True)
+                                                      for n, m in scene.materials.items()})
+    lit = render_custom(two_sided, INTERSECTORS["rtg-f32"]).radiance.reshape(-1, 3)[walls["one"]]
+    assert (lit.max(axis=1) > 0).mean() > lit_share_min, "made two-sided, the left wall is lit"

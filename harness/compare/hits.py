@@ -51,7 +51,7 @@ REFERENCE_PRECISION = "f32"
 REFERENCE_WRONG_SHARE_MAX = 0.01
 """The largest share of the rays that Mitsuba or the oracle hits on which the oracle may contradict a stored
 reference (outside the band and the silhouette limit) before the reference is refused as untrustworthy.
-Measured: Mitsuba is wrong on 0 of the 389,136 primary rays of the 18 shipped scenes, and its entrants
+Measured: Mitsuba is wrong on 0 of the 408,336 primary rays of the 19 shipped scenes, and its entrants
 (``mitsuba-llvm``, ``mitsuba-scalar``) on 0 of the 10^4 rays of every stiff family but ``float32_limits``,
 whose scales of 1e-30 and 1e18 lie outside what a scene may hold (harness/stiff/thresholds.toml: a
 ``wrong_fraction_max`` of 2e-4 is the calibration's margin of 2 rays over 0 wrong). 1 % is fifty times that

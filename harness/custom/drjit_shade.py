@@ -2,9 +2,9 @@
 one JIT kernel per call, for the ``*-drjit`` intersectors.
 
 Same contract as :func:`harness.custom.shade.shade` (numpy in, radiance (N, 3)
-float64 out) and the same model: flat, diffuse, mirror and dielectric spheres;
-point, directional and constant lights; Mitsuba's spawn offsets; path depth
-counted as Mitsuba's ``max_depth``. The differences are of form, not of model:
+float64 out) and the same model: flat, diffuse (two- or one-sided), mirror and
+dielectric spheres; point, directional and constant lights; Mitsuba's spawn
+offsets; path depth counted as Mitsuba's ``max_depth``. The differences are of form, not of model:
 
 * **A loop over path segments, not recursion.** Every material but the two
   specular ones ends a path, and a specular one continues it along exactly one
@@ -19,6 +19,7 @@ counted as Mitsuba's ``max_depth``. The differences are of form, not of model:
   :func:`drjit.select` keeps what applies to it.
 * **Only what the scene needs is traced.** The steps are chosen from the scene
   when the kernel is traced: the environment term only under a constant light,
+  the back-side test only with a one-sided diffuse sphere,
   the flat-emitter test only with flat spheres, normals only where a diffuse or
   specular sphere needs them, one shadow ray per light only over diffuse
   spheres, the path loop only with mirrors or glass and ``max_depth > 1``,
@@ -104,6 +105,9 @@ class _Tracer:
         colours = np.array([x.color for x in materials] + [(0.0, 0.0, 0.0)], dtype=np.float64)
         self.colour = [m.Float64(colours[:, i]) for i in range(3)]
         self.ior = m.Float64(np.array([x.ior for x in materials] + [1.0], dtype=np.float64))
+        one_sided = [not x.two_sided for x in materials]
+        # Traced only when a sphere is one-sided diffuse: the back-side test stays out of every other kernel.
+        self.one_sided = m.Bool(np.array(one_sided + [False])) if any(one_sided) else None
         self.center = [m.Float64(np.append(centers[:, i].astype(np.float64), 0.0)) for i in range(3)]
         self.radius = m.Float64(np.append(radii.astype(np.float64), 1.0))
         env = scene.lights_of("constant")
@@ -182,7 +186,10 @@ class _Tracer:
             p, normal = self.surface(o, d, t, index)
         if self.lit_diffuse:
             albedo = self.vec(*self.table(self.colour, index))
-            radiance += dr.select(more & (kind == DIFFUSE), beta * self.direct(d, p, normal, albedo, rng), 0.0)
+            gathers_here = more & (kind == DIFFUSE)
+            if self.one_sided is not None:  # a one-sided diffuse seen from the back is black (shade's docstring)
+                gathers_here &= ~dr.gather(m.Bool, self.one_sided, index) | (self.dot(normal, d) < 0)
+            radiance += dr.select(gathers_here, beta * self.direct(d, p, normal, albedo, rng), 0.0)
         if self.specular:
             o, d, weight, continues = self.scatter(d, p, normal, index, kind, rng)
             beta = beta * weight

@@ -5,12 +5,17 @@ extended Whitted-style to mirrors and glass.
     the material's colour, seen from outside the sphere (black from inside,
     as Mitsuba's one-sided area emitter that stands for it).
 ``diffuse``
-    Lambertian, two-sided: for each point light
+    Lambertian, two-sided (lit on the side the viewer sees): for each point light
     ``albedo / pi * intensity * max(0, n.l) / distance^2``, for each directional
     light ``albedo / pi * irradiance * max(0, n.l)``, when a shadow ray reaches
     the light (radiance, W sr^-1 m^-2 per RGB channel); under a constant
     environment, one cosine-weighted shadow ray per sample: ``albedo * L_env``
     if it escapes (the cosine and 1/pi cancel against the sampling density).
+    One-sided (``two_sided = false``): the same from outside, black where the
+    viewer is on the back side (``n.d >= 0``, ``n`` the outward normal), as
+    Mitsuba's plain ``diffuse`` (``src/bsdfs/diffuse.cpp``: ``eval`` and
+    ``sample`` return 0 unless ``cos_theta_i > 0``, ``wi`` in the shading frame,
+    which on a sphere is the outward geometric normal); it still occludes.
 ``mirror``
     ``reflectance`` times the radiance along the mirrored ray.
 ``dielectric``
@@ -156,6 +161,7 @@ class NumpyShader:
         self.kinds = np.array([m.type for m in materials] + ["none"])
         self.colours = np.array([m.color for m in materials] + [(0.0, 0.0, 0.0)])
         self.iors = np.array([m.ior for m in materials] + [1.0])
+        self.one_sided = np.array([not m.two_sided for m in materials] + [False])
         env = scene.lights_of("constant")
         self.env = np.asarray(env[0].radiance) if env else None
         self.max_depth = scene.render.max_depth
@@ -207,11 +213,22 @@ class NumpyShader:
         d = rays.directions.astype(np.float64)
         for name, shader in (("diffuse", self._diffuse), ("mirror", self.mirror), ("dielectric", self._dielectric)):
             rows = np.flatnonzero(kind == name)
+            if name == "diffuse" and rows.size and self.scene.lights:
+                rows = rows[self._front_or_two_sided(rows, hits, surface, d)]
             if rows.size and (name != "diffuse" or self.scene.lights):
                 self._pixels = pixels[rows]
                 radiance[rows] = shader(d[rows], surface.p_world[rows], surface.n_world[rows],
                                         self.colours[hits.index[rows]], self.iors[hits.index[rows]], depth)
         return radiance
+
+    def _front_or_two_sided(self, rows, hits, surface, d) -> np.ndarray:
+        """Which of the diffuse ``rows`` gather light: all of a two-sided material; of a one-sided one, those
+        seen from the front, ``n.d < 0`` (Mitsuba's ``cos_theta_i > 0``); the rest stay black."""
+        one_sided = self.one_sided[hits.index[rows]]
+        keep = np.ones(len(rows), dtype=bool)
+        if one_sided.any():
+            keep[one_sided] = _dot(surface.n_world[rows[one_sided]], d[rows[one_sided]]) < 0
+        return keep
 
     def _diffuse(self, d, p, n, albedo, _ior, depth) -> np.ndarray:
         n_face = _face_forward(n, d)

@@ -87,8 +87,12 @@ def _sensor(scene: Scene) -> dict:
 
 
 def _bsdf(material) -> dict:
+    """The Mitsuba BSDF of ``material``. A diffuse one: Mitsuba's ``diffuse`` is one-sided (black from the
+    back), so a two-sided material is wrapped in ``twosided`` and a one-sided one (``two_sided = false``)
+    is the plain ``diffuse``."""
     if material.type == "diffuse":
-        return {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": RGBValue(material.color)}}
+        diffuse = {"type": "diffuse", "reflectance": RGBValue(material.color)}
+        return {"type": "twosided", "bsdf": diffuse} if material.two_sided else diffuse
     if material.type == "mirror":
         return {"type": "conductor", "material": "none", "specular_reflectance": RGBValue(material.color)}
     if material.type == "dielectric":
