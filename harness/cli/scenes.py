@@ -15,8 +15,8 @@ from harness.cli.common import (
     write_out,
 )
 from harness.errors import HarnessError, InputError
-from harness.progress import Progress
 from harness.exit_codes import EXIT_FAIL, EXIT_INPUT, EXIT_PASS, EXIT_STALE
+from harness.progress import Progress
 
 
 def add_parsers(sub) -> None:
@@ -30,10 +30,16 @@ def add_parsers(sub) -> None:
                       help="re-render in memory; report stored references that no longer match (exit 3)")
     dask_option(p, "the renders")
 
-    p = sub.add_parser("export", help="write a scene as Mitsuba 3 XML")
+    p = sub.add_parser("export", help="write a scene as Mitsuba 3 XML, or every file (and the one-line recipe) "
+                                      "that renders its stored reference with Mitsuba alone")
     p.add_argument("name", metavar="NAME")
     p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
-    p.add_argument("-o", "--output", type=Path, default=None, help="file to write (default: stdout)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("-o", "--output", type=Path, default=None,
+                       help="file to write the whole scene to, NAME.xml's content (default: stdout)")
+    where.add_argument("--dir", type=Path, default=None, metavar="DIR",
+                       help="write NAME.xml, the recipe's other files and render_reference.py into DIR, and the "
+                            "recipe as DIR/recipe.txt")
 
     p = sub.add_parser("selftest", help="seeded faults that the gate must catch (exit 1 if one slips through)")
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
@@ -140,17 +146,39 @@ def _check_target(path: Path) -> None:
 
 
 def cmd_export(args) -> int:
-    from harness.reference.scene_spec import scene_spec, to_xml
+    from harness.outputs import check_output_file, check_reports_dir
+    from harness.reference.export import RECIPE_FILE, export_scene
     from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
 
     (scene,) = load_scenes(scene_paths(args.scenes or DEFAULT_SCENES_DIR, [args.name]))
     check_outputs(args, 0)
-    xml = to_xml(scene_spec(scene))
-    if args.output is None:
-        sys.stdout.write(xml)
+    export = export_scene(scene)
+    if args.dir is None:
+        xml = export.files[export.scene_file]
+        if args.output is None:
+            sys.stdout.write(xml)
+        else:
+            write_out(args.output, xml, "-o")
+            print(f"{scene.name}: wrote {args.output}")
+        if export.note:  # on stderr: stdout may be the XML itself
+            print(f"{scene.name}: this XML alone does not render the stored reference: {export.note}; "
+                  f"`harness export {scene.name} --dir DIR` writes the files and the recipe that do",
+                  file=sys.stderr)
         return EXIT_PASS
-    write_out(args.output, xml, "-o")
-    print(f"{scene.name}: wrote {args.output}")
+    texts = {args.dir / name: text for name, text in export.files.items()}
+    texts[args.dir / RECIPE_FILE] = export.recipe_line + "\n"
+    check_reports_dir(args.dir, sum(len(t.encode()) for t in texts.values()), latest=(), option="--dir")
+    for path in texts:  # before any write: nothing is written when one target cannot be
+        check_output_file(path, "--dir")
+    for path, text in texts.items():
+        write_out(path, text, "--dir")
+    print(f"{scene.name}: wrote {', '.join(str(p) for p in texts)}")
+    if export.kind == "plain":
+        print(f"{scene.name}: mi.render(mi.load_file({export.scene_file!r})) renders the stored reference")
+    else:
+        print(f"{scene.name}: {export.scene_file} (the whole scene) alone does not render the stored reference: "
+              f"{export.note}")
+    print(f"{scene.name}: recipe (in {args.dir}, Mitsuba alone): {export.recipe_line}")
     return EXIT_PASS
 
 

@@ -40,15 +40,22 @@ def _render(mi, mi_scene, scene: Scene) -> np.ndarray:
     return np.array(image, dtype=np.float64).reshape(scene.camera.height, scene.camera.width, 3)
 
 
+def light_by_light(scene: Scene) -> bool:
+    """Whether :func:`render_image` renders each light alone and sums: diffuse spheres under several lights,
+    none of them a constant environment (with one, a diffuse scene is Monte Carlo, :mod:`harness.plan`, and
+    rendered whole by :func:`sample_on_rays`). :mod:`harness.reference.export` writes the same split."""
+    return scene.has_diffuse and len(scene.lights) > 1 and not scene.lights_of("constant")
+
+
 def render_image(scene: Scene, variant: str) -> np.ndarray:
     """(height, width, 3) float32 linear RGB, one sample at each pixel centre.
 
     Mitsuba's ``direct`` integrator chooses one emitter at random per sample, so
     with one sample a scene with several lights would be noisy. Light is
     additive: each point light is rendered alone (then the choice is
-    deterministic) and the images are summed, in float64.
+    deterministic) and the images are summed, in float64 (:func:`light_by_light`).
     """
-    if not scene.has_diffuse or len(scene.lights) <= 1 or scene.lights_of("constant"):
+    if not light_by_light(scene):
         mi, mi_scene = load_scene_in_mitsuba(scene, variant)
         return _render(mi, mi_scene, scene).astype(np.float32)
     total = np.zeros((scene.camera.height, scene.camera.width, 3))

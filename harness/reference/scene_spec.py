@@ -1,6 +1,18 @@
 """Scene -> Mitsuba scene description, written once and serialized twice: as the
 dict that ``mi.load_dict`` takes, and as the XML that ``mi.load_file`` takes
-(Mitsuba 3.9 has no dict-to-XML writer).
+(:func:`to_xml`; :mod:`harness.reference.export` decides which files ``harness
+export`` writes).
+
+The XML is written here rather than by Mitsuba 3.9's own writer
+(``mitsuba.parser.parse_dict`` then ``write_string``): that writer puts each
+top-level object's key in a ``name`` attribute, not ``id``, so ``mi.load_file``
+gives the spheres empty ids (the hit sphere could not be named), and it writes
+the camera as a look-at it derives from the matrix (``target = eye +`` the unit
+forward, ``up`` re-orthogonalised) or, with the orthographic scale folded in, as
+a float32 ``matrix``, so the scene's own ``look_at``, ``up`` and ``view_width``
+could not be read back. It does render bit-identically to the dict, where this
+XML's ``lookat`` (composed by the parser in double) gives a camera matrix up to
+2 float32 ulps away, up to 1.2e-5 in a pixel (tests/test_export.py).
 
 Mapping, and why:
 
