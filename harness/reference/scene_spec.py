@@ -20,8 +20,8 @@ Mapping, and why:
   ``near_clip``, so Mitsuba's rays also start on the image plane;
 * noise-free pixel centres: ``box`` filter, ``stratified`` sampler with one
   sample and no jitter;
-* ``diffuse`` -> ``twosided`` ``diffuse`` (Mitsuba's diffuse is one-sided; the
-  custom shader is two-sided);
+* ``diffuse`` -> ``twosided`` ``diffuse`` (Mitsuba's diffuse is one-sided, the
+  harness's is two-sided unless ``two_sided = false``, which exports plain ``diffuse``);
 * ``flat`` -> an ``area`` emitter with the colour as radiance on a black BSDF
   (Mitsuba has no unlit material; the scene validation keeps flat and diffuse
   materials apart, since the emitter would light diffuse spheres);
