@@ -87,7 +87,9 @@ def write_readme(lines: list[str]) -> None:
                             text=True).stdout.strip()
     today = datetime.date.today().isoformat()
     head, rest = readme.read_text().split(MARKER, 1)
-    end = rest.index("\n", rest.index("| all |"))  # the block runs from the marker to the table's last row
+    # The block runs from the marker to the table's last row; the first time there is none yet.
+    last_row, section_end = rest.find("| all |"), rest.find("\n## ")
+    end = rest.index("\n", last_row) if 0 <= last_row < section_end else 0
     body = f"\n\nMeasured {today} on commit `{commit}` (`make mutate`):\n\n" + "\n".join(lines)
     readme.write_text(head + MARKER + body + rest[end:])
     print(f"wrote the scores into {readme}")

@@ -127,11 +127,6 @@ def ulp_unit(origins, centre_distance, precision: str) -> np.ndarray:
     return EPS[precision] * (centre_distance + (norm[:, None] if centre_distance.ndim == 2 else norm))
 
 
-def band_width(origins, centre_distance, precision: str, band_ulps: float = DEFAULT_BAND_ULPS) -> np.ndarray:
-    """``w`` of the module docstring, world units, shaped as ``centre_distance`` (:func:`ulp_unit`)."""
-    return band_ulps * ulp_unit(origins, centre_distance, precision)
-
-
 class _Side:
     """One answer's sphere along each ray (the entrant's or the oracle's): the oracle's gap and centre distance
     there (:meth:`OracleResult.geometry_at`) and the ulp and band widths they give; NaN where it names none."""
