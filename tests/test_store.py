@@ -66,5 +66,37 @@ def test_missing_layers_and_corruption(tmp_path):
     with pytest.raises(ReferenceStoreError, match="missing layers hit.t"):
         read_render(path)
     path.write_bytes(path.read_bytes()[:100])
-    with pytest.raises(ReferenceStoreError, match="unreadable EXR"):
+    with pytest.raises(ReferenceStoreError, match="unreadable EXR") as error:
         read_render(path)
+    assert str(error.value).startswith(f"{path}: ") and error.value.fix == "re-render it with `harness reference`"
+
+
+def test_read_render_takes_the_layers_and_spp_its_header_names(tmp_path, rng):
+    """read_render (the old file `harness reference` replaces) needs what ``harness.layers`` lists (default:
+    hits and RGB) and reads ``harness.spp`` (default 1); each problem names the file, the key and the fix."""
+    path = tmp_path / "r.exr"
+    fix = "re-render it with `harness reference`"
+    render = _render(rng)
+    write_render(path, render, (12, 16), {"layers": "hits rgb", "spp": "64"})
+    back, provenance, _ = read_render(path)
+    assert back.spp == 64 and provenance["layers"] == "hits rgb"
+    write_render(path, render, (12, 16), {})
+    assert read_render(path)[0].spp == 1, "no harness.spp: one sample"
+
+    hits_only = Render(render.hits, render.surface, None)
+    write_render(path, hits_only, (12, 16), {"layers": "hits"})
+    assert read_render(path)[0].radiance is None
+    write_render(path, hits_only, (12, 16), {})
+    with pytest.raises(ReferenceStoreError) as error:
+        read_render(path)
+    assert str(error.value) == f"{path}: missing layers R, G, B (harness.layers); {fix}"
+    write_render(path, render, (12, 16), {"layers": "hits rgb variance"})
+    with pytest.raises(ReferenceStoreError) as error:
+        read_render(path)
+    assert str(error.value) == f"{path}: missing layers var.R, var.G, var.B (harness.layers); {fix}"
+
+    for spp, reason in (("x", "not an integer ('x')"), ("0", "must be >= 1, got 0")):
+        write_render(path, render, (12, 16), {"spp": spp})
+        with pytest.raises(ReferenceStoreError) as error:
+            read_render(path)
+        assert str(error.value) == f"{path}: header harness.spp: {reason}; {fix}", spp

@@ -1,0 +1,124 @@
+"""harness.results: the stiff stage's verdict per cell and its console line, and reading a run folder back.
+
+The stiff outcome is a real one (seeded, 14 rays a sweep value, about 0.3 s): the calibrated rtg-f32 and
+naive-f32 (naive-f32 is just over its `tiny` threshold at this seed) and a plugin that returns the far root
+(outside the required envelope on both families); the variants are that outcome with one list changed."""
+
+from __future__ import annotations
+
+import dataclasses
+import errno
+import json
+from pathlib import Path
+
+import pytest
+
+from harness.entrants import resolve
+from harness.errors import InputError
+from harness.results import (FAIL, PASS, REPORTED, RESULTS_FILE, SCHEMA_VERSION, XFAIL, XPASS, read_results,
+                             stiff_cell_gates)
+from harness.stiff.measure import stiff_stage
+
+SEED, RAYS = 0, 14
+FAR_ROOT = "tests.plugins.faulty:far_root"
+
+
+@pytest.fixture(scope="module")
+def outcome():
+    entrants = [resolve(name) for name in ("rtg-f32", "naive-f32", FAR_ROOT)]
+    return stiff_stage(entrants, ["far", "tiny"], SEED, RAYS)
+
+
+def test_each_cell_is_judged_by_what_gates_its_entrant(outcome):
+    cells = stiff_cell_gates(outcome)
+    assert {key: c["verdict"] for key, c in cells.items()} == {
+        ("rtg-f32", "far"): PASS, ("rtg-f32", "tiny"): PASS, ("naive-f32", "far"): PASS,
+        ("naive-f32", "tiny"): FAIL, (FAR_ROOT, "far"): FAIL, (FAR_ROOT, "tiny"): FAIL}, f"seed {SEED}"
+    naive = cells[("naive-f32", "tiny")]["gate"]
+    limits = outcome.thresholds["naive-f32"]["tiny"]
+    cell = outcome.result.cells[("naive-f32", "tiny")]
+    assert naive == {"by": "thresholds", "checks": [
+        {"metric": "wrong share", "value": cell.wrong_fraction, "limit": limits["wrong_fraction_max"]},
+        {"metric": "ulp p99", "value": cell.ulp_p99, "limit": limits["ulp_p99_max"]}]}
+    far_root = cells[(FAR_ROOT, "far")]["gate"]
+    required = outcome.envelopes[FAR_ROOT]["far"]["required"]
+    sweep = outcome.result.cells[(FAR_ROOT, "far")].sweep
+    wrong = {v: w for v, w in zip(sweep.parameter, sweep.wrong) if v in required and w}
+    assert far_root["by"] == "envelope" and far_root["precision"] == "f64" and far_root["required"] == required
+    assert far_root["errs_at"] == list(wrong) and far_root["wrong_at"] == list(wrong.values()) != []
+
+
+def test_expectations_and_missing_limits_change_the_verdict(outcome):
+    # As stiff_stage makes it: an expected failure moves from the violations to `expected`.
+    flagged = dataclasses.replace(
+        outcome, expected=[{"entrant": FAR_ROOT, "family": "tiny"}],
+        envelope_violations=[v for v in outcome.envelope_violations if v.family != "tiny"],
+        unexpected_passes=[{"entrant": "rtg-f32", "family": "far", "source": "harness.toml"}])
+    cells = stiff_cell_gates(flagged)
+    assert cells[("rtg-f32", "far")]["verdict"] == XPASS and cells[(FAR_ROOT, "tiny")]["verdict"] == XFAIL
+    assert cells[(FAR_ROOT, "far")]["verdict"] == FAIL, "an envelope violation outranks nothing expected"
+
+    # rtg-f32 calibrated on `tiny` only, and without a ulp limit there: one check; `far` reported, not gated.
+    only_share = {"wrong_fraction_max": outcome.thresholds["rtg-f32"]["tiny"]["wrong_fraction_max"]}
+    cells = stiff_cell_gates(dataclasses.replace(outcome, thresholds={"rtg-f32": {"tiny": only_share}}))
+    assert [c["metric"] for c in cells[("rtg-f32", "tiny")]["gate"]["checks"]] == ["wrong share"]
+    assert cells[("rtg-f32", "far")]["verdict"] == REPORTED
+    assert cells[("rtg-f32", "far")]["gate"]["by"] == "none" and "no calibrated thresholds" in \
+        cells[("rtg-f32", "far")]["gate"]["why"]
+    assert cells[("naive-f32", "tiny")]["gate"]["by"] == "envelope", "uncalibrated now: its class's envelope"
+
+    ungated = {**outcome.envelopes, FAR_ROOT: {**outcome.envelopes[FAR_ROOT],
+                                               "far": {**outcome.envelopes[FAR_ROOT]["far"], "gated": False}}}
+    cells = stiff_cell_gates(dataclasses.replace(outcome, envelopes=ungated, envelope_violations=[]))
+    assert cells[(FAR_ROOT, "far")]["verdict"] == REPORTED
+    assert cells[(FAR_ROOT, "far")]["gate"] == {"by": "none", "why": "invalid input not claimed (no HANDLES_INVALID)"}
+
+
+def test_the_console_line_names_the_first_failure_or_what_was_checked(outcome):
+    first = outcome.envelope_violations[0]
+    assert outcome.line() == (f"stiff: FAIL ({len(outcome.envelope_violations)} outside the required envelopes; "
+                              f"first: {first.line()})")
+    thresholds_only = dataclasses.replace(outcome, envelope_violations=[])
+    assert thresholds_only.line() == (f"stiff: FAIL ({len(outcome.violations)} outside thresholds; first: "
+                                      f"{outcome.violations[0].line()})")
+    xpass = [{"entrant": "rtg-f32", "family": "far", "source": "harness.toml: [stiff] rtg-f32"},
+             {"entrant": "naive-f32", "family": "tiny", "source": "elsewhere"}]
+    assert dataclasses.replace(outcome, unexpected_passes=xpass).line() == (
+        "stiff: FAIL (rtg-f32 holds far, expected to fail: update harness.toml: [stiff] rtg-f32)")
+    clean = dataclasses.replace(outcome, envelope_violations=[], violations=[])
+    assert clean.line() == (f"stiff: PASS (2 families; within the required envelopes for {FAR_ROOT}; "
+                            "within the calibrated thresholds of rtg-f32, naive-f32)")
+    one = dataclasses.replace(clean, result=dataclasses.replace(clean.result, families=["far"]),
+                              thresholds={})
+    assert one.line() == f"stiff: PASS (1 family; within the required envelopes for rtg-f32, naive-f32, {FAR_ROOT})"
+
+
+def test_read_results_names_the_file_and_what_is_wrong(tmp_path):
+    assert read_results_error(tmp_path) == f"{tmp_path}: not a run folder (no {RESULTS_FILE})"
+    path = tmp_path / RESULTS_FILE
+    path.write_text("{not json")
+    assert read_results_error(tmp_path).startswith(f"{path}: invalid JSON (")
+    for content, found in (({"schema": SCHEMA_VERSION - 1}, SCHEMA_VERSION - 1), ([1, 2], None), ({}, None)):
+        path.write_text(json.dumps(content))
+        assert read_results_error(tmp_path) == (
+            f"{path}: schema: expected {SCHEMA_VERSION}, got {found!r} "
+            "(written by another version of the harness: run it again)"), content
+    path.write_text(json.dumps({"schema": SCHEMA_VERSION, "verdict": "pass"}))
+    assert read_results(tmp_path) == {"schema": SCHEMA_VERSION, "verdict": "pass"}
+
+
+def test_read_results_reports_a_file_it_cannot_read(tmp_path, monkeypatch):
+    path = tmp_path / RESULTS_FILE
+    path.write_text("{}")
+
+    def denied(self, *args, **kwargs):  # as root, no file mode makes a read fail
+        raise PermissionError(errno.EACCES, "Permission denied")
+
+    monkeypatch.setattr(Path, "read_text", denied)
+    assert read_results_error(tmp_path) == f"{path}: cannot read: Permission denied"
+
+
+def read_results_error(run_dir) -> str:
+    with pytest.raises(InputError) as error:
+        read_results(run_dir)
+    return str(error.value)
