@@ -69,3 +69,13 @@ class MissingReference(ReferenceStoreError):
 
 class StaleReference(ReferenceStoreError):
     """The stored reference was rendered from a different scene content."""
+
+
+class SourceError(InputError):
+    """A scene source in another format (a Mitsuba 3 XML file) cannot be imported: it is malformed, or says
+    something a harness scene cannot represent. The message names the file, the line and the element:
+    ``scene.xml:12: <shape type="obj">: reason``."""
+
+    def __init__(self, path: str | Path, line: int, element: str, reason: str):
+        self.path, self.line, self.element, self.reason = str(path), line, element, reason
+        super().__init__(f"{self.path}:{line}: {element}: {reason}")

@@ -319,6 +319,7 @@ def scene_task(scene: Scene, entrant: tuple, expectation, reference: bytes):
     (its bytes), staged in a temporary folder; ``("ok", result, custom EXR bytes or None)`` or
     ``("error", message)``."""
     from harness.run import run_scene
+    from harness.store import reference_path
 
     root = Path(tempfile.mkdtemp(prefix="harness-fanout-"))
     staged_dir, client_dir = str(root / "scenes"), str(scene.path.parent.parent)
@@ -329,8 +330,8 @@ def scene_task(scene: Scene, entrant: tuple, expectation, reference: bytes):
     try:
         folder = root / "scenes" / scene.path.parent.name
         folder.mkdir(parents=True)
-        (folder / REFERENCE_NAME).write_bytes(reference)
         staged = dataclasses.replace(scene, path=folder / scene.path.name)
+        reference_path(staged).write_bytes(reference)  # reference.exr, or NAME.reference.exr beside NAME.xml
         out_dir = root / "out"
         result = run_scene(staged, _entrant(*entrant), out_dir, expectation=expectation)
         result = dataclasses.replace(result, error=as_client(result.error), fix=as_client(result.fix))

@@ -60,11 +60,20 @@ _STARTED_S = time.time()
 without a writer's id that is older than this belongs to no write of ours."""
 
 
+XML_REFERENCE_SUFFIX = ".reference.exr"
+"""A scene read from a Mitsuba XML file ``NAME.xml`` keeps its reference beside it, ``NAME.reference.exr``
+(several XML scenes can share a folder; a ``scene.toml`` has a folder of its own)."""
+
+
 def reference_path(scene: Scene) -> Path:
+    if scene.path.suffix.lower() == ".xml":
+        return scene.path.with_name(scene.path.stem + XML_REFERENCE_SUFFIX)
     return scene.path.parent / REFERENCE_NAME
 
 
 def refresh_command(scene: Scene) -> str:
+    if scene.path.suffix.lower() == ".xml":
+        return f"harness reference --update {scene.path}"
     return f"harness reference --update {scene.name} --scenes {scene.path.parent.parent}"
 
 
@@ -218,7 +227,7 @@ def load_reference(scene: Scene) -> tuple[Render, dict[str, str]]:
     temporary files of killed writes in the scene's folder are removed first."""
     path = reference_path(scene)
     fix = f"run `{refresh_command(scene)}`"
-    remove_stale_temp_files(path.parent)
+    remove_stale_temp_files(path.parent, path.name)
     provenance, channels = _read_exr(path, fix)
     missing = [k for k in PROVENANCE_KEYS if k not in provenance]
     if missing:

@@ -18,11 +18,11 @@ import sys
 import traceback
 from pathlib import Path
 
-from harness.cli import bench, common, run, scenes, stiff  # noqa: F401  (common first: its clock starts the run)
+from harness.cli import bench, common, importer, run, scenes, stiff  # noqa: F401  (common first: its clock starts the run)
 from harness.errors import HarnessError
 from harness.exit_codes import EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED
 
-MODULES = (run, stiff, scenes, bench)
+MODULES = (run, stiff, scenes, importer, bench)
 COMMANDS = {name: command for module in MODULES for name, command in module.COMMANDS.items()}
 
 

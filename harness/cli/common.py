@@ -21,12 +21,30 @@ STIFF_LATEST = "stiff-latest"
 DEFAULT_REPORTS_DIR = Path("reports")
 
 
-def scenes_option(parser: argparse.ArgumentParser) -> None:
+def scenes_option(parser: argparse.ArgumentParser, xml: bool = False) -> None:
+    """The scene names and ``--scenes``; with ``xml``, Mitsuba XML files too (:func:`xml_scenes`)."""
     from harness.scene_folder import DEFAULT_SCENES_DIR
 
-    parser.add_argument("names", nargs="*", metavar="NAME", help="scene names (default: all)")
+    parser.add_argument("names", nargs="*", metavar="NAME" + ("|SCENE.xml" if xml else ""),
+                        help="scene names (default: all)" + ("; a Mitsuba 3 XML file, imported on the fly" if xml
+                                                              else ""))
     parser.add_argument("--scenes", type=Path, default=DEFAULT_SCENES_DIR, metavar="DIR",
-                        help="folder of <name>/scene.toml (default: the shipped reference_scenes/)")
+                        help="folder of <name>/scene.toml" + (" and <name>.xml" if xml else "")
+                        + " (default: the shipped reference_scenes/)")
+
+
+def xml_scenes(args) -> list:
+    """The scenes a command that reads Mitsuba XML names: its ``names`` in ``--scenes`` (folders and
+    ``*.xml`` files) and the XML files it names by path, each imported by Mitsuba's parser
+    (:func:`harness.reference.xml_import.load_xml_scene`), all validated before anything runs."""
+    from harness.scene_folder import is_xml, load_scenes, scene_paths
+
+    paths = scene_paths(args.scenes, args.names, xml=True)
+    if not any(is_xml(p) for p in paths):
+        return load_scenes(paths)
+    from harness.reference.xml_import import load_xml_scene
+
+    return load_scenes(paths, load_xml_scene)
 
 
 def intersector_options(parser: argparse.ArgumentParser, help_text: str) -> None:

@@ -23,6 +23,7 @@ from harness.cli.common import (
     scenes_option,
     shown_path,
     write_out,
+    xml_scenes,
 )
 from harness.errors import InputError
 from harness.progress import Progress
@@ -31,7 +32,7 @@ from harness.exit_codes import EXIT_PASS
 
 def add_parsers(sub) -> None:
     p = sub.add_parser("run", help="compare the custom renderer with the stored references")
-    scenes_option(p)
+    scenes_option(p, xml=True)
     intersector_options(p, "registered intersector (see `harness intersectors`) or a plugin function; repeat "
                            "for several, each judged on every scene (the index shows a scene x intersector matrix)")
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR",
@@ -75,12 +76,15 @@ def cmd_run(args) -> int:
     from harness.project import load_project
     from harness.report import ci, console
     from harness.report.junit import junit_xml
-    from harness.scene_folder import load_scenes, scene_paths
+    from harness.scene_folder import is_xml
     from harness.suite import run_matrix, run_suite, shard_of, shard_record
 
     import_seconds = time.perf_counter() - STARTED  # interpreter start excluded; the imports are most of it
     shard = _parse_shard(args.shard) if args.shard is not None else None  # `--shard=` is an error, not "all"
-    scenes = load_scenes(scene_paths(args.scenes, args.names))
+    if shard and any(is_xml(name) for name in args.names):
+        raise InputError("--shard: give XML scenes through --scenes DIR, not by path (each shard's merge finds "
+                         "its scenes in that folder)")
+    scenes = xml_scenes(args)
     project = load_project(args.config)
     _check_expected_scenes(project, args.scenes)
     baseline_path = args.baseline or (project.baseline if project.baseline and project.baseline.is_file() else None)
@@ -101,7 +105,9 @@ def cmd_run(args) -> int:
     print(header, flush=True)  # before the progress on stderr
     sweep = args.reports / SWEEP_LATEST
     options = dict(stiff=not args.no_stiff,
-                   refresh_command=f"harness reference --update --scenes {shlex.quote(str(args.scenes))}",
+                   refresh_command="harness reference --update " + (
+                       " ".join(shlex.quote(n) for n in args.names) if any(is_xml(n) for n in args.names)
+                       else f"--scenes {shlex.quote(str(args.scenes))}"),
                    sweep_dir=sweep if (sweep / "sweep.html").is_file() else None, import_seconds=import_seconds,
                    project=project, baseline=baseline, baseline_file=str(baseline_path or ""))
     with fanout_of(args) as options["fanout"]:  # --dask: the scenes and families on a cluster
@@ -136,13 +142,14 @@ def cmd_run(args) -> int:
     if args.junit:
         write_out(args.junit, junit_xml(outcome.summary, parts), "--junit")
     entries = [(suite.summary["intersector"], suite.summary) for suite in suites]
+    files = {scene.name: scene.path for scene in scenes}
     extras = [f"{part} ({name})" if len(suites) > 1 else part
               for name, summary in entries for part in console.run_extras(summary)]
     tally = console.tally_line([r["status"] for _, summary in entries for r in summary["scenes"]],
                                time.perf_counter() - STARTED, extras)
     report_to_ci(ci.step_summary("harness run: " + outcome.summary["verdict"].upper(), entries, tally, header,
                                  str(outcome.index)),
-                 ci.annotations(entries, lambda scene: args.scenes / scene / "scene.toml"))
+                 ci.annotations(entries, lambda scene: files.get(scene, args.scenes / scene / "scene.toml")))
     print(tally)
     print(f"report: {outcome.index}")
     return outcome.exit_code
@@ -151,9 +158,9 @@ def cmd_run(args) -> int:
 def _check_expected_scenes(project, scenes_dir: Path) -> None:
     """Every scene a project's expectation names is a scene of the folder."""
     from harness.errors import ConfigError
-    from harness.scene_folder import scene_paths
+    from harness.scene_folder import scene_name, scene_paths
 
-    available = {p.parent.name for p in scene_paths(scenes_dir)}
+    available = {scene_name(p) for p in scene_paths(scenes_dir, xml=True)}
     for e in project.expectations:
         if e.scene is not None and e.scene not in available:
             raise ConfigError(project.path, e.source.split(": ", 1)[1] + ".scene",

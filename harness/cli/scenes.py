@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from pathlib import Path
@@ -13,6 +14,7 @@ from harness.cli.common import (
     fanout_of,
     scenes_option,
     write_out,
+    xml_scenes,
 )
 from harness.errors import HarnessError, InputError
 from harness.progress import Progress
@@ -21,7 +23,7 @@ from harness.exit_codes import EXIT_FAIL, EXIT_INPUT, EXIT_PASS, EXIT_STALE
 
 def add_parsers(sub) -> None:
     p = sub.add_parser("reference", help="render and store Mitsuba references (refused when CI is set)")
-    scenes_option(p)
+    scenes_option(p, xml=True)
     p.add_argument("--variant", default=None, help="Mitsuba variant (default: llvm_ad_rgb, else scalar_rgb)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--missing", action="store_true", help="render only the references that are absent")
@@ -46,7 +48,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--reports", type=Path, default=DEFAULT_REPORTS_DIR, metavar="DIR")
 
     p = sub.add_parser("scenes", help="list the scenes with the stages each needs")
-    p.add_argument("--scenes", type=Path, default=None, metavar="DIR")
+    p.add_argument("--scenes", type=Path, default=None, metavar="DIR",
+                   help="folder of <name>/scene.toml and <name>.xml (default: the shipped reference_scenes/)")
     sub.add_parser("intersectors", help="list the registered intersectors")
 
 
@@ -58,7 +61,6 @@ def cmd_reference(args) -> int:
     from harness.reference.workflow import diff_references
     from harness.results import worst_exit_code
     from harness.run import require_exact_hit
-    from harness.scene_folder import load_scenes, scene_paths
     from harness.store import check_reference, load_reference, read_render, reference_path, write_render
 
     writes = not args.check
@@ -67,7 +69,7 @@ def cmd_reference(args) -> int:
                          "on a developer's machine (run it there and commit the result; --check is allowed)")
     if args.update and not args.names:
         raise InputError("harness reference --update: name the scenes to update")
-    scenes = load_scenes(scene_paths(args.scenes, args.names))
+    scenes = xml_scenes(args)
     for scene in scenes:  # a scene that tests nothing gets no reference either
         require_exact_hit(scene)
     if args.missing:
@@ -202,9 +204,9 @@ def cmd_sensitivity(args) -> int:
 
 def cmd_scenes(args) -> int:
     from harness.plan import plan_scene
-    from harness.scene_folder import DEFAULT_SCENES_DIR, load_scenes, scene_paths
+    from harness.scene_folder import DEFAULT_SCENES_DIR
 
-    scenes = load_scenes(scene_paths(args.scenes or DEFAULT_SCENES_DIR))
+    scenes = xml_scenes(argparse.Namespace(scenes=args.scenes or DEFAULT_SCENES_DIR, names=[]))
     width = max(len(s.name) for s in scenes)
     for scene in scenes:
         plan = plan_scene(scene)

@@ -20,7 +20,7 @@ from harness.errors import ShardError, StaleShard
 from harness.outputs import kind_of
 from harness.results import RESULTS_FILE, STATUS_ORDER
 from harness.scene import NAME_RE
-from harness.scene_folder import SCENE_FILE, scene_file_hash, share_of
+from harness.scene_folder import SCENE_FILE, scene_file_hash, scene_file_in, share_of
 from harness.scene_limits import RESERVED_SCENE_NAMES
 
 VERDICTS = (results_layer.PASS, results_layer.FAIL, results_layer.ERROR)
@@ -279,7 +279,7 @@ def check_fresh(shards: list[Shard]) -> None:
         if not folder.is_dir():
             continue  # the scenes are not on this machine: the shards agree with one another, checked above
         for name, digest in record["plan"].items():
-            path = folder / name / SCENE_FILE
+            path = scene_file_in(folder, name)
             if share_of(name, record["n"]) == shard.k and scene_file_hash(path) != digest:
                 raise StaleShard(f"{path}: (scene file): changed since shard {shard.label} ran it ({shard.file}): "
                                  "a stale shard; run the shards again")
