@@ -100,7 +100,7 @@ def cmd_run(args) -> int:
     intersectors = resolve_intersectors(args, specs)
     header = console.header_line(harness_version=__version__, mitsuba=mitsuba_text(),
                                  intersectors=[i.name for i in intersectors], scenes=len(scenes),
-                                 scenes_dir=shown_path(args.scenes),
+                                 scenes_dir=_shown_source(args),
                                  note=f"shard {shard[0]}/{shard[1]}" if shard else "")
     print(header, flush=True)  # before the progress on stderr
     sweep = args.reports / SWEEP_LATEST
@@ -153,6 +153,16 @@ def cmd_run(args) -> int:
     print(tally)
     print(f"report: {outcome.index}")
     return outcome.exit_code
+
+
+def _shown_source(args) -> str:
+    """Where the scenes come from, for the header: ``--scenes``, or the folder of the XML files named alone."""
+    from harness.scene_folder import is_xml
+
+    if args.names and all(is_xml(n) for n in args.names):
+        folders = {str(Path(n).parent) for n in args.names}
+        return shown_path(folders.pop()) if len(folders) == 1 else ", ".join(shown_path(n) for n in args.names)
+    return shown_path(args.scenes)
 
 
 def _check_expected_scenes(project, scenes_dir: Path) -> None:

@@ -71,8 +71,8 @@ def convert(root: Node, source: Path, defines: dict[str, str]) -> Imported:
                 flats.append((shape, bsdf))
         else:
             table = plugins.material(bsdf)
-            key, hint, origin = ("bsdf", bsdf.index if bsdf else None), (bsdf.id if bsdf else "default"), \
-                bsdf or shape
+            key, hint = ("bsdf", bsdf.index if bsdf else None), (bsdf.id if bsdf else "default")
+            origin = bsdf.nested()[0] if bsdf is not None and bsdf.plugin == "twosided" else bsdf or shape
         if key not in tables:
             tables[key], hints[key] = table, hint
             where[f"(material {len(keys)})"] = origin
