@@ -268,7 +268,7 @@ REFUSALS = {
                           "non-uniform scale"),
     "shear": (dict(shapes=SHEAR), ('<shape type="sphere">', '<transform name="to_world">'), '<shape type="sphere"> to_world', "shear"),
     "textured reflectance": (dict(bsdf=TEXTURED), "<texture", '<texture type="checkerboard">', "textured"),
-    "mesh": (dict(shapes=MESH), '<shape type="obj">', '<shape type="obj">', "only spheres"),
+    "mesh": (dict(shapes=MESH), '<shape type="obj">', '<shape type="obj">', "only spheres are imported"),
     "unsupported BSDF": (dict(bsdf='    <bsdf type="roughplastic" id="white"/>\n'), "roughplastic",
                          '<bsdf type="roughplastic" id="white">', "no harness counterpart"),
     "unsupported emitter": (dict(emitters='    <emitter type="spot"/>\n'), "spot", '<emitter type="spot">',

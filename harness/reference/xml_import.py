@@ -145,7 +145,7 @@ def render_settings(node: Node | None, root: Node, types: set[str], flats: list,
                            "follows mirrors and glass to its scene's max_depth; set max_depth", param)
         render["max_depth"] = depth
     elif "diffuse" in types and lit and not (kind == "direct" or depth == 2):
-        how = "an unbounded" if depth < 0 else f"a max_depth of {depth}"
+        how = "an unbounded max_depth" if depth < 0 else f"a max_depth of {depth}"
         raise at.error(f"the path integrator with {how} " + (
             "sees no light on diffuse spheres" if depth == 1 else "adds diffuse interreflection") +
             ", which the harness's shading (direct light only) does not: use <integrator type=\"direct\"/> or "
@@ -153,8 +153,8 @@ def render_settings(node: Node | None, root: Node, types: set[str], flats: list,
     if flats and not (kind == "path" and depth == 1):
         shape, bsdf = flats[0]
         reason = ("an emitting sphere is a flat colour only on a black BSDF (<bsdf type=\"diffuse\"> of "
-                  "reflectance 0), or with max_depth 1, where nothing but emission is seen: this one's "
-                  + ("is Mitsuba's default, a diffuse of reflectance 0.5" if bsdf is None else "reflects light"))
+                  "reflectance 0), or with max_depth 1, where nothing but emission is seen: this one "
+                  + ("has Mitsuba's default, a diffuse of reflectance 0.5" if bsdf is None else "reflects light"))
         raise (bsdf or shape).error(reason)
     return render
 

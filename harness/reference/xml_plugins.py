@@ -116,8 +116,7 @@ def colour(node: Node, name: str, default: float) -> tuple[float, float, float]:
     (``400:0.5, 700:0.5`` becomes (0.4977, 0.4999, 0.4975))."""
     if name in node.objects:
         texture = node.objects[name]
-        raise texture.error(f"{name}: a textured {name} ({texture.plugin}) cannot be represented: a harness "
-                            "colour is one RGB value")
+        raise texture.error(f"a textured {name} cannot be represented: a harness colour is one RGB value")
     if name not in node.params:
         return (float(default),) * 3
     kind, value = node.params[name]
@@ -180,7 +179,7 @@ def sphere(shape: Node) -> tuple[list[float], float, Node | None, Node | None]:
     then the centre is the image of the origin and the radius the length of the image of the x axis:
     src/shapes/sphere.cpp), in double precision."""
     if shape.plugin != "sphere":
-        raise shape.error(f"only spheres can be imported (a {shape.plugin!r} shape has no harness counterpart)")
+        raise shape.error(f"the shape {shape.plugin!r} has no harness counterpart (only spheres are imported)")
     check_params(shape, {"center", "radius", "to_world", "flip_normals"}, {"bsdf", "emitter"})
     if boolean(shape, "flip_normals", False):
         raise shape.error("inward-facing normals cannot be represented: a harness sphere faces outwards",
