@@ -67,6 +67,21 @@ def test_run_equals_a_local_run(tmp_path, cluster, capsys):
         assert got[name] == expected[name], name
 
 
+def test_an_xml_scene_runs_as_a_local_run(tmp_path, cluster, capsys):
+    """A Mitsuba XML scene (its reference NAME.reference.exr beside it) staged on the workers as a scene.toml
+    is: the same records and EXRs as a local run."""
+    folder = tmp_path / "xml"
+    folder.mkdir()
+    shutil.copyfile(ROOT / "tests" / "data" / "mitsuba_xml" / "mirror_and_lights.xml", folder / "mirror.xml")
+    assert main(["reference", str(folder / "mirror.xml")]) == 0
+    args = ["run", "--scenes", str(folder), "--no-stiff"]
+    local = main([*args, "--reports", str(tmp_path / "local")])
+    fanned = main([*args, "--reports", str(tmp_path / "dask"), "--dask", cluster])
+    assert (local, fanned) == (0, 0), capsys.readouterr()
+    expected, got = _files((tmp_path / "local" / "latest").resolve()), _files((tmp_path / "dask" / "latest").resolve())
+    assert sorted(got) == sorted(expected) and got == expected
+
+
 def test_stiff_equals_a_local_run(tmp_path, cluster, capsys):
     args = ["stiff", "--rays", "300", "--intersector", "rtg-f32", "--intersector", "naive-f32",
             "--family", "far", "--family", "grazing", "--family", "invalid"]
