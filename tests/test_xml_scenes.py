@@ -196,3 +196,18 @@ def test_an_export_that_names_its_materials_comes_back_exactly(tmp_path, name):
     path.write_text(_named_export(scene))
     imported = load_xml_scene(path)
     assert imported.content_hash == scene.content_hash, (name, imported, scene)
+
+
+def test_shards_of_an_xml_folder_merge(xml_folder, tmp_path, capsys):
+    """``--shard`` over a folder of XML files, merged: each shard's scene files are found again in the folder
+    (``NAME.xml``, not ``NAME/scene.toml``), so nothing is stale; XML files named by path are refused."""
+    assert main(["reference", "--scenes", str(xml_folder)]) == 0
+    runs = []
+    for k in (1, 2):
+        reports = tmp_path / f"shard{k}"
+        assert main(["run", "--scenes", str(xml_folder), "--no-stiff", "--shard", f"{k}/2",
+                     "--reports", str(reports)]) == 0, capsys.readouterr()
+        runs.append(str((reports / "latest").resolve()))
+    assert main(["merge", *runs, "--reports", str(tmp_path / "merged")]) == 0, capsys.readouterr()
+    assert main(["run", str(xml_folder / "glass_ball.xml"), "--shard", "1/2"]) == 2
+    assert "--shard: give XML scenes through --scenes DIR" in capsys.readouterr().err

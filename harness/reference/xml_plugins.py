@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.errors import SourceError
 from harness.reference.xml_source import Node, Spectrum, authored_lookat
 
 SIMILARITY_TOL = 1e-10
