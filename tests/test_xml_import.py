@@ -376,3 +376,26 @@ def test_mitsubas_defaults_are_what_the_import_assumes(mitsuba_variant):
     sphere = mi.load_dict({"type": "sphere"})
     assert list(sphere.bbox().center()) == list(d["sphere.center"])
     assert list(sphere.bbox().extents()) == [2 * d["sphere.radius"]] * 3
+
+
+def test_an_included_file_is_read_and_its_refusals_name_it(tmp_path):
+    """``<include>`` (Mitsuba's parser follows it): the included BSDF is used, and a refusal there names the
+    included file and its line."""
+    parts = tmp_path / "parts"
+    parts.mkdir()
+    (parts / "materials.xml").write_text('<scene version="3.0.0">\n' + BSDF + "</scene>\n")
+    text = scene_xml(bsdf='    <include filename="parts/materials.xml"/>\n')
+    path = write(tmp_path, text)
+    assert load_xml_scene(path).materials["white"].color == (0.8, 0.8, 0.8)
+    (parts / "materials.xml").write_text('<scene version="3.0.0">\n' + BRIGHT + "</scene>\n")
+    with pytest.raises(SourceError) as refused:
+        load_xml_scene(path)
+    assert str(refused.value).startswith(f"{parts / 'materials.xml'}:4: <bsdf type=\"diffuse\"> reflectance: "
+                                         "must be <= 1"), str(refused.value)
+
+
+def test_a_file_name_that_cannot_name_a_scene_is_refused(tmp_path):
+    path = write(tmp_path, scene_xml(), "my scene.xml")
+    with pytest.raises(InputError, match=r"my scene\.xml: \(scene name\): the file's name "
+                       r"\(without \.xml\) 'my scene' must be"):
+        load_xml_scene(path)

@@ -202,7 +202,11 @@ def load_xml_scene(path: Path, defines: dict[str, str] | None = None) -> Scene:
     path = Path(path)
     defines = dict(defines or {})
     imported = convert(read_source(path, defines), path, defines)
-    scene = validate(imported, path.parent / path.stem / "scene.toml")
+    try:
+        scene = validate(imported, path.parent / path.stem / "scene.toml")
+    except SceneError as e:  # the name: the file's stem stands where a scene.toml's folder name would
+        raise SceneError(path, "(scene name)", e.reason.replace("the scene's folder name", "the file's name "
+                                                                "(without .xml)")) from None
     return dataclasses.replace(scene, path=path)
 
 
