@@ -231,6 +231,7 @@ def cmd_merge(args) -> int:
     from harness.report import ci, console
     from harness.report.junit import junit_xml
     from harness.report.merge import plan_merge, write_merge
+    from harness.scene_folder import scene_file_in
 
     # Everything read, checked and rendered before anything is written: an error writes nothing at all.
     try:
@@ -270,7 +271,7 @@ def cmd_merge(args) -> int:
                                where=f"of machine time over {len(merge.shards)} shards")
     entries = [(summary["intersector"], summary)]
     report_to_ci(ci.step_summary("harness merge: " + summary["verdict"].upper(), entries, tally, header, str(index)),
-                 ci.annotations(entries, lambda scene: scenes_dir / scene / "scene.toml"))
+                 ci.annotations(entries, lambda scene: scene_file_in(scenes_dir, scene)))
     print(tally)
     print(f"report: {index}")
     return results.exit_code(summary)
