@@ -131,6 +131,10 @@ def test_the_files_mean_what_mitsuba_says(xml_folder):
     assert glass.render.max_depth == 6 and not glass.render.antialias
     mirror = load_xml_scene(xml_folder / "mirror_and_lights.xml", {"max_depth": "5"})
     assert mirror.render.max_depth == 5 and mirror.material_of(1) == Material("red", "flat", (0.9, 0.15, 0.1))
+    pair = load_xml_scene(xml_folder / "antialiased_pair.xml")
+    assert pair.render.antialias and pair.render.reference_spp == 256  # independent, $spp: the pixel's area
+    assert load_xml_scene(xml_folder / "antialiased_pair.xml", {"spp": "64"}).render.reference_spp == 64
+    assert pair.lights[0].irradiance == (3.0, 3.0, 3.0)
     ortho = load_xml_scene(xml_folder / "orthographic_sun.xml")
     assert ortho.camera.view_width == 6.0 and ortho.spheres[1].center == (-1.5, 0.8, 0.0)
     assert ortho.spheres[1].radius == 0.8
