@@ -2,7 +2,7 @@
 that know where they were written.
 
 Mitsuba's parser does the XML: ``<default>`` parameters and ``-D`` style overrides (``$spp``), ``<ref>``
-and nested objects, ``<include>``, unit conversions, version upgrades, and every value's type (an ``rgb``, a
+and nested objects, ``<include>``, version upgrades, and every value's type (an ``rgb``, a
 uniform or sampled ``spectrum``, a ``transform`` composed from ``lookat``/``scale``/``rotate``/
 ``translate``/``matrix`` in double precision). :func:`read_source` runs it (``parse_file``,
 ``transform_upgrade``, ``transform_resolve_references``) and turns its ``ParserState`` into :class:`Node`
@@ -171,12 +171,12 @@ def read_source(path: Path, defines: dict[str, str] | None = None) -> Node:
     ``defines`` overriding its ``<default>`` parameters as ``mitsuba -D name=value`` does."""
     from harness.reference.mitsuba_env import load_mitsuba
 
-    mi = load_mitsuba(PARSE_VARIANT)  # a variant must be active for the parser to hand out transforms
-    from mitsuba import parser as mi_parser
-
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file" if not path.exists() else f"{path}: not a regular file")
+    mi = load_mitsuba(PARSE_VARIANT)  # a variant must be active for the parser to hand out transforms
+    from mitsuba import parser as mi_parser
+
     config = mi_parser.ParserConfig(PARSE_VARIANT)
     try:
         state = mi_parser.parse_file(config, str(path), **{k: str(v) for k, v in (defines or {}).items()})
