@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ast
 import runpy
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
@@ -168,7 +169,8 @@ def test_stdout_and_o_say_when_the_file_alone_is_not_the_reference(tmp_path, cap
     assert main(["export", "glass_ball", "-o", str(tmp_path / "g.xml")]) == 0
     captured = capsys.readouterr()
     assert "wrote" in captured.out and "pixel's centre ray" in captured.err
-    assert 'type="independent"' in (tmp_path / "g.xml").read_text()
+    sampler = ET.fromstring((tmp_path / "g.xml").read_text()).find("sensor/sampler")
+    assert sampler.get("type") == "stratified", "the pixel centre: reference_spp goes on the recipe's line"
 
 
 def test_a_dir_that_is_a_file_is_refused_and_nothing_written(tmp_path, capsys):

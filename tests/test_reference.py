@@ -13,7 +13,7 @@ from harness.plan import plan_scene
 from harness.reference.export import export_spec
 from harness.reference.mitsuba_env import load_mitsuba
 from harness.reference.render import SEED, SPP, render_reference
-from harness.reference.scene_spec import scene_spec, sphere_index_of, to_mitsuba_dict, to_xml
+from harness.reference.scene_spec import material_ids, scene_spec, sphere_index_of, to_mitsuba_dict, to_xml
 from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.store import load_reference
@@ -48,7 +48,7 @@ def test_exported_xml_renders_like_the_dict(name, tmp_path, mitsuba_variant, cap
     scene = load_scene(DEFAULT_SCENES_DIR / name / SCENE_FILE)
     xml_path = tmp_path / f"{name}.xml"
     assert main(["export", name, "-o", str(xml_path)]) == 0
-    assert xml_path.read_text() == to_xml(export_spec(scene))
+    assert xml_path.read_text() == to_xml(export_spec(scene), material_ids(scene))
     mi = load_mitsuba(mitsuba_variant)
     from_dict = mi.load_dict(to_mitsuba_dict(export_spec(scene), mi))
     from_xml = mi.load_file(str(xml_path))

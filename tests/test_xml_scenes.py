@@ -52,30 +52,18 @@ def _canonical(scene, sampling: bool) -> tuple:
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_import_of_the_export_is_the_same_scene(tmp_path, capsys, name):
-    """``harness export NAME -o X.xml`` then the import: the same content hash. Where the export leaves out
-    what the hash holds (material names: no BSDF ``id``; antialiasing: a pixel-centre sampler for an
-    antialiased scene, or the reverse) every other part must still match, and the test is an expected
-    failure naming the gap, until the export carries it."""
+    """``harness export NAME -o X.xml`` then the import: the same content hash (camera, spheres, materials by
+    name, lights, depth and sampling), and what the sampler says read from the XML by hand."""
     scene = load_scene(DEFAULT_SCENES_DIR / name / "scene.toml")
     path = tmp_path / f"{name}.xml"
     assert main(["export", name, "-o", str(path)]) == 0, capsys.readouterr().err
     text = path.read_text()
+    assert _pixel_centres(text) != scene.render.antialias, name
+    named = [bsdf.get("id") for bsdf in ET.fromstring(text).findall("bsdf")]
+    assert sorted(named) == sorted({s.material for s in scene.spheres}), name
     imported = load_xml_scene(path)
-    gaps = []
-    unnamed = sorted({s.material for s in scene.spheres if f'id="{s.material}"' not in text})
-    if unnamed:
-        gaps.append(f"the export names no BSDF for material {', '.join(unnamed)}")
-    if _pixel_centres(text) == scene.render.antialias:
-        gaps.append("the export's sampler says " + ("pixel centres" if scene.render.antialias else
-                                                    "pixel areas") + " (antialias = "
-                    f"{str(scene.render.antialias).lower()})")
-    if not gaps:
-        assert imported.content_hash == scene.content_hash, (name, imported, scene)
-        return
-    sampling_carried = _pixel_centres(text) != scene.render.antialias
-    assert _canonical(imported, sampling_carried) == _canonical(scene, sampling_carried), name
-    assert imported.render.antialias == (not _pixel_centres(text)), name
-    pytest.xfail("; ".join(gaps))
+    assert _canonical(imported, True) == _canonical(scene, True), name
+    assert imported.content_hash == scene.content_hash, (name, imported, scene)
 
 
 @pytest.fixture

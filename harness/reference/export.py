@@ -3,8 +3,10 @@ reference from those files with Mitsuba alone (:mod:`harness.reference.recipe`, 
 ``render_reference.py``).
 
 ``NAME.xml`` is always the whole scene (every light), as :func:`~harness.reference.scene_spec.scene_spec`
-describes it, with the sampler the reference is rendered with: ``stratified``, one sample, no jitter, for a
-deterministic scene; ``independent`` with ``reference_spp`` samples for a Monte Carlo one. How the reference
+describes it, each material a BSDF named by its ``id`` and shared by ``<ref>`` (so that ``harness import``
+gets the same scene back), with the sampler the reference is rendered with: ``stratified``, one sample, no
+jitter (the pixel centre) for a deterministic or a pixel-centre Monte Carlo scene; ``independent`` with
+``reference_spp`` samples for an antialiased one (:func:`export_spec`). How the reference
 is rendered (:mod:`harness.reference.render`) decides the recipe, one of :data:`KINDS`:
 
 ``plain``           ``mi.render(mi.load_file("NAME.xml"))``. Deterministic scenes with at most one light,
@@ -31,7 +33,7 @@ from pathlib import Path
 
 from harness.plan import plan_scene
 from harness.reference.render import light_by_light
-from harness.reference.scene_spec import scene_spec, to_xml
+from harness.reference.scene_spec import material_ids, scene_spec, to_xml
 from harness.scene import Scene
 
 KINDS = ("plain", "light_by_light", "pixel_centres")
@@ -74,10 +76,12 @@ class Export:
 
 def export_spec(scene: Scene, light_indices: list[int] | None = None) -> dict:
     """:func:`~harness.reference.scene_spec.scene_spec` with the sampler of the reference: an ``independent``
-    one with ``reference_spp`` samples where the scene is Monte Carlo (the spec's own, ``stratified`` with one
-    sample and no jitter, is the deterministic reference's)."""
+    one with ``reference_spp`` samples where the scene is antialiased Monte Carlo (its samples cover the pixel).
+    Elsewhere the spec's own, ``stratified`` with one sample and no jitter: the pixel centre, as the
+    deterministic reference and a pixel-centre Monte Carlo one sample (the latter's ``reference_spp``, which
+    Mitsuba's samplers cannot say together with the centre, goes on the recipe's line as ``--spp``)."""
     spec = scene_spec(scene, light_indices)
-    if plan_scene(scene).has("monte_carlo"):
+    if kind_of(scene) == "plain" and plan_scene(scene).has("monte_carlo"):
         spec["sensor"]["sampler"] = {"type": "independent", "sample_count": scene.render.reference_spp}
     return spec
 
@@ -101,12 +105,13 @@ def export_scene(scene: Scene) -> Export:
     """Every file ``harness export --dir`` writes for ``scene``, and the recipe."""
     kind = kind_of(scene)
     name = scene.name
-    files = {f"{name}.xml": to_xml(export_spec(scene))}
+    ids = material_ids(scene)
+    files = {f"{name}.xml": to_xml(export_spec(scene), ids)}
     rendered = [f"{name}.xml"]
     note = ""
     if kind == "light_by_light":
         rendered = [f"{name}.light_{k:03d}.xml" for k in range(len(scene.lights))]
-        files.update({file: to_xml(export_spec(scene, [k])) for k, file in enumerate(rendered)})
+        files.update({file: to_xml(export_spec(scene, [k]), ids) for k, file in enumerate(rendered)})
         note = (f"it holds all {len(scene.lights)} lights and Mitsuba's direct integrator picks one at random "
                 f"per sample, so one sample per pixel is one light's share; the reference renders each light "
                 f"alone and sums ({', '.join(rendered)})")
@@ -115,6 +120,6 @@ def export_scene(scene: Scene) -> Export:
                 f"mi.render spreads them over the pixel's area (box filter), which moves the mean of every pixel "
                 f"an edge crosses beyond the z-test; the recipe samples the centres (--pixel-centres)")
     files[RECIPE_SCRIPT] = recipe_source()
-    recipe = ["python", RECIPE_SCRIPT] + (["--pixel-centres"] if kind == "pixel_centres" else []) + rendered + [
-        "-o", f"{name}.exr"]
+    centres = ["--pixel-centres", "--spp", str(scene.render.reference_spp)] if kind == "pixel_centres" else []
+    recipe = ["python", RECIPE_SCRIPT, *centres, *rendered, "-o", f"{name}.exr"]
     return Export(name, kind, files, recipe, note)

@@ -66,6 +66,12 @@ class LookAt:
     """Applied first, in camera space (the orthographic camera's extent)."""
 
 
+@dataclass(frozen=True)
+class Ref:
+    """A reference to an object written elsewhere in the file by its ``id`` (XML only)."""
+    id: str
+
+
 def sphere_index_of(shape_id: str) -> int:
     return int(shape_id.rsplit("_", 1)[1])
 
@@ -165,14 +171,31 @@ def _triple(v) -> str:
     return ", ".join(_fmt(x) for x in v)
 
 
-def to_xml(spec: dict) -> str:
-    """The spec as a Mitsuba 3 XML scene file."""
+def to_xml(spec: dict, material_of: dict[str, str] | None = None) -> str:
+    """The spec as a Mitsuba 3 XML scene file. ``material_of``: shape key -> the harness material's name; each
+    named BSDF is then written once at the top with that ``id`` and the shapes refer to it (``<ref>``), as
+    Mitsuba's own scenes share materials, so that an import gets the names back (the content hash holds them)."""
     root = ET.Element("scene", version="3.0.0")
+    material_of = material_of or {}
+    written = set()
     for key, value in spec.items():
-        if key != "type":
-            _add(root, key, value, top_level=True)
+        name = material_of.get(key)
+        if name is not None and name not in written:
+            _add(root, "bsdf", value["bsdf"], element_id=name)
+            written.add(name)
+    for key, value in spec.items():
+        if key == "type":
+            continue
+        if key in material_of:
+            value = {**value, "bsdf": Ref(material_of[key])}
+        _add(root, key, value, top_level=True)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode") + "\n"
+
+
+def material_ids(scene: Scene) -> dict[str, str]:
+    """Shape key of :func:`scene_spec` -> its sphere's material name, for :func:`to_xml`."""
+    return {SPHERE_ID.format(k): sphere.material for k, sphere in enumerate(scene.spheres)}
 
 
 _PLUGIN_TAGS = {"integrator", "sensor", "sampler", "film", "rfilter", "bsdf", "emitter", "shape"}
@@ -186,12 +209,16 @@ def _plugin_tag(key: str, value: dict) -> str:
     return "emitter"
 
 
-def _add(parent: ET.Element, key: str, value, top_level: bool = False) -> None:
-    if isinstance(value, dict):
+def _add(parent: ET.Element, key: str, value, top_level: bool = False, element_id: str | None = None) -> None:
+    if isinstance(value, Ref):
+        ET.SubElement(parent, "ref", id=value.id)
+    elif isinstance(value, dict):
         tag = _plugin_tag(key, value)
         attrs = {"type": value["type"]}
         if top_level and tag in ("shape", "emitter"):
             attrs["id"] = key
+        if element_id is not None:
+            attrs["id"] = element_id
         elem = ET.SubElement(parent, tag, attrs)
         for k, v in value.items():
             if k != "type":
