@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from harness.compare import metrics
-from harness.compare.metrics import METRICS, MetricResult, compute, validate_metric
+from harness.compare.metrics import METRICS, MetricResult, compute, flip_error, lit_exposure_options, validate_metric
 
+SEED = 20261220
 NAMES = ["abs", "rel", "relmse", "smape", "rmse", "psnr", "flip", "ciede2000"]
 LOWER_IS_BETTER = [name for name in NAMES if name != "psnr"]
 
@@ -329,3 +330,19 @@ def test_options_are_keyword_only():
         metrics.mean_relative_error(np.ones((1, 1, 3)), np.ones((1, 1, 3)), 0.1)
     with pytest.raises(TypeError):
         compute("abs", np.ones((1, 1, 3)), np.ones((1, 1, 3)), epsilon=0.1)
+
+
+def test_lit_exposure_options_are_the_exposures_flip_error_picks_itself():
+    """The sampled metrics see every tile at the whole reference's exposures: the options must be what
+    flip_error chooses for that reference, also where channels are negative (clipped to 0 for FLIP) or beyond
+    float32's range (clipped to its largest value), which move the luminance FLIP's rule reads."""
+    rng = np.random.default_rng(SEED)
+    reference = rng.uniform(0.0, 2.0, (24, 32, 3))
+    reference[:4, :, 1] = -1.5  # negative green on lit pixels lowers their luminance unless clipped
+    reference[5, 5] = 1e39  # past float32: infinite unless clipped to its maximum
+    test = reference * rng.uniform(0.9, 1.1, reference.shape)
+    options = lit_exposure_options(reference)
+    assert flip_error(test, reference, **options).value == flip_error(test, reference).value, (SEED, options)
+    clipped = np.clip(reference, 0.0, float(np.finfo(np.float32).max))
+    assert options == lit_exposure_options(clipped), "the clip is FLIP's own"
+    assert np.isfinite(options["start_exposure"]) and options["num_exposures"] >= 2

@@ -204,6 +204,45 @@ def test_trust_share_boundary(tmp_path):
         trusted_reference(scene, with_misses(allowed + 1))
 
 
+def test_trust_uses_the_scenes_tolerances_and_the_callers_fix(tmp_path, monkeypatch):
+    """`harness reference --check` judges a reference with the scene's own float32 band and silhouette limit,
+    and a refusal carries the fix its caller names."""
+    import harness.compare.hits as hits_module
+
+    scene = load_scene(_copy(tmp_path, HITS_ONLY).parent / SCENE_FILE)
+    reference, _ = load_reference(scene)
+    seen = {}
+    judge = hits_module.judge_in_tiles
+
+    def spy(query, answers, **tolerances):
+        seen.update(tolerances)
+        return judge(query, answers, **tolerances)
+
+    monkeypatch.setattr(hits_module, "judge_in_tiles", spy)
+    trusted_reference(scene, reference)
+    gates = scene.gates["f32"]
+    assert seen == {"band_ulps": gates["ambiguity_band_ulps"], "silhouette_ulps": gates["silhouette_ulps_max"]}
+    all_miss = Render(Hits(np.full_like(reference.hits.t_param, np.inf), np.full_like(reference.hits.index, -1)),
+                      reference.surface, reference.radiance, reference.variance, reference.spp)
+    with pytest.raises(ReferenceStoreError) as error:
+        trusted_reference(scene, all_miss, fix="run `make references`")
+    assert error.value.fix == "run `make references`" and error.value.path == str(store.reference_path(scene))
+
+
+def test_check_reference_names_the_file_and_the_fix(tmp_path):
+    """What Mitsuba rendered is checked as a stored reference would be before `harness reference` stores it."""
+    scene = load_scene(_copy(tmp_path, HITS_ONLY).parent / SCENE_FILE)
+    reference, provenance = load_reference(scene)
+    index = reference.hits.index.copy()
+    index[0] = 7  # no such sphere
+    bad = Render(Hits(reference.hits.t_param, index), reference.surface, reference.radiance, reference.variance,
+                 reference.spp)
+    with pytest.raises(ReferenceStoreError) as error:
+        store.check_reference(tmp_path / "new.exr", bad, provenance, scene, "fix it")
+    assert error.value.path == str(tmp_path / "new.exr") and error.value.fix == "fix it"
+    assert "hit.index: 1 pixels hold a value that is not a sphere" in error.value.reason
+
+
 def test_pixels_where_only_mitsuba_is_wrong_are_reported(tmp_path, capsys):
     """Five of Mitsuba's hits deep inside a sphere edited to misses: the scene is judged (Mitsuba's errors never
     fail it), and the five pixels the shading check cannot judge are counted in results.json and on the

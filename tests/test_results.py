@@ -15,8 +15,8 @@ import pytest
 
 from harness.entrants import resolve
 from harness.errors import InputError
-from harness.results import (FAIL, PASS, REPORTED, RESULTS_FILE, SCHEMA_VERSION, XFAIL, XPASS, read_results,
-                             stiff_cell_gates)
+from harness.results import (ERROR, FAIL, PASS, REPORTED, RESULTS_FILE, SCHEMA_VERSION, XFAIL, XPASS,
+                             matrix_summary, read_results, stiff_cell_gates)
 from harness.stiff.measure import stiff_stage
 
 SEED, RAYS = 0, 14
@@ -122,3 +122,36 @@ def read_results_error(run_dir) -> str:
     with pytest.raises(InputError) as error:
         read_results(run_dir)
     return str(error.value)
+
+
+def _entrant(verdict: str, scenes: list[dict], **extra) -> dict:
+    return {"verdict": verdict, "counts": {"pass": len(scenes)}, "scenes": scenes, **extra}
+
+
+def _scene(name: str, status: str, files: dict) -> dict:
+    checks = [{"stage": "hits", "metric": "t_rel_err_p99", "key": "t_rel_err_p99_max", "value": 1e-6,
+               "limit": 1e-5, "passed": True}]
+    return {"name": name, "status": status, "seconds": 0.5, "files": files, "checks": checks,
+            "previous": {"status": "fail"}}
+
+
+def test_the_matrix_summary_keeps_each_entrants_verdict_pages_and_history():
+    files = {"page": "far/index.html", "thumb_custom": "thumb_custom.png", "custom_exr": "custom.exr"}
+    good = _entrant(PASS, [_scene("far", PASS, files)], previous={"verdict": "fail"},
+                    sweep={"page": "sweep/sweep.html"}, stability={"verdict": PASS})
+    bad = _entrant(FAIL, [_scene("far", ERROR, {})])  # an errored scene writes no files
+    summary = matrix_summary([("rtg-f32", "rtg-f32", good), ("mine", "mine", bad)], command="harness run")
+    assert summary["verdict"] == FAIL and summary["command"] == "harness run"
+    first, second = summary["entrants"]
+    assert first["previous"] == {"verdict": "fail"} and second["previous"] is None
+    assert first["sweep_page"] == "rtg-f32/sweep/sweep.html" and second["sweep_page"] == ""
+    assert first["stiff"] == {"verdict": PASS, "page": "rtg-f32/stability.html"} and second["stiff"] is None
+    assert first["counts"] == {"pass": 1} and first["exit_code"] == 0
+    (scene,) = first["scenes"]
+    assert scene["page"] == "rtg-f32/far/index.html" and scene["previous"] == {"status": "fail"}
+    assert scene["thumbnails"] == {"thumb_custom": "rtg-f32/far/thumb_custom.png"}
+    assert scene["worst"]["fraction"] == pytest.approx(0.1)
+    assert second["scenes"][0]["page"] == "" and second["scenes"][0]["thumbnails"] == {}
+    errored = matrix_summary([("a", "a", good), ("b", "b", _entrant(ERROR, []))], command="x")
+    assert errored["verdict"] == ERROR
+    assert matrix_summary([("a", "a", good)], command="x")["verdict"] == PASS

@@ -1,8 +1,8 @@
 """The mutation score of each judge module, from the last `make mutate` (mutmut 3's files under mutants/).
 
 Prints one row per module: mutants, killed, survived, recorded as equivalent (tools/equivalent_mutants.toml,
-each with its reason), the other outcomes (no test reached it, timeout, suspicious), and the score: killed
-over the non-equivalent mutants. ``--readme`` writes the table into README.md's "Mutation testing" section
+each with its reason), the other outcomes (no test reached it; a timeout or crash; not run by the last run),
+and the score: killed over the mutants run that are not equivalent. ``--readme`` writes the table into README.md's "Mutation testing" section
 with the date and the commit it was measured on. Exits 1 if a module scores under ``GOAL`` or an
 equivalent entry names a mutant that no longer exists or is now killed (the record went stale).
 
@@ -54,31 +54,41 @@ def equivalents() -> dict[str, str]:
     return {name: entry["reason"] for name, entry in tomllib.loads(EQUIVALENT.read_text())["mutant"].items()}
 
 
+COLUMNS = ("killed", "survived", "equivalent", "no tests", "other", "not run")
+"""The table's outcome columns: ``other`` is a timeout, a crash or a suspicious exit; ``not run`` a mutant
+the last run did not reach (an interrupted or partial run)."""
+
+
 def score_rows(found: dict[str, str], equivalent: dict[str, str]) -> list[dict]:
+    """Per module: the count of each of :data:`COLUMNS`, and the score, killed over the mutants run that are
+    not equivalent (a mutant no test reaches counts as not killed)."""
     by_module: dict[str, Counter] = defaultdict(Counter)
     for key, outcome in found.items():
-        by_module[module_of(key)]["equivalent" if key in equivalent and outcome == "survived" else outcome] += 1
-    rows = []
-    for module, counts in sorted(by_module.items()):
-        total = sum(counts.values())
-        judged = total - counts["equivalent"]
-        rows.append({"module": module, "mutants": total, "killed": counts["killed"],
-                     "survived": counts["survived"], "equivalent": counts["equivalent"],
-                     "other": total - counts["killed"] - counts["survived"] - counts["equivalent"],
-                     "score": counts["killed"] / judged if judged else 1.0})
-    return rows
+        if key in equivalent and outcome == "survived":
+            outcome = "equivalent"
+        elif outcome == "not checked":
+            outcome = "not run"
+        elif outcome not in COLUMNS:
+            outcome = "other"
+        by_module[module_of(key)][outcome] += 1
+    return [_row(module, counts) for module, counts in sorted(by_module.items())]
+
+
+def _row(module: str, counts: Counter) -> dict:
+    judged = sum(counts.values()) - counts["equivalent"] - counts["not run"]
+    return {"module": module, "mutants": sum(counts.values()), **{c: counts[c] for c in COLUMNS},
+            "score": counts["killed"] / judged if judged else None}
 
 
 def table(rows: list[dict]) -> list[str]:
-    lines = ["| module | mutants | killed | survived | equivalent | other | score |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    lines += [f"| `{r['module']}` | {r['mutants']} | {r['killed']} | {r['survived']} | {r['equivalent']} "
-              f"| {r['other']} | {r['score']:.0%} |" for r in rows]
-    total = {k: sum(r[k] for r in rows) for k in ("mutants", "killed", "survived", "equivalent", "other")}
-    judged = total["mutants"] - total["equivalent"]
-    lines.append(f"| all | {total['mutants']} | {total['killed']} | {total['survived']} | {total['equivalent']} "
-                 f"| {total['other']} | {total['killed'] / max(judged, 1):.0%} |")
-    return lines
+    def line(r: dict, name: str) -> str:
+        score = "-" if r["score"] is None else f"{r['score']:.0%}"
+        return f"| {name} | {r['mutants']} | " + " | ".join(str(r[c]) for c in COLUMNS) + f" | {score} |"
+
+    total = _row("all", sum((Counter({c: r[c] for c in COLUMNS}) for r in rows), Counter()))
+    return ["| module | mutants | " + " | ".join(COLUMNS) + " | score |",
+            "| --- | ---: | " + " | ".join("---:" for _ in COLUMNS) + " | ---: |",
+            *(line(r, f"`{r['module']}`") for r in rows), line(total, "all")]
 
 
 def write_readme(lines: list[str]) -> None:
@@ -110,11 +120,11 @@ def main(argv: list[str] | None = None) -> int:
     stale = sorted(name for name in equivalent if found.get(name) != "survived")
     for name in stale:
         print(f"{EQUIVALENT.name}: {name} is {found.get(name, 'gone')}: remove its entry", file=sys.stderr)
-    low = [r["module"] for r in rows if r["score"] < GOAL]
+    low = [r["module"] for r in rows if r["score"] is None or r["score"] < GOAL or r["not run"]]
     survivors = sorted(k for k, v in found.items() if v == "survived" and k not in equivalent)
     print(f"{len(survivors)} surviving mutants not recorded as equivalent (`mutmut show NAME` shows one)")
     if low:
-        print(f"under the {GOAL:.0%} goal: {', '.join(low)}", file=sys.stderr)
+        print(f"under the {GOAL:.0%} goal or not wholly run: {', '.join(low)}", file=sys.stderr)
     if args.readme:
         write_readme(lines)
     return 1 if low or stale else 0

@@ -88,7 +88,7 @@ def judge_traced(entries, kind: str, *, precision: str, band_ulps: float, silhou
 
 def _wrong_ray(kind: str, query, hits, oracle, label: int, i: int, pixel: int) -> dict:
     """One wrong traced ray as the scene page shows it: its pixel, what is wrong, the ray and both answers."""
-    return {"kind": kind, "pixel": pixel, "label": SHADOW_LABELS.get(label, LABELS[label]) if kind == "shadow"
+    return {"kind": kind, "pixel": pixel, "label": SHADOW_LABELS[label] if kind == "shadow"
             else f"wrong bounce: {LABELS[label]}",
             "origin": [float(x) for x in query.origins[i]], "direction": [float(x) for x in query.directions[i]],
             "tmax": float(query.tmax),
