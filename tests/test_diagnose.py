@@ -50,6 +50,7 @@ def test_each_convention_error_is_named(rng, name, fault):
     found = _diagnoses(_query(rng, tmin=tmin, tmax=tmax, z=z), fault)
     assert name in found, found
     assert found[name].rays > 0 and str(found[name].rays) in found[name].text
+    assert found[name].record() == {"name": name, "rays": found[name].rays, "text": found[name].text}
 
 
 def test_examples_show_the_first_rays_of_each_error_class(rng):

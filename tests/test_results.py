@@ -16,7 +16,8 @@ import pytest
 from harness.entrants import resolve
 from harness.errors import InputError
 from harness.results import (ERROR, FAIL, PASS, REPORTED, RESULTS_FILE, SCHEMA_VERSION, XFAIL, XPASS,
-                             matrix_summary, read_results, stiff_cell_gates)
+                             matrix_summary, read_results, stiff_cell_gates, stiff_record)
+from harness.stiff.families import FAMILIES, VALUE_NAMES
 from harness.stiff.measure import stiff_stage
 
 SEED, RAYS = 0, 14
@@ -155,3 +156,28 @@ def test_the_matrix_summary_keeps_each_entrants_verdict_pages_and_history():
     errored = matrix_summary([("a", "a", good), ("b", "b", _entrant(ERROR, []))], command="x")
     assert errored["verdict"] == ERROR
     assert matrix_summary([("a", "a", good)], command="x")["verdict"] == PASS
+
+
+def test_the_stiff_record_holds_the_families_verdict_lists_and_twins(outcome):
+    twins = {"rtg-f32-drjit": "rtg-f32"}
+    expected = [{"entrant": FAR_ROOT, "family": "tiny"}]
+    xpass = [{"entrant": "rtg-f32", "family": "far", "source": "harness.toml"}]
+    record = stiff_record(dataclasses.replace(outcome, twins=twins, expected=expected, unexpected_passes=xpass))
+    assert record["verdict"] == FAIL and record["twins"] == twins
+    assert record["expected_failures"] == expected and record["unexpected_passes"] == xpass
+    assert record["envelope_violations"] == [v.record() for v in outcome.envelope_violations] != []
+    assert record["violations"] == [v.__dict__ for v in outcome.violations] != []
+    far = record["families"]["far"]
+    assert far["sweep"] == list(FAMILIES["far"].sweep) and far["value_names"] == list(VALUE_NAMES.get("far", ()))
+    coded = stiff_record(stiff_stage([resolve("rtg-f32")], ["invalid"], SEED, RAYS))["families"]["invalid"]
+    assert coded["value_names"] == list(VALUE_NAMES["invalid"]) != [], "codes, not quantities: named"
+    assert len(record["cells"]) == 6 and record["gated_entrants"] == ["rtg-f32", "naive-f32"]
+    clean = dataclasses.replace(outcome, violations=[], envelope_violations=[])
+    assert stiff_record(clean)["verdict"] == PASS
+
+
+def test_a_line_with_every_entrant_calibrated_names_only_the_thresholds(outcome):
+    calibrated = [e for e in outcome.result.entrants if e in outcome.thresholds]
+    only = dataclasses.replace(outcome, violations=[], envelope_violations=[],
+                               result=dataclasses.replace(outcome.result, entrants=calibrated))
+    assert only.line() == "stiff: PASS (2 families; within the calibrated thresholds of rtg-f32, naive-f32)"

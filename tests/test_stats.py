@@ -11,6 +11,7 @@ import pytest
 from harness.compare.stats import (
     ConvergenceFit,
     ZTestResult,
+    _erfc,
     convergence_slope,
     expected_slope,
     sidak_alpha,
@@ -296,3 +297,31 @@ def test_the_z_test_at_its_allowance(failing, passes):
     limit = {t.key: t.default_for("f32") for t in gate.THRESHOLDS}
     verdict = gate.evaluate({"mc_fail_fraction": fail_fraction}, limit)
     assert verdict.passed is passes, (failing, fail_fraction)
+
+
+def test_metrics_record_every_value_of_the_test():
+    rng = np.random.default_rng(SEED)
+    truth, sigma = scene(rng)
+    test_mean, test_var = render(rng, truth, sigma, TEST_SPP)
+    reference = render(rng, truth, sigma, REF_SPP)
+    test_mean[2, 3] += 10 * diff_std_err(sigma[2, 3])
+    result = z_test(test_mean, test_var, TEST_SPP, *reference, REF_SPP)
+    assert result.metrics() == {
+        "pixels": float(truth.shape[0] * truth.shape[1]), "pass_share": result.pass_share,
+        "pass_fraction": result.pass_fraction, "failed_pixels": float(result.failed.sum()),
+        "nonfinite_pixels": 0.0, "alpha_pixel": result.alpha_pixel, "z_max": float(result.z.max()),
+        "min_p": float(result.p_value.min())}, f"seed {SEED}"
+    assert 0.0 < result.metrics()["min_p"] < result.alpha_pixel and result.metrics()["z_max"] > 9
+    test_mean[4, 4] = np.inf
+    broken = z_test(test_mean, test_var, TEST_SPP, *reference, REF_SPP).metrics()
+    assert broken["z_max"] == math.inf and broken["nonfinite_pixels"] == 1.0 and broken["min_p"] == 0.0
+    empty = ZTestResult(np.zeros((0, 0)), np.zeros((0, 0)), 0.01, np.zeros((0, 0), bool), 1.0, True, 0.99,
+                        np.zeros((0, 0), bool))
+    assert empty.metrics()["z_max"] == 0.0 and empty.metrics()["min_p"] == 1.0, "no pixel: nothing significant"
+
+
+def test_erfc_is_elementwise_and_keeps_the_shape():
+    x = np.array([[0.0, 0.5, 1.0], [2.0, -1.0, 30.0]])
+    values = _erfc(x)
+    assert values.shape == (2, 3) and values.dtype == np.float64
+    assert values.tolist() == [[math.erfc(v) for v in row] for row in x.tolist()]
