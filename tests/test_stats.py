@@ -4,6 +4,7 @@ synthetic Monte Carlo renders with known truth. Every random draw is seeded."""
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -325,3 +326,103 @@ def test_erfc_is_elementwise_and_keeps_the_shape():
     values = _erfc(x)
     assert values.shape == (2, 3) and values.dtype == np.float64
     assert values.tolist() == [[math.erfc(v) for v in row] for row in x.tolist()]
+
+
+def _images(shape=(4, 5, 3)):
+    rng = np.random.default_rng(SEED)
+    mean = rng.uniform(0.2, 1.0, shape)
+    return mean, np.full(shape, 0.01), mean.copy(), np.full(shape, 0.01)
+
+
+@pytest.mark.parametrize("change,message", [
+    ({"alpha": 0.0}, "alpha must be in (0, 1), got 0.0"),
+    ({"alpha": 1.0}, "alpha must be in (0, 1), got 1.0"),
+    ({"alpha": 1.5}, "alpha must be in (0, 1), got 1.5"),
+    ({"test_spp": 0}, "test_spp must be >= 1, got 0"),
+    ({"ref_spp": 0}, "ref_spp must be >= 1, got 0"),
+    ({"pass_fraction": -0.1}, "pass_fraction must be in [0, 1], got -0.1"),
+    ({"pass_fraction": 1.5}, "pass_fraction must be in [0, 1], got 1.5"),
+    ({"variance_floor": 0.0}, "variance_floor must be finite and > 0, got 0.0"),
+    ({"variance_floor": math.inf}, "variance_floor must be finite and > 0, got inf"),
+    ({"images": _images((0, 5, 3))}, "empty image: test_mean (0, 5, 3)"),
+    ({"images": _images((4, 5, 0))}, "empty image: test_mean (4, 5, 0)"),
+    ({"images": _images((20, 3))}, "expected (H, W, C) images, got test_mean (20, 3)"),
+])
+def test_bad_arguments_are_refused_by_name(change, message):
+    test_mean, test_var, ref_mean, ref_var = change.pop("images", _images())
+    args = {"test_spp": 16, "ref_spp": 256, **change}
+    spp = {k: args.pop(k) for k in ("test_spp", "ref_spp")}
+    with pytest.raises(ValueError) as error:
+        z_test(test_mean, test_var, spp["test_spp"], ref_mean, ref_var, spp["ref_spp"], **args)
+    assert str(error.value) == message
+
+
+@pytest.mark.parametrize("which", ["test_mean", "test_var", "ref_mean", "ref_var"])
+def test_a_shape_mismatch_names_each_array(which):
+    arrays = dict(zip(("test_mean", "test_var", "ref_mean", "ref_var"), _images()))
+    arrays[which] = arrays[which][:, :4]
+    with pytest.raises(ValueError) as error:
+        z_test(arrays["test_mean"], arrays["test_var"], 16, arrays["ref_mean"], arrays["ref_var"], 256)
+    shapes = ", ".join(f"{name} {(4, 4, 3) if name == which else (4, 5, 3)}" for name in arrays)
+    assert str(error.value) == f"shapes differ: {shapes}"
+
+
+def test_pass_fraction_takes_its_bounds_and_spp_one_is_a_sample():
+    images = _images()
+    assert z_test(images[0], images[1], 1, images[2], images[3], 1, pass_fraction=0.0).passed
+    assert z_test(images[0], images[1], 1, images[2], images[3], 1, pass_fraction=1.0).passed
+    assert sidak_alpha(0.5, 1) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match=r"^tests must be >= 1, got 0$"):
+        sidak_alpha(0.01, 0)
+
+
+def test_p_is_the_two_sided_normal_tail_of_z():
+    """A difference of z standard errors, z the two-sided level-``alpha`` quantile, has p = alpha (one pixel,
+    one channel: alpha_pixel = alpha), and a tiny step past it fails; a far one has p = 0."""
+    test_mean, test_var, ref_mean, ref_var = _images((1, 1, 1))
+    spp, floor = 4, 1e-4
+    alpha = 0.01
+    # |difference| = z * standard error, with z the level's two-sided quantile: p = alpha exactly (one pixel,
+    # one channel, so alpha_pixel = alpha).
+    z = math.sqrt(2.0) * _erfcinv(alpha)
+    std_err = math.sqrt(2 * max(0.01, floor) / spp)
+    at_level = ref_mean + z * std_err * (1 + 1e-9)
+    result = z_test(at_level, test_var, spp, ref_mean, ref_var, spp, alpha=alpha)
+    assert result.p_value[0, 0] == pytest.approx(alpha, rel=1e-6) and result.alpha_pixel == pytest.approx(alpha)
+    assert result.p_value[0, 0] < alpha and result.failed[0, 0]
+    far = z_test(ref_mean + 100.0, test_var, spp, ref_mean, ref_var, spp)
+    assert far.p_value[0, 0] == 0.0 and far.failed.all()
+
+
+def _erfcinv(p: float) -> float:
+    """Inverse of math.erfc by bisection (the tests need no SciPy)."""
+    low, high = 0.0, 10.0
+    for _ in range(200):
+        mid = (low + high) / 2
+        low, high = (mid, high) if math.erfc(mid) > p else (low, mid)
+    return (low + high) / 2
+
+
+def test_float32_inputs_are_tested_in_float64():
+    """Renders arrive as float32: the statistic is computed in float64 whatever the inputs' type."""
+    rng = np.random.default_rng(SEED)
+    truth, sigma = scene(rng)
+    test = [a.astype(np.float32) for a in render(rng, truth, sigma, TEST_SPP)]
+    ref = [a.astype(np.float32) for a in render(rng, truth, sigma, REF_SPP)]
+    single = z_test(*test, TEST_SPP, *ref, REF_SPP)
+    double = z_test(*(a.astype(np.float64) for a in test), TEST_SPP, *(a.astype(np.float64) for a in ref), REF_SPP)
+    assert np.array_equal(single.z, double.z) and np.array_equal(single.p_value, double.p_value), f"seed {SEED}"
+
+
+def test_non_finite_and_huge_inputs_fail_their_pixels_without_a_warning():
+    """NaN, infinite and overflowing pixels are verdicts (they fail), not numpy warnings in a CI log."""
+    test_mean, test_var, ref_mean, ref_var = _images()
+    test_mean[0, 0, 0], test_var[1, 1, 1] = np.nan, np.inf
+    test_mean[2, 2, 2] = ref_mean[2, 2, 2] = np.inf  # inf - inf: an invalid operation
+    test_mean[3, 3] = 1e308  # the squared terms overflow
+    test_var[3, 4] = 1e308
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = z_test(test_mean, test_var, 16, ref_mean, ref_var, 256)
+    assert result.failed[0, 0] and result.failed[1, 1] and result.failed[2, 2] and result.failed[3, 3]
+    assert result.nonfinite.sum() == 3 and np.isinf(result.z[:3, :3].diagonal()).all()

@@ -194,9 +194,10 @@ def z_test(test_mean: np.ndarray, test_var: np.ndarray, test_spp: int,
         z = np.where(nonfinite, np.inf, z_channel.max(axis=2))
 
     p_channel = _erfc(z / math.sqrt(2.0))  # two-sided p of the largest channel; erfc(inf) = 0
+    # 1 - (1 - p)^C, accurate for tiny p; in [0, 1] with no clip: p_channel is in [0, 1] (z >= 0, erfc(0) = 1
+    # exactly), so the log is in [-inf, 0] and -expm1 of it in [0, 1].
     with np.errstate(divide="ignore"):
-        p_value = -np.expm1(channels * np.log1p(-p_channel))  # 1 - (1 - p)^C, accurate for tiny p
-    p_value = np.clip(p_value, 0.0, 1.0)
+        p_value = -np.expm1(channels * np.log1p(-p_channel))
 
     failed = (p_value < alpha_pixel) | nonfinite
     pass_share = float(1.0 - np.count_nonzero(failed) / pixels)
