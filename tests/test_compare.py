@@ -158,3 +158,49 @@ def test_a_flipped_normal_is_pi_off_not_exact():
 
     n = np.array([[0.0, 0.0, 1.0], [0.6, 0.8, 0.0]])
     assert np.allclose(_angle(n, -n), np.pi) and np.allclose(_angle(n, n), 0.0)
+
+
+def test_image_metrics_in_closed_form_with_secondary_and_mitsuba_wrong_pixels():
+    """A 2 x 3 image with hand-computed errors: every metric, the tolerance at its boundary (a difference equal
+    to abs_tol + rel_tol |r| is within), mirror/glass pixels counted as the secondary stage's, and pixels where
+    only Mitsuba's hit is wrong left out of the check and counted."""
+    reference = np.full((2, 3, 3), 0.5)
+    custom = reference.copy()
+    abs_tol, rel_tol = 0.125, 0.25  # dyadic, so the boundary difference is exact: 0.125 + 0.25 * 0.5 = 0.25
+    custom[0, 0, 1] += 0.25  # at the tolerance: within
+    custom[0, 1] += 0.5  # over, a primary pixel
+    custom[0, 2, 2] -= 0.375  # over, on a mirror: the secondary stage's
+    custom[1, 0] += 1.0  # over, but Mitsuba's hit there is wrong: not judged
+    secondary = np.array([[False, False, True], [False, False, False]])
+    mitsuba_wrong = np.array([[False, False, False], [True, False, False]])
+    none = np.zeros((2, 3), dtype=bool)
+    result = compare_images(custom, reference, hit_disagree=none, abs_tol=abs_tol, rel_tol=rel_tol,
+                            secondary=secondary, reference_wrong=mitsuba_wrong)
+    assert result.over_tolerance.tolist() == [[False, True, True], [False, False, False]]
+    diff = np.abs(custom - reference)
+    assert result.metrics == {
+        "pixels": 6, "abs_err_max": 1.0, "abs_err_mean": diff.mean(), "rel_err_max": 1.0 / 0.5,
+        "rmse": float(np.sqrt(np.mean(diff ** 2))), "nonfinite_pixels": 0, "pixels_over_tol": 2,
+        "hit_mismatch_pixels": 0, "mitsuba_wrong_pixels": 1, "pixel_fail_fraction": 1 / 6,
+        "secondary_fail_fraction": 1 / 6}
+    assert result.abs_err.tolist() == [[0.25, 0.5, 0.375], [1.0, 0.0, 0.0]]
+    plain = compare_images(custom, reference, hit_disagree=none, abs_tol=abs_tol, rel_tol=rel_tol)
+    assert plain.metrics["pixels_over_tol"] == 3 and plain.metrics["pixel_fail_fraction"] == 3 / 6
+    assert plain.metrics["mitsuba_wrong_pixels"] == 0 and "secondary_fail_fraction" not in plain.metrics
+    dark = compare_images(custom * 0 + 0.002, np.zeros((2, 3, 3)), hit_disagree=none, abs_tol=1, rel_tol=1)
+    assert dark.metrics["rel_err_max"] == pytest.approx(0.002 / 1e-2), "relative to at least RELATIVE_EPSILON"
+
+
+def test_float32_images_are_compared_in_float64():
+    rng = np.random.default_rng(20261220)
+    reference = rng.uniform(0, 1, (3, 4, 3)).astype(np.float32)
+    custom = (reference + rng.normal(0, 1e-3, reference.shape)).astype(np.float32)
+    args = {"hit_disagree": np.zeros((3, 4), dtype=bool), "abs_tol": 1e-3, "rel_tol": 1e-3}
+    single = compare_images(custom, reference, **args)
+    assert single.metrics == compare_images(custom.astype(np.float64), reference.astype(np.float64), **args).metrics
+
+
+def test_images_of_other_shapes_are_refused_naming_both():
+    with pytest.raises(ValueError, match=r"^image shapes differ: \(2, 2, 3\) vs \(2, 3, 3\)$"):
+        compare_images(np.zeros((2, 2, 3)), np.zeros((2, 3, 3)), hit_disagree=np.zeros((2, 2), bool), abs_tol=1,
+                       rel_tol=1)

@@ -47,8 +47,7 @@ def compare_images(custom: np.ndarray, reference: np.ndarray, *, hit_disagree: n
     unjudged = hit_disagree if reference_wrong is None else hit_disagree | reference_wrong
     over = ~finite | (~within & ~unjudged)
     rel = diff / np.maximum(np.abs(r), RELATIVE_EPSILON)
-    with np.errstate(invalid="ignore"):
-        abs_err = diff.max(axis=2)
+    abs_err = diff.max(axis=2)  # NaN where a channel is (max propagates it, with no warning)
     metrics = {
         "pixels": int(finite.size),
         "abs_err_max": float(diff.max()),
