@@ -194,6 +194,7 @@ def test_image_metrics_in_closed_form_with_secondary_and_mitsuba_wrong_pixels():
 def test_float32_images_are_compared_in_float64():
     rng = np.random.default_rng(20261220)
     reference = rng.uniform(0, 1, (3, 4, 3)).astype(np.float32)
+    reference[0, 0] = 0.003  # below RELATIVE_EPSILON, which float32 would round
     custom = (reference + rng.normal(0, 1e-3, reference.shape)).astype(np.float32)
     args = {"hit_disagree": np.zeros((3, 4), dtype=bool), "abs_tol": 1e-3, "rel_tol": 1e-3}
     single = compare_images(custom, reference, **args)
