@@ -426,3 +426,130 @@ def test_non_finite_and_huge_inputs_fail_their_pixels_without_a_warning():
         result = z_test(test_mean, test_var, 16, ref_mean, ref_var, 256)
     assert result.failed[0, 0] and result.failed[1, 1] and result.failed[2, 2] and result.failed[3, 3]
     assert result.nonfinite.sum() == 3 and np.isinf(result.z[:3, :3].diagonal()).all()
+
+
+def _exact_least_squares(lx, ly) -> tuple[float, float, float]:
+    """Slope, intercept and r2 of the least-squares line through ``(lx, ly)`` in exact rational arithmetic on
+    the given floats (an independent computation: no rounding, no numpy), rounded once at the end."""
+    from fractions import Fraction
+
+    xs, ys = [Fraction(float(v)) for v in lx], [Fraction(float(v)) for v in ly]
+    n = len(xs)
+    mx, my = sum(xs) / n, sum(ys) / n
+    slope = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
+    intercept = my - slope * mx
+    ss_res = sum((y - intercept - slope * x) ** 2 for x, y in zip(xs, ys))
+    ss_tot = sum((y - my) ** 2 for y in ys)
+    return float(slope), float(intercept), float(1 - ss_res / ss_tot)
+
+
+@pytest.mark.parametrize("amplitude,power", [(0.7, -0.5), (3.0, -1.0), (1e-4, -0.25), (2.0, 0.5)])
+def test_convergence_slope_of_an_exact_power_law(amplitude, power):
+    """error = A spp^s is the line log10(error) = log10(A) + s log10(spp): slope s, intercept log10(A), r2 1."""
+    spp = np.array([1, 2, 4, 8, 16, 64, 256, 1024])
+    fit = convergence_slope(spp, amplitude * spp.astype(np.float64) ** power)
+    assert fit.slope == pytest.approx(power, rel=1e-12)
+    assert fit.intercept == pytest.approx(math.log10(amplitude), rel=1e-12, abs=1e-12)
+    assert fit.r2 == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("seed,spp", [(SEED, 2 ** np.arange(0, 13)),  # log10 errors spread over decades
+                                      (SEED + 1, np.array([1, 2, 4, 8, 16]))])  # SS_tot under 1
+def test_convergence_slope_of_noisy_errors_is_the_least_squares_line(seed, spp):
+    """Slope, intercept and r2 against numpy.polyfit on the log10 values and the squared correlation
+    coefficient (r2 of a straight-line least-squares fit), and against exact rational arithmetic."""
+    rng = np.random.default_rng(seed)
+    error = 0.7 * spp ** -0.5 * 10 ** (0.1 * rng.standard_normal(spp.size))
+    lx, ly = np.log10(spp.astype(np.float64)), np.log10(error)
+    fit = convergence_slope(spp, error)
+    slope, intercept = np.polyfit(lx, ly, 1)
+    r2 = np.corrcoef(lx, ly)[0, 1] ** 2
+    assert 0.5 < r2 < 0.999, f"seed {seed}: the case must be neither a perfect nor a useless fit"
+    assert fit.slope == pytest.approx(slope, rel=1e-10), f"seed {seed}"
+    assert fit.intercept == pytest.approx(intercept, rel=1e-10), f"seed {seed}"
+    assert fit.r2 == pytest.approx(r2, rel=1e-10), f"seed {seed}"
+    assert (fit.slope, fit.intercept, fit.r2) == pytest.approx(_exact_least_squares(lx, ly), rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(SEED, SEED + 5))
+def test_convergence_slope_is_accurate_far_from_one_sample_and_unit_error(seed):
+    """A converged plateau at 1e6..1e9 spp and error about 1e-12: the log values are far from 0 and their
+    spread is tiny, so only a fit centred on the means keeps the slope's digits (an uncentred sum cancels);
+    against exact rational arithmetic on the same log10 values."""
+    rng = np.random.default_rng(seed)
+    spp = np.geomspace(1e6, 1e9, 7)
+    error = 1e-12 * (1 + 1e-6 * rng.standard_normal(spp.size))
+    slope, intercept, _ = _exact_least_squares(np.log10(spp), np.log10(error))
+    fit = convergence_slope(spp, error)
+    assert fit.slope == pytest.approx(slope, rel=1e-12), f"seed {seed}"
+    assert fit.intercept == pytest.approx(intercept, rel=1e-12), f"seed {seed}"
+
+
+@pytest.mark.parametrize("error", [0.1, 0.3, 0.7, 0.123, 2.5, 1.0, 1e-9])
+@pytest.mark.parametrize("points", [2, 3, 5, 7, 10])
+def test_equal_errors_are_a_flat_exact_fit(error, points):
+    """All errors equal: log10(error) = log10(error) + 0 log10(spp) exactly (SS_res = SS_tot = 0), so
+    slope 0, intercept log10(error) and r2 1, whether or not the mean of the equal log10 values rounds."""
+    fit = convergence_slope(2 ** np.arange(points), np.full(points, error))
+    assert (fit.slope, fit.intercept, fit.r2) == (0.0, float(np.log10(error)), 1.0), (error, points)
+
+
+def test_two_points_and_spp_one_make_a_fit():
+    """Two usable points are enough; spp = 1 is usable (log10 1 = 0: its error is 10**intercept)."""
+    fit = convergence_slope([1, 4], [1.0, 0.5])
+    assert fit.slope == pytest.approx(-0.5, rel=1e-15)
+    assert fit.intercept == 0.0 and fit.r2 == 1.0
+    fit = convergence_slope([1, 100], [1.0, 10.0])  # log10 errors exactly 1 apart
+    assert (fit.slope, fit.intercept, fit.r2) == (0.5, 0.0, 1.0)
+    fit = convergence_slope([0, 1, 16, 32], [1.0, 0.8, math.inf, 0.2])  # 1 and 32 are left
+    assert fit.slope == pytest.approx(math.log10(0.2 / 0.8) / math.log10(32), rel=1e-12)
+    assert fit.intercept == pytest.approx(math.log10(0.8), rel=1e-12)
+
+
+def test_float32_inputs_are_fitted_in_float64():
+    """float32 spp and errors are fitted as the float64 numbers they hold (not in float32's 7 digits)."""
+    rng = np.random.default_rng(SEED)
+    spp = (2 ** np.arange(1, 12)).astype(np.float32)
+    error = (0.3 / np.sqrt(spp) * np.exp(0.05 * rng.standard_normal(spp.size))).astype(np.float32)
+    double = convergence_slope(spp.astype(np.float64), error.astype(np.float64))
+    for args in ((spp, error), (spp, error.astype(np.float64)), (spp.astype(np.float64), error)):
+        single = convergence_slope(*args)
+        assert (single.slope, single.intercept, single.r2) == (double.slope, double.intercept, double.r2)
+
+
+@pytest.mark.parametrize("spp,error,message", [
+    ([1, 2, 4], [1.0, 0.5], "spp and error must be 1-D of the same length: spp (3,), error (2,)"),
+    ([1], [1.0, 0.5], "spp and error must be 1-D of the same length: spp (1,), error (2,)"),
+    ([[1, 2], [4, 8]], [[1.0, 0.7], [0.5, 0.35]],
+     "spp and error must be 1-D of the same length: spp (2, 2), error (2, 2)"),
+    (4, 1.0, "spp and error must be 1-D of the same length: spp (), error ()"),
+    ([4, 4], [1.0, 0.5], "need at least 2 points with distinct positive spp and positive finite error, "
+                         "got 2 usable of 2"),
+    ([1, 2, 4], [1.0, 0.0, math.nan], "need at least 2 points with distinct positive spp and positive finite "
+                                      "error, got 1 usable of 3"),
+    ([0, -2, math.inf, 8], [1.0, 1.0, 1.0, -1.0], "need at least 2 points with distinct positive spp and "
+                                                  "positive finite error, got 0 usable of 4"),
+    ([], [], "need at least 2 points with distinct positive spp and positive finite error, got 0 usable of 0"),
+])
+def test_convergence_slope_refuses_with_its_reason(spp, error, message):
+    with pytest.raises(ValueError) as raised:
+        convergence_slope(spp, error)
+    assert str(raised.value) == message
+
+
+def test_predict_is_the_fitted_power_law():
+    """predict(spp) = 10**intercept * spp**slope, at spp = 1 (10**intercept) and beyond, for ints, floats and
+    float32 alike (computed in float64), keeping the input's shape."""
+    fit = ConvergenceFit(slope=-0.37, intercept=0.42, r2=1.0)
+    spp = [1, 2, 3, 10, 64, 1000, 123456]
+    expected = [10 ** 0.42 * s ** -0.37 for s in spp]
+    assert fit.predict(1) == pytest.approx(10 ** 0.42, rel=1e-15)
+    np.testing.assert_allclose(fit.predict(spp), expected, rtol=1e-14)
+    np.testing.assert_allclose(fit.predict(np.array(spp, dtype=np.float64)), expected, rtol=1e-14)
+    single = fit.predict(np.array(spp, dtype=np.float32))
+    assert single.dtype == np.float64
+    np.testing.assert_allclose(single, expected, rtol=1e-14)
+    assert fit.predict(np.array([[4, 16], [64, 256]])).shape == (2, 2)
+    fitted = convergence_slope([1, 10, 100], [2.0, 2.0 * 10 ** -0.5, 0.2])
+    np.testing.assert_allclose(fitted.predict([1, 10, 100, 1000]), [2.0, 2.0 * 10 ** -0.5, 0.2, 2.0 * 10 ** -1.5],
+                               rtol=1e-12)

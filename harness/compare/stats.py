@@ -235,7 +235,7 @@ def convergence_slope(spp, error) -> ConvergenceFit:
     levels off at its bias, and the slope over the plateau tends to 0. Points
     where ``spp`` or ``error`` is not positive and finite are ignored (an exact
     zero error has no logarithm). ``r2`` is ``1 - SS_res / SS_tot`` in log-log
-    space (1 when all the errors are equal and fitted exactly).
+    space (1 when all the errors are equal: a flat line, slope 0, fitted exactly).
 
     Raises ``ValueError`` if the shapes differ or fewer than two usable points
     with distinct ``spp`` remain.
@@ -249,10 +249,17 @@ def convergence_slope(spp, error) -> ConvergenceFit:
     if lx.size < 2 or np.ptp(lx) == 0.0:
         raise ValueError(f"need at least 2 points with distinct positive spp and positive finite error, "
                          f"got {int(usable.sum())} usable of {x.size}")
+    if np.ptp(ly) == 0.0:
+        # Equal errors are a flat line fitted exactly (SS_res = SS_tot = 0). Not left to the sums below: the
+        # mean of n equal values need not round to that value, and then residuals as large as the deviations
+        # from it leave r2 near 0.
+        return ConvergenceFit(slope=0.0, intercept=float(ly.max()), r2=1.0)
     mx, my = lx.mean(), ly.mean()
     slope = float(np.sum((lx - mx) * (ly - my)) / np.sum((lx - mx) ** 2))
     intercept = float(my - slope * mx)
     residual = ly - (intercept + slope * lx)
+    # SS_tot > 0 (no guard): the log errors are not all equal, so the largest deviation from their mean is at
+    # least half their spread, and distinct log10 values of floats are at least 6e-33 apart (a nonzero one is
+    # at least 4.8e-17 from 0, log10(1 - 2**-53)): its square does not underflow.
     ss_res, ss_tot = float(np.sum(residual ** 2)), float(np.sum((ly - my) ** 2))
-    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else (1.0 if ss_res == 0 else 0.0)
-    return ConvergenceFit(slope=slope, intercept=intercept, r2=float(r2))
+    return ConvergenceFit(slope=slope, intercept=intercept, r2=1.0 - ss_res / ss_tot)
