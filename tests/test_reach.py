@@ -99,8 +99,8 @@ def test_peer_limits_in_either_precision(precision, dtype, errors, label, defaul
     limits, reasons, values = peer_limits(reach, query, oracle_for(query), peer_hits)
     assert set(limits) == set(reasons) == {"t_rel_err_p99_max", "t_rel_err_max"}
     for metric, key, default in zip(reach.metrics, ("t_rel_err_p99_max", "t_rel_err_max"), defaults):
-        assert values[metric] == pytest.approx(measured, rel=1e-9), (precision, metric)
-        assert limits[key] == pytest.approx(2.0 * max(measured.values()), rel=1e-9), (precision, metric)
+        assert values[metric] == pytest.approx(measured, rel=1e-12, abs=0), (precision, metric)
+        assert limits[key] == pytest.approx(2.0 * max(measured.values()), rel=1e-12, abs=0), (precision, metric)
         peers = "a {:.3g}, b {:.3g}".format(*measured.values())
         assert reasons[key] == (f"out of reach of every {label} form here (a test's reason; the default limit, "
                                 f"{default}, is not met by any), so judged against the sound {label} forms on "

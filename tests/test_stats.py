@@ -481,7 +481,7 @@ def test_convergence_slope_is_accurate_far_from_one_sample_and_unit_error(seed):
     error = 1e-12 * (1 + 1e-6 * rng.standard_normal(spp.size))
     slope, intercept, _ = _exact_least_squares(np.log10(spp), np.log10(error))
     fit = convergence_slope(spp, error)
-    assert fit.slope == pytest.approx(slope, rel=1e-12), f"seed {seed}"
+    assert fit.slope == pytest.approx(slope, rel=1e-12, abs=0), f"seed {seed}"  # the slope is about 1e-7
     assert fit.intercept == pytest.approx(intercept, rel=1e-12), f"seed {seed}"
 
 
