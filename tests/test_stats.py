@@ -349,6 +349,7 @@ def _images(shape=(4, 5, 3)):
     ({"images": _images((20, 3))}, "expected (H, W, C) images, got test_mean (20, 3)"),
 ])
 def test_bad_arguments_are_refused_by_name(change, message):
+    change = dict(change)  # the parameter is shared by every run of the test in this process
     test_mean, test_var, ref_mean, ref_var = change.pop("images", _images())
     args = {"test_spp": 16, "ref_spp": 256, **change}
     spp = {k: args.pop(k) for k in ("test_spp", "ref_spp")}
