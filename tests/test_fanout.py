@@ -67,9 +67,10 @@ def test_run_equals_a_local_run(tmp_path, cluster, capsys):
         assert got[name] == expected[name], name
 
 
-def test_an_xml_scene_runs_as_a_local_run(tmp_path, cluster, capsys):
+def test_an_xml_scene_runs_as_a_local_run(tmp_path, cluster, capsys, monkeypatch):
     """A Mitsuba XML scene (its reference NAME.reference.exr beside it) staged on the workers as a scene.toml
     is: the same records and EXRs as a local run."""
+    monkeypatch.delenv("CI", raising=False)  # `harness reference` writes only off CI
     folder = tmp_path / "xml"
     folder.mkdir()
     shutil.copyfile(ROOT / "tests" / "data" / "mitsuba_xml" / "mirror_and_lights.xml", folder / "mirror.xml")

@@ -67,7 +67,9 @@ def test_import_of_the_export_is_the_same_scene(tmp_path, capsys, name):
 
 
 @pytest.fixture
-def xml_folder(tmp_path) -> Path:
+def xml_folder(tmp_path, monkeypatch) -> Path:
+    """The tutorial-style files in a folder of their own; off CI, since their references are written here."""
+    monkeypatch.delenv("CI", raising=False)  # `harness reference` writes only off CI
     folder = tmp_path / "xml_scenes"
     folder.mkdir()
     for path in _files():
