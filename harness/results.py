@@ -321,7 +321,7 @@ def stiff_cell_gates(outcome: StiffOutcome) -> dict[tuple[str, str], dict]:
     out = {}
     for key, cell in outcome.result.cells.items():
         entrant, family = key
-        envelope = outcome.envelopes.get(entrant, {}).get(family, {})
+        envelope = outcome.envelopes[entrant][family]  # envelope_records holds every measured cell
         if entrant in outcome.thresholds:
             limits = outcome.thresholds[entrant].get(family)
             checks = [] if limits is None else [
@@ -330,10 +330,10 @@ def stiff_cell_gates(outcome: StiffOutcome) -> dict[tuple[str, str], dict]:
                 checks.append({"metric": "ulp p99", "value": cell.ulp_p99, "limit": limits["ulp_p99_max"]})
             gate = ({"by": "thresholds", "checks": checks} if checks else
                     {"by": "none", "why": f"no calibrated thresholds for this family (run {CALIBRATE_COMMAND})"})
-        elif not envelope.get("gated", True):
+        elif not envelope["gated"]:
             gate = {"by": "none", "why": "invalid input not claimed (no HANDLES_INVALID)"}
         else:
-            required = envelope.get("required", [])
+            required = envelope["required"]
             errs = [(v, w) for v, w in zip(cell.sweep.parameter, cell.sweep.wrong) if v in required and w]
             gate = {"by": "envelope", "precision": judged_precision(cell), "required": required,
                     "errs_at": [v for v, _ in errs], "wrong_at": [w for _, w in errs]}

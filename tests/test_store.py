@@ -100,3 +100,17 @@ def test_read_render_takes_the_layers_and_spp_its_header_names(tmp_path, rng):
         with pytest.raises(ReferenceStoreError) as error:
             read_render(path)
         assert str(error.value) == f"{path}: header harness.spp: {reason}; {fix}", spp
+
+
+def test_the_fix_names_the_scene_the_way_the_command_takes_it(tmp_path):
+    """A TOML scene's fix names it and its folder; an XML scene's (any case of `.xml`) names the file."""
+    from harness.reference.xml_import import load_xml_scene
+    from harness.store import refresh_command
+    from tests.test_xml_scenes import DATA
+
+    scene = load_scene(write_scene(tmp_path / "mini", MINIMAL_SCENE))
+    assert refresh_command(scene) == f"harness reference --update mini --scenes {tmp_path}"
+    for name in ("trio.xml", "trio.XML"):
+        path = tmp_path / name
+        path.write_text((DATA / "diffuse_trio.xml").read_text())
+        assert refresh_command(load_xml_scene(path)) == f"harness reference --update {path}", name
