@@ -171,21 +171,22 @@ def test_image_metrics_in_closed_form_with_secondary_and_mitsuba_wrong_pixels():
     custom[0, 1] += 0.5  # over, a primary pixel
     custom[0, 2, 2] -= 0.375  # over, on a mirror: the secondary stage's
     custom[1, 0] += 1.0  # over, but Mitsuba's hit there is wrong: not judged
+    custom[1, 2, 0] += 0.5  # over, a second primary pixel (primary and secondary counts differ)
     secondary = np.array([[False, False, True], [False, False, False]])
     mitsuba_wrong = np.array([[False, False, False], [True, False, False]])
     none = np.zeros((2, 3), dtype=bool)
     result = compare_images(custom, reference, hit_disagree=none, abs_tol=abs_tol, rel_tol=rel_tol,
                             secondary=secondary, reference_wrong=mitsuba_wrong)
-    assert result.over_tolerance.tolist() == [[False, True, True], [False, False, False]]
+    assert result.over_tolerance.tolist() == [[False, True, True], [False, False, True]]
     diff = np.abs(custom - reference)
     assert result.metrics == {
         "pixels": 6, "abs_err_max": 1.0, "abs_err_mean": diff.mean(), "rel_err_max": 1.0 / 0.5,
-        "rmse": float(np.sqrt(np.mean(diff ** 2))), "nonfinite_pixels": 0, "pixels_over_tol": 2,
-        "hit_mismatch_pixels": 0, "mitsuba_wrong_pixels": 1, "pixel_fail_fraction": 1 / 6,
+        "rmse": float(np.sqrt(np.mean(diff ** 2))), "nonfinite_pixels": 0, "pixels_over_tol": 3,
+        "hit_mismatch_pixels": 0, "mitsuba_wrong_pixels": 1, "pixel_fail_fraction": 2 / 6,
         "secondary_fail_fraction": 1 / 6}
-    assert result.abs_err.tolist() == [[0.25, 0.5, 0.375], [1.0, 0.0, 0.0]]
+    assert result.abs_err.tolist() == [[0.25, 0.5, 0.375], [1.0, 0.0, 0.5]]
     plain = compare_images(custom, reference, hit_disagree=none, abs_tol=abs_tol, rel_tol=rel_tol)
-    assert plain.metrics["pixels_over_tol"] == 3 and plain.metrics["pixel_fail_fraction"] == 3 / 6
+    assert plain.metrics["pixels_over_tol"] == 4 and plain.metrics["pixel_fail_fraction"] == 4 / 6
     assert plain.metrics["mitsuba_wrong_pixels"] == 0 and "secondary_fail_fraction" not in plain.metrics
     dark = compare_images(custom * 0 + 0.002, np.zeros((2, 3, 3)), hit_disagree=none, abs_tol=1, rel_tol=1)
     assert dark.metrics["rel_err_max"] == pytest.approx(0.002 / 1e-2), "relative to at least RELATIVE_EPSILON"

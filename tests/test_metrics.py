@@ -346,3 +346,10 @@ def test_lit_exposure_options_are_the_exposures_flip_error_picks_itself():
     clipped = np.clip(reference, 0.0, float(np.finfo(np.float32).max))
     assert options == lit_exposure_options(clipped), "the clip is FLIP's own"
     assert np.isfinite(options["start_exposure"]) and options["num_exposures"] >= 2
+
+
+def test_psnr_of_identical_images_is_infinite_and_of_unit_mse_zero():
+    reference = np.full((2, 2, 3), 0.25)
+    assert compute("psnr", reference.copy(), reference).value == math.inf
+    white, black = np.ones((2, 2, 3)), np.zeros((2, 2, 3))  # encoded values 1 apart (to rounding): MSE 1
+    assert compute("psnr", white, black).value == pytest.approx(0.0, abs=1e-12)
