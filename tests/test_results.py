@@ -16,7 +16,7 @@ import pytest
 from harness.entrants import resolve
 from harness.errors import InputError
 from harness.results import (ERROR, FAIL, PASS, REPORTED, RESULTS_FILE, SCHEMA_VERSION, XFAIL, XPASS,
-                             matrix_summary, read_results, stiff_cell_gates, stiff_record)
+                             matrix_summary, read_results, status_of, stiff_cell_gates, stiff_record)
 from harness.stiff.families import FAMILIES, VALUE_NAMES
 from harness.stiff.measure import stiff_stage
 
@@ -28,6 +28,14 @@ FAR_ROOT = "tests.plugins.faulty:far_root"
 def outcome():
     entrants = [resolve(name) for name in ("rtg-f32", "naive-f32", FAR_ROOT)]
     return stiff_stage(entrants, ["far", "tiny"], SEED, RAYS)
+
+
+def test_a_scenes_status_follows_its_expectation_as_pytests_xfail_does():
+    """Expected to pass: passing is pass, failing is fail. Expected to fail (a scene's ``[expect]``): failing
+    is xfail and passing is xpass, the expectation out of date."""
+    assert {(passed, expected): status_of(passed, expected)
+            for passed in (True, False) for expected in ("pass", "fail")} == {
+        (True, "pass"): PASS, (False, "pass"): FAIL, (True, "fail"): XPASS, (False, "fail"): XFAIL}
 
 
 def test_each_cell_is_judged_by_what_gates_its_entrant(outcome):
