@@ -160,6 +160,54 @@ def test_a_flipped_normal_is_pi_off_not_exact():
     assert np.allclose(_angle(n, -n), np.pi) and np.allclose(_angle(n, n), 0.0)
 
 
+@pytest.mark.parametrize("low", [np.float16, np.float32, np.float64, np.longdouble])
+def test_angles_are_float64_whatever_the_precision_of_either_side(low):
+    """Unit vectors at 30 and 135 degrees to the x axis, one side in ``low`` precision: the angles in float64
+    (an extended-precision side too: np.longdouble, 80-bit on x86-64 Linux), to that side's rounding."""
+    from harness.compare.hits import _angle
+
+    degrees = np.array([30.0, 135.0])
+    rad = np.radians(degrees)
+    a = np.array([[1.0, 0.0, 0.0]] * 2)
+    b = np.stack([np.cos(rad), np.sin(rad), np.zeros(2)], axis=1)
+    tol = 4 * float(np.finfo(low).eps)
+    for first, second in ((a.astype(low), b), (a, b.astype(low))):
+        angle = _angle(first, second)
+        assert angle.dtype == np.float64, low
+        assert np.allclose(angle, rad, rtol=0, atol=tol), (low, angle)
+
+
+def test_exact_normals_are_the_outward_unit_normals_at_the_exact_hit():
+    """Rays aimed at the centres of spheres of radii 2 and 0.5 (float32-exact inputs) hit where the normal is
+    minus the unit direction, in closed form; seeded random rays aimed at points of the near side of a sphere
+    get that point's unit normal (to the rounding of the float32 directions) and a norm of 1."""
+    from harness.compare.hits import exact_normals
+    from harness.oracle import exact_intersect
+    from harness.records import Query
+
+    seed = 17
+    rng = np.random.default_rng(seed)
+    centers = np.array([[0.0, 0.0, 10.0], [3.0, -1.0, 20.0]], np.float32)
+    radii = np.array([2.0, 0.5], np.float32)
+    origins = [[0.0, 0.0, 0.0], [1.0, 2.0, -3.0]]
+    directions = [[0.0, 0.0, 1.0], [1.0, -1.5, 11.5]]  # along centre - origin: (0, 0, 10) and (2, -3, 23)
+    expected = [[0.0, 0.0, -1.0], -np.array([2.0, -3.0, 23.0]) / np.sqrt(542.0)]
+    u = rng.normal(size=(64, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    u = u[u[:, 2] < -0.5]  # the side of sphere 0 that faces the origin (its silhouette is at -0.2)
+    origins += [[0.0, 0.0, 0.0]] * len(u)
+    directions += list(centers[0] + radii[0] * u)
+    expected += list(u)
+    query = Query(np.array(origins, np.float32), np.array(directions, np.float32), centers, radii, 0.0, np.inf)
+    oracle = exact_intersect(query.origins, query.directions, centers, radii, query.tmin, query.tmax)
+    assert list(oracle.index[:2]) == [0, 1] and (oracle.index[2:] == 0).all(), f"seed {seed}"
+    rows = np.arange(len(origins))
+    n = exact_normals(query, oracle, rows)
+    assert np.allclose(n[:2], expected[:2], rtol=0, atol=1e-14), n[:2]
+    assert np.allclose(n, expected, rtol=0, atol=1e-5), f"seed {seed}"
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0, rtol=0, atol=1e-14), f"seed {seed}"
+
+
 def test_image_metrics_in_closed_form_with_secondary_and_mitsuba_wrong_pixels():
     """A 2 x 3 image with hand-computed errors: every metric, the tolerance at its boundary (a difference equal
     to abs_tol + rel_tol |r| is within), mirror/glass pixels counted as the secondary stage's, and pixels where

@@ -220,7 +220,7 @@ def normal_errors(query, judged: Judgement, oracle: OracleResult, n_world: np.nd
     """Angles (rad) between the entrant's normals ``n_world`` (N, 3) and the exact ones, on the rays where it
     hits the exact sphere."""
     rows = np.flatnonzero(judged.same_sphere)
-    return _angle(np.asarray(n_world, dtype=np.float64)[rows], exact_normals(query, oracle, rows))
+    return _angle(n_world[rows], exact_normals(query, oracle, rows))  # _angle works in float64 itself
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
