@@ -74,7 +74,8 @@ def judge_traced(entries, kind: str, *, precision: str, band_ulps: float, silhou
             if len(first) < 2 * EXAMPLES and wrong[example["ray"]]:
                 first.append({"kind": kind, **example})
         for diagnosis in diagnose(query, judged, oracle):
-            entry = found.setdefault(diagnosis.name, {"name": diagnosis.name, "rays": 0, "first": diagnosis})
+            # Keyed by the name, which the joined diagnosis takes from the key (the entry holds no copy of it).
+            entry = found.setdefault(diagnosis.name, {"rays": 0, "first": diagnosis})
             entry["rays"] += diagnosis.rays
     diagnoses = [{"name": name, "rays": d["rays"],
                   "text": f"{kind} rays: {d['first'].text}"
