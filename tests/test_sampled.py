@@ -2,6 +2,7 @@
 else equal tiles inside the image whose combined value is the metric over their pixels together."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -167,7 +168,9 @@ def test_sampled_psnr_is_infinite_for_identical_images_and_zero_for_white_on_bla
     _, reference = images(300, 300)
     sample = sample_tiles(300, 300, pixels_max=2 * 64 * 64, tile=64)
     assert len(sample.tiles) == 2
-    same, _ = sampled_metrics(("psnr",), reference, reference, sample=sample)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # an MSE of 0 is inf dB by rule, not by a division by zero
+        same, _ = sampled_metrics(("psnr",), reference, reference, sample=sample)
     assert same["psnr"] == math.inf
     white, black = np.ones_like(reference), np.zeros_like(reference)
     contrast, _ = sampled_metrics(("psnr",), white, black, sample=sample)

@@ -86,8 +86,8 @@ def test_no_pass_gives_empty_per_ray_arrays_of_their_types():
 def test_pixels_come_back_int64_whatever_integer_type_they_are_given_in():
     query = _query([(0, 0), (3, 0)], tmax=10.0)
     answer = _hits([2.0, 2.0], [0, 0])
-    judged = judge_traced([(query, answer, np.array([7, 8], np.int32)), (query, answer, [9, 10])], "shadow",
-                          **TOLERANCES)
+    passes = [(query, answer, np.array([7, 8], np.int32)), (query, answer, np.array([9, 10], np.int16))]
+    judged = judge_traced(passes, "shadow", **TOLERANCES)
     assert judged["pixels"]["pixel"].dtype == np.int64
     assert judged["pixels"]["pixel"].tolist() == [7, 8, 9, 10]
     assert judged["pixels"]["wrong"].tolist() == [False, True, False, True]
@@ -190,4 +190,5 @@ def test_diagnoses_are_named_counted_over_passes_and_say_so():
     assert joined[1]["text"] == alone[1]["text"] + " (5 in all its passes)"
     secondary = judge_traced([b, a], "secondary", **TOLERANCES)["diagnoses"]
     assert [(d["name"], d["rays"]) for d in secondary] == [("non-finite t", 5), ("beyond tmax", 1)]
-    assert secondary[0]["text"] == "secondary rays: 3 rays return NaN, or an infinite t with a hit (5 in all its passes)"
+    assert secondary[0]["text"] == ("secondary rays: 3 rays return NaN, or an infinite t with a hit"
+                                    " (5 in all its passes)")
