@@ -254,3 +254,70 @@ def test_images_of_other_shapes_are_refused_naming_both():
     with pytest.raises(ValueError, match=r"^image shapes differ: \(2, 2, 3\) vs \(2, 3, 3\)$"):
         compare_images(np.zeros((2, 2, 3)), np.zeros((2, 3, 3)), hit_disagree=np.zeros((2, 2), bool), abs_tol=1,
                        rel_tol=1)
+
+
+def test_arbitration_of_the_two_verdicts_ray_by_ray():
+    """arbitrate's rule, one ray per case: neither side wrong and the same answer agrees; neither wrong but
+    different answers, or either side judged ambiguous or at the silhouette (alone), is ambiguous; a wrong
+    side names itself."""
+    from harness.compare.classify import Classification
+    from harness.compare.hits import arbitrate
+    from harness.records import AMBIGUOUS as AMBIG, CORRECT, FALSE_MISS, SILHOUETTE
+
+    def side(labels):
+        n = len(labels)
+        return Classification(np.array(labels, np.int8), np.zeros(n), np.zeros(n, bool), np.full(n, np.nan))
+
+    custom = side([CORRECT, CORRECT, AMBIG, CORRECT, CORRECT, FALSE_MISS, CORRECT, FALSE_MISS])
+    mitsuba = side([CORRECT, CORRECT, CORRECT, SILHOUETTE, CORRECT, CORRECT, FALSE_MISS, FALSE_MISS])
+    same = np.array([True, True, True, True, False, True, True, True])
+    reference_hit = np.array([True, False, True, True, True, True, True, True])
+    ray_class = arbitrate(custom, mitsuba, same, reference_hit)
+    assert ray_class.tolist() == [AGREE_HIT, AGREE_MISS, AMBIGUOUS, AMBIGUOUS, AMBIGUOUS, CUSTOM_WRONG,
+                                  REFERENCE_WRONG, BOTH_WRONG]
+    assert ray_class.dtype == np.int8
+
+
+def test_compare_hits_judges_with_the_given_tolerances_tiles_and_clock(tmp_path, monkeypatch):
+    import harness.compare.hits as hits_module
+    from harness.run import StageClock
+
+    scene = _scene(tmp_path, [([0.0, 0.0, 0.0], 1.0)])
+    rays = Rays(np.float32([[0, 0, 5]]), np.float32([[0, 0, -1]]), 0.0, np.inf)
+    seen, judge = {}, hits_module.judge_in_tiles
+
+    def spy(query, answers, **options):
+        seen.update(options)
+        return judge(query, answers, **options)
+
+    monkeypatch.setattr(hits_module, "judge_in_tiles", spy)
+    thresholds = {**scene.gates["f64"], "ambiguity_band_ulps": 3.0, "silhouette_ulps_max": 7.0}
+    clock = StageClock()
+    compare_hits(scene, rays, _render([4.0], [0]), _render([4.0], [0]), precision="f64", thresholds=thresholds,
+                 clock=clock, tile_rays=5)
+    assert {k: seen[k] for k in ("band_ulps", "silhouette_ulps", "tile_rays")} == {
+        "band_ulps": 3.0, "silhouette_ulps": 7.0, "tile_rays": 5}
+    assert seen["clock"] is clock and "oracle" in clock.seconds
+
+
+def test_trust_refuses_only_past_the_share_and_says_it_in_percent(tmp_path):
+    """1 contradicted ray of 100 is the allowed 1 % (kept); 2 of 100 is over (refused, "2.0%")."""
+    from harness.compare.classify import Classification
+    from harness.compare.hits import check_reference_trust
+    from harness.errors import ReferenceStoreError
+    from harness.records import CORRECT, FALSE_MISS
+
+    scene = _scene(tmp_path, [([0.0, 0.0, 0.0], 1.0)])
+    n = 100
+    reference = Render(Hits(np.full(n, 4.0), np.zeros(n, np.int32)), None, None)
+    oracle = type("Oracle", (), {"index": np.zeros(n, np.int64)})()
+
+    def judged(wrong: int) -> Classification:
+        labels = np.array([FALSE_MISS] * wrong + [CORRECT] * (n - wrong), np.int8)
+        return Classification(labels, np.zeros(n), np.zeros(n, bool), np.full(n, np.nan))
+
+    check_reference_trust(scene, reference, judged(1), oracle)
+    with pytest.raises(ReferenceStoreError) as error:
+        check_reference_trust(scene, reference, judged(2), oracle)
+    assert "contradicts Mitsuba's hits on 2 of the 100 rays that either hits (2.0%; at most 1% allowed" in str(
+        error.value)
