@@ -17,8 +17,8 @@ test: setup
 test-all: setup
 	$(BIN)/python -m pytest
 
-# Mutation testing of the judge ([tool.mutmut] in pyproject.toml; not in `make test` or CI: about an hour on
-# two cores). Then the score per module; `python tools/mutation_scores.py --readme` puts it in the README.
+# Mutation testing of the judge ([tool.mutmut] in pyproject.toml; not in `make test` or CI: hours on two cores,
+# resumable). Then the score per module; `python tools/mutation_scores.py --readme` puts it in the README.
 mutate: setup
 	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'
 	$(BIN)/mutmut run --max-children $(shell nproc)
