@@ -57,6 +57,8 @@ def test_three_way_arbitration(tmp_path):
                                          BOTH_WRONG, AMBIGUOUS]
     m = result.metrics
     assert (m["custom_wrong"], m["reference_wrong"], m["both_wrong"], m["ambiguous"]) == (3, 3, 2, 1)
+    # The per-ray t error map: exact on the rays whose sphere is the exact one, 0 where there is none.
+    assert result.t_rel_err.tolist()[2:5] == [0.0, 0.0, 0.0] and result.t_rel_err[0] == 0.0
     assert m["custom false miss"] == 2 and m["custom wrong sphere"] == 1
 
 

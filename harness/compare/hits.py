@@ -126,9 +126,10 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     t_r = np.asarray(reference.hits.t_param, dtype=np.float64)
     exact_sphere = judged.same_sphere
     t_rel_err = np.where(exact_sphere, judged.rel_err, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        both_same = same_answer & custom.hits.hit
-        vs_reference = np.abs(t_c[both_same] - t_r[both_same]) / np.abs(t_r[both_same])
+    both_same = same_answer & custom.hits.hit
+    # No errstate: a stored reference's hit t is finite and > 0 (store.check_content), so the division is by a
+    # positive number and a non-finite custom t gives inf or NaN without a warning.
+    vs_reference = np.abs(t_c[both_same] - t_r[both_same]) / np.abs(t_r[both_same])
 
     count = len(rays)
     errs = t_rel_err[exact_sphere]
