@@ -15,8 +15,24 @@ import pytest
 
 from harness.entrants import resolve
 from harness.errors import InputError
-from harness.results import (ERROR, FAIL, PASS, REPORTED, RESULTS_FILE, SCHEMA_VERSION, XFAIL, XPASS,
-                             matrix_summary, read_results, status_of, stiff_cell_gates, stiff_record)
+from harness.results import (
+    ERROR,
+    FAIL,
+    PASS,
+    REPORTED,
+    RESULTS_FILE,
+    SCHEMA_VERSION,
+    XFAIL,
+    XPASS,
+    SweepPoint,
+    matrix_summary,
+    read_results,
+    status_of,
+    stiff_cell_gates,
+    stiff_record,
+    stiff_summary,
+    sweep_summary,
+)
 from harness.stiff.families import FAMILIES, VALUE_NAMES
 from harness.stiff.measure import stiff_stage
 
@@ -189,3 +205,16 @@ def test_a_line_with_every_entrant_calibrated_names_only_the_thresholds(outcome)
     only = dataclasses.replace(outcome, violations=[], envelope_violations=[],
                                result=dataclasses.replace(outcome.result, entrants=calibrated))
     assert only.line() == "stiff: PASS (2 families; within the calibrated thresholds of rtg-f32, naive-f32)"
+
+
+def test_stiff_and_sweep_summaries_start_with_the_run_header(outcome):
+    summary = stiff_summary(outcome, command="harness stiff")
+    assert summary["command"] == "harness stiff" and summary["schema"] == SCHEMA_VERSION and summary["run_id"]
+    assert summary["verdict"] == FAIL and summary["stability"] == stiff_record(outcome) | {
+        "seconds": summary["stability"]["seconds"]}
+    point = SweepPoint("far", "rtg-f32", 0.5, 1e-7, 0.0, 100, pareto=True)
+    suite = SweepPoint("suite", "rtg-f32", 1.5, 2e-7, 0.0, 300)
+    sweep = sweep_summary([point], [suite], command="harness sweep", repeats=3)
+    assert sweep["verdict"] == "measured" and sweep["command"] == "harness sweep" and sweep["run_id"]
+    assert sweep["sweep"] == {"repeats": 3, "points": [dataclasses.asdict(point)],
+                              "suite": [dataclasses.asdict(suite)]}
