@@ -70,12 +70,9 @@ def sample_tiles(height: int, width: int, *, pixels_max: int = PIXELS_MAX, tile:
         for j in range(cols):
             top = int((i + 0.5) * height / rows) - tile_h // 2
             left = int((j + 0.5) * width / cols) - tile_w // 2
-            # Inside the image with no clipping: a cell is at least a tile high (rows <= height // tile_h), so with
-            # c = height / rows >= tile_h, top = floor((i + 1/2) c) - floor(tile_h / 2) >= floor(c / 2) -
-            # floor(tile_h / 2) >= 0, and top + tile_h <= height - ceil(c / 2) + ceil(tile_h / 2) <= height (the
-            # float quotient floors exactly: its exact value is an integer or at least 1 / (2 rows) from one).
-            # The same across. tests/test_sampled.py checks it over every small shape.
-            tiles.append((top, left, tile_h, tile_w))
+            # The clamp never binds (a cell is at least a tile high, so the centred tile fits: tests/test_sampled.py
+            # checks every small shape); it stays as the statement of what a tile must satisfy.
+            tiles.append((min(max(top, 0), height - tile_h), min(max(left, 0), width - tile_w), tile_h, tile_w))
     return Sample(tuple(tiles), len(tiles) * tile_h * tile_w, total)
 
 
