@@ -323,3 +323,40 @@ def test_trust_refuses_only_past_the_share_and_says_it_in_percent(tmp_path):
         check_reference_trust(scene, reference, judged(2), oracle)
     assert "contradicts Mitsuba's hits on 2 of the 100 rays that either hits (2.0%; at most 1% allowed" in str(
         error.value)
+
+
+def test_hit_metrics_against_closed_form_roots(tmp_path):
+    """Rays along -z at offsets x onto a unit sphere at the origin: exact t = 5 - sqrt(1 - x^2). The custom side
+    returns t (1 + e) with known e; Mitsuba the exact t in float32. Every hit metric follows from e by hand; a
+    NaN t on a hit is counted as non-finite and a contract violation, and makes the t statistics NaN (never
+    a silent pass)."""
+    scene = _scene(tmp_path, [([0.0, 0.0, 0.0], 1.0)])
+    x = np.array([0.0, 0.1, 0.2, 0.3])
+    origins = np.stack([x, np.zeros(4), np.full(4, 5.0)], axis=1).astype(np.float32)
+    rays = Rays(origins, np.float32([[0, 0, -1]] * 4), 0.0, np.inf)
+    exact = 5.0 - np.sqrt(1.0 - origins[:, 0].astype(np.float64) ** 2)
+    e = np.array([1e-6, 2e-6, 4e-6, 8e-6])
+    reference = _render(exact.astype(np.float32).astype(np.float64), [0] * 4)
+    m = _compare(scene, rays, _render(exact * (1 + e), [0] * 4), reference).metrics
+    assert (m["rays"], m["hits_exact"], m["hits_custom"], m["hits_reference"]) == (4, 4, 4, 4)
+    assert m["nonfinite_t"] == 0 and m["contract_violations"] == 0 and m["custom_wrong"] == 0
+    assert m["ambiguous"] == 0 and m["ambiguous_fraction"] == 0.0
+    assert m["t_rel_err_max"] == pytest.approx(8e-6, rel=1e-6)
+    assert m["t_rel_err_mean"] == pytest.approx(e.mean(), rel=1e-6)
+    assert m["t_rel_err_p99"] == pytest.approx(np.percentile(e, 99), rel=1e-6)
+    ulps = e * exact / np.spacing(exact)
+    assert m["t_ulp_err_max"] == pytest.approx(ulps.max(), rel=1e-3)
+    assert m["t_ulp_err_median"] == pytest.approx(np.median(ulps), rel=1e-3)
+    assert m["t_rel_err_vs_reference_max"] == pytest.approx(8e-6, rel=2e-2)
+    assert 0 <= m["reference_t_ulp_err_max"] <= 0.5, "float32 rounding of the exact t: at most half an ulp"
+    assert m["normals_from_entrant"] == 0 and m["oracle_fallback_rays"] == 0
+    assert "Mitsuba correct" not in m and "custom correct" not in m and m["Mitsuba false miss"] == 0
+
+    t = exact * (1 + e)
+    t[3] = np.nan
+    m = _compare(scene, rays, _render(t, [0] * 4), reference).metrics
+    assert m["nonfinite_t"] == 1 and m["custom non-finite"] == 1 and m["contract_violations"] == 1
+    assert np.isnan(m["t_rel_err_max"]) and np.isnan(m["t_rel_err_p99"])
+    half = _render(list(exact[:2]) + [np.inf, np.inf], [0, 0, -1, -1])
+    m = _compare(scene, rays, half, reference).metrics
+    assert m["hits_custom"] == 2 and m["hits_reference"] == 4 and m["custom false miss"] == 2
