@@ -51,14 +51,15 @@ def diagnose(query: Query, judged: Judgement, oracle: OracleResult) -> list[Diag
         if count:
             out.append(Diagnosis(name, count, text.format(n=count)))
 
-    with np.errstate(invalid="ignore"):
-        add("behind origin", hit & (t < 0), "{n} hits lie behind the ray origin (t < 0): the near root is taken "
-            "without checking it against tmin")
-        if query.tmin > 0:
-            add("below tmin", hit & (t >= 0) & (t < query.tmin), "{n} hits lie in [0, tmin): roots below "
-                f"tmin = {query.tmin:g} are accepted (tmin ignored, or taken as 0)")
-        add("beyond tmax", hit & (t > query.tmax), f"{{n}} hits lie beyond tmax = {query.tmax:g}")
-        add("finite t on a miss", ~hit & np.isfinite(t), "{n} misses return a finite t (a miss returns t = inf)")
+    # No errstate: comparisons and isfinite on NaN raise no floating-point warning. The "below tmin" mask is
+    # empty when tmin <= 0 (no t satisfies 0 <= t < tmin), so it needs no guard. t is float64 so that tmin and
+    # tmax are compared at full precision, not rounded to a float32 answer's precision (NEP 50).
+    add("behind origin", hit & (t < 0), "{n} hits lie behind the ray origin (t < 0): the near root is taken "
+        "without checking it against tmin")
+    add("below tmin", hit & (t >= 0) & (t < query.tmin), "{n} hits lie in [0, tmin): roots below "
+        f"tmin = {query.tmin:g} are accepted (tmin ignored, or taken as 0)")
+    add("beyond tmax", hit & (t > query.tmax), f"{{n}} hits lie beyond tmax = {query.tmax:g}")
+    add("finite t on a miss", ~hit & np.isfinite(t), "{n} misses return a finite t (a miss returns t = inf)")
     add("non-finite t", np.isin(judged.classification.label, (NONFINITE,)), "{n} rays return NaN, or an "
         "infinite t with a hit")
     distance = _t_is_distance(query, judged, oracle)
@@ -72,11 +73,11 @@ def _t_is_distance(query: Query, judged: Judgement, oracle: OracleResult) -> Dia
     if rows.size == 0:
         return None
     length = np.linalg.norm(np.asarray(query.directions, dtype=np.float64)[rows], axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = np.asarray(judged.hits.t_param, dtype=np.float64)[rows] / oracle.t_float64[rows]
+    # No errstate: a finite rel_err = |t - t_exact| / |t_exact| means t and t_exact are finite and t_exact != 0,
+    # so the division neither divides by zero nor is invalid. (The oracle's t is float64, so the ratio is too.)
+    ratio = np.asarray(judged.hits.t_param, dtype=np.float64)[rows] / oracle.t_float64[rows]
     telling = np.abs(length - 1) > 1e-3
-    if np.count_nonzero(telling) < max(1, DISTANCE_SHARE * rows.size):
-        return None
+    # Only telling rows (|d| not 1) can match, so the share test on matches also says most rows are telling.
     matches = np.count_nonzero(telling & (np.abs(ratio / length - 1) < 1e-3))
     if matches < DISTANCE_SHARE * rows.size:
         return None
