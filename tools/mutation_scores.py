@@ -91,7 +91,7 @@ def table(rows: list[dict]) -> list[str]:
             *(line(r, f"`{r['module']}`") for r in rows), line(total, "all")]
 
 
-def write_readme(lines: list[str]) -> None:
+def write_readme(lines: list[str], not_run: int = 0) -> None:
     readme = ROOT / "README.md"
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
@@ -100,7 +100,9 @@ def write_readme(lines: list[str]) -> None:
     # The block runs from the marker to the table's last row; the first time there is none yet.
     last_row, section_end = rest.find("| all |"), rest.find("\n## ")
     end = rest.index("\n", last_row) if 0 <= last_row < section_end else 0
-    body = f"\n\nMeasured {today} on commit `{commit}` (`make mutate`):\n\n" + "\n".join(lines)
+    partial = (f"; a partial run: {not_run} mutants not run yet (the `not run` column), so their modules have no "
+               "score or one over what ran" if not_run else "")
+    body = f"\n\nMeasured {today} on commit `{commit}` (`make mutate`{partial}):\n\n" + "\n".join(lines)
     readme.write_text(head + MARKER + body + rest[end:])
     print(f"wrote the scores into {readme}")
 
@@ -126,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     if low:
         print(f"under the {GOAL:.0%} goal or not wholly run: {', '.join(low)}", file=sys.stderr)
     if args.readme:
-        write_readme(lines)
+        write_readme(lines, sum(r["not run"] for r in rows))
     return 1 if low or stale else 0
 
 
