@@ -119,7 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = score_rows(found, equivalent)
     lines = table(rows)
     print("\n".join(lines))
-    stale = sorted(name for name in equivalent if found.get(name) != "survived")
+    # Killed or gone (renumbered by an edit of its function): the record no longer names that mutant. One not
+    # yet run again is not stale.
+    stale = sorted(name for name in equivalent if found.get(name) not in ("survived", "not checked"))
     for name in stale:
         print(f"{EQUIVALENT.name}: {name} is {found.get(name, 'gone')}: remove its entry", file=sys.stderr)
     low = [r["module"] for r in rows if r["score"] is None or r["score"] < GOAL or r["not run"]]
