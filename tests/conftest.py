@@ -99,7 +99,6 @@ def check_report_file(path: Path, scene_name: str, shape: tuple[int, int]) -> st
     the scene's ``shape`` (height, width), a PNG must open (a render's not one flat colour), a page must name
     its scene, a script must be a non-empty assignment. The content that matters, not only that it exists."""
     import OpenEXR
-    from PIL import Image
 
     if not path.is_file():
         return "missing"
@@ -111,13 +110,11 @@ def check_report_file(path: Path, scene_name: str, shape: tuple[int, int]) -> st
         wrong = {name: c.shape for name, c in channels.items() if c.shape != tuple(shape)}
         return None if not wrong else f"EXR layers of another size than {shape}: {wrong}"
     if path.suffix == ".png":
-        with Image.open(path) as image:
-            image.load()
-            extrema = image.convert("RGB").getextrema()
+        shows_content = drawn_png(path)  # opens it, whatever it shows
         # A render shows its spheres and a chart its axes; a difference or error map may rightly be all one
         # colour (no error).
         drawn = path.stem in ("custom", "reference", "thumb_custom", "thumb_reference") or "sweep" in path.stem
-        return None if not drawn or any(low != high for low, high in extrema) else "an image of one flat colour"
+        return None if not drawn or shows_content else "an image of one flat colour"
     text = path.read_text(encoding="utf-8")
     if path.suffix == ".html":
         return None if scene_name in text and "</html>" in text else "a page that does not name its scene"

@@ -81,31 +81,27 @@ def number(node: Node, name: str, default: float | None = None) -> float:
     return float(value)
 
 
-def integer(node: Node, name: str, default: int) -> int:
+def _typed(node: Node, name: str, default, kind: str, what: str, convert):
+    """Parameter ``name`` of ``node`` as ``convert`` makes it, if Mitsuba parsed it as ``kind``; ``default``
+    where it is absent; a refusal naming the element otherwise."""
     if name not in node.params:
         return default
-    kind, value = node.params[name]
-    if kind != "Integer":
-        raise node.error(f"must be an integer, got a {kind.lower()}", name)
-    return int(value)
+    found, value = node.params[name]
+    if found != kind:
+        raise node.error(f"must be {what}, got a {found.lower()}", name)
+    return convert(value)
+
+
+def integer(node: Node, name: str, default: int) -> int:
+    return _typed(node, name, default, "Integer", "an integer", int)
 
 
 def string(node: Node, name: str, default: str) -> str:
-    if name not in node.params:
-        return default
-    kind, value = node.params[name]
-    if kind != "String":
-        raise node.error(f"must be a string, got a {kind.lower()}", name)
-    return str(value)
+    return _typed(node, name, default, "String", "a string", str)
 
 
 def boolean(node: Node, name: str, default: bool) -> bool:
-    if name not in node.params:
-        return default
-    kind, value = node.params[name]
-    if kind != "Bool":
-        raise node.error(f"must be a boolean, got a {kind.lower()}", name)
-    return bool(value)
+    return _typed(node, name, default, "Bool", "a boolean", bool)
 
 
 def colour(node: Node, name: str, default: float) -> tuple[float, float, float]:
