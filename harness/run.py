@@ -214,7 +214,7 @@ def _peer_limits(scene: Scene, rays, reach: OutOfReach, oracle, reference):
     query = rays.against(*scene.sphere_arrays())
     peer_hits = {name: reference.hits if name == REFERENCE_PEER else query.answer(resolve(name))
                  for name in reach.peers}
-    return peer_limits(reach, query, oracle, peer_hits)
+    return peer_limits(reach, oracle, peer_hits)
 
 
 class StageClock:

@@ -360,3 +360,36 @@ def test_hit_metrics_against_closed_form_roots(tmp_path):
     half = _render(list(exact[:2]) + [np.inf, np.inf], [0, 0, -1, -1])
     m = _compare(scene, rays, half, reference).metrics
     assert m["hits_custom"] == 2 and m["hits_reference"] == 4 and m["custom false miss"] == 2
+
+
+@pytest.mark.parametrize("block_pixels", [1, 7, 13 * 5, 1 << 30])
+def test_compare_images_in_row_blocks_gives_one_pass_bits(monkeypatch, block_pixels):
+    """compare_images works in row blocks (its temporaries those of a block); every map and number is the same
+    bits for any block size, NaN and inf included, and equals the closed forms on the whole image."""
+    from harness.compare import images
+
+    seed = 20261220
+    rng = np.random.default_rng(seed)
+    shape = (29, 13, 3)
+    reference = rng.random(shape).astype(np.float32)
+    custom = reference + rng.normal(0, 1e-3, shape)
+    custom[3, 4, 1], custom[7, 0, 2], custom[28, 12, 0] = np.nan, np.inf, -np.inf
+    disagree, wrong = rng.random(shape[:2]) < 0.1, rng.random(shape[:2]) < 0.05
+    monkeypatch.setattr(images, "row_blocks", lambda h, w: [slice(s, s + max(1, block_pixels // w))
+                                                            for s in range(0, h, max(1, block_pixels // w))])
+    got = compare_images(custom, reference, hit_disagree=disagree, abs_tol=1e-3, rel_tol=1e-3,
+                         reference_wrong=wrong)
+    diff = np.abs(custom - reference.astype(np.float64))
+    with np.errstate(invalid="ignore"):
+        within = (diff <= 1e-3 + 1e-3 * np.abs(reference.astype(np.float64))).all(axis=2)
+    finite = np.isfinite(custom).all(axis=2)
+    np.testing.assert_array_equal(got.abs_err, diff.max(axis=2), err_msg=f"seed {seed}")
+    np.testing.assert_array_equal(got.over_tolerance, ~finite | (~within & ~(disagree | wrong)))
+    assert np.isnan(got.metrics["abs_err_max"]) and np.isnan(got.metrics["rel_err_max"])
+    assert np.isnan(got.metrics["abs_err_mean"]) and np.isnan(got.metrics["rmse"])
+    finite_only = np.where(np.isfinite(custom), custom, reference)
+    clean = compare_images(finite_only, reference, hit_disagree=disagree, abs_tol=1e-3, rel_tol=1e-3)
+    d = np.abs(finite_only - reference.astype(np.float64))
+    assert clean.metrics["abs_err_mean"] == float(d.mean()), f"seed {seed}"
+    assert clean.metrics["rmse"] == float(np.sqrt(np.mean((finite_only - reference.astype(np.float64)) ** 2)))
+    assert clean.metrics["rel_err_max"] == float((d / np.maximum(np.abs(reference.astype(np.float64)), 1e-2)).max())

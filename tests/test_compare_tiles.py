@@ -38,10 +38,12 @@ def test_tiles_give_the_bits_of_one_pass(name, intersector):
     assert tiled.metrics == whole.metrics, where
     for field in ("ray_class", "t_rel_err", "normal_err"):
         assert same(getattr(tiled, field), getattr(whole, field)), (where, field)
-    for side in ("custom", "reference"):
-        for field in ("label", "ulp_error", "in_band", "silhouette_ulps"):
+    for side, fields in (("custom", ("label", "ulp_error")), ("reference", ("label",))):
+        for field in fields:
             assert same(getattr(getattr(tiled, side), field), getattr(getattr(whole, side), field)), \
                 (where, side, field)
+    # What the metrics reduce tile by tile is not held for every ray (memory: 17 bytes a ray).
+    assert tiled.custom.silhouette_ulps is None and tiled.reference.ulp_error is None, where
     for field in ("index", "t_float32", "t_float64", "valid_ray"):
         assert same(getattr(tiled.oracle, field), getattr(whole.oracle, field)), (where, field)
     assert tiled.oracle.fallback_rays == whole.oracle.fallback_rays, where

@@ -348,6 +348,21 @@ def test_lit_exposure_options_are_the_exposures_flip_error_picks_itself():
     assert np.isfinite(options["start_exposure"]) and options["num_exposures"] >= 2
 
 
+def test_lit_exposure_options_in_row_blocks_are_the_whole_image_ones(monkeypatch):
+    """lit_exposure_options takes the luminance row block by row block (float32, whole); a NaN pixel (black to
+    FLIP) and a negative channel land in a block of their own, and the options are the one-pass ones."""
+    rng = np.random.default_rng(SEED)
+    reference = rng.uniform(0.0, 2.0, (23, 17, 3))
+    reference[3, 4] = np.nan
+    reference[11, :, 2] = -1.0
+    whole = lit_exposure_options(reference)
+    monkeypatch.setattr(metrics, "row_blocks", lambda h, w: [slice(s, s + 1) for s in range(h)])
+    assert lit_exposure_options(reference) == whole, SEED
+    test = reference * rng.uniform(0.9, 1.1, reference.shape)
+    np.testing.assert_array_equal(flip_error(test, reference, **whole).error_map,
+                                  flip_error(test, reference).error_map, err_msg=str(SEED))
+
+
 def test_psnr_of_identical_images_is_infinite_and_of_unit_mse_zero():
     reference = np.full((2, 2, 3), 0.25)
     assert compute("psnr", reference.copy(), reference).value == math.inf

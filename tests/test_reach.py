@@ -43,7 +43,7 @@ def test_the_evidence_is_true_and_the_metric_out_of_reach(name, precision):
         assert set(reach.peers) <= set(evidence)
         for entrant, recorded in evidence.items():
             hits = reference.hits if entrant == REFERENCE_PEER else query.answer(registry()[entrant])
-            value = peer_value(metric, query, hits, oracle, precision)
+            value = peer_value(metric, hits, oracle)
             assert value == pytest.approx(recorded, rel=EVIDENCE_RTOL), (name, metric, entrant)
             limit = BY_KEY[KEY_OF[metric]].default_for(precision)
             assert value > limit, f"{entrant} meets the default {metric} limit: not out of reach"
@@ -96,7 +96,7 @@ def test_peer_limits_in_either_precision(precision, dtype, errors, label, defaul
     measured = {name: abs(float(hits.t_param[0]) - 9.0) / 9.0 for name, hits in peer_hits.items()}
     reach = OutOfReach(precision=precision, metrics=("t_rel_err_p99", "t_rel_err_max"), peers=tuple(errors),
                        margin=2.0, reason="a test's reason", evidence={})
-    limits, reasons, values = peer_limits(reach, query, oracle_for(query), peer_hits)
+    limits, reasons, values = peer_limits(reach, oracle_for(query), peer_hits)
     assert set(limits) == set(reasons) == {"t_rel_err_p99_max", "t_rel_err_max"}
     for metric, key, default in zip(reach.metrics, ("t_rel_err_p99_max", "t_rel_err_max"), defaults):
         assert values[metric] == pytest.approx(measured, rel=1e-12, abs=0), (precision, metric)

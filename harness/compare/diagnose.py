@@ -102,3 +102,16 @@ def examples(query: Query, judged: Judgement, oracle: OracleResult, *,
                 "silhouette_ulps": float(judged.classification.silhouette_ulps[i]),
             })
     return out
+
+
+def first_examples(found: list[dict], per_class: int = EXAMPLES_PER_CLASS) -> list[dict]:
+    """:func:`examples` of a whole query from those of its tiles, joined in ray order: the first ``per_class``
+    of each error class, grouped by class in the order :func:`examples` gives them."""
+    order = {LABELS[code]: k for k, code in enumerate(ERRORS)}
+    taken: dict[str, int] = {}
+    out = []
+    for example in sorted(found, key=lambda e: (order[e["class"]], e["ray"])):
+        if taken.setdefault(example["class"], 0) < per_class:
+            taken[example["class"]] += 1
+            out.append(example)
+    return out

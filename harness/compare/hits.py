@@ -28,7 +28,7 @@ import numpy as np
 
 from harness.compare.classify import AMBIGUOUS as LABEL_AMBIGUOUS
 from harness.compare.classify import NONFINITE, OUT_OF_CONTRACT, SILHOUETTE, Classification
-from harness.compare.diagnose import Diagnosis, diagnose, examples
+from harness.compare.diagnose import Diagnosis, diagnose, examples, first_examples
 from harness.compare.judge import TILE_RAYS, Judgement, judge_in_tiles, p99, statistic
 from harness.errors import ReferenceStoreError
 from harness.oracle import OracleResult
@@ -67,7 +67,10 @@ class HitComparison:
     t_rel_err: np.ndarray
     """(N,) |t_custom - t_exact| / t_exact where the custom side hits the exact sphere, else 0."""
     custom: Classification
+    """The custom side's verdicts: ``label`` and ``ulp_error`` per ray (``in_band`` and ``silhouette_ulps``
+    None: reduced tile by tile, not held for every ray)."""
     reference: Classification
+    """Mitsuba's verdicts: ``label`` per ray (the other fields None, as above)."""
     oracle: OracleResult
     metrics: dict[str, float]
     diagnoses: list[Diagnosis]
@@ -105,7 +108,14 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     query = rays.against(*scene.sphere_arrays())
     theirs = Hits(reference.hits.t_param.astype(np.float32), reference.hits.index)
 
-    def normals(rows, sub, oracle, judged):
+    found = {"custom": [], "reference": []}  # each tile's examples, and its maxima of what is not kept whole
+    maxima = {"silhouette_ulps": [], "reference_t_ulp_err_max": []}
+
+    def each_tile(rows, sub, oracle, judged):
+        for name, side in judged.items():
+            found[name] += [{**e, "ray": e["ray"] + rows.start} for e in examples(sub, side, oracle)]
+        maxima["silhouette_ulps"].append(statistic(np.nanmax, np.abs(judged["custom"].classification.silhouette_ulps)))
+        maxima["reference_t_ulp_err_max"].append(statistic(np.nanmax, judged["reference"].classification.ulp_error))
         if custom.surface is None:
             return {}
         normal_err = np.full(len(sub), np.nan)
@@ -113,9 +123,13 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
         normal_err[mine.same_sphere] = normal_errors(sub, mine, oracle, custom.surface.n_world[rows])
         return {"normal_err": normal_err}
 
+    # Only what the metrics, the diagnoses and the report read is kept for every ray; the rest (both sides'
+    # band flags and silhouette distances, Mitsuba's t errors) is reduced tile by tile above.
     oracle, sides, per_ray = judge_in_tiles(query, {"custom": (custom.hits, precision),
                                                     "reference": (theirs, REFERENCE_PRECISION)},
-                                            **tolerances, tile_rays=tile_rays, clock=clock, each_tile=normals)
+                                            **tolerances, tile_rays=tile_rays, clock=clock, each_tile=each_tile,
+                                            keep={"custom": ("label", "ulp_error", "rel_err", "same_sphere"),
+                                                  "reference": ("label",)})
     judged, reference_judgement = sides["custom"], sides["reference"]
     judged_custom = judged.classification
     judged_reference = reference_judgement.classification
@@ -145,7 +159,8 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
         "both_wrong": int((ray_class == BOTH_WRONG).sum()),
         "ambiguous": int((ray_class == AMBIGUOUS).sum()),
         "ambiguous_fraction": float((ray_class == AMBIGUOUS).sum() / count),
-        "silhouette_ulps": statistic(np.nanmax, np.abs(judged_custom.silhouette_ulps)),
+        # Maxima of the tiles' maxima (each 0 where it has none, and every value >= 0): the whole query's.
+        "silhouette_ulps": max(maxima["silhouette_ulps"]),
         "oracle_fallback_rays": oracle.fallback_rays,
         "nonfinite_t": int((custom.hits.hit & ~np.isfinite(t_c)).sum()),
         "t_rel_err_max": statistic(np.max, errs),
@@ -153,7 +168,7 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
         "t_rel_err_mean": statistic(np.mean, errs),
         "t_ulp_err_max": statistic(np.max, judged_custom.ulp_error[exact_sphere]),
         "t_ulp_err_median": statistic(np.median, judged_custom.ulp_error[exact_sphere]),
-        "reference_t_ulp_err_max": statistic(np.nanmax, judged_reference.ulp_error),
+        "reference_t_ulp_err_max": max(maxima["reference_t_ulp_err_max"]),
         "t_rel_err_vs_reference_max": statistic(np.max, vs_reference),
     }
     metrics.update({f"custom {k}": v for k, v in judged_custom.counts().items() if k != "correct"})
@@ -166,8 +181,7 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
         if reference.surface is not None:
             metrics["normal_err_vs_reference_max_rad"] = statistic(
                 np.max, _angle(custom.surface.n_world[both_same], reference.surface.n_world[both_same]))
-    first = examples(query, judged, oracle)
-    theirs = examples(query, reference_judgement, oracle)
+    first, theirs = first_examples(found["custom"]), first_examples(found["reference"])
     for example in first + theirs:
         example["row"], example["col"] = divmod(example["ray"], scene.camera.width)
     for example in theirs:

@@ -18,6 +18,17 @@ import numpy as np
 RELATIVE_EPSILON = 1e-2
 """Floor of the denominator of the relative error, so black pixels do not explode it."""
 
+BLOCK_PIXELS = 1 << 18
+"""Pixels compared at a time: the float64 temporaries of a block (about 100 bytes a pixel) stay near 25 MB
+whatever the image."""
+
+
+def row_blocks(height: int, width: int, pixels: int = BLOCK_PIXELS):
+    """Slices of whole rows of an image of ``height`` x ``width``, about ``pixels`` pixels each (at least one
+    row), in order."""
+    step = max(1, pixels // max(width, 1))
+    return [slice(start, min(start + step, height)) for start in range(0, height, step)]
+
 
 @dataclass(frozen=True)
 class ImageComparison:
@@ -39,21 +50,31 @@ def compare_images(custom: np.ndarray, reference: np.ndarray, *, hit_disagree: n
     verdict names the secondary-ray stage."""
     if custom.shape != reference.shape:
         raise ValueError(f"image shapes differ: {custom.shape} vs {reference.shape}")
-    c = np.asarray(custom, dtype=np.float64)
-    r = np.asarray(reference, dtype=np.float64)
-    diff = np.abs(c - r)
-    finite = np.isfinite(c).all(axis=2)
-    within = (diff <= abs_tol + rel_tol * np.abs(r)).all(axis=2)
+    height, width = custom.shape[:2]
     unjudged = hit_disagree if reference_wrong is None else hit_disagree | reference_wrong
-    over = ~finite | (~within & ~unjudged)
-    rel = diff / np.maximum(np.abs(r), RELATIVE_EPSILON)
-    abs_err = diff.max(axis=2)  # NaN where a channel is (max propagates it, with no warning)
+    # Row blocks keep the float64 temporaries those of a block; only |c - r| is whole, so that its mean and
+    # the mean of its square are numpy's pairwise sums over the whole image, the same bits as in one pass.
+    diff = np.empty((height, width, 3))
+    abs_err = np.empty((height, width))
+    over = np.empty((height, width), dtype=bool)
+    finite = np.empty((height, width), dtype=bool)
+    rel_max = -np.inf
+    for rows in row_blocks(height, width):
+        c = np.asarray(custom[rows], dtype=np.float64)
+        r = np.asarray(reference[rows], dtype=np.float64)
+        block = diff[rows]
+        np.abs(c - r, out=block)
+        finite[rows] = np.isfinite(c).all(axis=2)
+        within = (block <= abs_tol + rel_tol * np.abs(r)).all(axis=2)
+        over[rows] = ~finite[rows] | (~within & ~unjudged[rows])
+        rel_max = np.maximum(rel_max, (block / np.maximum(np.abs(r), RELATIVE_EPSILON)).max())  # keeps a NaN
+        abs_err[rows] = block.max(axis=2)  # NaN where a channel is (max propagates it, with no warning)
     metrics = {
         "pixels": int(finite.size),
         "abs_err_max": float(diff.max()),
         "abs_err_mean": float(diff.mean()),
-        "rel_err_max": float(rel.max()),
-        "rmse": float(np.sqrt(np.mean((c - r) ** 2))),
+        "rel_err_max": float(rel_max),
+        "rmse": float(np.sqrt(np.mean(np.square(diff, out=diff)))),
         "nonfinite_pixels": int((~finite).sum()),
         "pixels_over_tol": int(over.sum()),
         "hit_mismatch_pixels": int(hit_disagree.sum()),

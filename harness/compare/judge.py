@@ -71,6 +71,20 @@ class Judgement:
         return self.rel_err[np.isfinite(c.ulp_error) & ~c.in_band]
 
 
+def t_rel_error(hits: Hits, oracle: OracleResult) -> tuple[np.ndarray, np.ndarray]:
+    """``(rel_err, same_sphere)`` of an answer against ``oracle``: (N,) float64 ``|t - t_exact| / |t_exact|``
+    where ``hits`` names the sphere the oracle hits (inf or NaN where its ``t`` is not finite), NaN elsewhere;
+    and (N,) bool, where it does. No classification: what the accuracy of ``t`` needs, and no more."""
+    index = np.asarray(hits.index)
+    same = (index >= 0) & (index == oracle.index)
+    rel_err = np.full(len(index), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.asarray(hits.t_param, dtype=np.float64)[same]
+        exact = oracle.t_float64[same]
+        rel_err[same] = np.abs(t - exact) / np.abs(exact)
+    return rel_err, same
+
+
 def judge(query: Query, hits: Hits, oracle: OracleResult, *, precision: str | None = None,
           band_ulps: float = DEFAULT_BAND_ULPS, silhouette_ulps: float = DEFAULT_SILHOUETTE_ULPS) -> Judgement:
     """Judge ``hits``, an entrant's answer to ``query``, against ``oracle`` (:func:`oracle_for` of the same
@@ -79,22 +93,18 @@ def judge(query: Query, hits: Hits, oracle: OracleResult, *, precision: str | No
     classification = classify(hits.t_param, hits.index, oracle, query.origins, query.directions, query.centers,
                               query.radii, query.tmin, query.tmax, precision=precision, band_ulps=band_ulps,
                               silhouette_ulps=silhouette_ulps)
-    index = np.asarray(hits.index)
-    same = (index >= 0) & (index == oracle.index)
-    rel_err = np.full(len(index), np.nan)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = np.asarray(hits.t_param, dtype=np.float64)[same]
-        exact = oracle.t_float64[same]
-        rel_err[same] = np.abs(t - exact) / np.abs(exact)
+    rel_err, same = t_rel_error(hits, oracle)
     return Judgement(hits, classification, precision, rel_err, same)
 
 
-TILE_RAYS = 1 << 20
+TILE_RAYS = 1 << 18
 """Rays judged at a time by :func:`judge_in_tiles`: the oracle's and the classification's float64 temporaries
-(about 400 bytes a ray) stay those of a tile, about 0.4 GB, whatever the image; only the per-ray answers are
-kept for the whole query. Every verdict is per ray, so the answers are the same bits as in one pass."""
+(about 400 bytes a ray) stay those of a tile, about 0.1 GB, whatever the image; only the per-ray answers are
+kept for the whole query. Every verdict is per ray, so the answers are the same bits as in one pass. (Measured
+at 2048 x 1536 pixels: the judge as fast as with tiles of 2^20 rays, at 0.22 GB above its start, not 0.64.)"""
 
-_CLASSIFICATION = ("label", "ulp_error", "in_band", "silhouette_ulps")
+FIELDS = ("label", "ulp_error", "in_band", "silhouette_ulps", "rel_err", "same_sphere")
+"""The per-ray fields of a :class:`Judgement` (its classification's four, then its own two)."""
 
 
 class _PerRay:
@@ -110,19 +120,25 @@ class _PerRay:
             self.arrays[name] = np.empty(self.n, dtype=values.dtype)
         self.arrays[name][rows] = values
 
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.arrays[name]
+    def get(self, name: str) -> np.ndarray | None:
+        return self.arrays.get(name)
 
 
 def judge_in_tiles(query: Query, answers: dict[str, tuple[Hits, str]], *, band_ulps: float = DEFAULT_BAND_ULPS,
                    silhouette_ulps: float = DEFAULT_SILHOUETTE_ULPS, tile_rays: int = TILE_RAYS, clock=None,
-                   each_tile=None) -> tuple[OracleResult, dict[str, Judgement], dict[str, np.ndarray]]:
+                   each_tile=None, keep: dict[str, tuple[str, ...]] | None = None,
+                   ) -> tuple[OracleResult, dict[str, Judgement], dict[str, np.ndarray]]:
     """The oracle for ``query`` and each of ``answers`` (``{name: (hits, precision)}``) judged against it, as
     :func:`oracle_for` and :func:`judge` on the whole query give them, :data:`TILE_RAYS` rays at a time.
     ``clock``: an optional :class:`harness.run.StageClock` that times the oracle apart. ``each_tile(rows, sub,
     oracle, judged)``: more per-ray arrays from each tile (``{name: (tile,) array}``), returned joined as the
-    third value. The oracle result keeps the query's rays as given (its pair queries promote the rows they read)."""
+    third value; it sees every field of the tile's judgements. ``keep``: by answer, which of :data:`FIELDS`
+    its returned judgement holds for the whole query (default: all); the others are None, and never held
+    whole (a caller that reduces them tile by tile in ``each_tile`` saves their memory). The oracle result
+    keeps the query's rays as given (its pair queries promote the rows they read); its silhouette geometry is
+    computed again where asked, not kept."""
     out, fallback_rays, last = _PerRay(len(query)), 0, None
+    kept = {name: (keep or {}).get(name, FIELDS) for name in answers}
     for start in range(0, max(len(query), 1), tile_rays):
         rows = slice(start, start + tile_rays)
         sub = Query(query.origins[rows], query.directions[rows], query.centers, query.radii, query.tmin, query.tmax)
@@ -137,25 +153,21 @@ def judge_in_tiles(query: Query, answers: dict[str, tuple[Hits, str]], *, band_u
             mine = Hits(hits.t_param[rows], hits.index[rows], None if n_world is None else n_world[rows])
             judged[name] = judge(sub, mine, last, precision=precision, band_ulps=band_ulps,
                                  silhouette_ulps=silhouette_ulps)
-            for field in _CLASSIFICATION:
-                out.put(f"{name} {field}", rows, getattr(judged[name].classification, field))
-            out.put(f"{name} rel_err", rows, judged[name].rel_err)
-            out.put(f"{name} same_sphere", rows, judged[name].same_sphere)
+            for field in kept[name]:
+                source = judged[name] if field in ("rel_err", "same_sphere") else judged[name].classification
+                out.put(f"{name} {field}", rows, getattr(source, field))
         for key, values in (each_tile(rows, sub, last, judged) if each_tile else {}).items():
             out.put(f"extra {key}", rows, values)
         for field in ("index", "t_float32", "t_float64", "valid_ray"):
             out.put(field, rows, getattr(last, field))
-        gap, distance = last.geometry_at(np.asarray(last.index))  # kept from the root pass where it can be
-        out.put("gap", rows, gap)
-        out.put("distance", rows, distance)
         fallback_rays += last.fallback_rays
     oracle = OracleResult(
-        index=out["index"], t_float32=out["t_float32"], t_float64=out["t_float64"], valid_ray=out["valid_ray"],
-        valid_sphere=last.valid_sphere, fallback_rays=fallback_rays, origins=query.origins,
-        directions=query.directions, centers=last.centers, radii=last.radii, far_gaps=last.far_gaps,
-        known_at_index=(out["index"] >= 0, out["gap"], out["distance"]))
-    judgements = {name: Judgement(hits, Classification(*(out[f"{name} {f}"] for f in _CLASSIFICATION)),
-                                  judged[name].precision, out[f"{name} rel_err"], out[f"{name} same_sphere"])
+        index=out.get("index"), t_float32=out.get("t_float32"), t_float64=out.get("t_float64"),
+        valid_ray=out.get("valid_ray"), valid_sphere=last.valid_sphere, fallback_rays=fallback_rays,
+        origins=query.origins, directions=query.directions, centers=last.centers, radii=last.radii,
+        far_gaps=last.far_gaps)
+    judgements = {name: Judgement(hits, Classification(*(out.get(f"{name} {f}") for f in FIELDS[:4])),
+                                  judged[name].precision, out.get(f"{name} rel_err"), out.get(f"{name} same_sphere"))
                   for name, (hits, _) in answers.items()}
     extra = {key[len("extra "):]: values for key, values in out.arrays.items() if key.startswith("extra ")}
     return oracle, judgements, extra

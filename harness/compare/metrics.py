@@ -53,6 +53,8 @@ import flip_evaluator as flip
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from harness.compare.images import row_blocks
+
 with warnings.catch_warnings():
     # colour-science warns at import that SciPy is absent; the functions used here do not need it.
     warnings.simplefilter("ignore")
@@ -264,7 +266,7 @@ def flip_error(test: np.ndarray, reference: np.ndarray, *, ppd: float | None = N
     t32 = np.ascontiguousarray(np.clip(t, 0.0, big), dtype=np.float32)
     r32 = np.ascontiguousarray(np.clip(r, 0.0, big), dtype=np.float32)
     if start_exposure is None:
-        luminance = _lit_luminance(r32)
+        luminance = _checked_lit(_luminance(r32))
         if auto_exposure == "lit":
             parameters.update(lit_exposures(luminance, parameters["tonemapper"], num_exposures))
     with threadpool_limits(limits=FLIP_THREADS, user_api="openmp"):
@@ -272,10 +274,14 @@ def flip_error(test: np.ndarray, reference: np.ndarray, *, ppd: float | None = N
     return _result(mean, np.asarray(error_map, dtype=np.float64)[..., 0], bad)
 
 
-def _lit_luminance(r32: np.ndarray) -> np.ndarray:
-    """FLIP's luminance (its ``linearRGBToLuminance``) of a prepared float32 reference; ``ValueError`` where it
-    is (nearly) black, for which FLIP cannot choose its exposures (and its native library would exit)."""
-    luminance = r32 @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+def _luminance(r32: np.ndarray) -> np.ndarray:
+    """FLIP's luminance (its ``linearRGBToLuminance``) of float32 linear RGB, per pixel."""
+    return r32 @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+
+
+def _checked_lit(luminance: np.ndarray) -> np.ndarray:
+    """``luminance``; ``ValueError`` where it is (nearly) black, for which FLIP cannot choose its exposures (and
+    its native library would exit)."""
     y_max = float(luminance.max(initial=0.0))
     if not y_max >= FLIP_MIN_REFERENCE_LUMINANCE:
         raise ValueError(
@@ -288,10 +294,16 @@ def _lit_luminance(r32: np.ndarray) -> np.ndarray:
 def lit_exposure_options(reference: np.ndarray, tonemapper: str = "aces") -> dict[str, float | int]:
     """The exposures :func:`flip_error` chooses by itself for ``reference`` ("lit"), as its keyword options:
     so that parts of an image (:mod:`harness.compare.sampled`) are seen at the whole image's exposures.
-    ``ValueError`` for a (nearly) black reference."""
-    _, r, _ = _prepare(reference, reference)
-    r32 = np.ascontiguousarray(np.clip(r, 0.0, float(np.finfo(np.float32).max)), dtype=np.float32)
-    chosen = lit_exposures(_lit_luminance(r32), tonemapper.lower(), None)
+    ``ValueError`` for a (nearly) black reference. The luminance is computed in row blocks (per pixel, the
+    same bits as :func:`flip_error`'s whole-image pass), so only it, float32, is whole."""
+    reference = np.asarray(reference)
+    _prepare(reference[:0], reference[:0])  # its shape checks, on no pixels
+    luminance = np.empty(reference.shape[:2], dtype=np.float32)
+    for rows in row_blocks(*reference.shape[:2]):
+        _, r, _ = _prepare(reference[rows], reference[rows])
+        luminance[rows] = _luminance(np.ascontiguousarray(np.clip(r, 0.0, float(np.finfo(np.float32).max)),
+                                                          dtype=np.float32))
+    chosen = lit_exposures(_checked_lit(luminance), tonemapper.lower(), None)
     return {"start_exposure": chosen["startExposure"], "stop_exposure": chosen["stopExposure"],
             "num_exposures": chosen["numExposures"]}
 

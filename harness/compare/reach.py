@@ -12,31 +12,32 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.compare.judge import judge, statistic
+from harness.compare.judge import p99, statistic, t_rel_error
 from harness.gate import BY_KEY, LIMITS
 from harness.oracle import OracleResult
-from harness.records import Hits, Query
+from harness.records import Hits
 from harness.scene import OutOfReach
 
 KEY_OF = {t.metric: t.key for t in LIMITS}
 
 
-def peer_value(metric: str, query: Query, hits: Hits, oracle: OracleResult, precision: str) -> float:
-    """``metric`` (one of :data:`harness.scene.REACH_METRICS`) of one answer, as the gate measures it."""
-    judged = judge(query, hits, oracle, precision=precision)
+def peer_value(metric: str, hits: Hits, oracle: OracleResult) -> float:
+    """``metric`` (one of :data:`harness.scene.REACH_METRICS`) of one answer, as the gate measures it: over the
+    rays where it hits the exact sphere (:func:`harness.compare.judge.t_rel_error`)."""
+    rel_err, same_sphere = t_rel_error(hits, oracle)
     if metric == "t_rel_err_p99":
-        return judged.t_rel_err_p99
-    return statistic(np.max, judged.rel_err[judged.same_sphere])
+        return p99(rel_err[same_sphere])
+    return statistic(np.max, rel_err[same_sphere])
 
 
-def peer_limits(reach: OutOfReach, query: Query, oracle: OracleResult,
+def peer_limits(reach: OutOfReach, oracle: OracleResult,
                 peer_hits: dict[str, Hits]) -> tuple[dict[str, float], dict[str, str], dict[str, dict[str, float]]]:
-    """For each metric ``reach`` names: its limit (``margin`` times the worst peer on these rays) and the
-    reason, by threshold key; and the peers' values, by metric."""
+    """For each metric ``reach`` names: its limit (``margin`` times the worst peer on the rays ``oracle``
+    answers) and the reason, by threshold key; and the peers' values, by metric."""
     label = {"f32": "float32", "f64": "float64"}[reach.precision]
     limits, reasons, values = {}, {}, {}
     for metric in reach.metrics:
-        measured = {name: peer_value(metric, query, hits, oracle, reach.precision) for name, hits in peer_hits.items()}
+        measured = {name: peer_value(metric, hits, oracle) for name, hits in peer_hits.items()}
         key = KEY_OF[metric]
         limits[key] = reach.margin * max(measured.values())
         values[metric] = measured
