@@ -12,7 +12,7 @@ import pytest
 from harness.custom import drjit_shade
 from harness.custom.drjit_backend import DRJIT_INTERSECTORS, unavailable_reason
 from harness.custom.intersect import INTERSECTORS
-from harness.custom.render import render_custom, shader_for
+from harness.custom.render import CustomRenderer, render_custom, shader_for
 from harness.custom.shade import shade as numpy_shade
 from harness.plan import plan_scene
 from harness.rays import primary_rays
@@ -65,6 +65,19 @@ def test_same_radiance_as_the_numpy_shader(name, precision):
     assert difference.max() <= AGREEMENT_ATOL, (
         f"scene {name}, rtg-{precision}: {int((difference > AGREEMENT_ATOL).sum())} channels differ, "
         f"at most by {difference.max():.3g}")
+
+
+@pytest.mark.parametrize("name", ["diffuse_shadows_ground", "mirror_ball"])
+def test_blocks_of_any_size_shade_the_same_bits(name):
+    scene = _shipped(name)
+    intersector = DRJIT_INTERSECTORS["rtg-f32-drjit"]
+    whole = CustomRenderer(intersector).render(scene)  # one block: the shipped scenes are small
+    for block in (613, 4096):
+        render = CustomRenderer(intersector, rays_per_block=block).render(scene)
+        where = f"scene {name}, {block} rays per block"
+        np.testing.assert_array_equal(render.hits.t_param, whole.hits.t_param, err_msg=where)
+        np.testing.assert_array_equal(render.hits.index, whole.hits.index, err_msg=where)
+        np.testing.assert_array_equal(render.radiance, whole.radiance, err_msg=where)
 
 
 @pytest.mark.parametrize("name", _sampled())

@@ -3,11 +3,18 @@
 Only what the scene's plan (:mod:`harness.plan`) needs is computed: no
 normals without lights or bounces, no radiance without a shading stage, and
 ``spp`` samples per pixel only where a stage needs sampling.
+
+The primary hits, their surface and a deterministic scene's radiance are computed in blocks of rays
+(:data:`NUMPY_RAYS_PER_PASS` or :data:`MAX_RAYS_PER_PASS`, as the shader's passes) filled into whole-image
+arrays, so that the transient memory is a block's whatever the image's size; each is a per-ray value, so the
+same bits as in one pass. The shadow and secondary rays the numpy shader traces are logged the same whatever
+the blocks (:class:`~harness.custom.shade.TraceLog`: every ray where they fit, else a stride of pixels fixed in
+advance). The Monte Carlo estimate draws its samples as before, in passes of whole-image samples.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from typing import Callable
 
 import numpy as np
@@ -51,10 +58,13 @@ def shader_for(intersector) -> ShadeFn:
 class CustomRenderer:
     """The subject under test, end to end: ``intersector`` for every ray (camera, shadow, secondary) and
     ``shader`` for the colour (default: :func:`shader_for` the intersector). Both are arguments, so a variant
-    (the self-test's faults) is passed in, never patched in."""
+    (the self-test's faults) is passed in, never patched in. ``rays_per_block``: the rays traced and shaded at
+    a time outside the Monte Carlo estimate (default: the shader's pass size, :func:`_rays_per_pass`); the
+    results do not depend on it."""
 
     intersector: Intersector
     shader: ShadeFn | None = None
+    rays_per_block: int | None = None
 
     @property
     def shade(self) -> ShadeFn:
@@ -64,18 +74,22 @@ class CustomRenderer:
         """Render ``scene`` on ``rays`` (default: the harness's primary rays)."""
         plan = plan_scene(scene)
         rays = primary_rays(scene.camera) if rays is None else rays
-        hits = rays.against(*scene.sphere_arrays()).answer(self.intersector)
-        surface = surface_at(scene, rays, hits) if scene.needs_surface else None
+        block = self.rays_per_block or _rays_per_pass(self.intersector)
+        hits, surface = self._primary(scene, rays, block)
         shape = (scene.camera.height, scene.camera.width, 3)
         if not plan.has("shading"):
             return Render(hits, surface, None)
         if not plan.has("monte_carlo"):
-            if self.shade is not shade:
-                return Render(hits, surface, self.shade(scene, rays, hits, surface, self.intersector).reshape(shape))
             # The numpy shader records the rays it traces: the very log traced_rays would trace again.
-            log = TraceLog()
-            radiance = shade(scene, rays, hits, surface, self.intersector, log=log)
-            return Render(hits, surface, radiance.reshape(shape), trace_log=log)
+            log = TraceLog.for_image(scene, len(rays)) if self.shade is shade else None
+
+            def radiance(s: slice) -> tuple[np.ndarray]:
+                args = (scene, _rows(rays, s), _rows(hits, s), _rows(surface, s), self.intersector)
+                if log is None:
+                    return (self.shade(*args),)
+                return (shade(*args, log=log, pixels=np.arange(s.start, s.stop)),)
+
+            return Render(hits, surface, _in_blocks(len(rays), block, radiance)[0].reshape(shape), trace_log=log)
         spp = scene.render.spp if spp is None else spp
         mean, variance = self.estimate(scene, rays, hits, surface, spp, seed)
         return Render(hits, surface, mean.reshape(shape), variance.reshape(shape), spp)
@@ -88,12 +102,29 @@ class CustomRenderer:
         lines, where no contract call could record them."""
         if render.trace_log is not None:  # recorded by the deterministic numpy shading of render()
             return render.trace_log
-        log = TraceLog()
-        surface = render.surface
-        if surface is None and scene.needs_surface:
-            surface = surface_at(scene, rays, render.hits)
-        shade(scene, rays, render.hits, surface, self.intersector, np.random.default_rng([seed]), log=log)
+        log = TraceLog.for_image(scene, len(rays))
+        rng = np.random.default_rng([seed])  # one stream through the blocks, in pixel order
+        for s in _blocks(len(rays), self.rays_per_block or NUMPY_RAYS_PER_PASS):
+            block_rays, hits = _rows(rays, s), _rows(render.hits, s)
+            surface = _rows(render.surface, s)
+            if surface is None and scene.needs_surface:
+                surface = surface_at(scene, block_rays, hits)
+            shade(scene, block_rays, hits, surface, self.intersector, rng, log=log, pixels=np.arange(s.start, s.stop))
         return log
+
+    def _primary(self, scene: Scene, rays: Rays, block: int) -> tuple[Hits, Surface | None]:
+        """The intersector's closest hits of ``rays`` and, where the scene needs them, their surface,
+        ``block`` rays at a time."""
+        spheres = scene.sphere_arrays()
+
+        def primary(s: slice) -> tuple:
+            block_rays = _rows(rays, s)
+            hits = block_rays.against(*spheres).answer(self.intersector)
+            surface = surface_at(scene, block_rays, hits) if scene.needs_surface else Surface(None, None)
+            return hits.t_param, hits.index, hits.n_world, surface.p_world, surface.n_world
+
+        t_param, index, n_hit, p_world, n_world = _in_blocks(len(rays), block, primary)
+        return Hits(t_param, index, n_hit), Surface(p_world, n_world) if scene.needs_surface else None
 
     def estimate(self, scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, spp: int,
                  seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -153,6 +184,33 @@ def needs_numpy_surface(scene: Scene, intersector) -> bool:
 
 def _rays_per_pass(intersector) -> int:
     return MAX_RAYS_PER_PASS if drjit_backend.is_drjit(intersector) else NUMPY_RAYS_PER_PASS
+
+
+def _blocks(n: int, size: int) -> list[slice]:
+    """Consecutive slices of at most ``size`` of ``range(n)`` (one, empty, when ``n`` is 0)."""
+    return [slice(start, min(start + size, n)) for start in range(0, max(n, 1), size)]
+
+
+def _rows(record, s: slice):
+    """``record`` (:class:`Rays`, :class:`Hits` or :class:`Surface`; or None) at rows ``s``: views, no copies."""
+    if record is None:
+        return None
+    return replace(record, **{f.name: getattr(record, f.name)[s] for f in fields(record)
+                              if isinstance(getattr(record, f.name), np.ndarray)})
+
+
+def _in_blocks(n: int, size: int, compute) -> list[np.ndarray | None]:
+    """``compute(s)``'s arrays (None: none) over the :func:`_blocks` ``s`` of ``n`` rays, filled into
+    whole-image arrays of their type (made at the first block), so that only a block's temporaries exist."""
+    whole = None
+    for s in _blocks(n, size):
+        parts = compute(s)
+        if whole is None:
+            whole = [None if a is None else np.empty((n,) + np.shape(a)[1:], np.asarray(a).dtype) for a in parts]
+        for out, part in zip(whole, parts):
+            if out is not None:
+                out[s] = part
+    return whole
 
 
 def _accumulate(n: int, spp: int, draw, rays_per_pass: int) -> tuple[np.ndarray, np.ndarray]:

@@ -33,6 +33,11 @@ They start off the surface by Mitsuba's spawn offset (``Interaction::spawn_ray``
 in ``mitsuba/render/interaction.h``: ``(1 + max|p|) * 1500 * 2^-24`` along the
 normal) and stop short of the light by ``ShadowEpsilon = 10 x`` that factor, so
 neither side shows acne and both agree on what a grazing shadow ray sees.
+
+The shadow and secondary rays are recorded with their answers in a :class:`TraceLog` for the judge: every one
+where they fit (all the shipped scenes), else those of a spread sample of the pixels, a stride fixed in advance
+from the image's size (:func:`sampling_stride`), so that the log is the same whether the image is shaded at once
+or in blocks of any size.
 """
 
 from __future__ import annotations
@@ -71,13 +76,15 @@ def surface_at(scene: Scene, rays: Rays, hits: Hits) -> Surface:
 
 def shade(scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, intersect: IntersectFn,
           rng: np.random.Generator | None = None, *, shader_class: type[NumpyShader] | None = None,
-          log: TraceLog | None = None) -> np.ndarray:
+          log: TraceLog | None = None, pixels: np.ndarray | None = None) -> np.ndarray:
     """Radiance (N, 3) float64 along each ray: one sample where the scene needs
     sampling (``rng`` required), else the exact value. ``surface`` is needed only
     when :attr:`Scene.needs_surface`. ``shader_class``: :class:`NumpyShader` or a
     subclass with some of its parts replaced (the self-test's faults). ``log``:
-    where the shadow and secondary queries and their answers are recorded."""
-    return (shader_class or NumpyShader)(scene, intersect, rng, log).radiance(rays, hits, surface, depth=1)
+    where the shadow and secondary queries and their answers are recorded; ``pixels``: the pixel of each ray
+    there (default ``0 .. N-1``: ``rays`` are the whole image; a block of it passes its own)."""
+    shader = (shader_class or NumpyShader)(scene, intersect, rng, log)
+    return shader.radiance(rays, hits, surface, depth=1, pixels=pixels)
 
 
 def point_light_falloff(distance2: np.ndarray) -> np.ndarray:
@@ -115,33 +122,79 @@ def _cosine_directions(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return local[:, :1] * t + local[:, 1:2] * b + local[:, 2:] * n
 
 
+def sampling_stride(pixels: int, rays_per_pixel: int, max_rays: int) -> int:
+    """The smallest stride ``s`` such that the pixels ``0, s, 2s, ...`` of an image of ``pixels`` pixels, each
+    with at most ``rays_per_pixel`` rays of a kind, have at most ``max_rays`` of them: 1 when every ray fits."""
+    kept_pixels = max(1, max_rays // max(rays_per_pixel, 1))
+    return max(1, -(-pixels // kept_pixels))
+
+
 class TraceLog:
     """Every query the shader put to the intersector under test beyond the primary rays, with its answer and
     the pixel (primary ray) each ray serves, by kind: ``shadow`` (one per light and lit point) and
-    ``secondary`` (reflected and refracted rays). At most ``max_rays`` rays per kind are kept (the first
-    ones), so that a sampled scene's log stays small. The pixels let the report say, per pixel, which of its
-    shadow or secondary rays the judge found wrong."""
+    ``secondary`` (reflected and refracted rays). The pixels let the report say, per pixel, which of its
+    shadow or secondary rays the judge found wrong.
+
+    At most ``max_rays`` rays per kind are kept, so that a large or sampled image's log stays small: the rays
+    of the pixels that are multiples of the kind's stride (``strides``, default 1: every ray; :meth:`for_image`
+    picks the smallest that fits an upper bound of the rays, a spread sample of the whole image), and beyond
+    ``max_rays`` none (a safety net that a stride from a true bound never reaches). The log is the same
+    whatever blocks of pixels the image is shaded in: each pass (one light's shadow rays, or one bounce's
+    secondary rays, at one place of the path tree: ``key``) joins its blocks' rays in pixel order, and
+    :attr:`entries` lists the passes in the order one whole-image pass traces them."""
 
     KINDS = ("shadow", "secondary")
 
-    def __init__(self, max_rays: int = 1 << 18):
+    def __init__(self, max_rays: int = 1 << 18, strides: dict[str, int] | None = None):
         self.max_rays = max_rays
-        self.entries: dict[str, list[tuple[Query, Hits, np.ndarray]]] = {kind: [] for kind in self.KINDS}
+        self.strides = {kind: 1 for kind in self.KINDS} | (strides or {})
+        self._passes: dict[str, dict[tuple, list[tuple[Query, Hits, np.ndarray]]]] = {k: {} for k in self.KINDS}
+
+    @classmethod
+    def for_image(cls, scene: Scene, pixels: int, max_rays: int = 1 << 18) -> TraceLog:
+        """A log for shading ``pixels`` primary rays of ``scene``, strided by an upper bound of each kind's
+        rays: a path is one chain of segments (a mirror or glass continues it along one ray, every other
+        material ends it), so a pixel has at most one shadow ray per light (at the diffuse surface that ends
+        its path) and one secondary ray per bounce (``max_depth - 1``)."""
+        per_pixel = {"shadow": len(scene.lights), "secondary": max(0, scene.render.max_depth - 1)}
+        return cls(max_rays, {kind: sampling_stride(pixels, rays, max_rays) for kind, rays in per_pixel.items()})
+
+    @property
+    def entries(self) -> dict[str, list[tuple[Query, Hits, np.ndarray]]]:
+        """Per kind, one ``(query, hits, pixels)`` per pass, in the order one whole-image pass traces them."""
+        for passes in self._passes.values():
+            for key, parts in passes.items():
+                if len(parts) > 1:
+                    passes[key] = [_joined(parts)]
+        return {kind: [passes[key][0] for key in sorted(passes)] for kind, passes in self._passes.items()}
 
     def rays(self, kind: str) -> int:
-        return sum(len(q) for q, _, _ in self.entries[kind])
+        return sum(len(q) for parts in self._passes[kind].values() for q, _, _ in parts)
 
-    def record(self, kind: str, query: Query, t, index, pixels=None) -> None:
-        """Keep ``query``'s rays with the answer (``t``, ``index``); ``pixels``: the primary ray of each
-        (-1 where unknown)."""
-        room = self.max_rays - self.rays(kind)
-        if room <= 0 or len(query) == 0:
-            return
-        keep = slice(0, min(room, len(query)))
+    def record(self, kind: str, query: Query, t, index, pixels=None, key: tuple = ()) -> None:
+        """Keep ``query``'s rays of the sampled pixels with the answer (``t``, ``index``); ``pixels``: the
+        primary ray of each (-1 where unknown: kept only at stride 1); ``key``: the pass they belong to, a
+        tuple that sorts in the order of the passes (:meth:`NumpyShader.radiance`)."""
         pixels = np.full(len(query), -1, dtype=np.int64) if pixels is None else np.asarray(pixels, dtype=np.int64)
-        self.entries[kind].append((
+        stride = self.strides[kind]
+        keep = np.arange(len(query)) if stride == 1 else np.flatnonzero(pixels % stride == 0)
+        keep = keep[:max(0, self.max_rays - self.rays(kind))]
+        if keep.size == 0:
+            return
+        if keep.size == len(query):
+            keep = slice(None)  # views: no copy of a pass that is kept whole
+        self._passes[kind].setdefault(key, []).append((
             Query(query.origins[keep], query.directions[keep], query.centers, query.radii, query.tmin, query.tmax),
             Hits(np.asarray(t)[keep], np.asarray(index, dtype=np.int32)[keep]), pixels[keep]))
+
+
+def _joined(parts: list[tuple[Query, Hits, np.ndarray]]) -> tuple[Query, Hits, np.ndarray]:
+    """One pass's blocks as one: the same spheres and interval, the rays in block order."""
+    first = parts[0][0]
+    query = Query(np.concatenate([q.origins for q, _, _ in parts]), np.concatenate([q.directions for q, _, _ in parts]),
+                  first.centers, first.radii, first.tmin, first.tmax)
+    hits = Hits(np.concatenate([h.t_param for _, h, _ in parts]), np.concatenate([h.index for _, h, _ in parts]))
+    return query, hits, np.concatenate([p for _, _, p in parts])
 
 
 class NumpyShader:
@@ -165,16 +218,18 @@ class NumpyShader:
         env = scene.lights_of("constant")
         self.env = np.asarray(env[0].radiance) if env else None
         self.max_depth = scene.render.max_depth
-        # The primary ray (pixel) of each row being shaded, and of each shadow ray about to be traced: what the
-        # log records beside the rays (the seams' signatures stay as they are).
+        # The primary ray (pixel) of each row being shaded, and of each shadow ray about to be traced, and the
+        # key of the pass being traced (``_path``: the place in the path tree; a shadow pass adds its light):
+        # what the log records beside the rays (the seams' signatures stay as they are).
         self._pixels = self._shadow_pixels = None
+        self._path = self._shadow_path = ()
 
     def _trace(self, origins: np.ndarray, directions: np.ndarray) -> tuple[Rays, Hits, Surface]:
         rays = Rays(origins.astype(np.float32), directions.astype(np.float32), 0.0, np.inf)
         t, index = self.intersect(rays.origins, rays.directions, self.centers, self.radii, 0.0, np.inf)
         hits = Hits(np.asarray(t), np.asarray(index, dtype=np.int32))
         if self.log is not None:
-            self.log.record("secondary", rays.against(self.centers, self.radii), t, index, self._pixels)
+            self.log.record("secondary", rays.against(self.centers, self.radii), t, index, self._pixels, self._path)
         return rays, hits, surface_at(self.scene, rays, hits)
 
     def spawn(self, p: np.ndarray, n: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -189,13 +244,15 @@ class NumpyShader:
         t, blocker = self.intersect(o, d, self.centers, self.radii, 0.0, tmax)
         if self.log is not None:
             self.log.record("shadow", Query(o, d, self.centers, self.radii, 0.0, float(tmax)), t, blocker,
-                            self._shadow_pixels)
+                            self._shadow_pixels, self._shadow_path)
         return np.asarray(blocker) < 0
 
     def radiance(self, rays: Rays, hits: Hits, surface: Surface | None, depth: int,
                  pixels: np.ndarray | None = None) -> np.ndarray:
         """Radiance along ``rays`` at path depth ``depth``; ``pixels``: the primary ray of each (default: they
-        are the primary rays)."""
+        are the primary rays). The passes it traces are keyed ``path + (m,)`` (``path``: its own place,
+        ``()`` at the camera; ``m``: the material's rank below), a shadow pass adding its light's index and a
+        bounce's passes extending its key, so that the keys sort in the order the passes are traced here."""
         radiance = np.zeros((len(rays), 3))
         pixels = np.arange(len(rays)) if pixels is None else pixels
         if depth > self.max_depth:
@@ -211,14 +268,17 @@ class NumpyShader:
         if depth + 1 > self.max_depth:
             return radiance
         d = rays.directions.astype(np.float64)
-        for name, shader in (("diffuse", self._diffuse), ("mirror", self.mirror), ("dielectric", self._dielectric)):
+        path = self._path
+        shaders = (("diffuse", self._diffuse), ("mirror", self.mirror), ("dielectric", self._dielectric))
+        for rank, (name, shader) in enumerate(shaders):
             rows = np.flatnonzero(kind == name)
             if name == "diffuse" and rows.size and self.scene.lights:
                 rows = rows[self._front_or_two_sided(rows, hits, surface, d)]
             if rows.size and (name != "diffuse" or self.scene.lights):
-                self._pixels = pixels[rows]
+                self._pixels, self._path = pixels[rows], path + (rank,)
                 radiance[rows] = shader(d[rows], surface.p_world[rows], surface.n_world[rows],
                                         self.colours[hits.index[rows]], self.iors[hits.index[rows]], depth)
+        self._path = path
         return radiance
 
     def _front_or_two_sided(self, rows, hits, surface, d) -> np.ndarray:
@@ -234,7 +294,8 @@ class NumpyShader:
         n_face = _face_forward(n, d)
         origins = self.spawn(p, n_face, n_face)
         radiance = np.zeros_like(p)
-        for light in self.scene.lights:
+        for k, light in enumerate(self.scene.lights):
+            self._shadow_path = self._path + (k,)
             if light.type == "constant":
                 directions = _cosine_directions(n_face, self.rng)
                 self._shadow_pixels = self._pixels
