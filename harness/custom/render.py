@@ -99,17 +99,20 @@ class CustomRenderer:
         sample where the scene samples), each traced by the intersector through its contract and recorded
         with its answer: what the judge checks beyond the primary rays. The numpy shader generates them,
         whichever shader renders: the Dr.Jit one traces such rays inside its kernel, with the same formula
-        lines, where no contract call could record them."""
+        lines, where no contract call could record them. The pass runs in blocks of rays, drawing one random
+        stream block after block: where the image is one block (every shipped scene), the sample of one
+        whole-image pass; past that, a sample that depends on the block size (and is the same every run)."""
         if render.trace_log is not None:  # recorded by the deterministic numpy shading of render()
             return render.trace_log
         log = TraceLog.for_image(scene, len(rays))
-        rng = np.random.default_rng([seed])  # one stream through the blocks, in pixel order
+        rng = np.random.default_rng([seed])  # one stream, drawn block after block
         for s in _blocks(len(rays), self.rays_per_block or NUMPY_RAYS_PER_PASS):
             block_rays, hits = _rows(rays, s), _rows(render.hits, s)
             surface = _rows(render.surface, s)
             if surface is None and scene.needs_surface:
                 surface = surface_at(scene, block_rays, hits)
-            shade(scene, block_rays, hits, surface, self.intersector, rng, log=log, pixels=np.arange(s.start, s.stop))
+            pixels = np.arange(s.start, s.stop)
+            shade(scene, block_rays, hits, surface, self.intersector, rng, log=log, pixels=pixels)
         return log
 
     def _primary(self, scene: Scene, rays: Rays, block: int) -> tuple[Hits, Surface | None]:
@@ -124,7 +127,7 @@ class CustomRenderer:
             return hits.t_param, hits.index, hits.n_world, surface.p_world, surface.n_world
 
         t_param, index, n_hit, p_world, n_world = _in_blocks(len(rays), block, primary)
-        return Hits(t_param, index, n_hit), Surface(p_world, n_world) if scene.needs_surface else None
+        return Hits(t_param, index, n_hit), (Surface(p_world, n_world) if scene.needs_surface else None)
 
     def estimate(self, scene: Scene, rays: Rays, hits: Hits, surface: Surface | None, spp: int,
                  seed: int) -> tuple[np.ndarray, np.ndarray]:

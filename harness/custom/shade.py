@@ -122,6 +122,11 @@ def _cosine_directions(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return local[:, :1] * t + local[:, 1:2] * b + local[:, 2:] * n
 
 
+MAX_TRACED_RAYS = 1 << 18
+"""Rays per kind a :class:`TraceLog` keeps: every ray of the shipped scenes (at most 60,000 by the bound of
+:meth:`TraceLog.for_image`), and at most about 10 MiB (40 to 44 bytes a ray) for any image."""
+
+
 def sampling_stride(pixels: int, rays_per_pixel: int, max_rays: int) -> int:
     """The smallest stride ``s`` such that the pixels ``0, s, 2s, ...`` of an image of ``pixels`` pixels, each
     with at most ``rays_per_pixel`` rays of a kind, have at most ``max_rays`` of them: 1 when every ray fits."""
@@ -145,13 +150,13 @@ class TraceLog:
 
     KINDS = ("shadow", "secondary")
 
-    def __init__(self, max_rays: int = 1 << 18, strides: dict[str, int] | None = None):
+    def __init__(self, max_rays: int = MAX_TRACED_RAYS, strides: dict[str, int] | None = None):
         self.max_rays = max_rays
         self.strides = {kind: 1 for kind in self.KINDS} | (strides or {})
         self._passes: dict[str, dict[tuple, list[tuple[Query, Hits, np.ndarray]]]] = {k: {} for k in self.KINDS}
 
     @classmethod
-    def for_image(cls, scene: Scene, pixels: int, max_rays: int = 1 << 18) -> TraceLog:
+    def for_image(cls, scene: Scene, pixels: int, max_rays: int = MAX_TRACED_RAYS) -> TraceLog:
         """A log for shading ``pixels`` primary rays of ``scene``, strided by an upper bound of each kind's
         rays: a path is one chain of segments (a mirror or glass continues it along one ray, every other
         material ends it), so a pixel has at most one shadow ray per light (at the diffuse surface that ends
