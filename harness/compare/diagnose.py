@@ -72,10 +72,11 @@ def _t_is_distance(query: Query, judged: Judgement, oracle: OracleResult) -> Dia
     rows = np.flatnonzero(judged.same_sphere & np.isfinite(judged.rel_err))
     if rows.size == 0:
         return None
-    length = np.linalg.norm(np.asarray(query.directions, dtype=np.float64)[rows], axis=1)
+    # The rows first, then float64: no float64 copy of every direction.
+    length = np.linalg.norm(np.asarray(query.directions[rows], dtype=np.float64), axis=1)
     # No errstate: a finite rel_err = |t - t_exact| / |t_exact| means t and t_exact are finite and t_exact != 0,
     # so the division neither divides by zero nor is invalid. (The oracle's t is float64, so the ratio is too.)
-    ratio = np.asarray(judged.hits.t_param, dtype=np.float64)[rows] / oracle.t_float64[rows]
+    ratio = np.asarray(judged.hits.t_param[rows], dtype=np.float64) / oracle.t_float64[rows]
     telling = np.abs(length - 1) > 1e-3
     # Only telling rows (|d| not 1) can match, so the share test on matches also says most rows are telling.
     matches = np.count_nonzero(telling & (np.abs(ratio / length - 1) < 1e-3))

@@ -179,8 +179,11 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
         normal_err = per_ray["normal_err"]
         metrics["normal_err_max_rad"] = statistic(np.max, normal_err[judged.same_sphere])
         if reference.surface is not None:
-            metrics["normal_err_vs_reference_max_rad"] = statistic(
-                np.max, _angle(custom.surface.n_world[both_same], reference.surface.n_world[both_same]))
+            # The maximum over tiles of rows (np.max keeps a NaN): the same value, with a tile's temporaries.
+            rows = np.flatnonzero(both_same)
+            metrics["normal_err_vs_reference_max_rad"] = float(np.max(
+                [statistic(np.max, _angle(custom.surface.n_world[part], reference.surface.n_world[part]))
+                 for part in np.array_split(rows, max(1, -(-len(rows) // tile_rays)))]))
     first, theirs = first_examples(found["custom"]), first_examples(found["reference"])
     for example in first + theirs:
         example["row"], example["col"] = divmod(example["ray"], scene.camera.width)
