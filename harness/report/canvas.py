@@ -87,6 +87,13 @@ def _mantissa(value: float) -> int:
     return round(value / 10 ** math.floor(math.log10(value) + 1e-9))
 
 
+def scaled(rgb: np.ndarray, scale: int) -> np.ndarray:
+    """A new (H * scale, W * scale, 3) uint8 array of the first three channels of ``rgb`` (H, W, 3 or 4), each
+    pixel a ``scale`` x ``scale`` block: the map as :meth:`Canvas.paste` draws it, to draw on first."""
+    rgb = np.array(rgb[..., :3], order="C")
+    return rgb if scale == 1 else np.repeat(np.repeat(rgb, scale, axis=0), scale, axis=1)
+
+
 class Canvas:
     """A white RGB raster, ``width`` x ``height`` px, origin at the top left."""
 
@@ -96,8 +103,8 @@ class Canvas:
 
     def paste(self, left: int, top: int, rgb: np.ndarray, scale: int = 1) -> None:
         """An (H, W, 3 or 4) uint8 array at (left, top), each pixel a ``scale`` x ``scale`` block."""
-        blocks = np.repeat(np.repeat(np.ascontiguousarray(rgb[..., :3]), scale, axis=0), scale, axis=1)
-        self.image.paste(Image.fromarray(blocks), (left, top))
+        pixels = scaled(rgb, scale) if scale != 1 else np.ascontiguousarray(rgb[..., :3])  # no copy at 1x
+        self.image.paste(Image.fromarray(pixels), (left, top))
 
     def text(self, x: float, y: float, text: str, *, size: int = TEXT_PX, anchor: str = "lm") -> None:
         """``text`` at (x, y), Pillow's ``anchor`` (default: left end, vertical middle)."""

@@ -27,6 +27,8 @@ import math
 import numpy as np
 from matplotlib.colors import ListedColormap, LogNorm, to_rgb
 
+from harness.report.blocks import blocks
+
 DECADES = 3
 """Decades of the scale on each side of the tolerance: 10^-3 of the tolerance is as good as exact for every
 threshold of :mod:`harness.gate` (float32 ulps are 6e-8, the tolerances 1e-5 to 1e-3), and 10^3 times it is
@@ -88,17 +90,26 @@ def error_rgba(values: np.ndarray, tolerance: float, *, miss: np.ndarray | None 
                other: np.ndarray | None = None) -> np.ndarray:
     """(…, 4) uint8 colours of ``values`` (errors, >= 0) on the scale anchored on ``tolerance``; ``miss`` and
     ``other``: boolean masks of the same shape drawn in their special colours (they win over the value).
-    The colour of a value depends on it and the tolerance only, never on the other values."""
-    values = np.asarray(values, dtype=np.float64)
+    The colour of a value depends on it and the tolerance only, never on the other values: so it is computed
+    a block of values at a time (:mod:`harness.report.blocks`), the float64 temporaries of the colour map
+    those of a block, not of the image."""
+    values = np.asarray(values)
+    flat = values.reshape(-1)
+    masks = [(np.asarray(mask, dtype=bool).reshape(-1), _rgba(SPECIAL[key]))
+             for mask, key in ((miss, "miss"), (other, "other")) if mask is not None]
     cmap, scale = colour_map(), norm(tolerance)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        fraction = np.asarray(scale(np.where(values > 0, values, np.nan)), dtype=np.float64)
-    rgba = cmap(np.where(np.isfinite(values), fraction, np.nan), bytes=True)  # below the bottom: the darkest
-    rgba[values == 0] = _rgba(SPECIAL["zero"])
-    for mask, key in ((miss, "miss"), (other, "other")):
-        if mask is not None:
-            rgba[np.asarray(mask, dtype=bool)] = _rgba(SPECIAL[key])
-    return rgba
+    zero = _rgba(SPECIAL["zero"])
+    rgba = np.empty((flat.size, 4), dtype=np.uint8)
+    for rows in blocks(flat.size):
+        part = np.asarray(flat[rows], dtype=np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            fraction = np.asarray(scale(np.where(part > 0, part, np.nan)), dtype=np.float64)
+        colours = cmap(np.where(np.isfinite(part), fraction, np.nan), bytes=True)  # below the bottom: darkest
+        colours[part == 0] = zero
+        for mask, colour in masks:
+            colours[mask[rows]] = colour
+        rgba[rows] = colours
+    return rgba.reshape(*values.shape, 4)
 
 
 def outline(mask: np.ndarray, scale: int) -> np.ndarray:

@@ -31,6 +31,7 @@ from matplotlib.ticker import LogFormatter  # noqa: E402
 from harness.compare.hits import CLASSES  # noqa: E402
 from harness.compare.stats import ConvergenceFit, convergence_slope, expected_slope  # noqa: E402
 from harness.report import error_scale  # noqa: E402
+from harness.report.blocks import blocks  # noqa: E402
 from harness.report.canvas import (  # noqa: E402
     BAR_WIDTH_PX,
     LEGEND_ROW_PX,
@@ -40,6 +41,7 @@ from harness.report.canvas import (  # noqa: E402
     bar_side_px,
     bar_ticks,
     legend_side_px,
+    scaled,
     text_width,
 )
 
@@ -55,12 +57,19 @@ CLASS_COLOURS = {
 
 def write_srgb_png(path: Path, radiance: np.ndarray) -> None:
     """Linear radiance -> sRGB-encoded 8-bit PNG (IEC 61966-2-1 via colour-science).
-    Values are clipped to [0, 1]; NaN shows as magenta so it cannot hide."""
-    linear = np.asarray(radiance, dtype=np.float64)
-    bad = ~np.isfinite(linear).all(axis=2)
-    encoded = colour.cctf_encoding(np.clip(np.nan_to_num(linear, nan=0.0), 0, 1), function="sRGB")
-    encoded[bad] = (1.0, 0.0, 1.0)
-    plt.imsave(path, np.round(encoded * 255).astype(np.uint8))
+    Values are clipped to [0, 1]; NaN shows as magenta so it cannot hide. Encoded a block of rows at a time
+    (:mod:`harness.report.blocks`): the float64 temporaries of the encoding are a block's, the image's only
+    its 8-bit pixels."""
+    radiance = np.asarray(radiance)
+    height, width = radiance.shape[:2]
+    pixels = np.empty((height, width, 3), dtype=np.uint8)
+    for rows in blocks(height, width):
+        linear = np.asarray(radiance[rows], dtype=np.float64)
+        bad = ~np.isfinite(linear).all(axis=2)
+        encoded = colour.cctf_encoding(np.clip(np.nan_to_num(linear, nan=0.0), 0, 1), function="sRGB")
+        encoded[bad] = (1.0, 0.0, 1.0)
+        pixels[rows] = np.round(encoded * 255).astype(np.uint8)
+    plt.imsave(path, pixels)
 
 
 IMAGE_TARGET_PX = 480
@@ -180,7 +189,7 @@ def write_error_map(path: Path, values: np.ndarray, tolerance: float, label: str
     anchored on ``tolerance``, with its colour bar (the tolerance and the values of ``named`` marked by a black
     line and labelled), a legend of the colours off the scale, and the pixels of ``over`` (H, W, bool: those
     the judge fails) outlined. ``miss`` and ``other``: masks drawn in their special colours."""
-    values = np.asarray(values, dtype=np.float64)
+    values = np.asarray(values)
     rgba = error_scale.error_rgba(values, tolerance, miss=miss, other=other)
     cmap, norm = error_scale.colour_map(), error_scale.norm(tolerance)
     marks = {tolerance: "tolerance", **(named or {})}
@@ -194,14 +203,11 @@ def write_error_map(path: Path, values: np.ndarray, tolerance: float, label: str
     ticks = _marked_ticks(bar_ticks(norm, column_h, plain_number), marks)
     bar_right = layout.side_left + bar_side_px(ticks)
     canvas = Canvas(bar_right + legend_side_px(entries), layout.height)
-    left, top, width, height = layout.image
-    canvas.paste(left, top, rgba, layout.scale)
+    left, top, width, _ = layout.image
+    shown = scaled(rgba, layout.scale)  # the map as pasted: the outline is drawn on it first
     if over is not None and np.any(over):
-        ring = error_scale.outline(over, layout.scale)
-        block = canvas.image.crop((left, top, left + width, top + height))
-        pixels = np.asarray(block).copy()
-        pixels[ring] = [int(error_scale.OUTLINE[k:k + 2], 16) for k in (1, 3, 5)]
-        canvas.paste(left, top, pixels)
+        shown[error_scale.outline(over, layout.scale)] = [int(error_scale.OUTLINE[k:k + 2], 16) for k in (1, 3, 5)]
+    canvas.paste(left, top, shown)
     canvas.colour_bar((layout.side_left + MARGIN_PX, column_top, BAR_WIDTH_PX, column_h), cmap, norm, ticks, label,
                       over=True, marks=tuple(marks))
     canvas.legend(bar_right, column_top, entries)
@@ -244,21 +250,23 @@ def write_class_panels(path: Path, ray_class: np.ndarray) -> None:
     canvas = Canvas(MARGIN_PX + columns * cell_w, MARGIN_PX + rows * cell_h)
     palette = np.array([[int(CLASS_COLOURS[c][k:k + 2], 16) for k in (1, 3, 5)] for c in codes], dtype=np.uint8)
     background = np.array([int(CLASS_BACKGROUND[k:k + 2], 16) for k in (1, 3, 5)], dtype=np.uint8)
-    panels = [("all classes", None)] + [(f"{CLASSES[c]}: {int((ray_class == c).sum())}", c) for c in codes]
+    counts = {c: int(np.count_nonzero(ray_class == c)) for c in codes}
+    panels = [("all classes", None)] + [(f"{CLASSES[c]}: {counts[c]}", c) for c in codes]
     for k, (title, code) in enumerate(panels):
         left = MARGIN_PX + (k % columns) * cell_w
         top = MARGIN_PX + (k // columns) * cell_h
         if code is None:
-            rgb = palette[np.searchsorted(codes, ray_class)]
+            rgb = np.empty((height, width, 3), dtype=np.uint8)
+            for rows in blocks(height, width):  # searchsorted's int64 indices: a block's, not the image's
+                rgb[rows] = palette[np.searchsorted(codes, ray_class[rows])]
         else:
             rgb = np.where((ray_class == code)[..., None], palette[codes.index(code)], background)
         canvas.paste(left, top + TITLE_PX - 4, rgb, scale)
         canvas.text(left, top + TITLE_PX / 2 - 2, title, size=SMALL_PX)
         canvas.draw.rectangle([left - 1, top + TITLE_PX - 5, left + panel_w, top + TITLE_PX - 4 + panel_h],
                               outline="#888888")
-        ys, xs = np.nonzero(ray_class == code) if code is not None else ((), ())
-        if 0 < len(ys) <= CLASS_RING_MAX and code not in (0, 1):
-            for y, x in zip(ys, xs):
+        if code is not None and 0 < counts[code] <= CLASS_RING_MAX and code not in (0, 1):
+            for y, x in zip(*np.nonzero(ray_class == code)):
                 cx, cy = left + (x + 0.5) * scale, top + TITLE_PX - 4 + (y + 0.5) * scale
                 radius = max(5, 2 * scale)
                 canvas.draw.ellipse([cx - radius, cy - radius, cx + radius, cy + radius],

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from harness.report.blocks import blocks
 from harness.report.canvas import PNG_COMPRESS_LEVEL
 from harness.report.figures import CLASS_COLOURS, plain_log_ticks, plain_number, plt, write_srgb_png
 from harness.results import ERROR, FAILING
@@ -54,6 +55,23 @@ def _blocks(values: np.ndarray, k: int) -> np.ndarray:
     h, w = (values.shape[0] // k) * k, (values.shape[1] // k) * k
     cropped = values[:h, :w]
     return cropped.reshape(h // k, k, w // k, k, *values.shape[2:])
+
+
+def _by_bands(shape: tuple[int, int], k: int, shrink) -> np.ndarray:
+    """``shrink(rows)`` of bands of whole k-row blocks of an image of ``shape`` (:mod:`harness.report.blocks`),
+    joined: the float64 copy of the radiance a thumbnail is averaged from is a band's, not the image's. Each
+    thumbnail pixel is its block's alone, so the bands give the thumbnail of the whole."""
+    height, width = shape
+    return np.concatenate([shrink(slice(band.start * k, band.stop * k))
+                           for band in blocks(height // k, per_item=k * width)])
+
+
+def _difference(custom: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Per pixel, the largest channel's ``|custom - Mitsuba|`` (float64), NaN where either is not finite."""
+    with np.errstate(invalid="ignore"):
+        diff = np.abs(np.asarray(custom, dtype=np.float64) - np.asarray(reference, dtype=np.float64)).max(axis=2)
+    diff[~(np.isfinite(custom).all(axis=2) & np.isfinite(reference).all(axis=2))] = np.nan
+    return diff
 
 
 def shrink_mean(values: np.ndarray, k: int) -> np.ndarray:
@@ -121,14 +139,12 @@ def write_thumbnails(scene_dir: Path, maps: dict) -> dict[str, str]:
     names = {"thumb_custom": "thumb_custom.png", "thumb_reference": "thumb_reference.png",
              "thumb_diff": "thumb_diff.png"}
     if maps.get("custom") is not None and maps.get("reference") is not None:
-        custom = np.asarray(maps["custom"], dtype=np.float64)
-        reference = np.asarray(maps["reference"], dtype=np.float64)
+        custom, reference = np.asarray(maps["custom"]), np.asarray(maps["reference"])
         for key, image in (("thumb_custom", custom), ("thumb_reference", reference)):
-            write_srgb_png(scene_dir / names[key], enlarge(shrink_mean(image, k), scale))
-        with np.errstate(invalid="ignore"):
-            diff = np.abs(custom - reference).max(axis=2)
-        diff[~(np.isfinite(custom).all(axis=2) & np.isfinite(reference).all(axis=2))] = np.nan
-        _save(scene_dir / names["thumb_diff"], enlarge(difference_colours(shrink_max(diff, k)), scale))
+            mean = _by_bands(shape, k, lambda rows: shrink_mean(np.asarray(image[rows], dtype=np.float64), k))
+            write_srgb_png(scene_dir / names[key], enlarge(mean, scale))
+        diff = _by_bands(shape, k, lambda rows: shrink_max(_difference(custom[rows], reference[rows]), k))
+        _save(scene_dir / names["thumb_diff"], enlarge(difference_colours(diff), scale))
     else:
         for key, side in (("thumb_custom", "custom_index"), ("thumb_reference", "reference_index")):
             index = np.asarray(maps[side]).reshape(shape)[::k, ::k][: shape[0] // k, : shape[1] // k]

@@ -10,6 +10,7 @@ failing checks first; then the worst pixels, each a click away in the viewer; th
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -60,43 +61,43 @@ def check_rows(checks: list[dict]) -> list[dict]:
     return sorted(rows, key=lambda c: (c["passed"], -c["ratio"]))
 
 
-def _error_maps(maps: dict, thresholds: dict) -> list[dict]:
-    """The error maps this scene has: key, file, values, tolerance, masks, caption."""
+def _error_maps(maps: dict, thresholds: dict) -> Iterator[dict]:
+    """The error maps this scene has: key, file, values, tolerance, masks, caption; one at a time, so that one
+    map's values and masks are held while it is drawn, not every map's."""
     shape = np.shape(maps["ray_class"])
     c_index = np.asarray(maps["custom_index"]).reshape(shape)
     e_index = np.asarray(maps["exact_index"]).reshape(shape)
     r_index = np.asarray(maps["reference_index"]).reshape(shape)
-    out = []
     if "abs_err" in maps:
         tol = thresholds["pixel_abs_tol"]
         both_miss = (c_index < 0) & (r_index < 0) & (np.asarray(maps["abs_err"]) == 0)
-        out.append({"key": "abs_err_png", "file": "abs_err.png", "values": maps["abs_err"], "tolerance": tol,
-                    "miss": both_miss, "other": (c_index != r_index), "over": maps.get("over_tolerance"),
-                    "label": "|custom - Mitsuba|, largest channel", "named": {},
-                    "caption": f"radiance error, log scale {number(tol / 1e3)} .. {number(tol * 1e3)} anchored on "
-                               f"pixel_abs_tol = {number(tol)} (the black line); outlined: over the per-pixel "
-                               f"tolerance pixel_abs_tol + pixel_rel_tol × |Mitsuba|; purple: the hits differ, "
-                               f"the hit stage judges the pixel"})
+        yield {"key": "abs_err_png", "file": "abs_err.png", "values": maps["abs_err"], "tolerance": tol,
+               "miss": both_miss, "other": (c_index != r_index), "over": maps.get("over_tolerance"),
+               "label": "|custom - Mitsuba|, largest channel", "named": {},
+               "caption": f"radiance error, log scale {number(tol / 1e3)} .. {number(tol * 1e3)} anchored on "
+                          f"pixel_abs_tol = {number(tol)} (the black line); outlined: over the per-pixel "
+                          f"tolerance pixel_abs_tol + pixel_rel_tol × |Mitsuba|; purple: the hits differ, "
+                          f"the hit stage judges the pixel"}
     same = (c_index == e_index) & (e_index >= 0)
     tol, ray_limit = thresholds["t_rel_err_p99_max"], thresholds["t_rel_err_max"]
     t_err = np.where(same, maps["t_rel_err"], np.nan)
-    out.append({"key": "t_rel_err_png", "file": "t_rel_err.png", "values": t_err, "tolerance": tol,
-                "miss": (c_index < 0) & (e_index < 0), "other": ~same & ~((c_index < 0) & (e_index < 0)),
-                "over": ~(t_err <= ray_limit) & same, "label": "relative t error against the exact root",
-                "named": {ray_limit: "max"} if ray_limit != tol else {},
-                "caption": f"relative t error, log scale anchored on t_rel_err_p99_max = {number(tol)} (the limit "
-                           f"of the 99th percentile); outlined: over t_rel_err_max = {number(ray_limit)}, a single "
-                           f"ray's limit; purple: another sphere than the exact one"})
+    yield {"key": "t_rel_err_png", "file": "t_rel_err.png", "values": t_err, "tolerance": tol,
+           "miss": (c_index < 0) & (e_index < 0), "other": ~same & ~((c_index < 0) & (e_index < 0)),
+           "over": ~(t_err <= ray_limit) & same, "label": "relative t error against the exact root",
+           "named": {ray_limit: "max"} if ray_limit != tol else {},
+           "caption": f"relative t error, log scale anchored on t_rel_err_p99_max = {number(tol)} (the limit "
+                      f"of the 99th percentile); outlined: over t_rel_err_max = {number(ray_limit)}, a single "
+                      f"ray's limit; purple: another sphere than the exact one"}
+    del t_err  # drawn: not held while the next map is made
     if maps.get("normal_err") is not None:
         tol = thresholds["normal_err_max_rad"]
         normal = np.asarray(maps["normal_err"], dtype=np.float64).reshape(shape)
-        out.append({"key": "normal_err_png", "file": "normal_err.png", "values": np.where(same, normal, np.nan),
-                    "tolerance": tol, "miss": (c_index < 0) & (e_index < 0),
-                    "other": ~same & ~((c_index < 0) & (e_index < 0)), "over": ~(normal <= tol) & same,
-                    "label": "angle to the exact normal (rad)", "named": {},
-                    "caption": f"normal error, log scale anchored on normal_err_max_rad = {number(tol)} rad; "
-                               f"outlined: over it; purple: another sphere than the exact one"})
-    return out
+        yield {"key": "normal_err_png", "file": "normal_err.png", "values": np.where(same, normal, np.nan),
+               "tolerance": tol, "miss": (c_index < 0) & (e_index < 0),
+               "other": ~same & ~((c_index < 0) & (e_index < 0)), "over": ~(normal <= tol) & same,
+               "label": "angle to the exact normal (rad)", "named": {},
+               "caption": f"normal error, log scale anchored on normal_err_max_rad = {number(tol)} rad; "
+                          f"outlined: over it; purple: another sphere than the exact one"}
 
 
 def write_figures(scene_dir: Path, result: SceneResult, out) -> dict:
@@ -114,15 +115,16 @@ def write_figures(scene_dir: Path, result: SceneResult, out) -> dict:
         figures.append({"key": spec["key"], "file": spec["file"], "caption": spec["caption"],
                         "tolerance": spec["tolerance"], "bottom": error_scale.scale_range(spec["tolerance"])[0],
                         "top": error_scale.scale_range(spec["tolerance"])[1]})
+        del spec  # not held while the next map is made
     write_class_panels(out("hit_classes_png", "hit_classes.png"), maps["ray_class"])
 
-    tests = measures(maps, thresholds, size)
+    counts = {kind: traced_counts(maps, kind, size) for kind in ("shadow", "secondary")}  # for both, once
+    tests = measures(maps, thresholds, size, counts)
     worst = worst_pixels(maps, thresholds, tests, width)
     view = dict(maps, verdict=verdict_bits(tests, size))
-    for kind in ("shadow", "secondary"):
-        counts = traced_counts(maps, kind, size)
-        if counts is not None:
-            view.update({f"{kind}_{k}": v for k, v in counts.items() if kind == "shadow" or k != "blocked"})
+    for kind, per_pixel in counts.items():
+        if per_pixel is not None:
+            view.update({f"{kind}_{k}": v for k, v in per_pixel.items() if kind == "shadow" or k != "blocked"})
     error_kind = "radiance" if "abs_err" in maps else "t"
     tolerance = thresholds["pixel_abs_tol"] if error_kind == "radiance" else thresholds["t_rel_err_p99_max"]
     extra = {

@@ -28,12 +28,14 @@ from __future__ import annotations
 import base64
 import json
 import zlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from harness.compare.hits import CLASSES
 from harness.records import LABELS
+from harness.report.blocks import blocks
 from harness.results import json_safe
 
 GLOBAL = "HARNESS_VIEWER_DATA"
@@ -54,35 +56,70 @@ DISPLAY = {"normal_err": 1, "custom_normal": 3, "p_value": 1}
 """Float arrays shown, not judged, with their values per pixel: stored as float32 (see the docstring)."""
 
 
-def _narrowest(values: np.ndarray) -> np.ndarray:
-    """The same values in the narrowest type that keeps every one of them exactly."""
+def _narrowest(values: np.ndarray) -> np.dtype:
+    """The narrowest type that keeps every one of ``values`` exactly (looked at a block at a time)."""
     if values.dtype == bool:
-        return values.astype("<i1")
+        return np.dtype("<i1")
     if values.dtype.kind in "iu":
         if values.size == 0:
-            return values.astype("<i1")
+            return np.dtype("<i1")
         low, high = int(values.min()), int(values.max())
         for dtype in ("<i1", "<i2", "<i4"):
             info = np.iinfo(dtype)
             if info.min <= low and high <= info.max:
-                return values.astype(dtype)
+                return np.dtype(dtype)
         raise ValueError(f"index values {low}..{high} do not fit in int32")
     if values.dtype.kind == "f":
-        as32 = values.astype("<f4")
-        back = as32.astype(values.dtype)
-        # np.array_equal(..., equal_nan=True), written out: 13x faster on a 4096 x 4096 map (0.07 s, not 0.87 s).
-        if bool(((back == values) | ((back != back) & (values != values))).all()):
-            return as32
-        return values.astype("<f8")
+        flat = values.reshape(-1)
+        for rows in blocks(flat.size):
+            part = flat[rows]
+            back = part.astype("<f4").astype(values.dtype)
+            # np.array_equal(..., equal_nan=True), written out: 13x faster on a 4096 x 4096 map (0.07 s, not 0.87 s).
+            if not bool(((back == part) | ((back != back) & (part != part))).all()):
+                return np.dtype("<f8")
+        return np.dtype("<f4")
     raise TypeError(f"cannot export an array of {values.dtype}")
 
 
-def encode_array(values) -> dict:
-    array = _narrowest(np.ascontiguousarray(values))
+def _deflated_base64(values: np.ndarray, dtype: np.dtype) -> Iterator[str]:
+    """Base64 of the zlib stream (level 1) of ``values`` as ``dtype``, little-endian, in row-major order: in
+    pieces, converted and compressed a block at a time (:mod:`harness.report.blocks`), so that neither the
+    converted array, nor its bytes, nor the whole stream is ever held. The same text as
+    ``base64(zlib.compress(values.astype(dtype).tobytes(), 1))``: deflate without a flush emits the same stream
+    however its input is split (it waits for its lookahead), and base64 of pieces whose lengths are multiples
+    of 3 is the base64 of the whole."""
     # Level 1: measured on a 2048 x 1536 scene's maps, as small as level 6 to 1-10 % (smaller for float
     # directions) and up to 5x faster; the report of a large image is mostly this.
-    data = base64.b64encode(zlib.compress(array.tobytes(), 1)).decode("ascii")
-    return {"dtype": array.dtype.name, "shape": list(array.shape), "data": data}
+    compressor, pending = zlib.compressobj(1), b""
+    flat = values.reshape(-1)
+    for rows in blocks(flat.size):
+        pending += compressor.compress(np.ascontiguousarray(flat[rows], dtype=dtype))
+        whole = len(pending) - len(pending) % 3
+        yield base64.b64encode(pending[:whole]).decode("ascii")
+        pending = pending[whole:]
+    yield base64.b64encode(pending + compressor.flush()).decode("ascii")
+
+
+def _dtype(values: np.ndarray, dtype: str | None) -> np.dtype:
+    """``dtype`` little-endian, or the narrowest exact type of ``values`` where it is None."""
+    return _narrowest(values) if dtype is None else np.dtype(dtype).newbyteorder("<")
+
+
+def encode_array(values, dtype: str | None = None) -> dict:
+    """``{"dtype", "shape", "data"}`` of an array, as the module docstring says (as ``dtype``, default the
+    narrowest exact type)."""
+    values = np.asarray(values)
+    dtype = _dtype(values, dtype)
+    return {"dtype": dtype.name, "shape": list(values.shape), "data": "".join(_deflated_base64(values, dtype))}
+
+
+def _record_pieces(values: np.ndarray, dtype: str | None) -> Iterator[str]:
+    """The JSON text of :func:`encode_array`'s record, in pieces."""
+    dtype = _dtype(values, dtype)
+    record = _json("dtype", dtype.name) + "," + _json("shape", list(values.shape))
+    yield f'{{{record},"data":"'
+    yield from _deflated_base64(values, dtype)  # base64 needs no escaping in a JSON string
+    yield '"}'
 
 
 def decode_array(record: dict) -> np.ndarray:
@@ -91,30 +128,71 @@ def decode_array(record: dict) -> np.ndarray:
     return np.frombuffer(raw, dtype=np.dtype(record["dtype"]).newbyteorder("<")).reshape(record["shape"])
 
 
-def viewer_payload(name: str, maps: dict, shape: tuple[int, int], extra: dict | None = None) -> dict:
-    """What ``viewer.js`` reads: the image size, the hit classes' names and the verdict labels, every array
-    of ``maps`` it knows that has the right size, and ``extra`` (the lists and records of the docstring)."""
+def _arrays(maps: dict, shape: tuple[int, int]) -> Iterator[tuple[str, np.ndarray, str | None]]:
+    """The arrays of ``maps`` the viewer knows that have the right size: ``(key, values, dtype)``, ``dtype``
+    None for the narrowest exact type, float32 for :data:`DISPLAY`."""
     height, width = shape
-    arrays = {}
     for key in IMAGES:
         image = maps.get(key)
         if image is not None and np.shape(image) == (height, width, 3):
-            arrays[key] = encode_array(np.asarray(image))
+            yield key, np.asarray(image), None
     for key in PER_RAY + PER_PIXEL:
         values = maps.get(key)
         if values is not None and np.size(values) == height * width:
-            arrays[key] = encode_array(np.asarray(values).reshape(-1))
+            yield key, np.asarray(values).reshape(-1), None
     for key, channels in DISPLAY.items():
         values = maps.get(key)
         if values is not None and np.size(values) == height * width * channels:
-            arrays[key] = encode_array(np.asarray(values, dtype=np.float32).reshape(-1))
+            yield key, np.asarray(values).reshape(-1), "<f4"
+
+
+_ARRAYS = object()
+"""Where the arrays go in the payload (:func:`_payload`): :func:`write_viewer_data` writes them apart."""
+
+
+def _payload(name: str, shape: tuple[int, int], arrays, extra: dict | None) -> dict:
+    height, width = shape
     return {"version": FORMAT_VERSION, "scene": name, "width": width, "height": height,
             "classes": {str(code): label for code, label in CLASSES.items()},
             "labels": list(LABELS), "arrays": arrays, **json_safe(extra or {})}
 
 
+def viewer_payload(name: str, maps: dict, shape: tuple[int, int], extra: dict | None = None) -> dict:
+    """What ``viewer.js`` reads: the image size, the hit classes' names and the verdict labels, every array
+    of ``maps`` it knows that has the right size, and ``extra`` (the lists and records of the docstring)."""
+    arrays = {key: encode_array(values, dtype) for key, values, dtype in _arrays(maps, shape)}
+    return _payload(name, shape, arrays, extra)
+
+
+def _json(key: str, value) -> str:
+    """``"key":value`` as ``json.dumps`` writes it in the payload."""
+    return json.dumps({key: value}, separators=(",", ":"), allow_nan=False)[1:-1]
+
+
 def write_viewer_data(path: Path, name: str, maps: dict, shape: tuple[int, int], extra: dict | None = None) -> None:
-    payload = json.dumps(viewer_payload(name, maps, shape, extra), separators=(",", ":"), allow_nan=False)
-    # JSON is a JavaScript expression; ensure_ascii (the default) keeps it plain ASCII.
-    path.write_text(f"// Per-pixel data of the image viewer, written by harness.report.viewer_data.\n"
-                    f"window.{GLOBAL} = {payload};\n", encoding="ascii")
+    """``viewer_data.js``: ``json.dumps`` of :func:`viewer_payload`, written piece by piece, one array at a
+    time and each a block at a time, so that neither the file's text nor an array's (the size of every array
+    compressed) is ever held whole. A write that fails leaves no file."""
+    payload = _payload(name, shape, _ARRAYS, extra)
+    # Made first, so that a value JSON cannot hold (allow_nan=False) fails before anything is written.
+    members = {key: None if value is _ARRAYS else _json(key, value) for key, value in payload.items()}
+    try:
+        # JSON is a JavaScript expression; ensure_ascii (the default) keeps it plain ASCII.
+        with path.open("w", encoding="ascii") as f:
+            f.write(f"// Per-pixel data of the image viewer, written by harness.report.viewer_data.\n"
+                    f"window.{GLOBAL} = {{")
+            for k, (key, member) in enumerate(members.items()):
+                f.write("," if k else "")
+                if member is not None:
+                    f.write(member)
+                    continue
+                f.write(f"{json.dumps(key)}:{{")  # a str key: as json.dumps writes it in a dict
+                for j, (array_key, values, dtype) in enumerate(_arrays(maps, shape)):
+                    f.write(f'{"," if j else ""}{json.dumps(array_key)}:')
+                    for piece in _record_pieces(values, dtype):
+                        f.write(piece)
+                f.write("}")
+            f.write("};\n")
+    except BaseException:
+        path.unlink(missing_ok=True)
+        raise

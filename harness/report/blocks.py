@@ -1,0 +1,26 @@
+"""Blocks of rows: the report's per-pixel work done a bounded slice of the image at a time.
+
+Why: a scene's report reads maps of every pixel (about 120 bytes a pixel for a shaded scene), and a
+whole-image expression such as ``np.abs(c - r) / (abs_tol + rel_tol * np.abs(r))`` makes several float64
+temporaries the size of the image: the report of a 4096 x 4096 scene needed 2.6 GB beyond its maps. Computed on
+blocks of :data:`BLOCK` pixels, each temporary is a few MiB whatever the image. The results are the same to the
+bit: what is computed so is elementwise, or a reduction whose result does not depend on the order it is taken
+in (a maximum, a count, the largest values with their ties in row-major order).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+BLOCK = 1 << 18
+"""Pixels (or elements of a flat array) per block: 2 MiB a float64 temporary, 6 MiB an RGB one; large enough
+that numpy's cost per call does not show (a 2048 x 1536 map is 12 blocks, a 4096 x 4096 one 64)."""
+
+
+def blocks(count: int, per_item: int = 1, block: int | None = None) -> Iterator[slice]:
+    """Consecutive slices covering ``range(count)``, each of about ``block`` (default :data:`BLOCK`) elements
+    when an item holds ``per_item`` of them (the rows of an image ``per_item`` pixels wide), at least one item
+    each. For ``count`` 0, one empty slice, so that a loop that fills its results block by block still runs."""
+    step = max(1, (BLOCK if block is None else block) // max(per_item, 1))
+    for start in range(0, max(count, 1), step):
+        yield slice(start, min(start + step, count))
