@@ -340,23 +340,37 @@ def write_pvalue_map(path: Path, p_value: np.ndarray, alpha_pixel: float) -> Non
     pixels) are drawn in the dark red "over" colour, NaN in magenta."""
     from matplotlib.colors import TwoSlopeNorm
 
-    p = np.asarray(p_value, dtype=np.float64)
+    p = np.asarray(p_value)
     if p.ndim != 2:
         raise ValueError(f"p_value must be (H, W), got {p.shape}")
     if not 0.0 < alpha_pixel < 1.0:
         raise ValueError(f"alpha_pixel must be in (0, 1), got {alpha_pixel}")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        score = -np.log10(np.clip(p, 0.0, 1.0))
     threshold = -math.log10(alpha_pixel)
+    height, width = p.shape
     # The scale ends at the largest p > 0; p = 0 (underflow, non-finite pixels) shows in the "over" colour.
-    positive = np.isfinite(p) & (p > 0)
-    top = float(score[positive].max()) if positive.any() else 0.0
+    # Two passes over blocks of rows (harness.report.blocks): that end, then the colours.
+    top, failed = 0.0, 0
+    for rows in blocks(height, width):
+        part, score = _p_score(p[rows])
+        positive = np.isfinite(part) & (part > 0)
+        if positive.any():
+            top = max(top, float(score[positive].max()))
+        failed += int(np.count_nonzero(part < alpha_pixel))
     vmax = max(top, 2.0 * threshold)
-    score = np.where(p == 0.0, 2.0 * vmax, score)  # finite, so it takes the "over" colour, not the NaN one
     norm = TwoSlopeNorm(vmin=0.0, vcenter=threshold, vmax=vmax)
-
     cmap = plt.get_cmap("coolwarm").with_extremes(bad="#ff00ff", over="#5a0010")
-    failed = int(np.count_nonzero(p < alpha_pixel))
-    write_bar_map(path, cmap(norm(score), bytes=True), cmap, norm,
+    rgba = np.empty((height, width, 4), dtype=np.uint8)
+    for rows in blocks(height, width):
+        part, score = _p_score(p[rows])
+        score = np.where(part == 0.0, 2.0 * vmax, score)  # finite, so it takes the "over" colour, not the NaN one
+        rgba[rows] = cmap(norm(score), bytes=True)
+    write_bar_map(path, rgba, cmap, norm,
                   f"-log10(p); black line: threshold {threshold:.2f}, fail above", over=True, marks=(threshold,),
                   title=f"p-value map: {failed} of {p.size} pixels below alpha_pixel = {alpha_pixel:.3g}")
+
+
+def _p_score(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``p`` as float64 and its ``-log10`` (p clipped to [0, 1]: inf at 0, NaN where p is)."""
+    p = np.asarray(p, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return p, -np.log10(np.clip(p, 0.0, 1.0))
