@@ -75,6 +75,8 @@ def _written(tmp_path, maps, block: int, monkeypatch) -> dict[str, bytes]:
     write_thumbnails(folder, maps)
     tests = pixels.measures(maps, THRESHOLDS, height * width)
     view = dict(maps, verdict=pixels.verdict_bits(tests, height * width))
+    for kind in ("shadow", "secondary"):  # rays in no pixel order: a block's counts span the image
+        view.update({f"{kind}_{k}": v for k, v in pixels.traced_counts(maps, kind, height * width).items()})
     write_viewer_data(folder / "viewer_data.js", "scene", view, (height, width),
                       {"worst": pixels.worst_pixels(maps, THRESHOLDS, tests, width)})
     files = {p.name: p.read_bytes() for p in folder.iterdir()}
@@ -160,3 +162,15 @@ def test_viewer_data_that_fails_half_written_leaves_no_file(tmp_path, rng):
     with pytest.raises(TypeError, match="cannot export"):
         write_viewer_data(tmp_path / "v.js", "s", maps, (23, 31))
     assert not (tmp_path / "v.js").exists()
+
+
+def test_traced_counts_are_the_whole_images_bincounts(rng, monkeypatch):
+    monkeypatch.setattr(blocks_module, "BLOCK", 13)
+    size = 23 * 31
+    pixel = np.concatenate([np.sort(rng.integers(0, size, 500)), rng.integers(-1, size + 1, 500)])  # out of range
+    rays = {"pixel": pixel, "wrong": rng.random(1000) < 0.3, "blocked": rng.random(1000) < 0.5}
+    counts = pixels.traced_counts({"traced": {"shadow": {"pixels": rays}}}, "shadow", size)
+    known = (pixel >= 0) & (pixel < size)
+    np.testing.assert_array_equal(counts["rays"], np.bincount(pixel[known], minlength=size))
+    for key in ("wrong", "blocked"):  # the formula it replaced: weights, summed as float64
+        np.testing.assert_array_equal(counts[key], np.bincount(pixel[known], weights=rays[key][known], minlength=size))

@@ -3,9 +3,11 @@
 Why: a scene's report reads maps of every pixel (about 120 bytes a pixel for a shaded scene), and a
 whole-image expression such as ``np.abs(c - r) / (abs_tol + rel_tol * np.abs(r))`` makes several float64
 temporaries the size of the image: the report of a 4096 x 4096 scene needed 2.6 GB beyond its maps. Computed on
-blocks of :data:`BLOCK` pixels, each temporary is a few MiB whatever the image. The results are the same to the
-bit: what is computed so is elementwise, or a reduction whose result does not depend on the order it is taken
-in (a maximum, a count, the largest values with their ties in row-major order).
+blocks of :data:`BLOCK` values, each temporary is a few MiB whatever the image. The results are the same to the
+bit: what is computed so is elementwise, a reduction over groups that each lie within one block (a thumbnail
+pixel's mean over its k x k pixels), or one whose result does not depend on the order it is taken in (a
+maximum, a count, the largest values with their ties in row-major order). tests/test_blocks.py checks every
+file the report writes at block sizes from one value to the whole image.
 """
 
 from __future__ import annotations
@@ -13,8 +15,9 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 BLOCK = 1 << 18
-"""Pixels (or elements of a flat array) per block: 2 MiB a float64 temporary, 6 MiB an RGB one; large enough
-that numpy's cost per call does not show (a 2048 x 1536 map is 12 blocks, a 4096 x 4096 one 64)."""
+"""Values per block (pixels of a map, or its RGB values where a computation makes many temporaries of them):
+2 MiB a float64 temporary; large enough that numpy's cost per call does not show (a 2048 x 1536 map is 12
+blocks, its RGB radiance 36)."""
 
 
 def blocks(count: int, per_item: int = 1, block: int | None = None) -> Iterator[slice]:

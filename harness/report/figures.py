@@ -63,7 +63,7 @@ def write_srgb_png(path: Path, radiance: np.ndarray) -> None:
     radiance = np.asarray(radiance)
     height, width = radiance.shape[:2]
     pixels = np.empty((height, width, 3), dtype=np.uint8)
-    for rows in blocks(height, width):
+    for rows in blocks(height, 3 * width):  # a block of values: the encoding makes many temporaries of them
         linear = np.asarray(radiance[rows], dtype=np.float64)
         bad = ~np.isfinite(linear).all(axis=2)
         encoded = colour.cctf_encoding(np.clip(np.nan_to_num(linear, nan=0.0), 0, 1), function="sRGB")

@@ -63,7 +63,7 @@ def _by_bands(shape: tuple[int, int], k: int, shrink) -> np.ndarray:
     thumbnail pixel is its block's alone, so the bands give the thumbnail of the whole."""
     height, width = shape
     return np.concatenate([shrink(slice(band.start * k, band.stop * k))
-                           for band in blocks(height // k, per_item=k * width)])
+                           for band in blocks(height // k, per_item=3 * k * width)])  # RGB values a band
 
 
 def _difference(custom: np.ndarray, reference: np.ndarray) -> np.ndarray:

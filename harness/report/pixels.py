@@ -119,7 +119,7 @@ def measures(maps: dict, thresholds: dict, size: int, counts: dict | None = None
         counts = {kind: traced_counts(maps, kind, size) for kind in ("shadow", "secondary")}
     fails: dict[str, np.ndarray] = {}
     ranked: dict[str, list] = {}
-    for rows in blocks(size):
+    for rows in blocks(size, per_item=3):  # a block of RGB values: radiance_ratio's temporaries are of those
         for name, (failed, ratio) in _ratios(maps, thresholds, size, counts, rows).items():
             fails.setdefault(name, np.zeros(size, dtype=bool))[rows] = failed
             top = _top(ratio, failed)
@@ -172,7 +172,15 @@ def traced_counts(maps: dict, kind: str, size: int) -> dict[str, np.ndarray] | N
     known = (pixel >= 0) & (pixel < size)
 
     def count(where: np.ndarray) -> np.ndarray:
-        return np.bincount(pixel[where], minlength=size).astype(np.int32)
+        # A block of rays at a time, each counted over the pixels it spans: rays are traced in pixel order, so
+        # the counts' int64 temporary is a block's, not the image's (and the sum is the same in any order).
+        counts = np.zeros(size, dtype=np.int32)
+        for block in blocks(len(pixel)):
+            chosen = pixel[block][where[block]]
+            if chosen.size:
+                low = int(chosen.min())
+                counts[low:int(chosen.max()) + 1] += np.bincount(chosen - low).astype(np.int32)
+        return counts
 
     return {"rays": count(known), "wrong": count(known & np.asarray(rays["wrong"], dtype=bool)),
             "blocked": count(known & np.asarray(rays["blocked"], dtype=bool))}
