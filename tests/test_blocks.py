@@ -1,4 +1,4 @@
-"""Row blocks (harness.report.blocks) and what the report computes with them: every file and every per-pixel
+"""Row blocks (harness.blocks) and what the report computes with them: every file and every per-pixel
 result is the same, to the byte, whatever the block size, and the same as the whole-image computation it
 replaced (the worst list's ranking, the viewer data's deflate stream)."""
 
@@ -11,10 +11,10 @@ import zlib
 import numpy as np
 import pytest
 
+import harness.blocks as blocks_module
+from harness.blocks import blocks
 from harness.compare.hits import AGREE_HIT, AGREE_MISS, BOTH_WRONG, CUSTOM_WRONG, REFERENCE_WRONG
-from harness.report import blocks as blocks_module
 from harness.report import pixels
-from harness.report.blocks import blocks
 from harness.report.figures import write_class_panels, write_error_map, write_pvalue_map, write_srgb_png
 from harness.report.index_figures import write_thumbnails
 from harness.report.viewer_data import GLOBAL, encode_array, viewer_payload, write_viewer_data

@@ -366,7 +366,7 @@ def test_hit_metrics_against_closed_form_roots(tmp_path):
 def test_compare_images_in_row_blocks_gives_one_pass_bits(monkeypatch, block_pixels):
     """compare_images works in row blocks (its temporaries those of a block); every map and number is the same
     bits for any block size, NaN and inf included, and equals the closed forms on the whole image."""
-    from harness.compare import images
+    import harness.blocks
 
     seed = 20261220
     rng = np.random.default_rng(seed)
@@ -375,8 +375,7 @@ def test_compare_images_in_row_blocks_gives_one_pass_bits(monkeypatch, block_pix
     custom = reference + rng.normal(0, 1e-3, shape)
     custom[3, 4, 1], custom[7, 0, 2], custom[28, 12, 0] = np.nan, np.inf, -np.inf
     disagree, wrong = rng.random(shape[:2]) < 0.1, rng.random(shape[:2]) < 0.05
-    monkeypatch.setattr(images, "row_blocks", lambda h, w: [slice(s, s + max(1, block_pixels // w))
-                                                            for s in range(0, h, max(1, block_pixels // w))])
+    monkeypatch.setattr(harness.blocks, "BLOCK", block_pixels)
     got = compare_images(custom, reference, hit_disagree=disagree, abs_tol=1e-3, rel_tol=1e-3,
                          reference_wrong=wrong)
     diff = np.abs(custom - reference.astype(np.float64))

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+import harness.blocks
 from harness.compare import metrics
 from harness.compare.metrics import METRICS, MetricResult, compute, flip_error, lit_exposure_options, validate_metric
 
@@ -356,7 +357,7 @@ def test_lit_exposure_options_in_row_blocks_are_the_whole_image_ones(monkeypatch
     reference[3, 4] = np.nan
     reference[11, :, 2] = -1.0
     whole = lit_exposure_options(reference)
-    monkeypatch.setattr(metrics, "row_blocks", lambda h, w: [slice(s, s + 1) for s in range(h)])
+    monkeypatch.setattr(harness.blocks, "BLOCK", 1)  # a row a block
     assert lit_exposure_options(reference) == whole, SEED
     test = reference * rng.uniform(0.9, 1.1, reference.shape)
     np.testing.assert_array_equal(flip_error(test, reference, **whole).error_map,

@@ -15,20 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harness.blocks import blocks
+
 RELATIVE_EPSILON = 1e-2
 """Floor of the denominator of the relative error, so black pixels do not explode it."""
-
-BLOCK_PIXELS = 1 << 18
-"""Pixels compared at a time: the float64 temporaries of a block (about 100 bytes a pixel) stay near 25 MB
-whatever the image."""
-
-
-def row_blocks(height: int, width: int, pixels: int = BLOCK_PIXELS):
-    """Slices of whole rows of an image of ``height`` x ``width``, about ``pixels`` pixels each (at least one
-    row), in order."""
-    step = max(1, pixels // max(width, 1))
-    return [slice(start, min(start + step, height)) for start in range(0, height, step)]
-
 
 @dataclass(frozen=True)
 class ImageComparison:
@@ -59,7 +49,7 @@ def compare_images(custom: np.ndarray, reference: np.ndarray, *, hit_disagree: n
     over = np.empty((height, width), dtype=bool)
     finite = np.empty((height, width), dtype=bool)
     rel_max = -np.inf
-    for rows in row_blocks(height, width):
+    for rows in blocks(height, per_item=width):
         c = np.asarray(custom[rows], dtype=np.float64)
         r = np.asarray(reference[rows], dtype=np.float64)
         block = diff[rows]

@@ -53,7 +53,7 @@ import flip_evaluator as flip
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from harness.compare.images import row_blocks
+from harness.blocks import blocks
 
 with warnings.catch_warnings():
     # colour-science warns at import that SciPy is absent; the functions used here do not need it.
@@ -299,7 +299,7 @@ def lit_exposure_options(reference: np.ndarray, tonemapper: str = "aces") -> dic
     reference = np.asarray(reference)
     _prepare(reference[:0], reference[:0])  # its shape checks, on no pixels
     luminance = np.empty(reference.shape[:2], dtype=np.float32)
-    for rows in row_blocks(*reference.shape[:2]):
+    for rows in blocks(reference.shape[0], per_item=reference.shape[1]):
         _, r, _ = _prepare(reference[rows], reference[rows])
         luminance[rows] = _luminance(np.ascontiguousarray(np.clip(r, 0.0, float(np.finfo(np.float32).max)),
                                                           dtype=np.float32))

@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from harness.blocks import blocks
 from harness.custom import drjit_backend
 from harness.custom.shade import TraceLog, shade, surface_at
 from harness.entrants import Intersector
@@ -106,7 +107,7 @@ class CustomRenderer:
             return render.trace_log
         log = TraceLog.for_image(scene, len(rays))
         rng = np.random.default_rng([seed])  # one stream, drawn block after block
-        for s in _blocks(len(rays), self.rays_per_block or NUMPY_RAYS_PER_PASS):
+        for s in blocks(len(rays), block=self.rays_per_block or NUMPY_RAYS_PER_PASS):
             block_rays, hits = _rows(rays, s), _rows(render.hits, s)
             surface = _rows(render.surface, s)
             if surface is None and scene.needs_surface:
@@ -189,11 +190,6 @@ def _rays_per_pass(intersector) -> int:
     return MAX_RAYS_PER_PASS if drjit_backend.is_drjit(intersector) else NUMPY_RAYS_PER_PASS
 
 
-def _blocks(n: int, size: int) -> list[slice]:
-    """Consecutive slices of at most ``size`` of ``range(n)`` (one, empty, when ``n`` is 0)."""
-    return [slice(start, min(start + size, n)) for start in range(0, max(n, 1), size)]
-
-
 def _rows(record, s: slice):
     """``record`` (:class:`Rays`, :class:`Hits` or :class:`Surface`; or None) at rows ``s``: views, no copies."""
     if record is None:
@@ -203,10 +199,10 @@ def _rows(record, s: slice):
 
 
 def _in_blocks(n: int, size: int, compute) -> list[np.ndarray | None]:
-    """``compute(s)``'s arrays (None: none) over the :func:`_blocks` ``s`` of ``n`` rays, filled into
+    """``compute(s)``'s arrays (None: none) over the :func:`harness.blocks.blocks` ``s`` of ``n`` rays (``size`` each), filled into
     whole-image arrays of their type (made at the first block), so that only a block's temporaries exist."""
     whole = None
-    for s in _blocks(n, size):
+    for s in blocks(n, block=size):
         parts = compute(s)
         if whole is None:
             whole = [None if a is None else np.empty((n,) + np.shape(a)[1:], np.asarray(a).dtype) for a in parts]

@@ -27,7 +27,7 @@ import math
 import numpy as np
 from matplotlib.colors import ListedColormap, LogNorm, to_rgb
 
-from harness.report.blocks import blocks
+from harness.blocks import blocks
 
 DECADES = 3
 """Decades of the scale on each side of the tolerance: 10^-3 of the tolerance is as good as exact for every
@@ -91,7 +91,7 @@ def error_rgba(values: np.ndarray, tolerance: float, *, miss: np.ndarray | None 
     """(…, 4) uint8 colours of ``values`` (errors, >= 0) on the scale anchored on ``tolerance``; ``miss`` and
     ``other``: boolean masks of the same shape drawn in their special colours (they win over the value).
     The colour of a value depends on it and the tolerance only, never on the other values: so it is computed
-    a block of values at a time (:mod:`harness.report.blocks`), the float64 temporaries of the colour map
+    a block of values at a time (:mod:`harness.blocks`), the float64 temporaries of the colour map
     those of a block, not of the image."""
     values = np.asarray(values)
     flat = values.reshape(-1)

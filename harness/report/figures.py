@@ -31,7 +31,7 @@ from matplotlib.ticker import LogFormatter  # noqa: E402
 from harness.compare.hits import CLASSES  # noqa: E402
 from harness.compare.stats import ConvergenceFit, convergence_slope, expected_slope  # noqa: E402
 from harness.report import error_scale  # noqa: E402
-from harness.report.blocks import blocks  # noqa: E402
+from harness.blocks import blocks  # noqa: E402
 from harness.report.canvas import (  # noqa: E402
     BAR_WIDTH_PX,
     LEGEND_ROW_PX,
@@ -58,7 +58,7 @@ CLASS_COLOURS = {
 def write_srgb_png(path: Path, radiance: np.ndarray) -> None:
     """Linear radiance -> sRGB-encoded 8-bit PNG (IEC 61966-2-1 via colour-science).
     Values are clipped to [0, 1]; NaN shows as magenta so it cannot hide. Encoded a block of rows at a time
-    (:mod:`harness.report.blocks`): the float64 temporaries of the encoding are a block's, the image's only
+    (:mod:`harness.blocks`): the float64 temporaries of the encoding are a block's, the image's only
     its 8-bit pixels."""
     radiance = np.asarray(radiance)
     height, width = radiance.shape[:2]
@@ -348,7 +348,7 @@ def write_pvalue_map(path: Path, p_value: np.ndarray, alpha_pixel: float) -> Non
     threshold = -math.log10(alpha_pixel)
     height, width = p.shape
     # The scale ends at the largest p > 0; p = 0 (underflow, non-finite pixels) shows in the "over" colour.
-    # Two passes over blocks of rows (harness.report.blocks): that end, then the colours.
+    # Two passes over blocks of rows (harness.blocks): that end, then the colours.
     top, failed = 0.0, 0
     for rows in blocks(height, width):
         part, score = _p_score(p[rows])

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from harness.report.blocks import blocks
+from harness.blocks import blocks
 from harness.report.canvas import PNG_COMPRESS_LEVEL
 from harness.report.figures import CLASS_COLOURS, plain_log_ticks, plain_number, plt, write_srgb_png
 from harness.results import ERROR, FAILING
@@ -58,7 +58,7 @@ def _blocks(values: np.ndarray, k: int) -> np.ndarray:
 
 
 def _by_bands(shape: tuple[int, int], k: int, shrink) -> np.ndarray:
-    """``shrink(rows)`` of bands of whole k-row blocks of an image of ``shape`` (:mod:`harness.report.blocks`),
+    """``shrink(rows)`` of bands of whole k-row blocks of an image of ``shape`` (:mod:`harness.blocks`),
     joined: the float64 copy of the radiance a thumbnail is averaged from is a band's, not the image's. Each
     thumbnail pixel is its block's alone, so the bands give the thumbnail of the whole."""
     height, width = shape

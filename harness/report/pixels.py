@@ -22,7 +22,7 @@ import numpy as np
 
 from harness.compare.hits import BOTH_WRONG, CUSTOM_WRONG, REFERENCE_WRONG
 from harness.records import LABELS
-from harness.report.blocks import blocks
+from harness.blocks import blocks
 
 CRITERIA = ("primary", "radiance", "t", "normal", "shadow", "secondary")
 """The per-pixel tests, in the order the worst list ranks failures of equal size; bit ``k`` of a pixel's
@@ -112,7 +112,7 @@ def measures(maps: dict, thresholds: dict, size: int, counts: dict | None = None
     pixel on it, and its pixels ranked by value over the limit (inf for a wrong ray; NaN where the test does
     not apply to the pixel). ``counts``: :func:`traced_counts` per kind, where the caller has them.
 
-    Computed a block of pixels at a time (:mod:`harness.report.blocks`), each block's :data:`TOP_ROWS` ranked
+    Computed a block of pixels at a time (:mod:`harness.blocks`), each block's :data:`TOP_ROWS` ranked
     pixels kept, then ranked together: the float64 values over the limit are a block's, not one image each
     per test."""
     if counts is None:

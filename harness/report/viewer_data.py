@@ -35,7 +35,7 @@ import numpy as np
 
 from harness.compare.hits import CLASSES
 from harness.records import LABELS
-from harness.report.blocks import blocks
+from harness.blocks import blocks
 from harness.results import json_safe
 
 GLOBAL = "HARNESS_VIEWER_DATA"
@@ -83,7 +83,7 @@ def _narrowest(values: np.ndarray) -> np.dtype:
 
 def _deflated_base64(values: np.ndarray, dtype: np.dtype) -> Iterator[str]:
     """Base64 of the zlib stream (level 1) of ``values`` as ``dtype``, little-endian, in row-major order: in
-    pieces, converted and compressed a block at a time (:mod:`harness.report.blocks`), so that neither the
+    pieces, converted and compressed a block at a time (:mod:`harness.blocks`), so that neither the
     converted array, nor its bytes, nor the whole stream is ever held. The same text as
     ``base64(zlib.compress(values.astype(dtype).tobytes(), 1))``: deflate without a flush emits the same stream
     however its input is split (it waits for its lookahead), and base64 of pieces whose lengths are multiples
