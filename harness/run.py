@@ -118,6 +118,10 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     verdict = gate.evaluate({k: v for stage in metrics.values() for k, v in stage.items()}, thresholds, precision,
                             reasons)
 
+    # What the maps do not hold (the rays, Mitsuba's hit points and normals, the oracle's float32 roots, the
+    # ulp errors) leaves memory before custom.exr's float32 planes are made: 37 bytes a pixel, 0.6 GB at
+    # 4096 x 4096, where this stage peaked.
+    del rays, hits, reference
     with clock("report"):
         out_dir.mkdir(parents=True, exist_ok=True)
         write_render(out_dir / "custom.exr", custom, shape, {"intersector": intersector.name, "spp": str(custom.spp)})

@@ -42,7 +42,10 @@ class Diagnosis:
 
 def diagnose(query: Query, judged: Judgement, oracle: OracleResult) -> list[Diagnosis]:
     """The diagnoses of the module docstring that ``judged`` (an answer to ``query``) shows."""
-    t = np.asarray(judged.hits.t_param, dtype=np.float64)
+    t = np.asarray(judged.hits.t_param)
+    # float64 bounds, so that a float32 t is compared at full precision (numpy casts it a buffer at a time,
+    # with no float64 copy of every t), not with bounds rounded to float32 (NEP 50).
+    tmin, tmax = np.float64(query.tmin), np.float64(query.tmax)
     hit = np.asarray(judged.hits.index) >= 0
     out: list[Diagnosis] = []
 
@@ -52,13 +55,12 @@ def diagnose(query: Query, judged: Judgement, oracle: OracleResult) -> list[Diag
             out.append(Diagnosis(name, count, text.format(n=count)))
 
     # No errstate: comparisons and isfinite on NaN raise no floating-point warning. The "below tmin" mask is
-    # empty when tmin <= 0 (no t satisfies 0 <= t < tmin), so it needs no guard. t is float64 so that tmin and
-    # tmax are compared at full precision, not rounded to a float32 answer's precision (NEP 50).
+    # empty when tmin <= 0 (no t satisfies 0 <= t < tmin), so it needs no guard.
     add("behind origin", hit & (t < 0), "{n} hits lie behind the ray origin (t < 0): the near root is taken "
         "without checking it against tmin")
-    add("below tmin", hit & (t >= 0) & (t < query.tmin), "{n} hits lie in [0, tmin): roots below "
+    add("below tmin", hit & (t >= 0) & (t < tmin), "{n} hits lie in [0, tmin): roots below "
         f"tmin = {query.tmin:g} are accepted (tmin ignored, or taken as 0)")
-    add("beyond tmax", hit & (t > query.tmax), f"{{n}} hits lie beyond tmax = {query.tmax:g}")
+    add("beyond tmax", hit & (t > tmax), f"{{n}} hits lie beyond tmax = {query.tmax:g}")
     add("finite t on a miss", ~hit & np.isfinite(t), "{n} misses return a finite t (a miss returns t = inf)")
     add("non-finite t", np.isin(judged.classification.label, (NONFINITE,)), "{n} rays return NaN, or an "
         "infinite t with a hit")

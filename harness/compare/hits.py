@@ -136,14 +136,17 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     same_answer = custom.hits.index == reference.hits.index
     ray_class = arbitrate(judged_custom, judged_reference, same_answer, reference.hits.hit)
 
-    t_c = np.asarray(custom.hits.t_param, dtype=np.float64)
-    t_r = np.asarray(reference.hits.t_param, dtype=np.float64)
     exact_sphere = judged.same_sphere
-    t_rel_err = np.where(exact_sphere, judged.rel_err, 0.0)
+    # The judgement's own array, its NaN off the exact sphere set to 0 (what the report's map shows): no second
+    # per-ray array. What reads it later (the diagnoses) reads only the exact sphere's rays.
+    t_rel_err = judged.rel_err
+    t_rel_err[~exact_sphere] = 0.0
     both_same = same_answer & custom.hits.hit
+    t_c = np.asarray(custom.hits.t_param[both_same], dtype=np.float64)  # the rows first: no float64 copy of all
+    t_r = np.asarray(reference.hits.t_param[both_same], dtype=np.float64)
     # No errstate: a stored reference's hit t is finite and > 0 (store.check_content), so the division is by a
     # positive number and a non-finite custom t gives inf or NaN without a warning.
-    vs_reference = np.abs(t_c[both_same] - t_r[both_same]) / np.abs(t_r[both_same])
+    vs_reference = np.abs(t_c - t_r) / np.abs(t_r)
 
     count = len(rays)
     errs = t_rel_err[exact_sphere]
@@ -162,7 +165,7 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
         # Maxima of the tiles' maxima (each 0 where it has none, and every value >= 0): the whole query's.
         "silhouette_ulps": max(maxima["silhouette_ulps"]),
         "oracle_fallback_rays": oracle.fallback_rays,
-        "nonfinite_t": int((custom.hits.hit & ~np.isfinite(t_c)).sum()),
+        "nonfinite_t": int((custom.hits.hit & ~np.isfinite(custom.hits.t_param)).sum()),
         "t_rel_err_max": statistic(np.max, errs),
         "t_rel_err_p99": p99(errs),
         "t_rel_err_mean": statistic(np.mean, errs),
