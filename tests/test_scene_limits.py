@@ -179,10 +179,14 @@ def test_a_sphere_the_strided_sample_misses_is_found_among_all_the_rays(tmp_path
 
 # --- the limits -------------------------------------------------------------------------------------------
 
-def test_the_readme_lists_every_limit_with_its_value():
+def test_the_readme_lists_every_limit_with_its_value_and_reason():
+    """The README's table is the limits table's: value and reason as the code has them (a measured figure in a
+    reason drifts otherwise)."""
     section = README.split("### Scene limits", 1)[1].split("\n## ", 1)[0]
-    rows = dict(re.findall(r"^\| `(\w+)` \| ([^|]+?) \|", section, re.MULTILINE))
-    assert rows == {name: limit.shown for name, limit in scene_limits.LIMITS.items()}
+    rows = {name: (value, reason) for name, value, reason in
+            re.findall(r"^\| `(\w+)` \| ([^|]+?) \| (.+) \|$", section, re.MULTILINE)}
+    assert rows == {name: (limit.shown, limit.reason.replace("|", "\\|"))
+                    for name, limit in scene_limits.LIMITS.items()}
 
 
 def _with(text: str, old: str, new: str) -> str:
