@@ -199,8 +199,9 @@ def _rows(record, s: slice):
 
 
 def _in_blocks(n: int, size: int, compute) -> list[np.ndarray | None]:
-    """``compute(s)``'s arrays (None: none) over the :func:`harness.blocks.blocks` ``s`` of ``n`` rays (``size`` each), filled into
-    whole-image arrays of their type (made at the first block), so that only a block's temporaries exist."""
+    """``compute(s)``'s arrays (None: none) over the blocks ``s`` of ``size`` of ``n`` rays
+    (:func:`harness.blocks.blocks`), filled into whole-image arrays of their type (made at the first block), so
+    that only a block's temporaries exist."""
     whole = None
     for s in blocks(n, block=size):
         parts = compute(s)
