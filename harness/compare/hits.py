@@ -33,7 +33,7 @@ from harness.compare.judge import TILE_RAYS, Judgement, judge_in_tiles, p99, sta
 from harness.errors import ReferenceStoreError
 from harness.oracle import OracleResult
 from harness.rays import Rays, primary_rays
-from harness.records import Hits, Render
+from harness.records import Render
 from harness.scene import Scene
 from harness.store import reference_path, refresh_command
 
@@ -106,8 +106,6 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     optional :class:`harness.run.StageClock` that times the oracle apart."""
     tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"], "silhouette_ulps": thresholds["silhouette_ulps_max"]}
     query = rays.against(*scene.sphere_arrays())
-    theirs = Hits(reference.hits.t_param.astype(np.float32), reference.hits.index)
-
     found = {"custom": [], "reference": []}  # each tile's examples, and its maxima of what is not kept whole
     maxima = {"silhouette_ulps": [], "reference_t_ulp_err_max": []}
 
@@ -123,10 +121,11 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
         normal_err[mine.same_sphere] = normal_errors(sub, mine, oracle, custom.surface.n_world[rows])
         return {"normal_err": normal_err}
 
-    # Only what the metrics, the diagnoses and the report read is kept for every ray; the rest (both sides'
-    # band flags and silhouette distances, Mitsuba's t errors) is reduced tile by tile above.
+    # Mitsuba's t is judged as stored (float32 values, held in float64) in float32: REFERENCE_PRECISION, not its
+    # type, sets the class. Only what the metrics, the diagnoses and the report read is kept for every ray; the
+    # rest (both sides' band flags and silhouette distances, Mitsuba's t errors) is reduced tile by tile above.
     oracle, sides, per_ray = judge_in_tiles(query, {"custom": (custom.hits, precision),
-                                                    "reference": (theirs, REFERENCE_PRECISION)},
+                                                    "reference": (reference.hits, REFERENCE_PRECISION)},
                                             **tolerances, tile_rays=tile_rays, clock=clock, each_tile=each_tile,
                                             keep={"custom": ("label", "ulp_error", "rel_err", "same_sphere"),
                                                   "reference": ("label",)})
@@ -219,8 +218,7 @@ def trusted_reference(scene: Scene, reference: Render, fix: str | None = None) -
     it computes anyway)."""
     query = primary_rays(scene.camera).against(*scene.sphere_arrays())
     gates = scene.gates[REFERENCE_PRECISION]
-    theirs = Hits(reference.hits.t_param.astype(np.float32), reference.hits.index)
-    oracle, judged, _ = judge_in_tiles(query, {"reference": (theirs, REFERENCE_PRECISION)},
+    oracle, judged, _ = judge_in_tiles(query, {"reference": (reference.hits, REFERENCE_PRECISION)},
                                        band_ulps=gates["ambiguity_band_ulps"],
                                        silhouette_ulps=gates["silhouette_ulps_max"])
     check_reference_trust(scene, reference, judged["reference"].classification, oracle, fix)
