@@ -369,3 +369,12 @@ def test_psnr_of_identical_images_is_infinite_and_of_unit_mse_zero():
     assert compute("psnr", reference.copy(), reference).value == math.inf
     white, black = np.ones((2, 2, 3)), np.zeros((2, 2, 3))  # encoded values 1 apart (to rounding): MSE 1
     assert compute("psnr", white, black).value == pytest.approx(0.0, abs=1e-12)
+
+
+def test_srgb_encoding_clips_to_the_unit_range_then_applies_iec_61966_2_1():
+    """PSNR and CIEDE2000 see linear values clipped to [0, 1] and sRGB-encoded (IEC 61966-2-1: 12.92 x up to
+    0.0031308, else 1.055 x^(1/2.4) - 0.055): a negative channel is black, not 12.92 x < 0, and one above 1
+    is white."""
+    linear = np.array([-0.5, -1e-3, 0.0, 0.002, 0.2, 1.0, 7.0])
+    closed_form = [0.0, 0.0, 0.0, 12.92 * 0.002, 1.055 * 0.2 ** (1 / 2.4) - 0.055, 1.0, 1.0]
+    np.testing.assert_allclose(metrics._srgb_encoded(linear), closed_form, rtol=1e-12, atol=0)
