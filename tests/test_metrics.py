@@ -378,3 +378,13 @@ def test_srgb_encoding_clips_to_the_unit_range_then_applies_iec_61966_2_1():
     linear = np.array([-0.5, -1e-3, 0.0, 0.002, 0.2, 1.0, 7.0])
     closed_form = [0.0, 0.0, 0.0, 12.92 * 0.002, 1.055 * 0.2 ** (1 / 2.4) - 0.055, 1.0, 1.0]
     np.testing.assert_allclose(metrics._srgb_encoded(linear), closed_form, rtol=1e-12, atol=0)
+
+
+def test_flip_lit_median_leaves_out_pixels_at_the_floor():
+    """The median that ends FLIP's range is over the pixels brighter than FLIP_LIT_LUMINANCE, strictly: pixels
+    exactly at the floor are unlit. Here 3 such pixels and 2 at luminance 0.25: the median is 0.25."""
+    floor = metrics.FLIP_LIT_LUMINANCE
+    luminance = np.array([floor, floor, floor, 0.25, 0.25], dtype=np.float32)
+    x_max = metrics._flip_x_max("aces")
+    stop = metrics.lit_exposures(luminance, "aces", None)["stopExposure"]
+    assert stop == pytest.approx(math.log2(x_max / 0.25), rel=1e-12), (stop, math.log2(x_max / floor))
