@@ -82,7 +82,8 @@ class Hits:
 class Surface:
     """Hit point and outward unit normal per ray, world space; zero on a miss."""
 
-    p_world: np.ndarray
+    p_world: np.ndarray | None
+    """None in a stored reference loaded for judging (:func:`harness.store.load_reference`): nothing reads it."""
     n_world: np.ndarray
 
 

@@ -125,7 +125,8 @@ def _channels(render: Render, shape: tuple[int, int]) -> dict[str, np.ndarray]:
     if render.surface is not None:
         for k, axis in enumerate(_XYZ):
             channels[f"hit.N.{axis}"] = plane(render.surface.n_world[:, k])
-            channels[f"hit.P.{axis}"] = plane(render.surface.p_world[:, k])
+            if render.surface.p_world is not None:  # else the file lacks them, and is refused when read
+                channels[f"hit.P.{axis}"] = plane(render.surface.p_world[:, k])
     return channels
 
 
@@ -187,7 +188,9 @@ def _require(path: Path, channels: dict, groups, why: str, fix: str) -> None:
         raise ReferenceStoreError(path, f"missing layers {', '.join(missing)} ({why})", fix)
 
 
-def _render_of(channels: dict[str, np.ndarray], spp: int) -> Render:
+def _render_of(channels: dict[str, np.ndarray], spp: int, points: bool = True) -> Render:
+    """The render the channels hold; ``points``: with the hit points (``harness run``'s judge reads only the
+    normals, and leaves them out: 12 bytes a pixel)."""
     def flat(name: str) -> np.ndarray:
         return channels[name].reshape(-1).astype(np.float64)
 
@@ -202,7 +205,8 @@ def _render_of(channels: dict[str, np.ndarray], spp: int) -> Render:
     hits = Hits(flat("hit.t"), index)
     # Float32 as stored (Mitsuba's own precision): half the memory of float64, and the same values wherever
     # they meet float64 (harness.compare.hits promotes them).
-    surface = Surface(np.stack([channels[f"hit.P.{a}"].reshape(-1) for a in _XYZ], axis=1).astype(np.float32),
+    surface = Surface(np.stack([channels[f"hit.P.{a}"].reshape(-1) for a in _XYZ], axis=1).astype(np.float32)
+                      if points else None,
                       np.stack([channels[f"hit.N.{a}"].reshape(-1) for a in _XYZ], axis=1).astype(np.float32))
     return Render(hits, surface, rgb(""), rgb("var."), spp)
 
@@ -240,7 +244,7 @@ def load_reference(scene: Scene) -> tuple[Render, dict[str, str]]:
     if provenance["scene_hash"] != scene.content_hash:
         raise StaleReference(path, "stale: the scene changed since the reference was rendered", fix)
     check_content(path, channels, provenance, scene, fix)
-    return _render_of(channels, int(provenance["spp"])), provenance
+    return _render_of(channels, int(provenance["spp"]), points=False), provenance
 
 
 def check_reference(path: str | Path, render: Render, provenance: dict[str, str], scene: Scene, fix: str) -> None:

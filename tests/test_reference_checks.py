@@ -232,7 +232,7 @@ def test_trust_uses_the_scenes_tolerances_and_the_callers_fix(tmp_path, monkeypa
 def test_check_reference_names_the_file_and_the_fix(tmp_path):
     """What Mitsuba rendered is checked as a stored reference would be before `harness reference` stores it."""
     scene = load_scene(_copy(tmp_path, HITS_ONLY).parent / SCENE_FILE)
-    reference, provenance = load_reference(scene)
+    reference, provenance, _ = store.read_render(store.reference_path(scene))  # every layer, as rendered
     index = reference.hits.index.copy()
     index[0] = 7  # no such sphere
     bad = Render(Hits(reference.hits.t_param, index), reference.surface, reference.radiance, reference.variance,

@@ -114,3 +114,16 @@ def test_the_fix_names_the_scene_the_way_the_command_takes_it(tmp_path):
         path = tmp_path / name
         path.write_text((DATA / "diffuse_trio.xml").read_text())
         assert refresh_command(load_xml_scene(path)) == f"harness reference --update {path}", name
+
+
+def test_a_reference_loaded_for_judging_leaves_out_its_hit_points():
+    """load_reference keeps what the judge reads (hits, normals, radiance) and not the hit points, 12 bytes a
+    pixel that nothing reads; read_render, the file as written, keeps every layer."""
+    from harness.scene_folder import DEFAULT_SCENES_DIR
+
+    scene = load_scene(DEFAULT_SCENES_DIR / "diffuse_shadows_ground" / "scene.toml")
+    judged, _ = load_reference(scene)
+    whole, _, _ = read_render(reference_path(scene))
+    assert judged.surface.p_world is None and whole.surface.p_world.shape == (len(whole.hits.index), 3)
+    np.testing.assert_array_equal(judged.surface.n_world, whole.surface.n_world)
+    np.testing.assert_array_equal(judged.hits.t_param, whole.hits.t_param)
