@@ -101,7 +101,7 @@ TILE_RAYS = 1 << 18
 """Rays judged at a time by :func:`judge_in_tiles`: the oracle's and the classification's float64 temporaries
 (about 400 bytes a ray) stay those of a tile, about 0.1 GB, whatever the image; only the per-ray answers are
 kept for the whole query. Every verdict is per ray, so the answers are the same bits as in one pass. (Measured
-at 2048 x 1536 pixels: the judge as fast as with tiles of 2^20 rays, at 0.22 GB above its start, not 0.64.)"""
+at 2048 x 1536 pixels: the judge as fast as with tiles of 2^20 rays, 223 MiB above its start, not 639.)"""
 
 FIELDS = ("label", "ulp_error", "in_band", "silhouette_ulps", "rel_err", "same_sphere")
 """The per-ray fields of a :class:`Judgement` (its classification's four, then its own two)."""
