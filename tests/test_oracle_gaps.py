@@ -134,6 +134,70 @@ def test_root_pairs_is_one_sphere_at_a_time(monkeypatch):
     assert np.isfinite(root_pairs(o[rows], d[rows], c, r, hit[rows])[0]).all()
 
 
+def mp_roots(o, d, c, r) -> tuple[float, float]:
+    """Both roots of one (ray, sphere) pair in mpmath at 1200 bits (exact for these inputs' discriminants),
+    rounded to float64; NaN where the line misses."""
+    import mpmath
+    mpmath.mp.prec = 1200
+    o, d, c = ([mpmath.mpf(float(x)) for x in v] for v in (o, d, c))
+    f = [oi - ci for oi, ci in zip(o, c)]
+    a, b = sum(x * x for x in d), sum(fi * di for fi, di in zip(f, d))
+    disc = b * b - a * (sum(x * x for x in f) - mpmath.mpf(float(r)) ** 2)
+    if disc < 0:
+        return math.nan, math.nan
+    return float((-b - mpmath.sqrt(disc)) / a), float((-b + mpmath.sqrt(disc)) / a)
+
+
+def crossing_pairs(rng, n: int, dtype):
+    """``n`` rays that cross their sphere well away from tangency (passing within 0.7 radii of the centre; origins
+    before, inside and past the sphere; unnormalized directions), every sixth missing it by 1.5 radii."""
+    c = rng.uniform(-5, 5, (n, 3))
+    r = rng.uniform(0.5, 2.0, n)
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    normal = np.cross(u, rng.normal(size=(n, 3)))
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    h = rng.uniform(0.0, 0.7, n)
+    h[::6] = 2.5
+    o = c + (h * r)[:, None] * normal - rng.uniform(-20, 20, (n, 1)) * u
+    d = u * rng.uniform(0.01, 100.0, (n, 1))
+    return (x.astype(dtype) for x in (o, d, c, r))
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_root_pairs_are_the_exact_roots(monkeypatch, dtype):
+    """Both roots to the last bit of float64 (mpmath), float32 inputs taken as the numbers they hold, NaN for a
+    miss; in passes of PAIR_CHUNK pairs, each pair computed once (ceil(N / PAIR_CHUNK) passes of N pairs in all)."""
+    print(f"seed={SEED}")
+    rng = np.random.default_rng([SEED, 37])
+    o, d, c, r = crossing_pairs(rng, 30, dtype)
+    want = np.array([mp_roots(o[i], d[i], c[i], r[i]) for i in range(len(o))]).T
+    passes = []
+    ray_terms = gaps.ray_terms
+    monkeypatch.setattr(gaps, "PAIR_CHUNK", 4)
+    monkeypatch.setattr(gaps, "ray_terms", lambda d_cols: passes.append(len(d_cols[0])) or ray_terms(d_cols))
+    near, far = root_pairs(o, d, c, r, np.arange(len(o)))
+    assert passes == [4] * 7 + [2], passes
+    for got, exact, which in ((near, want[0], "near"), (far, want[1], "far")):
+        wrong = np.flatnonzero((got != exact) & ~(np.isnan(got) & np.isnan(exact)))
+        assert not wrong.size, f"{which} roots {got[wrong]} against mpmath's {exact[wrong]} (pairs {wrong})"
+    assert np.isnan(near[::6]).all() and np.isfinite(near).sum() == 25
+
+
+def test_root_pairs_of_no_pairs_and_bad_input_raise_no_floating_point_error():
+    """No pairs (a plain list of sphere indices): two empty arrays. A miss, a NaN origin, a zero direction (0 / 0
+    and x / 0) and a non-positive radius give NaN, and a root whose q-form overflows in the division raises no
+    floating-point error, even where the caller raises on every one (np.errstate(all="raise"))."""
+    near, far = root_pairs(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((1, 3)), np.ones(1), [])
+    assert near.shape == far.shape == (0,) and near.dtype == far.dtype == np.float64
+    o = np.array([[0, 0, 5], [np.nan, 0, 5], [0, 0, 5], [0, 0, 5], [0, 0, 5], [0, 0, 1e154]])
+    d = np.array([[0, 3, -1], [0, 0, -1], [0, 0, 0], [0, 0, -1], [0, 0, -1], [0, 0, -1e148]])
+    c, r = np.zeros((3, 3)), np.array([1.0, -1.0, 0.0])
+    with np.errstate(all="raise"):
+        near, far = root_pairs(o, d, c, r, [0, 0, 0, 1, 2, 0])
+    assert np.isnan(near[:5]).all() and np.isnan(far[:5]).all(), near
+
+
 @pytest.mark.parametrize("far_gaps", [True, False])
 def test_geometry_kept_from_the_root_pass_is_pair_geometry(far_gaps):
     """The gaps the root pass keeps at each certified answer (``known_at_index``) are :meth:`pair_geometry`'s bits,
