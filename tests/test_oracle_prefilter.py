@@ -260,6 +260,21 @@ def test_tame_window():
         assert not prefilter.tame(np.array([[1.0, bad, 0.0]])).any(), bad
 
 
+def test_a_sphere_outside_the_tame_window_keeps_every_ray():
+    """The prefilter's float64 bounds hold only inside the tame window: a sphere outside it (radius 1e-200, or
+    centre 1e200) sends every valid ray to the double-word root pass, even rays that miss it by far."""
+    rng = np.random.default_rng([SEED, 8])
+    o_cols, d_cols = rng.uniform(-1, 1, (3, 9)) + [[0], [0], [10]], rng.uniform(-1, 1, (3, 9))
+    a = prefilter.direction_norm2(d_cols)
+    ray_tame = prefilter.tame(o_cols.T) & prefilter.tame(d_cols.T)
+    for center, radius in ((np.array([40.0, 0, 0]), 1e-200), (np.array([1e200, 0, 0]), 1.0)):
+        sphere_tame = bool(prefilter.tame(np.append(center, radius)[None])[0])
+        kept = prefilter.candidate_rays(o_cols, d_cols, a, ray_tame, center, radius, 0.0, math.inf, sphere_tame)
+        assert not sphere_tame and kept.tolist() == list(range(9)), (center, radius, kept)
+    kept = prefilter.candidate_rays(o_cols, d_cols, a, ray_tame, np.array([40.0, 0, 0]), 1e-3, 0.0, math.inf, True)
+    assert kept.size == 0, "the same rays miss a tame sphere there by far: all skipped"
+
+
 def _skipped_pairs(o, d, c, r, tmin, tmax):
     """(ray, sphere) pairs that the prefilter skips."""
     o64, d64 = o.astype(np.float64), d.astype(np.float64)
