@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +69,7 @@ def test_a_fifo_is_refused_without_blocking(tmp_path, capsys, command):
     path = tmp_path / "scenes" / "pipe" / SCENE_FILE
     path.parent.mkdir(parents=True)
     os.mkfifo(path)
-    _refused(tmp_path, capsys, command, path, "(file)", "a FIFO")
+    _refused(tmp_path, capsys, command, path, "(file)", "not a regular file (a FIFO)")
 
 
 @pytest.mark.parametrize("command", ["run", "reference"])
@@ -76,7 +77,7 @@ def test_a_device_behind_a_symlink_is_refused(tmp_path, capsys, command):
     path = tmp_path / "scenes" / "zero" / SCENE_FILE
     path.parent.mkdir(parents=True)
     path.symlink_to("/dev/zero")
-    _refused(tmp_path, capsys, command, path, "(file)", "a character device")
+    _refused(tmp_path, capsys, command, path, "(file)", "not a regular file (a character device)")
 
 
 @pytest.mark.parametrize("command", ["run", "reference"])
@@ -110,7 +111,34 @@ def test_a_file_past_the_size_limit_is_refused_unread(tmp_path, capsys):
 def test_a_folder_named_scene_toml_is_refused(tmp_path, capsys):
     path = tmp_path / "scenes" / "dir" / SCENE_FILE
     path.mkdir(parents=True)
-    _refused(tmp_path, capsys, "run", path, "(file)", "a folder")
+    _refused(tmp_path, capsys, "run", path, "(file)", "not a regular file (a folder)")
+
+
+def test_a_socket_is_refused_by_its_kind(tmp_path, monkeypatch):
+    """A Unix socket named scene.toml (bound by a relative name: a tmp path may pass the 108-byte limit)."""
+    import socket
+    path = tmp_path / "scenes" / "sock" / SCENE_FILE
+    path.parent.mkdir(parents=True)
+    monkeypatch.chdir(path.parent)
+    with socket.socket(socket.AF_UNIX) as server:
+        server.bind(SCENE_FILE)
+        with pytest.raises(SceneError) as refused:
+            load_scene(path)
+    assert str(refused.value) == f"{path}: (file): not a regular file (a socket)"
+
+
+@pytest.mark.parametrize("mode,kind", [(stat.S_IFBLK | 0o660, "a block device"),
+                                       (stat.S_IFLNK | 0o777, "not a plain file")], ids=["block", "other"])
+def test_a_block_device_or_another_kind_is_refused_by_its_kind(tmp_path, monkeypatch, mode, kind):
+    """A block device (not every machine lets a test reach one) and a kind that none of the tests names (a Solaris
+    door or event port; here a mode that stat() never returns on Linux), as stat() would report them."""
+    path = tmp_path / "scenes" / "dev" / SCENE_FILE
+    real_stat = os.stat
+    monkeypatch.setattr(os, "stat", lambda p, *a, **k: (os.stat_result((mode,) + (0,) * 9) if Path(p) == path
+                                                         else real_stat(p, *a, **k)))
+    with pytest.raises(SceneError) as refused:
+        load_scene(path)
+    assert str(refused.value) == f"{path}: (file): not a regular file ({kind})"
 
 
 # --- names ------------------------------------------------------------------------------------------------
