@@ -120,6 +120,58 @@ def test_expect_reason_is_the_scene_files_comment(tmp_path):
     assert expect_reason(tmp_path / "missing.toml", "naive-f32") == NO_EXPECT_REASON
 
 
+EXPECT_COMMENTS = """description = "x"
+
+  # Measured: the textbook form
+#loses the ring.
+[expect]
+embree-AVX = "fail"  # see issue #12: t = -b/a cancels
+"quoted-f32" = "fail"  # a quoted key
+plain-f32 = "fail"
+  [notes]
+plain-f32 = "x"  # not the reason: under [notes]
+"""
+
+
+@pytest.mark.parametrize("name,reason", [
+    ("embree-AVX", "see issue #12: t = -b/a cancels"),  # the first entry; '#' and '=' in the comment
+    ("quoted-f32", "a quoted key"),
+    ("plain-f32", "Measured: the textbook form loses the ring."),  # [expect] ends at an indented table
+    ("absent-f32", "Measured: the textbook form loses the ring."),
+])
+def test_expect_reason_reads_the_comment_as_written(tmp_path, name, reason):
+    """The comment after the key (a quoted key, a name ending in X, '#' and '=' inside it) or, for a key with
+    none, the comment lines above [expect] (indented, or with no space after '#'); [expect] ends at the next table
+    header, indented or not. No [expect] at all: the placeholder."""
+    scene = tmp_path / "scene.toml"
+    scene.write_text(EXPECT_COMMENTS, encoding="utf-8")
+    assert expect_reason(scene, name) == reason, EXPECT_COMMENTS
+    scene.write_text('description = "x"\n# a comment, but no [expect]\n', encoding="utf-8")
+    assert expect_reason(scene, name) == NO_EXPECT_REASON
+
+
+def test_expect_reason_is_utf8_whatever_the_locale(tmp_path):
+    """The scene file is UTF-8 on every machine: a comment with Šidák and × reads the same under the C locale
+    with Python's UTF-8 mode off (a user's server, a minimal container), in a fresh interpreter."""
+    import os
+    import subprocess
+    import sys
+
+    import harness
+    scene = tmp_path / "scene.toml"
+    scene.write_text("# Šidák-corrected, × 2 the limit\n[expect]\nnaive-f32 = \"fail\"\n", encoding="utf-8")
+    want = "Šidák-corrected, × 2 the limit"
+    assert expect_reason(scene, "naive-f32") == want
+    env = dict(os.environ, LC_ALL="C", LANG="C", PYTHONUTF8="0", PYTHONCOERCECLOCALE="0",
+               PYTHONPATH=os.path.dirname(os.path.dirname(harness.__file__)))
+    code = ("import locale, sys; from pathlib import Path; from harness.scene_file import expect_reason; "
+            "print(locale.getpreferredencoding(False)); print(ascii(expect_reason(Path(sys.argv[1]), 'naive-f32')))")
+    locale_encoding, got = subprocess.run([sys.executable, "-c", code, str(scene)], env=env, capture_output=True,
+                                          text=True, check=True).stdout.splitlines()
+    assert "utf" not in locale_encoding.lower(), f"the C locale is {locale_encoding} here: the test shows nothing"
+    assert got == ascii(want), (locale_encoding, got)
+
+
 def test_a_scene_expectation_is_recorded_with_where_it_is_declared():
     from harness.entrants import resolve
     from harness.run import scene_expectation
