@@ -173,3 +173,39 @@ def test_expectation_names_are_checked_against_the_registry_when_loaded(tmp_path
     assert load_scene(path).expect == {"rtg-f32-cuda": "fail"}  # data in the scene model
     with pytest.raises(SceneError, match="expect.rtg-f32-cuda: unknown key"):
         load_scenes([path])
+
+
+REACH = """
+[reach.f32]
+metrics = ["t_rel_err_p99"]
+peers = ["stable-f32"]
+margin = 1.0
+reason = "float32 keeps 7 digits"
+
+[reach.f32.evidence.t_rel_err_p99]
+stable-f32 = 0.01
+"""
+
+
+def test_a_reach_table_loads_with_a_margin_of_one_or_more(tmp_path):
+    """[reach.f32]: the metrics, peers, margin (1 is the least: the worst peer itself), reason and evidence."""
+    for margin in (1.0, 1.5):
+        scene = load_scene(write_scene(tmp_path / "ok", MINIMAL_SCENE + REACH.replace("1.0", str(margin))))
+        reach = scene.reach["f32"]
+        assert (reach.metrics, reach.peers, reach.margin) == (("t_rel_err_p99",), ("stable-f32",), margin)
+        assert reach.evidence == {"t_rel_err_p99": {"stable-f32": 0.01}}
+
+
+@pytest.mark.parametrize("old,new,key,reason", [
+    ('metrics = ["t_rel_err_p99"]', "metrics = []", "metrics", "must be a non-empty list of names"),
+    ('metrics = ["t_rel_err_p99"]', 'metrics = "t_rel_err_p99"', "metrics", "must be a non-empty list of names"),
+    ('peers = ["stable-f32"]', "peers = [1]", "peers", "must be a non-empty list of names"),
+    ('metrics = ["t_rel_err_p99"]', 'metrics = ["t_rel_err_mean"]', "metrics",
+     "unknown metric 't_rel_err_mean' (allowed: t_rel_err_p99, t_rel_err_max)"),
+    ("margin = 1.0", "margin = 0.99", "margin", "must be >= 1, got 0.99"),
+], ids=["no metrics", "metrics a string", "peer not a name", "unknown metric", "margin under one"])
+def test_a_bad_reach_table_is_refused_word_for_word(tmp_path, old, new, key, reason):
+    path = write_scene(tmp_path / "bad", MINIMAL_SCENE + REACH.replace(old, new))
+    with pytest.raises(SceneError) as refused:
+        load_scene(path)
+    assert str(refused.value) == f"{path}: reach.f32.{key}: {reason}"
