@@ -1,6 +1,7 @@
 """The malformed-input corpus (tests/malformed/): every file is refused through
-the CLI with one line naming the file and the key, exit code 2, no traceback,
-and nothing written. Scene folder names are checked too."""
+the CLI with one line naming the file and the key, the reason word for word
+(tests/malformed/expected.toml), exit code 2, no traceback, and nothing written.
+Scene folder names are checked too."""
 
 from __future__ import annotations
 
@@ -36,8 +37,11 @@ def test_refused_with_one_line(tmp_path, capsys, monkeypatch, case, command):
     expected = EXPECTED[case]
     assert code == 2, out + err
     assert err.count("\n") == 1 and "Traceback" not in err, err
-    assert err.startswith(f"error: {scenes / case / 'scene.toml'}: {expected['key']}: "), err
-    assert expected["reason"] in err, err
+    prefix = f"error: {scenes / case / 'scene.toml'}: {expected['key']}: "
+    if "reason" in expected:  # the message is the product: word for word
+        assert err == f"{prefix}{expected['reason']}\n", err
+    else:
+        assert err.startswith(prefix + expected["starts"]), err
     assert not reports.exists() and sorted(p.name for p in (scenes / case).iterdir()) == ["scene.toml"]
 
 
