@@ -203,7 +203,13 @@ def test_a_reach_table_loads_with_a_margin_of_one_or_more(tmp_path):
     ('metrics = ["t_rel_err_p99"]', 'metrics = ["t_rel_err_mean"]', "metrics",
      "unknown metric 't_rel_err_mean' (allowed: t_rel_err_p99, t_rel_err_max)"),
     ("margin = 1.0", "margin = 0.99", "margin", "must be >= 1, got 0.99"),
-], ids=["no metrics", "metrics a string", "peer not a name", "unknown metric", "margin under one"])
+    ("[reach.f32.evidence.t_rel_err_p99]", "[reach.f32.evidence.t_rel_err_max]", "evidence.t_rel_err_p99",
+     "missing required key"),
+    ("stable-f32 = 0.01", "stable-f32 = 0.01\n[reach.f32.evidence.t_rel_err_max]\nstable-f32 = 0.02",
+     "evidence.t_rel_err_max", "unknown key (allowed: t_rel_err_p99)"),
+    ("stable-f32 = 0.01", 'stable-f32 = "1%"', "evidence.t_rel_err_p99.stable-f32", "must be a number, got a string"),
+], ids=["no metrics", "metrics a string", "peer not a name", "unknown metric", "margin under one",
+        "no evidence of a metric", "evidence of another metric", "evidence not a number"])
 def test_a_bad_reach_table_is_refused_word_for_word(tmp_path, old, new, key, reason):
     path = write_scene(tmp_path / "bad", MINIMAL_SCENE + REACH.replace(old, new))
     with pytest.raises(SceneError) as refused:
