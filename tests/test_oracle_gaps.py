@@ -184,6 +184,17 @@ def test_root_pairs_are_the_exact_roots(monkeypatch, dtype):
     assert np.isnan(near[::6]).all() and np.isfinite(near).sum() == 25
 
 
+def test_root_pairs_from_the_surface_and_tangent():
+    """An origin exactly on the sphere (f.f = r^2: 3-4-5): one root is 0, for b = f.d > 0, < 0 and in (0, 1), so
+    the q-form must take the sign of b (the other sign cancels to 0 / 0); a tangent ray (disc = 0) has its double
+    root."""
+    o = np.array([[3.0, 4.0, 0.0], [3.0, 4.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 5.0]])
+    d = np.array([[3.0, 4.0, 0.0], [-3.0, -4.0, 0.0], [0.5, 0.5, 0.0], [0.0, 0.0, -1.0]])
+    c, r = np.zeros((2, 3)), np.array([5.0, 1.0])
+    near, far = root_pairs(o, d, c, r, [0, 0, 1, 1])
+    assert near.tolist() == [-2.0, 0.0, -2.0, 5.0] and far.tolist() == [0.0, 2.0, 0.0, 5.0], (near, far)
+
+
 def test_root_pairs_of_no_pairs_and_bad_input_raise_no_floating_point_error():
     """No pairs (a plain list of sphere indices): two empty arrays. A miss, a NaN origin, a zero direction (0 / 0
     and x / 0) and a non-positive radius give NaN, and a root whose q-form overflows in the division raises no

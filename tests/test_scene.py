@@ -193,7 +193,7 @@ def test_a_reach_table_loads_with_a_margin_of_one_or_more(tmp_path):
         scene = load_scene(write_scene(tmp_path / "ok", MINIMAL_SCENE + REACH.replace("1.0", str(margin))))
         reach = scene.reach["f32"]
         assert (reach.metrics, reach.peers, reach.margin) == (("t_rel_err_p99",), ("stable-f32",), margin)
-        assert reach.evidence == {"t_rel_err_p99": {"stable-f32": 0.01}}
+        assert reach.evidence == {"t_rel_err_p99": {"stable-f32": 0.01}} and reach.reason == "float32 keeps 7 digits"
 
 
 @pytest.mark.parametrize("old,new,key,reason", [
