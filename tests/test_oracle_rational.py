@@ -111,10 +111,9 @@ def test_round_fraction_ties_and_overflow():
     assert r(edge - F(1, 2**60), np.float64) == f64_max and r(-edge + 1, np.float64) == -f64_max
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError,
-                   reason="math.copysign(math.inf, x) converts the Fraction x to float first, which overflows")
 def test_round_fraction_overflows_float64_to_infinity():
-    """Past the largest float64 plus half its ulp the docstring promises infinity; today it raises."""
+    """Past the largest float64 plus half its ulp, infinity, as the docstring promises (it raised OverflowError:
+    math.copysign(math.inf, x) converted the Fraction to float first)."""
     edge = F(2**1024 - 2**970)
     assert rational._round_fraction(edge, np.float64) == math.inf
     assert rational._round_fraction(-edge, np.float64) == -math.inf

@@ -80,7 +80,7 @@ def _round_fraction(x: Fraction, dtype) -> float:
     """Round a rational to the nearest float of ``dtype``, ties to even; beyond the largest finite float plus
     half an ulp, to infinity, as IEEE rounding (and the double-word path) does."""
     if abs(x) >= OVERFLOW[np.float32 if dtype == np.float32 else np.float64]:
-        return math.copysign(math.inf, x)
+        return math.inf if x > 0 else -math.inf  # not copysign: it converts x to float, which overflows
     nearest64 = float(x)  # int / int true division rounds correctly
     if dtype == np.float64:
         return nearest64
