@@ -87,7 +87,8 @@ LIMITS = {limit.name: limit for limit in (
           "4096 x 4096, as before the judge ran in tiles: what a run keeps for every pixel (the reference, the "
           "rays, the custom render and the judge's per-ray answers) is about 180 bytes a pixel at the judge's "
           "peak, every temporary staying that of a block; measured peaks of `harness run`: 3.5 GiB at 4096 x 4096 "
-          "shaded (Mitsuba's reference: 8.3 GB), 2.2 GiB with 3 flat spheres, 0.75 GiB at 2048 x 1536 shaded"),
+          "shaded (`harness reference` of it: 3.9 GiB), 2.2 GiB with 3 flat spheres, 0.75 GiB at 2048 x 1536 "
+          "shaded"),
     Limit("file_bytes_max", 2**22, "4 MiB",
           "largest scene.toml read: 10^4 spheres take about 0.9 MB (`harness bench --scale`'s), and a runaway file (or /dev/zero behind a "
           "symlink) is refused before it is read into memory"),
