@@ -388,3 +388,44 @@ def test_flip_lit_median_leaves_out_pixels_at_the_floor():
     x_max = metrics._flip_x_max("aces")
     stop = metrics.lit_exposures(luminance, "aces", None)["stopExposure"]
     assert stop == pytest.approx(math.log2(x_max / 0.25), rel=1e-12), (stop, math.log2(x_max / floor))
+
+
+@pytest.mark.parametrize("name", ["abs", "rel", "rmse"])
+def test_metrics_compute_in_float64_whatever_the_input_dtype(name):
+    """float32 images (a custom render's, Mitsuba's) are promoted to float64 before any arithmetic: the value
+    is the float64 closed form of the float32 values, to the last bit, not float32 arithmetic's."""
+    rng = np.random.default_rng([SEED, 32])
+    reference = rng.uniform(0.05, 1.0, (9, 11, 3)).astype(np.float32)
+    test = (reference * rng.uniform(0.9, 1.1, reference.shape)).astype(np.float32)
+    t, r = test.astype(np.float64), reference.astype(np.float64)
+    closed = {"abs": np.abs(t - r).mean(),
+              "rel": (np.abs(t - r) / np.maximum(np.abs(r), metrics.DEFAULT_EPSILON)).mean(),
+              "rmse": np.sqrt(((t - r) ** 2).mean())}[name]
+    assert compute(name, test, reference).value == float(closed), (SEED, name)
+
+
+def test_flip_sees_a_non_finite_pixel_as_black():
+    """A NaN pixel makes FLIP's value NaN and its own map pixel NaN; its neighbours, which FLIP's filters reach,
+    see it as black (0) in both images, as they would a black pixel."""
+    rng = np.random.default_rng([SEED, 33])
+    reference = rng.uniform(0.05, 1.0, (24, 24, 3))
+    test = reference * rng.uniform(0.9, 1.1, reference.shape)
+    with_nan, with_black = test.copy(), test.copy()
+    with_nan[12, 12, 1] = np.nan
+    with_black[12, 12] = 0.0
+    ref_black = reference.copy()
+    ref_black[12, 12] = 0.0
+    options = metrics.lit_exposure_options(reference)
+    seen = flip_error(with_nan, reference, **options)
+    black = flip_error(with_black, ref_black, **options)
+    assert math.isnan(seen.value) and np.isnan(seen.error_map[12, 12]), SEED
+    neighbours = np.ones((24, 24), dtype=bool)
+    neighbours[12, 12] = False
+    np.testing.assert_array_equal(seen.error_map[neighbours], black.error_map[neighbours], err_msg=str(SEED))
+
+
+def test_an_unknown_metric_is_refused_naming_every_valid_one():
+    with pytest.raises(ValueError) as error:
+        validate_metric("mse")
+    assert str(error.value) == "unknown metric 'mse'; valid metrics: " + ", ".join(METRICS)
+    assert ", ".join(METRICS) == "abs, rel, relmse, smape, rmse, psnr, flip, ciede2000"
