@@ -83,7 +83,9 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
             for kind, stage in (("shadow", "shadows"), ("secondary", "secondary")):
                 if plan.has(stage):
                     judged = judge_traced(log.entries[kind], kind, precision=precision, **tolerances)
-                    metrics[stage] = judged["metrics"]
+                    # The rays judged are those of every s-th pixel where they would not all fit (the log's
+                    # sample, harness.custom.shade.TraceLog), 1 where all are: said beside their count.
+                    metrics[stage] = {**judged["metrics"], f"{kind}_pixel_stride": log.strides[kind]}
                     diagnoses += judged["diagnoses"]
                     examples += judged["examples"]
                     traced[kind] = {"pixels": judged["pixels"], "wrong_rays": judged["wrong_rays"]}

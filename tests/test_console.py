@@ -144,6 +144,20 @@ def test_check_line_of_a_synthetic_record():
     assert console.check_line(record, check) == "hits t_rel_err_max: not finite; limit 0.001"
 
 
+@pytest.mark.parametrize("stride, said", [(1, ""), (2, " (those of every 2nd pixel)"),
+                                          (12, " (those of every 12th pixel)"), (21, " (those of every 21st pixel)"),
+                                          (113, " (those of every 113th pixel)")])
+def test_a_sampled_shadow_stage_says_its_rays_are_a_sample(stride, said):
+    """Where a large image's shadow rays are judged at every s-th pixel (TraceLog's sample), the failing line says
+    so beside the count; where every ray is judged (stride 1) it says nothing more."""
+    record = {"name": "big", "status": FAIL, "metrics": {"shadows": {
+        "shadow_rays": 54304, "shadow_false_occlusions": 3, "shadow_leaks": 0, "shadow_pixel_stride": stride}},
+        "examples": [], "evidence": {}}
+    check = {"stage": "shadows", "metric": "shadow_wrong", "value": 3.0, "limit": 0.0, "passed": False}
+    assert console.check_line(record, check) == (f"shadows shadow_wrong: 3 of 54,304 shadow rays (0.0055 %){said}, "
+                                                 "all false occlusions; limit 0"), stride
+
+
 def test_evidence_points_at_the_worst_pixel():
     """Row-major pixels: a non-finite t error is the worst; mirrors' and glass's pixels are the secondary
     stage's; the smallest p-value is the z-test's worst."""

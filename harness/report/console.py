@@ -205,6 +205,10 @@ def check_line(record: dict, check: dict) -> str:
         share = _float(value) / _float(total) if total else math.nan
         shown = f"{count(value)} of {count(total)} {total_key.replace('_', ' ')} ({percent(share)})" if total else \
             f"{count(value)} rays"
+        stride = _float(metrics.get(stage, {}).get(total_key.replace("_rays", "_pixel_stride"), 1)) \
+            if total_key.endswith("_rays") else 1
+        if stride > 1:  # the traced rays judged are a sample (harness.custom.shade.TraceLog)
+            shown += f" (those of every {_ordinal(int(stride))} pixel)"
         split = [(int(_float(metrics.get(stage, {}).get(key, 0))), one, many) for key, one, many in classes]
         split = [(n, one, many) for n, one, many in split if n]
         if len(split) == 1 and split[0][0] == round(_float(value)):
@@ -330,3 +334,9 @@ def stiff_tally(stability: dict, seconds: float) -> str:
         key = (cell["entrant"], cell["family"])
         statuses.append(FAIL if key in failed else XPASS if key in xpassed else XFAIL if key in xfailed else PASS)
     return tally_line(statuses, seconds, of="entrant x family cells")
+
+
+def _ordinal(n: int) -> str:
+    """``12`` -> ``12th``, ``2`` -> ``2nd``, ``21`` -> ``21st``, ``13`` -> ``13th``."""
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
