@@ -429,3 +429,28 @@ def test_an_unknown_metric_is_refused_naming_every_valid_one():
         validate_metric("mse")
     assert str(error.value) == "unknown metric 'mse'; valid metrics: " + ", ".join(METRICS)
     assert ", ".join(METRICS) == "abs, rel, relmse, smape, rmse, psnr, flip, ciede2000"
+
+
+def test_flip_refuses_bad_options_word_for_word():
+    """Each refusal names the option and what is valid."""
+    image = np.full((8, 8, 3), 0.5)
+    cases = [({"start_exposure": 0.0}, "flip: give both start_exposure and stop_exposure, or neither"),
+             ({"tonemapper": "filmic"}, "flip: unknown tonemapper 'filmic'; valid tonemappers: ACES, Hable, Reinhard"),
+             ({"auto_exposure": "mean"}, "flip: unknown auto_exposure 'mean'; valid: lit, flip"),
+             ({"ppd": 0.0}, "flip: ppd must be finite and > 0, got 0.0"),
+             ({"start_exposure": 1.0, "stop_exposure": 0.0},
+              "flip: exposures must be finite with start <= stop, got 1.0 and 0.0")]
+    for options, message in cases:
+        with pytest.raises(ValueError) as error:
+            flip_error(image, image, **options)
+        assert str(error.value) == message, options
+
+
+def test_flip_takes_the_edges_of_its_option_ranges():
+    """ppd anywhere above 0 (a distant display: under one pixel per degree), and one exposure (start == stop)."""
+    rng = np.random.default_rng([SEED, 34])
+    reference = rng.uniform(0.05, 1.0, (16, 16, 3))
+    test = reference * rng.uniform(0.9, 1.1, reference.shape)
+    assert 0.0 < flip_error(test, reference, ppd=0.5).value < 1.0, SEED
+    assert 0.0 < flip_error(test, reference, start_exposure=0.0, stop_exposure=0.0).value < 1.0, SEED
+
