@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harness.blocks import blocks
 from harness.compare.classify import AMBIGUOUS as LABEL_AMBIGUOUS
 from harness.compare.classify import NONFINITE, OUT_OF_CONTRACT, SILHOUETTE, Classification
 from harness.compare.diagnose import Diagnosis, diagnose, examples, first_examples
@@ -184,8 +185,8 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
             # The maximum over tiles of rows (np.max keeps a NaN): the same value, with a tile's temporaries.
             rows = np.flatnonzero(both_same)
             metrics["normal_err_vs_reference_max_rad"] = float(np.max(
-                [statistic(np.max, _angle(custom.surface.n_world[part], reference.surface.n_world[part]))
-                 for part in np.array_split(rows, max(1, -(-len(rows) // tile_rays)))]))
+                [statistic(np.max, _angle(custom.surface.n_world[rows[part]], reference.surface.n_world[rows[part]]))
+                 for part in blocks(len(rows), block=tile_rays)]))
     first, theirs = first_examples(found["custom"]), first_examples(found["reference"])
     for example in first + theirs:
         example["row"], example["col"] = divmod(example["ray"], scene.camera.width)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harness.blocks import blocks
 from harness.compare.classify import DEFAULT_BAND_ULPS, DEFAULT_SILHOUETTE_ULPS, Classification, classify
 from harness.oracle import OracleResult, exact_intersect
 from harness.records import Hits, Query
@@ -139,8 +140,7 @@ def judge_in_tiles(query: Query, answers: dict[str, tuple[Hits, str]], *, band_u
     computed again where asked, not kept."""
     out, fallback_rays, last = _PerRay(len(query)), 0, None
     kept = {name: (keep or {}).get(name, FIELDS) for name in answers}
-    for start in range(0, max(len(query), 1), tile_rays):
-        rows = slice(start, start + tile_rays)
+    for rows in blocks(len(query), block=tile_rays):
         sub = Query(query.origins[rows], query.directions[rows], query.centers, query.radii, query.tmin, query.tmax)
         if clock is not None:
             clock.start("oracle")
