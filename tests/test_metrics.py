@@ -364,6 +364,29 @@ def test_lit_exposure_options_in_row_blocks_are_the_whole_image_ones(monkeypatch
                                   flip_error(test, reference).error_map, err_msg=str(SEED))
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_lit_exposure_options_are_the_exposures_flip_error_hands_flip_to_the_bit(monkeypatch, seed):
+    """The options equal, to the bit, the exposures flip_error passes to flip_evaluator when it picks them
+    itself: a luminance computed in float32 arithmetic (as FLIP's own) and a median of float32 values (an even
+    count of lit pixels: the mean of the two middle ones, which float32 rounds). A float64 luminance differs
+    in the last bits of the start or the stop."""
+    rng = np.random.default_rng([SEED, seed])
+    reference = rng.uniform(0.0, 2.0, (10, 12, 3))  # 120 pixels, all lit: an even count
+    seen = []
+    real = metrics.flip.evaluate
+
+    def spy(reference32, test32, mode, **kwargs):
+        seen.append(dict(kwargs["parameters"]))
+        return real(reference32, test32, mode, **kwargs)
+
+    monkeypatch.setattr(metrics.flip, "evaluate", spy)
+    flip_error(reference, reference)
+    options = lit_exposure_options(reference)
+    assert {k: seen[0][k] for k in ("startExposure", "stopExposure", "numExposures")} == {
+        "startExposure": options["start_exposure"], "stopExposure": options["stop_exposure"],
+        "numExposures": options["num_exposures"]}, (SEED, seed)
+
+
 def test_psnr_of_identical_images_is_infinite_and_of_unit_mse_zero():
     reference = np.full((2, 2, 3), 0.25)
     assert compute("psnr", reference.copy(), reference).value == math.inf

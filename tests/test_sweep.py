@@ -68,7 +68,8 @@ def test_sweep_command(tmp_path, capsys):
     assert 'href="../latest/index.html"' in page, "a link back to the newest run's index"
     for scene in ("far_small_sphere", "single_flat_sphere"):
         wrong = any(p["wrong_fraction"] > 0 for p in sweep["points"] if p["scene"] == scene)
-        assert (tmp_path / "sweep-latest" / f"sweep_{scene}_wrong.png").is_file() == wrong, scene
+        wrong_chart = tmp_path / "sweep-latest" / f"sweep_{scene}_wrong.png"  # drawn only where some are wrong
+        assert check_report_file(wrong_chart, scene, None) is None if wrong else not wrong_chart.exists(), scene
         assert check_report_file(tmp_path / "sweep-latest" / f"sweep_{scene}_t.png", scene, None) is None, scene
         assert f'src="sweep_{scene}_t.png"' in page, scene
     assert page.count('class="column-head"') == 2, "no Monte Carlo scene: no pixel-error column"
