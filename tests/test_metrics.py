@@ -364,27 +364,52 @@ def test_lit_exposure_options_in_row_blocks_are_the_whole_image_ones(monkeypatch
                                   flip_error(test, reference).error_map, err_msg=str(SEED))
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_lit_exposure_options_are_the_exposures_flip_error_hands_flip_to_the_bit(monkeypatch, seed):
-    """The options equal, to the bit, the exposures flip_error passes to flip_evaluator when it picks them
-    itself: a luminance computed in float32 arithmetic (as FLIP's own) and a median of float32 values (an even
-    count of lit pixels: the mean of the two middle ones, which float32 rounds). A float64 luminance differs
-    in the last bits of the start or the stop."""
-    rng = np.random.default_rng([SEED, seed])
-    reference = rng.uniform(0.0, 2.0, (10, 12, 3))  # 120 pixels, all lit: an even count
-    seen = []
-    real = metrics.flip.evaluate
+@pytest.fixture
+def flip_parameters(monkeypatch) -> list[dict]:
+    """The ``parameters`` of every call flip_error makes to flip_evaluator, in order (the call still runs)."""
+    seen, real = [], metrics.flip.evaluate
 
     def spy(reference32, test32, mode, **kwargs):
         seen.append(dict(kwargs["parameters"]))
         return real(reference32, test32, mode, **kwargs)
 
     monkeypatch.setattr(metrics.flip, "evaluate", spy)
+    return seen
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_lit_exposure_options_are_the_exposures_flip_error_hands_flip_to_the_bit(flip_parameters, seed):
+    """The options equal, to the bit, the exposures flip_error passes to flip_evaluator when it picks them
+    itself: a luminance computed in float32 arithmetic (as FLIP's own) and a median of float32 values (an even
+    count of lit pixels: the mean of the two middle ones, which float32 rounds). A float64 luminance differs
+    in the last bits of the start or the stop."""
+    rng = np.random.default_rng([SEED, seed])
+    reference = rng.uniform(0.0, 2.0, (10, 12, 3))  # 120 pixels, all lit: an even count
     flip_error(reference, reference)
     options = lit_exposure_options(reference)
-    assert {k: seen[0][k] for k in ("startExposure", "stopExposure", "numExposures")} == {
+    assert {k: flip_parameters[0][k] for k in ("startExposure", "stopExposure", "numExposures")} == {
         "startExposure": options["start_exposure"], "stopExposure": options["stop_exposure"],
         "numExposures": options["num_exposures"]}, (SEED, seed)
+
+
+def test_flip_keeps_a_given_exposure_count_with_the_exposures_it_picks(flip_parameters):
+    """num_exposures alone: FLIP's range from the lit pixels, with the count given (not FLIP's own, 2 here)."""
+    rng = np.random.default_rng([SEED, 34])
+    reference = rng.uniform(0.0, 2.0, (10, 12, 3))
+    flip_error(reference, reference, num_exposures=7)
+    options = lit_exposure_options(reference)
+    assert options["num_exposures"] != 7 and flip_parameters[0]["numExposures"] == 7, SEED
+    assert flip_parameters[0]["startExposure"] == options["start_exposure"], SEED
+
+
+def test_flips_luminance_is_computed_in_float32():
+    """FLIP's linearRGBToLuminance works in float: the luminance of float32 RGB is float32 arithmetic, which the
+    exposure choice reads (a float64 dot product rounds differently, so the exposures would not be FLIP's)."""
+    r32 = np.random.default_rng([SEED, 35]).uniform(0.0, 2.0, (4, 5, 3)).astype(np.float32)
+    luminance = metrics._luminance(r32)
+    assert luminance.dtype == np.float32 and luminance.shape == (4, 5), SEED
+    weights = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+    np.testing.assert_allclose(luminance, (r32.astype(np.float64) * weights).sum(axis=2), rtol=1e-6)
 
 
 def test_psnr_of_identical_images_is_infinite_and_of_unit_mse_zero():

@@ -19,7 +19,9 @@ def test_scores_per_module_count_equivalents_out_and_flag_stale_records(tmp_path
     _meta(tmp_path, "compare/stats.py", {"harness.compare.stats.xǁZǁp__mutmut_1": 1,
                                          "harness.compare.stats.xǁZǁp__mutmut_2": 0,
                                          "harness.compare.stats.x_f__mutmut_1": 33,
-                                         "harness.compare.stats.x_f__mutmut_2": None})
+                                         "harness.compare.stats.x_f__mutmut_2": None,
+                                         "harness.compare.stats.x_f__mutmut_3": -6,
+                                         "harness.compare.stats.x_f__mutmut_4": 36})
     equivalents = tmp_path / "equivalent.toml"
     equivalents.write_text('[mutant."harness.compare.stats.xǁZǁp__mutmut_2"]\nreason = "same"\n'
                            '[mutant."harness.gate.x_evaluate__mutmut_3"]\nreason = "now killed"\n')
@@ -29,7 +31,9 @@ def test_scores_per_module_count_equivalents_out_and_flag_stale_records(tmp_path
     assert rows["harness.gate"]["score"] == 0.9
     stats = rows["harness.compare.stats"]
     assert (stats["killed"], stats["equivalent"], stats["no tests"], stats["not run"]) == (1, 1, 1, 1)
-    assert stats["score"] == 0.5, "killed over the run, non-equivalent mutants: a mutant no test reaches counts"
+    assert (stats["crashed"], stats["other"]) == (1, 1), "SIGABRT is a crash, a timeout another outcome"
+    assert stats["score"] == 0.5, "killed or crashed over the run, non-equivalent mutants: a mutant no test " \
+                                  "reaches counts, and so does a timeout"
     assert scores.main(["--mutants", str(tmp_path)]) == 1
     err = capsys.readouterr().err
     assert "harness.gate.x_evaluate__mutmut_3 is killed: remove its entry" in err

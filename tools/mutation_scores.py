@@ -1,10 +1,11 @@
 """The mutation score of each judge module, from the last `make mutate` (mutmut 3's files under mutants/).
 
 Prints one row per module: mutants, killed, survived, recorded as equivalent (tools/equivalent_mutants.toml,
-each with its reason), the other outcomes (no test reached it; a timeout or crash; not run by the last run),
-and the score: killed over the mutants run that are not equivalent. ``--readme`` writes the table into README.md's "Mutation testing" section
-with the date and the commit it was measured on. Exits 1 if a module scores under ``GOAL`` or an
-equivalent entry names a mutant that no longer exists or is now killed (the record went stale).
+each with its reason), the other outcomes (no test reached it; a timeout or an unknown exit; not run by the last
+run), and the score: killed or crashed over the mutants run that are not equivalent. ``--readme`` writes the
+table into README.md's "Mutation testing" section with the date and the commit it was measured on. Exits 1 if
+a module scores under ``GOAL`` or an equivalent entry names a mutant that no longer exists or is now killed (the
+record went stale).
 
 Run by `make mutate` after `mutmut run`; not part of `make test` (a full run takes long).
 """
@@ -29,7 +30,10 @@ MARKER = "<!-- mutation scores: python tools/mutation_scores.py --readme -->"
 # mutmut 3's exit-code meanings (mutmut/stats.py status_by_exit_code): 1 and 3 are kills.
 OUTCOME = {0: "survived", 1: "killed", 3: "killed", 5: "no tests", 33: "no tests", 34: "skipped",
            36: "timeout", 24: "timeout", -24: "timeout", 152: "timeout", 255: "timeout", 37: "killed",
-           None: "not checked"}
+           None: "not checked", -6: "crashed", -11: "crashed"}
+"""``crashed``: the test process died of SIGABRT or SIGSEGV (flip_evaluator's native code aborts on options
+that flip_error exists to refuse: a mutant that lets them through kills the suite, as CI would see). Counted as
+caught, in a column of its own. A timeout is not (mutmut's limit is relative to the clean run, under load)."""
 
 
 def module_of(key: str) -> str:
@@ -54,14 +58,14 @@ def equivalents() -> dict[str, str]:
     return {name: entry["reason"] for name, entry in tomllib.loads(EQUIVALENT.read_text())["mutant"].items()}
 
 
-COLUMNS = ("killed", "survived", "equivalent", "no tests", "other", "not run")
-"""The table's outcome columns: ``other`` is a timeout, a crash or a suspicious exit; ``not run`` a mutant
+COLUMNS = ("killed", "crashed", "survived", "equivalent", "no tests", "other", "not run")
+"""The table's outcome columns: ``other`` is a timeout or an exit code mutmut does not know; ``not run`` a mutant
 the last run did not reach (an interrupted or partial run)."""
 
 
 def score_rows(found: dict[str, str], equivalent: dict[str, str]) -> list[dict]:
-    """Per module: the count of each of :data:`COLUMNS`, and the score, killed over the mutants run that are
-    not equivalent (a mutant no test reaches counts as not killed)."""
+    """Per module: the count of each of :data:`COLUMNS`, and the score, killed or crashed over the mutants run
+    that are not equivalent (a mutant no test reaches counts as not killed)."""
     by_module: dict[str, Counter] = defaultdict(Counter)
     for key, outcome in found.items():
         if key in equivalent and outcome == "survived":
@@ -77,7 +81,7 @@ def score_rows(found: dict[str, str], equivalent: dict[str, str]) -> list[dict]:
 def _row(module: str, counts: Counter) -> dict:
     judged = sum(counts.values()) - counts["equivalent"] - counts["not run"]
     return {"module": module, "mutants": sum(counts.values()), **{c: counts[c] for c in COLUMNS},
-            "score": counts["killed"] / judged if judged else None}
+            "score": (counts["killed"] + counts["crashed"]) / judged if judged else None}
 
 
 def table(rows: list[dict]) -> list[str]:
