@@ -98,7 +98,7 @@ def table(rows: list[dict]) -> list[str]:
 def write_readme(lines: list[str], not_run: int = 0) -> None:
     readme = ROOT / "README.md"
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                            text=True).stdout.strip()
+                            text=True, check=False).stdout.strip()
     today = datetime.date.today().isoformat()
     head, rest = readme.read_text().split(MARKER, 1)
     # The block runs from the marker to the table's last row; the first time there is none yet.
