@@ -212,6 +212,23 @@ def test_flip_black_reference_needs_exposures():
     assert compute("flip", black, black, start_exposure=-1.0, stop_exposure=1.0).value == 0.0
 
 
+
+def test_flip_nearly_black_is_below_its_floor_and_the_floor_itself_is_lit():
+    """The refusal's edge: a largest luminance of exactly FLIP_MIN_REFERENCE_LUMINANCE is accepted, one float32
+    step below it refused, word for word; no pixel at all is black too (the same refusal, not numpy's)."""
+    floor = np.float32(metrics.FLIP_MIN_REFERENCE_LUMINANCE)
+    assert float(floor) == metrics.FLIP_MIN_REFERENCE_LUMINANCE, "the floor is a float32 value"
+    at_floor = np.array([[0.0, floor]], dtype=np.float32)
+    assert metrics._checked_lit(at_floor) is at_floor
+    below = np.array([[np.nextafter(floor, np.float32(0))]], dtype=np.float32)
+    for luminance, shown in ((below, f"{float(below[0, 0]):.3g}"), (np.empty((0, 3), dtype=np.float32), "0")):
+        with pytest.raises(ValueError) as error:
+            metrics._checked_lit(luminance)
+        assert str(error.value) == (
+            f"flip: the reference is (nearly) black (largest luminance {shown} < "
+            f"{metrics.FLIP_MIN_REFERENCE_LUMINANCE:.3g}), so FLIP cannot choose its exposure range; pass "
+            "start_exposure and stop_exposure")
+
 def test_flip_negative_values_are_clipped(rng):
     test, reference = _hdr_pair(rng)
     negative = test.copy()

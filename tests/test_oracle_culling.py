@@ -14,6 +14,7 @@ Seeds: ``HARNESS_TEST_SEED`` (printed by each test and in the failure report).
 from __future__ import annotations
 
 import math
+import warnings
 from contextlib import contextmanager
 from fractions import Fraction
 
@@ -285,6 +286,37 @@ def test_every_pair_covers_each_pair_once():
     got = [(int(i), int(k)) for rows, ks in culling.every_pair(rays, spheres, size=4) for i, k in zip(rows, ks)]
     assert sorted(got) == sorted((i, k) for i in rays for k in spheres)
 
+
+
+# Lines against the unit box [0, 1]^3, each (origin, direction, meets): parallel to an axis (a direction component
+# of 0: the line lies wholly in that slab or wholly outside it), on a face (0/0 in the slab's division) and
+# beside the box; one oblique line through it.
+AXIS_LINES = [
+    ((-5.0, 0.5, 0.5), (1.0, 0.0, 0.0), True),   # along x through the middle
+    ((0.5, -5.0, 0.5), (0.0, 1.0, 0.0), True),
+    ((0.0, -5.0, 0.5), (0.0, 1.0, 0.0), True),   # in the face x = 0
+    ((1.0, -5.0, 0.5), (0.0, 1.0, 0.0), True),   # in the face x = 1
+    ((0.5, 0.0, -5.0), (0.0, 0.0, 2.0), True),   # in the face y = 0
+    ((-0.5, -5.0, 0.5), (0.0, 1.0, 0.0), False),  # beside x = 0
+    ((1.5, -5.0, 0.5), (0.0, 1.0, 0.0), False),   # beside x = 1
+    ((0.5, 1.0 + 2.0 ** -52, -5.0), (0.0, 0.0, 1.0), False),  # one ulp above the face y = 1
+    ((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0), True),
+]
+
+
+def test_line_meets_is_exact_for_lines_parallel_to_an_axis():
+    """The slab test on lines with a direction component of 0: in the slab (ends included: a line in a face
+    meets the box) or not, whatever the division gives (0/0 on a face), and without a floating-point warning;
+    the default is to expect such lines (``flat_possible``)."""
+    o, d, expected = (np.array(x, dtype=np.float64).T for x in zip(*AXIS_LINES))
+    box = [np.zeros(len(expected)) for _ in range(3)], [np.ones(len(expected)) for _ in range(3)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_array_equal(culling.line_meets(o, d, *box, flat_possible=True), expected)
+        np.testing.assert_array_equal(culling.line_meets(o, d, *box), expected)
+    oblique = slice(-1, None)  # no component 0: the promise that lets the check go
+    assert culling.line_meets(o[:, oblique], d[:, oblique], *([x[oblique] for x in b] for b in box),
+                              flat_possible=False).tolist() == [True]
 
 # --- the fold of certified hits ------------------------------------------------------------------------------------
 
