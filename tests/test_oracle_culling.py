@@ -261,6 +261,47 @@ def test_culled_pairs_are_decided_misses():
     assert checked >= 200
 
 
+def leaf_pairs(tree, o, d, rows) -> set[tuple[int, int]]:
+    """The pairs the tree must yield for the rays ``rows`` of ``o``, ``d`` (N, 3): each with every sphere whose
+    leaf box its line meets (the slab test, leaf by leaf: no traversal), and with every sphere of ``always``."""
+    leaf = tree.first_leaf + np.arange(tree.leaf_sphere.size)
+    found = {(int(i), int(k)) for i in rows for k in tree.always}
+    for i in rows:
+        meets = culling.line_meets(*([np.full(leaf.size, x) for x in v] for v in (o[i], d[i])),
+                                   tree.lo[:, leaf], tree.hi[:, leaf])
+        found |= {(int(i), int(k)) for k in tree.leaf_sphere[meets]}
+    return found
+
+
+def test_candidates_are_the_pairs_whose_line_meets_a_leaf_box():
+    """The traversal yields, once each, exactly the pairs of the leaf-by-leaf slab test: for one ray alone, and
+    for lines whose one flat component (x, y or z: alone in a query too) puts them in a face of a leaf's box,
+    which only the exact test of a flat component keeps (the division gives 0/0 there)."""
+    rng = np.random.default_rng([SEED, 5])
+    c, r = spheres_in_a_box(rng, 70)
+    tree = culling.SphereTree(c, r, np.arange(3, len(r)), np.arange(3), 40.0)
+    leaf = tree.first_leaf + np.arange(tree.leaf_sphere.size)
+    o = [np.array([0.3, 0.2, 30.0])]
+    d = [c[7] - o[0]]
+    for axis, j in ((0, 0), (1, 1), (2, 2)):  # in the low face of leaf j's box along `axis`, through its middle
+        middle = (tree.lo[:, leaf[j]] + tree.hi[:, leaf[j]]) / 2
+        middle[axis] = tree.lo[axis, leaf[j]]
+        direction = np.ones(3)
+        direction[axis] = 0.0  # the only flat component
+        o.append(middle - 40.0 * direction)
+        d.append(direction)
+    o, d = np.array(o), np.array(d)
+    assert all(o[i, axis] == tree.lo[axis, leaf[axis]] for i, axis in ((1, 0), (2, 1), (3, 2)))
+    for rows in (np.arange(1), np.array([2]), np.array([3]), np.arange(len(o))):
+        got = [(int(i), int(k)) for at, ks in tree.candidates(np.ascontiguousarray(o.T), np.ascontiguousarray(d.T),
+                                                               rows) for i, k in zip(at, ks)]
+        assert len(got) == len(set(got)), "a pair yielded twice"
+        assert set(got) == leaf_pairs(tree, o, d, rows), (SEED, rows)
+    for i, j in ((1, 0), (2, 1), (3, 2)):
+        assert (i, int(tree.leaf_sphere[j])) in set(got), f"the line in a face of leaf {j}'s box"
+
+
+
 def test_leaves_hold_their_padded_ball_and_nodes_their_children():
     """The tree's boxes (module docstring, 3.): each leaf contains its sphere's cube of half-side R + P, each node
     its children, with room to spare (the slab test's pad)."""
