@@ -273,10 +273,13 @@ def leaf_pairs(tree, o, d, rows) -> set[tuple[int, int]]:
     return found
 
 
-def test_candidates_are_the_pairs_whose_line_meets_a_leaf_box():
+@pytest.mark.parametrize("frontier_max", [culling.FRONTIER_MAX, 3])
+def test_candidates_are_the_pairs_whose_line_meets_a_leaf_box(monkeypatch, frontier_max):
     """The traversal yields, once each, exactly the pairs of the leaf-by-leaf slab test: for one ray alone, and
     for lines whose one flat component (x, y or z: alone in a query too) puts them in a face of a leaf's box,
-    which only the exact test of a flat component keeps (the division gives 0/0 there)."""
+    which only the exact test of a flat component keeps (the division gives 0/0 there). Whatever the size of
+    the frontiers (3 pairs: many of them, some that no line meets)."""
+    monkeypatch.setattr(culling, "FRONTIER_MAX", frontier_max)
     rng = np.random.default_rng([SEED, 5])
     c, r = spheres_in_a_box(rng, 70)
     tree = culling.SphereTree(c, r, np.arange(3, len(r)), np.arange(3), 40.0)
@@ -286,11 +289,12 @@ def test_candidates_are_the_pairs_whose_line_meets_a_leaf_box():
     for axis, j in ((0, 0), (1, 1), (2, 2)):  # in the low face of leaf j's box along `axis`, through its middle
         middle = (tree.lo[:, leaf[j]] + tree.hi[:, leaf[j]]) / 2
         middle[axis] = tree.lo[axis, leaf[j]]
-        direction = np.ones(3)
+        direction = np.full(3, 2.0)
         direction[axis] = 0.0  # the only flat component
-        o.append(middle - 40.0 * direction)
+        o.append(middle - 20.0 * direction)
         d.append(direction)
-    o, d = np.array(o), np.array(d)
+    fan_o, fan_d = camera(6, 5, np.array([0.3, 0.2, 30.0]))  # frontiers that some rays miss entirely
+    o, d = np.concatenate([np.array(o), fan_o]), np.concatenate([np.array(d), fan_d])
     assert all(o[i, axis] == tree.lo[axis, leaf[axis]] for i, axis in ((1, 0), (2, 1), (3, 2)))
     for rows in (np.arange(1), np.array([2]), np.array([3]), np.arange(len(o))):
         got = [(int(i), int(k)) for at, ks in tree.candidates(np.ascontiguousarray(o.T), np.ascontiguousarray(d.T),
@@ -341,6 +345,7 @@ AXIS_LINES = [
     ((-0.5, -5.0, 0.5), (0.0, 1.0, 0.0), False),  # beside x = 0
     ((1.5, -5.0, 0.5), (0.0, 1.0, 0.0), False),   # beside x = 1
     ((0.5, 1.0 + 2.0 ** -52, -5.0), (0.0, 0.0, 1.0), False),  # one ulp above the face y = 1
+    ((-1.0, 1.0, 0.5), (1.0, -1.0, 0.0), True),   # touches the edge x = y = 0 only: enter == leave
     ((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0), True),
 ]
 
