@@ -326,6 +326,14 @@ def test_leaves_hold_their_padded_ball_and_nodes_their_children():
     assert sorted(k) == list(range(len(r)))
 
 
+def test_spread_bits_interleaves_bits_0_to_9_and_drops_the_rest():
+    """Bit i of q lands on bit 3 i, for every 10-bit value; bits from 10 up are dropped (the Morton code's
+    grid is 1024 cells an axis)."""
+    q = np.arange(1 << 12)
+    expected = sum(((q >> i) & 1) << (3 * i) for i in range(10)).astype(np.uint64)
+    np.testing.assert_array_equal(culling._spread_bits(q), expected)
+
+
 def test_every_pair_covers_each_pair_once():
     rays, spheres = np.array([3, 5, 9]), np.array([0, 2, 4, 6, 8])
     got = [(int(i), int(k)) for rows, ks in culling.every_pair(rays, spheres, size=4) for i, k in zip(rows, ks)]
