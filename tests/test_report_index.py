@@ -38,7 +38,9 @@ from harness.results import format_fraction, header, worst_check, worst_text, wr
     (3.14e-7, "3.1e-7×"), (2.5e5, "2.5e5×"), (1e-4, "1e-4×"), (0.0, "0×"), (1.0, "1×"),
     # Near the limit, as many digits as it takes to tell a pass from a fail.
     (1.004, "1.004×"), (0.9996, "0.9996×"), (1.0000004, "1.0000004×"),
-    (math.inf, "∞×"), (math.nan, "∞×"),
+    (math.inf, "∞×"), (math.nan, "∞×"), (-math.inf, "-∞×"), (-2.5, "-2.5×"),
+    # The edges of the exponent form: 1e4 is the first value with one, 1e-3 the first without.
+    (1e4, "1e4×"), (9999.4, "9999×"), (1e-3, "0.001×"), (9.99e-4, "1e-3×"),
 ])
 def test_fraction_formatting(fraction, text):
     assert format_fraction(fraction) == text
@@ -68,6 +70,7 @@ def test_worst_check_and_its_line():
     worst = worst_check(failing)
     assert worst_text(worst) == "custom_wrong 128 > 0" and worst["failing"] == 2
     assert worst_text(worst_check([_check("custom_wrong", 0.0, 0.0)])) == "custom_wrong 0 = 0"
+    assert worst_text(worst_check([_check("custom_wrong", 1.0, 0.0)])) == "custom_wrong 1 > 0", "one is over"
     # results.json writes non-finite values as strings; a NaN is the worst there is.
     read_back = json.loads(json.dumps(checks + [_check("abs_err_max", "nan", 0.1, passed=False)]))
     worst = worst_check(read_back)
