@@ -24,15 +24,24 @@ from harness.results import (
     SCHEMA_VERSION,
     XFAIL,
     XPASS,
+    SceneResult,
     SweepPoint,
+    json_safe,
     matrix_summary,
     read_results,
+    run_verdict,
+    scene_record,
     status_of,
     stiff_cell_gates,
     stiff_record,
     stiff_summary,
     sweep_summary,
 )
+from harness.report.console import status_text
+from harness.report.shards import SCENE_KEYS, _check_records
+from harness.run import run_scene
+from harness.scene_file import load_scene
+from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.stiff.families import FAMILIES, VALUE_NAMES
 from harness.stiff.measure import stiff_stage
 
@@ -97,6 +106,35 @@ def test_expectations_and_missing_limits_change_the_verdict(outcome):
     cells = stiff_cell_gates(dataclasses.replace(outcome, envelopes=ungated, envelope_violations=[]))
     assert cells[(FAR_ROOT, "far")]["verdict"] == REPORTED
     assert cells[(FAR_ROOT, "far")]["gate"] == {"by": "none", "why": "invalid input not claimed (no HANDLES_INVALID)"}
+
+
+def test_a_scene_record_holds_what_its_readers_read(tmp_path):
+    """scene_record's keys and values as results.json's readers take them: the shard merge's schema
+    (SCENE_KEYS), the console's expectation, the files a run writes, the stages that have checks; an error's
+    record lists no file. A real run of a shipped scene, then the same scene as a stale-reference error."""
+    scene = load_scene(DEFAULT_SCENES_DIR / "single_flat_sphere" / SCENE_FILE)
+    result = run_scene(scene, resolve("rtg-f32"), tmp_path / "single_flat_sphere")
+    expectation = {"verdict": "fail", "reason": "a known fault", "source": "harness.toml: [expect] rtg-f32"}
+    record = scene_record(dataclasses.replace(result, status=XPASS, expectation=expectation))
+    error = scene_record(SceneResult("single_flat_sphere", "", ERROR, error="stale reference", fix="run this",
+                                     stale=True, stages=result.stages))
+    for each in (record, error):
+        _check_records(tmp_path / RESULTS_FILE, "scenes", [json.loads(json.dumps(json_safe(each)))], SCENE_KEYS)
+    assert (error["files"], error["stale"], error["fix"]) == ({}, True, "run this")
+    assert record["files"]["page"] == "single_flat_sphere/index.html"
+    for key in ("custom_exr", "reference_exr"):
+        assert (tmp_path / "single_flat_sphere" / record["files"][key]).is_file(), key
+    assert status_text(record).startswith("XPASS (expected to fail, passed: update harness.toml: [expect] rtg-f32")
+    with_checks = {c.stage for c in result.verdict.checks}
+    assert record["checked_stages"] == [s for s in result.stages if s in with_checks] and with_checks, with_checks
+    unchecked = dataclasses.replace(result, stages=(*result.stages, "secondary"))
+    assert scene_record(unchecked)["checked_stages"] == record["checked_stages"], "a stage with no check is not"
+
+
+def test_the_run_verdict_is_its_worst_scene_or_the_stiff_stage():
+    assert run_verdict([PASS, XFAIL]) == PASS, "no stiff failure unless said"
+    assert run_verdict([PASS, XFAIL], stiff_failed=True) == run_verdict([PASS, XPASS]) == FAIL
+    assert run_verdict([FAIL, ERROR]) == ERROR
 
 
 def test_the_console_line_names_the_first_failure_or_what_was_checked(outcome):
