@@ -15,6 +15,8 @@ import pytest
 
 from harness.entrants import resolve
 from harness.errors import InputError
+from harness.report.console import status_text
+from harness.report.shards import SCENE_KEYS, _check_records
 from harness.results import (
     ERROR,
     FAIL,
@@ -37,8 +39,6 @@ from harness.results import (
     stiff_summary,
     sweep_summary,
 )
-from harness.report.console import status_text
-from harness.report.shards import SCENE_KEYS, _check_records
 from harness.run import run_scene
 from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
