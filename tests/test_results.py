@@ -31,6 +31,7 @@ from harness.results import (
     json_safe,
     matrix_summary,
     read_results,
+    run_summary,
     run_verdict,
     scene_record,
     status_of,
@@ -135,6 +136,23 @@ def test_the_run_verdict_is_its_worst_scene_or_the_stiff_stage():
     assert run_verdict([PASS, XFAIL]) == PASS, "no stiff failure unless said"
     assert run_verdict([PASS, XFAIL], stiff_failed=True) == run_verdict([PASS, XPASS]) == FAIL
     assert run_verdict([FAIL, ERROR]) == ERROR
+
+
+def test_a_run_summary_counts_sorts_and_keeps_what_it_is_given():
+    """run_summary: the scenes worst first with a count per status, the verdict from them and the stiff stage,
+    the command, the timings and the shard as given (the merge checks the shard; a missing one is None)."""
+    records = [scene_record(SceneResult(name, "", status)) for name, status in
+               (("b", PASS), ("a", PASS), ("c", XFAIL), ("d", FAIL))]
+    summary = run_summary(records, command="harness run --shard 1/2", intersector="rtg-f32", refresh_command="x",
+                          stability={"verdict": PASS}, timings={"stiff": 1.5}, shard={"k": 1, "n": 2})
+    assert [r["name"] for r in summary["scenes"]] == ["d", "c", "a", "b"]
+    assert summary["counts"] == {ERROR: 0, FAIL: 1, XPASS: 0, XFAIL: 1, PASS: 2}
+    assert (summary["verdict"], summary["command"], summary["timings"], summary["shard"]) == (
+        FAIL, "harness run --shard 1/2", {"stiff": 1.5}, {"k": 1, "n": 2})
+    passing = [r for r in records if r["status"] != FAIL]
+    assert run_summary(passing, command="c", intersector="i", refresh_command="x")["verdict"] == PASS
+    stiff = run_summary(passing, command="c", intersector="i", refresh_command="x", stability={"verdict": FAIL})
+    assert (stiff["verdict"], stiff["timings"], stiff["shard"]) == (FAIL, {}, None)
 
 
 def test_the_console_line_names_the_first_failure_or_what_was_checked(outcome):
