@@ -373,8 +373,8 @@ def check_evidence(result: SceneResult) -> dict[str, dict]:
                 k = int(np.argmax(np.where(mask, err, -1.0)))
                 out[metric] = {"pixel": list(divmod(k, mask.shape[1])), "value": float(err.flat[k])}
     if maps.get("p_value") is not None:
-        p_value = np.nan_to_num(np.asarray(maps["p_value"], dtype=np.float64), nan=-1.0)
-        k = int(np.argmin(p_value))
+        p_value = np.asarray(maps["p_value"], dtype=np.float64)
+        k = int(np.argmin(np.nan_to_num(p_value, nan=-1.0)))  # a NaN (a non-finite pixel) is the worst
         out["mc_fail_fraction"] = {"pixel": list(divmod(k, p_value.shape[1])), "value": float(p_value.flat[k])}
     return out
 

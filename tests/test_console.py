@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import math
 import re
 import sys
 import xml.etree.ElementTree as ET
@@ -177,6 +178,29 @@ def test_evidence_points_at_the_worst_pixel():
     assert evidence["pixel_fail_fraction"] == {"pixel": [1, 0], "value": 0.3}
     assert evidence["secondary_fail_fraction"] == {"pixel": [0, 1], "value": 0.9}
     assert evidence["mc_fail_fraction"]["pixel"] == [0, 2]
+
+
+def test_evidence_at_its_edges():
+    """A t error exactly at the p99 limit is not over it; the worst t error's value is given; a non-finite
+    colour error (NaN) is the worst pixel, shown as inf; a mirror pixel within its tolerance is not the
+    secondary stage's worst however large its error, and with none over there is no secondary entry; a NaN
+    p-value (a non-finite pixel) is the z-test's worst, ahead of a p-value of 0."""
+    t = np.array([[0.1, 0.05, 0.0]])
+    ones = np.ones(3, dtype=int)
+    abs_err = np.array([[0.2, np.nan, 0.5]])
+    over = np.array([[True, True, False]])
+    mirror = np.array([[True, False, True]])
+    p_value = np.array([[0.5, 0.0, np.nan]])
+    maps = {"t_rel_err": t, "custom_index": ones, "exact_index": ones, "abs_err": abs_err, "over_tolerance": over,
+            "secondary_pixels": mirror, "p_value": p_value}
+    evidence = check_evidence(SceneResult("s", "", FAIL, maps=maps, thresholds={"t_rel_err_p99_max": 0.1}))
+    assert evidence["t_rel_err_max"] == {"pixel": [0, 0], "value": 0.1}
+    assert evidence["t_rel_err_p99"] == {"over": 0, "of": 3}, "at the limit is within it"
+    assert evidence["pixel_fail_fraction"] == {"pixel": [0, 1], "value": math.inf}
+    assert evidence["secondary_fail_fraction"] == {"pixel": [0, 0], "value": 0.2}
+    assert evidence["mc_fail_fraction"]["pixel"] == [0, 2] and math.isnan(evidence["mc_fail_fraction"]["value"])
+    within = check_evidence(SceneResult("s", "", FAIL, maps={**maps, "over_tolerance": over & ~mirror}))
+    assert "secondary_fail_fraction" not in within and within["pixel_fail_fraction"]["pixel"] == [0, 1]
 
 
 # --- JUnit --------------------------------------------------------------------------------------------
