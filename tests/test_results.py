@@ -28,6 +28,7 @@ from harness.results import (
     XPASS,
     SceneResult,
     SweepPoint,
+    exit_code,
     json_safe,
     matrix_summary,
     read_results,
@@ -236,6 +237,11 @@ def test_the_matrix_summary_keeps_each_entrants_verdict_pages_and_history():
     errored = matrix_summary([("a", "a", good), ("b", "b", _entrant(ERROR, []))], command="x")
     assert errored["verdict"] == ERROR
     assert matrix_summary([("a", "a", good)], command="x")["verdict"] == PASS
+    # The matrix's exit code is the worst of its entrants' (a stale reference, 3, outranks a failed gate, 1).
+    stale = _entrant(ERROR, [{**_scene("far", ERROR, {}), "stale": True}])
+    assert [e["exit_code"] for e in summary["entrants"]] == [0, 2]
+    assert exit_code(summary) == 2 and exit_code(matrix_summary([("a", "a", good), ("s", "s", stale)],
+                                                                command="x")) == 3
 
 
 def test_the_stiff_record_holds_the_families_verdict_lists_and_twins(outcome):
