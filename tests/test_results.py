@@ -15,6 +15,7 @@ import pytest
 
 from harness.entrants import resolve
 from harness.errors import InputError
+from harness.exit_codes import EXIT_FAIL, EXIT_INPUT, EXIT_PASS, EXIT_STALE
 from harness.report.console import status_text
 from harness.report.shards import SCENE_KEYS, _check_records
 from harness.results import (
@@ -29,6 +30,7 @@ from harness.results import (
     SceneResult,
     SweepPoint,
     exit_code,
+    format_number,
     json_safe,
     matrix_summary,
     read_results,
@@ -154,6 +156,24 @@ def test_a_run_summary_counts_sorts_and_keeps_what_it_is_given():
     assert run_summary(passing, command="c", intersector="i", refresh_command="x")["verdict"] == PASS
     stiff = run_summary(passing, command="c", intersector="i", refresh_command="x", stability={"verdict": FAIL})
     assert (stiff["verdict"], stiff["timings"], stiff["shard"]) == (FAIL, {}, None)
+
+
+def test_a_runs_exit_code_missing_reference_first_then_stale_then_the_gate():
+    """exit_code of one run's summary (harness/exit_codes.py): 2 where a scene's reference is missing or
+    unreadable, else 3 where one is stale, else 1 for a failed gate, 0 for a pass; a summary without scenes
+    (nothing judged) by its verdict alone."""
+    missing, stale = {"status": ERROR}, {"status": ERROR, "stale": True}
+    passing = {"status": PASS, "stale": False}
+    assert exit_code({"verdict": ERROR, "scenes": [stale, missing]}) == EXIT_INPUT == 2
+    assert exit_code({"verdict": ERROR, "scenes": [passing, stale]}) == EXIT_STALE == 3
+    assert exit_code({"verdict": FAIL, "scenes": [passing]}) == EXIT_FAIL == 1
+    assert exit_code({"verdict": PASS, "scenes": [passing]}) == exit_code({"verdict": PASS}) == EXIT_PASS == 0
+    assert exit_code({"verdict": FAIL}) == EXIT_FAIL
+
+
+def test_numbers_read_as_counts_below_1e15_and_three_digits_otherwise():
+    assert [format_number(v) for v in (7, 123456, 42.0, 999999999999999.0, 1e15, 0.000123456, "nan")] == [
+        "7", "123456", "42", "999999999999999", "1e+15", "0.000123", "nan"]
 
 
 def test_the_console_line_names_the_first_failure_or_what_was_checked(outcome):
