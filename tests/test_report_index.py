@@ -63,6 +63,9 @@ def test_worst_check_and_its_line():
     checks = [_check("t_rel_err_p99", 3.7e-10, 1e-9), _check("silhouette_ulps", 1.0, 32.0)]
     worst = worst_check(checks)
     assert worst["metric"] == "t_rel_err_p99" and worst["fraction"] == pytest.approx(0.37)
+    assert (worst["stage"], worst["key"]) == ("hits", "t_rel_err_p99_max")
+    keyless = {k: v for k, v in checks[0].items() if k != "key"}  # a record from before checks had keys
+    assert worst_check([keyless])["key"] == ""
     assert (worst["failing"], worst["checks"]) == (0, 2)
     assert worst_text(worst) == "t_rel_err_p99 0.37×"
     # Past a limit of 0 the count says more than an infinite multiple; it outranks any finite fraction.
