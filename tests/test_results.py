@@ -6,9 +6,13 @@ naive-f32 (naive-f32 is just over its `tiny` threshold at this seed) and a plugi
 
 from __future__ import annotations
 
+import calendar
 import dataclasses
 import errno
 import json
+import math
+import re
+import time
 from pathlib import Path
 
 import pytest
@@ -29,8 +33,10 @@ from harness.results import (
     XPASS,
     SceneResult,
     SweepPoint,
+    dumps,
     exit_code,
     format_number,
+    header,
     json_safe,
     matrix_summary,
     read_results,
@@ -287,6 +293,29 @@ def test_a_line_with_every_entrant_calibrated_names_only_the_thresholds(outcome)
     only = dataclasses.replace(outcome, violations=[], envelope_violations=[],
                                result=dataclasses.replace(outcome.result, entrants=calibrated))
     assert only.line() == "stiff: PASS (2 families; within the calibrated thresholds of rtg-f32, naive-f32)"
+
+
+def test_the_header_time_is_utc_whatever_the_machines_zone(monkeypatch):
+    """created_utc is UTC to the second, in ISO 8601 with a Z, also on a machine whose zone is not UTC."""
+    monkeypatch.setenv("TZ", "Etc/GMT+5")  # five hours behind UTC
+    time.tzset()
+    try:
+        before = time.time()
+        stamp = header("harness run")["created_utc"]
+        after = time.time()
+    finally:
+        monkeypatch.undo()
+        time.tzset()
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", stamp), stamp
+    seconds = calendar.timegm(time.strptime(stamp, "%Y-%m-%dT%H:%M:%SZ"))
+    assert int(before) <= seconds <= after, (stamp, before)
+
+
+def test_results_json_is_indented_by_two_with_non_finite_values_as_strings():
+    """The text a reviewer diffs: two-space indents, one value a line, a final newline; NaN and infinities as
+    the strings json_safe writes (JSON has neither)."""
+    assert dumps({"a": [1, math.nan], "b": {"c": -math.inf}}) == (
+        '{\n  "a": [\n    1,\n    "nan"\n  ],\n  "b": {\n    "c": "-inf"\n  }\n}\n')
 
 
 def test_stiff_and_sweep_summaries_start_with_the_run_header(outcome):
