@@ -36,6 +36,10 @@ def test_round_trip(tmp_path, rng):
     np.testing.assert_array_equal(back.hits.t_param, render.hits.t_param.astype(np.float32))
     np.testing.assert_array_equal(back.surface.n_world, render.surface.n_world.astype(np.float32))
     assert list(tmp_path.iterdir()) == [tmp_path / "r.exr"], "no temporary file left behind"
+    # Lossless ZIP scanlines: the references live in the repository, and a reader reads them in row ranges.
+    with OpenEXR.File(str(tmp_path / "r.exr")) as f:
+        header = dict(f.header())  # a copy: the file's own is emptied when it closes
+    assert (header["compression"], header["type"]) == (OpenEXR.ZIP_COMPRESSION, OpenEXR.scanlineimage)
 
 
 def test_load_reference_checks(tmp_path, rng):
