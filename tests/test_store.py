@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import stat
+
 import numpy as np
 import OpenEXR
 import pytest
 
 from harness.errors import MissingReference, ReferenceStoreError, StaleReference
+from harness.outputs import TEMP_MARK
 from harness.records import Hits, Render, Surface
 from harness.scene_file import load_scene
 from harness.store import PROVENANCE_KEYS, load_reference, read_render, reference_path, write_render
@@ -40,6 +43,29 @@ def test_round_trip(tmp_path, rng):
     with OpenEXR.File(str(tmp_path / "r.exr")) as f:
         header = dict(f.header())  # a copy: the file's own is emptied when it closes
     assert (header["compression"], header["type"]) == (OpenEXR.ZIP_COMPRESSION, OpenEXR.scanlineimage)
+
+
+def test_write_render_makes_its_folder_clears_dead_writes_and_leaves_nothing_on_failure(tmp_path, rng):
+    """A render written into folders that do not exist yet, readable by all (0644: references are shared);
+    the temporary file of an earlier write that was killed (its process gone) removed, another file's kept;
+    a write that fails raises its own error and leaves no temporary file."""
+    path = tmp_path / "a" / "b" / "r.exr"
+    path.parent.mkdir(parents=True)
+    dead = path.parent / f".r.exr{TEMP_MARK}999999999-x.tmp"  # no process has that id
+    other = path.parent / f".s.exr{TEMP_MARK}999999999-x.tmp"
+    dead.write_bytes(b"half")
+    other.write_bytes(b"half")
+    write_render(path, _render(rng), (12, 16))
+    assert sorted(p.name for p in path.parent.iterdir()) == sorted([other.name, "r.exr"])
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644
+    deeper = tmp_path / "c" / "d" / "r.exr"
+    write_render(deeper, _render(rng), (12, 16))
+    assert read_render(deeper)[2] == (12, 16)
+    blocked = tmp_path / "e" / "r.exr"
+    blocked.mkdir(parents=True)  # the rename onto it fails once the file is written
+    with pytest.raises(IsADirectoryError):
+        write_render(blocked, _render(rng), (12, 16))
+    assert list(blocked.parent.iterdir()) == [blocked]
 
 
 def test_load_reference_checks(tmp_path, rng):
