@@ -45,6 +45,21 @@ def test_round_trip(tmp_path, rng):
     assert (header["compression"], header["type"]) == (OpenEXR.ZIP_COMPRESSION, OpenEXR.scanlineimage)
 
 
+def test_variance_and_a_damaged_index_read_back(tmp_path, rng):
+    """The variance layers come back as written (float32, like the radiance: half of float64's memory); an
+    index that is not an integer a file can hold (NaN, 2^31; only an old file read to be replaced has one) reads
+    as a miss, -1."""
+    render = _render(rng)
+    render = Render(Hits(render.hits.t_param, render.hits.index.astype(np.float64)), render.surface,
+                    render.radiance, rng.uniform(0, 1, render.radiance.shape).astype(np.float32), 16)
+    render.hits.index[:3] = [np.nan, 2.0**31, 2.0]
+    write_render(tmp_path / "r.exr", render, (12, 16), {"layers": "hits rgb variance", "spp": "16"})
+    back = read_render(tmp_path / "r.exr")[0]
+    assert back.radiance.dtype == back.variance.dtype == np.float32
+    np.testing.assert_array_equal(back.variance, render.variance)
+    assert back.hits.index[:3].tolist() == [-1, -1, 2] and back.hits.index.dtype == np.int32
+
+
 def test_write_render_makes_its_folder_clears_dead_writes_and_leaves_nothing_on_failure(tmp_path, rng):
     """A render written into folders that do not exist yet, readable by all (0644: references are shared);
     the temporary file of an earlier write that was killed (its process gone) removed, another file's kept;
