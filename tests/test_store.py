@@ -56,6 +56,7 @@ def test_variance_and_a_damaged_index_read_back(tmp_path, rng):
     write_render(tmp_path / "r.exr", render, (12, 16), {"layers": "hits rgb variance", "spp": "16"})
     back = read_render(tmp_path / "r.exr")[0]
     assert back.radiance.dtype == back.variance.dtype == back.surface.p_world.dtype == np.float32
+    assert back.surface.n_world.dtype == np.float32
     np.testing.assert_array_equal(back.variance, render.variance)
     assert back.hits.index[:3].tolist() == [-1, -1, 2] and back.hits.index.dtype == np.int32
 
