@@ -117,7 +117,9 @@ CASES = {
                         "header harness.convergence: not a JSON"),
     "convergence other ladder": (SAMPLED, _header("convergence", '{"4": 0.1}'),
                                  "header harness.convergence: spp [4] differ"),
-    "convergence missing": (SAMPLED, _header("convergence", None), "header harness.convergence: missing"),
+    "convergence missing": (SAMPLED, _header("convergence", None),
+                            "header harness.convergence: missing (Mitsuba's convergence study of a Monte Carlo "
+                            "scene)"),
     "all miss, provenance intact": (SHADED, _all_miss, "hit.index, hit.t: untrustworthy reference: the exact "
                                                        "oracle contradicts Mitsuba's hits on "),
 }
