@@ -117,6 +117,10 @@ CASES = {
                         "header harness.convergence: not a JSON"),
     "convergence other ladder": (SAMPLED, _header("convergence", '{"4": 0.1}'),
                                  "header harness.convergence: spp [4] differ"),
+    "convergence infinite": (SAMPLED, _header("convergence", '{"4": Infinity, "16": 0.1, "64": 0.1}'),
+                             "header harness.convergence: not a JSON"),
+    "convergence at 1 spp": (SAMPLED, _header("convergence", '{"1": 0.3}'),
+                             "header harness.convergence: spp [1] differ"),
     "convergence missing": (SAMPLED, _header("convergence", None),
                             "header harness.convergence: missing (Mitsuba's convergence study of a Monte Carlo "
                             "scene)"),
@@ -161,6 +165,17 @@ def test_corrupt_reference_is_refused(tmp_path, capsys, monkeypatch, case):
     reference = _copy(tmp_path, name)
     _edit(reference, change)
     _refused_alike(tmp_path, capsys, monkeypatch, name, reference, message)
+
+
+def test_a_convergence_study_with_an_error_of_zero_is_accepted(tmp_path):
+    """An error of exactly 0 at some spp is a value the study can hold (>= 0, finite): the reference loads."""
+    reference = _copy(tmp_path, SAMPLED)
+    scene = load_scene(reference.parent / SCENE_FILE)
+    _, provenance = load_reference(scene)
+    study = json.loads(provenance["convergence"])
+    _edit(reference, _header("convergence", json.dumps({k: 0.0 if i == 0 else v
+                                                        for i, (k, v) in enumerate(study.items())})))
+    assert json.loads(load_reference(scene)[1]["convergence"])[next(iter(study))] == 0.0
 
 
 @pytest.mark.parametrize("kind,message", [("directory", "is a directory"), ("fifo", "not a regular file"),
