@@ -41,6 +41,8 @@ from harness.results import format_fraction, header, worst_check, worst_text, wr
     (math.inf, "∞×"), (math.nan, "∞×"), (-math.inf, "-∞×"), (-2.5, "-2.5×"),
     # The edges of the exponent form: 1e4 is the first value with one, 1e-3 the first without.
     (1e4, "1e4×"), (9999.4, "9999×"), (1e-3, "0.001×"), (9.99e-4, "1e-3×"),
+    # Two digits wherever they show the side of the limit; at most twelve, even where those do not.
+    (1.23456, "1.2×"), (0.87654, "0.88×"), (1 + 1e-12, "1×"),
 ])
 def test_fraction_formatting(fraction, text):
     assert format_fraction(fraction) == text

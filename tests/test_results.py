@@ -48,6 +48,7 @@ from harness.results import (
     stiff_record,
     stiff_summary,
     sweep_summary,
+    worst_check,
 )
 from harness.run import run_scene
 from harness.scene_file import load_scene
@@ -135,6 +136,7 @@ def test_a_scene_record_holds_what_its_readers_read(tmp_path):
     for key in ("custom_exr", "reference_exr"):
         assert (tmp_path / "single_flat_sphere" / record["files"][key]).is_file(), key
     assert status_text(record).startswith("XPASS (expected to fail, passed: update harness.toml: [expect] rtg-f32")
+    assert record["worst"] == worst_check(record["checks"]) and record["worst"]["checks"] == len(record["checks"])
     with_checks = {c.stage for c in result.verdict.checks}
     assert record["checked_stages"] == [s for s in result.stages if s in with_checks] and with_checks, with_checks
     unchecked = dataclasses.replace(result, stages=(*result.stages, "secondary"))
