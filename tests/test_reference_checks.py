@@ -117,6 +117,9 @@ CASES = {
                         "header harness.convergence: not a JSON"),
     "convergence other ladder": (SAMPLED, _header("convergence", '{"4": 0.1}'),
                                  "header harness.convergence: spp [4] differ"),
+    "convergence long garbage": (SAMPLED, _header("convergence", "x" * 80),
+                                 "header harness.convergence: not a JSON object of spp -> finite error >= 0 "
+                                 f"({'x' * 60!r})"),
     "convergence infinite": (SAMPLED, _header("convergence", '{"4": Infinity, "16": 0.1, "64": 0.1}'),
                              "header harness.convergence: not a JSON"),
     "convergence at 1 spp": (SAMPLED, _header("convergence", '{"1": 0.3}'),
