@@ -94,7 +94,8 @@ def _all_miss(provenance, channels):
 
 
 CASES = {
-    "removed R, header says hits only": (SHADED, _drop("R", declared="hits"), "missing layers R "),
+    "removed R, header says hits only": (SHADED, _drop("R", declared="hits"),
+                                         "missing layers R (the scene's stages: hits shading shadows)"),
     "removed hit.index": (HITS_ONLY, _drop("hit.index"), "missing layers hit.index "),
     "removed var.G": (SAMPLED, _drop("var.G"), "missing layers var.G "),
     "NaN radiance": (SHADED, _set("R", np.nan), "R: 1 pixels are NaN or infinite"),
