@@ -305,7 +305,6 @@ def test_candidates_are_the_pairs_whose_line_meets_a_leaf_box(monkeypatch, front
         assert (i, int(tree.leaf_sphere[j])) in set(got), f"the line in a face of leaf {j}'s box"
 
 
-
 def test_leaves_hold_their_padded_ball_and_nodes_their_children():
     """The tree's boxes (module docstring, 3.): each leaf contains its sphere's cube of half-side R + P, each node
     its children, with room to spare (the slab test's pad)."""
@@ -340,7 +339,6 @@ def test_every_pair_covers_each_pair_once():
     assert sorted(got) == sorted((i, k) for i in rays for k in spheres)
 
 
-
 # Lines against the unit box [0, 1]^3, each (origin, direction, meets): parallel to an axis (a direction component
 # of 0: the line lies wholly in that slab or wholly outside it), on a face (0/0 in the slab's division) and
 # beside the box; one oblique line through it.
@@ -371,6 +369,7 @@ def test_line_meets_is_exact_for_lines_parallel_to_an_axis():
     oblique = slice(-1, None)  # no component 0: the promise that lets the check go
     assert culling.line_meets(o[:, oblique], d[:, oblique], *([x[oblique] for x in b] for b in box),
                               flat_possible=False).tolist() == [True]
+
 
 # --- the fold of certified hits ------------------------------------------------------------------------------------
 
