@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
+import harness.compare.diagnose as diagnosis
 from harness.compare.diagnose import diagnose, examples
 from harness.compare.judge import judge, oracle_for
 from harness.custom.intersect import INTERSECTORS
@@ -142,3 +143,14 @@ def test_the_direction_length_is_taken_in_float64():
     found = _judged([length * (1 + 1e-3 - 5e-9)], [0], directions=np.float32([[1, 1, 0]]), same=[True],
                     rel_err=[0.4], exact=[1.0])
     assert found == [{"name": "t is a distance", "rays": 1, "text": _distance_text(1, 1)}]
+
+
+def test_first_examples_keep_the_first_of_each_class_in_ray_order():
+    """Joined from tiles in any order: per class the ``per_class`` lowest rays, classes in the order of
+    diagnose.ERRORS."""
+    first, second = (diagnosis.LABELS[code] for code in diagnosis.ERRORS[:2])
+    found = [{"class": second, "ray": 40}, {"class": first, "ray": 9}, {"class": first, "ray": 3},
+             {"class": first, "ray": 7}, {"class": first, "ray": 5}]
+    assert [(e["class"], e["ray"]) for e in diagnosis.first_examples(found, per_class=2)] == [
+        (first, 3), (first, 5), (second, 40)]
+    assert [e["ray"] for e in diagnosis.first_examples(found, per_class=1)] == [3, 40]
