@@ -333,6 +333,24 @@ def test_spread_bits_interleaves_bits_0_to_9_and_drops_the_rest():
     np.testing.assert_array_equal(culling._spread_bits(q), expected)
 
 
+def test_morton_order_sorts_centres_by_their_interleaved_grid_cell():
+    """Centres scaled to the grid over their bounding box (1023 cells an axis, offset from its low corner), then
+    sorted by the code x0 y0 z0 x1 y1 z1 ... (bit 3i of x's cell, 3i+1 of y's, 3i+2 of z's), ties in input
+    order. An axis of no extent (every centre at y = 5) counts as cell 0 there."""
+    corner = np.array([[x, 5.0, z] for x in (3.0, -1.0) for z in (7.0, 2.0)])  # x in [-1, 3], z in [2, 7]
+    centers = np.vstack([corner, [[1.0, 5.0, 4.5], [-1.0, 5.0, 2.0]]])  # the middle cell; a duplicate corner
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no 0/0 on the flat axis
+        assert culling.morton_order(centers).tolist() == [3, 5, 4, 1, 2, 0], "low corner, its duplicate, middle"
+    rng = np.random.default_rng([SEED, 6])
+    centers = rng.uniform(-50.0, 80.0, (40, 3)) * np.array([1.0, 3.0, 0.5])
+    low, span = centers.min(axis=0), centers.max(axis=0) - centers.min(axis=0)
+    cells = np.floor((centers - low) / span * 1023).astype(np.int64)
+    codes = [sum(((int(q) >> i) & 1) << (3 * i + axis) for axis, q in enumerate(cell) for i in range(10))
+             for cell in cells]
+    assert culling.morton_order(centers).tolist() == sorted(range(40), key=lambda k: (codes[k], k)), SEED
+
+
 def test_every_pair_covers_each_pair_once():
     rays, spheres = np.array([3, 5, 9]), np.array([0, 2, 4, 6, 8])
     got = [(int(i), int(k)) for rows, ks in culling.every_pair(rays, spheres, size=4) for i, k in zip(rows, ks)]
