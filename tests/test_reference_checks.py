@@ -103,7 +103,7 @@ CASES = {
     "negative variance": (SAMPLED, _set("var.B", -1.0, (0, 0)), "var.B: 1 pixels are NaN, infinite or negative"),
     "index out of range": (HITS_ONLY, _set("hit.index", 7), "hit.index: 1 pixels hold a value that is not a sphere"),
     "index one past the last sphere": (HITS_ONLY, _set("hit.index", 1),  # the scene has one sphere, index 0
-                                       "hit.index: 1 pixels hold a value that is not a sphere index (first 1 at "),
+                                       "): an integer in -1..0 (-1 a miss; the scene has 1 spheres)"),
     "index NaN": (HITS_ONLY, _set("hit.index", np.nan), "hit.index: 1 pixels"),
     "index not integral": (HITS_ONLY, _set("hit.index", 0.5), "hit.index: 1 pixels"),
     "index below -1": (HITS_ONLY, _set("hit.index", -2, (0, 0)), "hit.index: 1 pixels"),
