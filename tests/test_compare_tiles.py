@@ -14,7 +14,9 @@ from harness.scene_file import load_scene
 from harness.store import load_reference
 
 SCENES = ("three_overlapping_spheres", "many_spheres", "camera_inside_sphere", "near_clip_spheres",
-          "huge_ground_sphere")
+          "huge_ground_sphere", "far_small_sphere")
+"""far_small_sphere: naive-f32 errs there in the first tile and in later ones, so the joined examples are
+compared on something."""
 
 
 def same(a, b) -> bool:
@@ -50,7 +52,11 @@ def test_tiles_give_the_bits_of_one_pass(name, intersector):
     spheres = np.where(whole.oracle.index >= 0, whole.oracle.index, 0)
     for a, b in zip(tiled.oracle.geometry_at(spheres), whole.oracle.geometry_at(spheres)):
         assert same(a, b), where
-    assert tiled.examples == whole.examples and tiled.reference_examples == whole.reference_examples, where
+    # repr: the same text, NaN included (a NaN field is not == itself)
+    assert repr(tiled.examples) == repr(whole.examples), where
+    assert repr(tiled.reference_examples) == repr(whole.reference_examples), where
+    if (name, intersector) == ("far_small_sphere", "naive-f32"):
+        assert {e["ray"] // 997 for e in whole.examples} > {0}, "examples from the first tile and later ones"
     assert [d.record() for d in tiled.diagnoses] == [d.record() for d in whole.diagnoses], where
 
 
