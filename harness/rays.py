@@ -68,39 +68,60 @@ RAYS_BLOCK = 1 << 18
 """Pixels whose rays are computed at a time."""
 
 
-def primary_rays(camera: Camera) -> Rays:
-    """One ray through each pixel centre (see :func:`rays_through`)."""
-    centre = np.broadcast_to(np.array([0.5, 0.5]), (camera.width * camera.height, 2))  # no copy per pixel
-    return rays_through(camera, centre)
+def primary_rays(camera: Camera, rows: slice | None = None) -> Rays:
+    """One ray through each pixel centre (see :func:`rays_through`); ``rows``: of those image rows only
+    (default: all), the same bits as those rows of the whole image's rays."""
+    return rays_through(camera, _centres(camera), rows)
 
 
-def rays_through(camera: Camera, pixel_offsets: np.ndarray) -> Rays:
+def primary_rays_at(camera: Camera, pixels: np.ndarray) -> Rays:
+    """The rays of :func:`primary_rays` of the pixels ``pixels`` (row-major indices), the same bits."""
+    pixels = np.asarray(pixels, dtype=np.int64)
+    return _rays_at(camera, _centres(camera), (pixels[s:s + RAYS_BLOCK] for s in range(0, len(pixels), RAYS_BLOCK)),
+                    len(pixels))
+
+
+def _centres(camera: Camera) -> np.ndarray:
+    return np.broadcast_to(np.array([0.5, 0.5]), (camera.width * camera.height, 2))  # no copy per pixel
+
+
+def rays_through(camera: Camera, pixel_offsets: np.ndarray, rows: slice | None = None) -> Rays:
     """One ray per pixel, through ``pixel_offsets`` (N = width * height rows of
     (x, y) in [0, 1) within the pixel, row-major pixels; 0.5 is the centre),
-    computed in float64 and rounded to float32.
+    computed in float64 and rounded to float32. ``rows``: the rays of those image rows only (default: all).
 
     Orthographic: the ray of a pixel starts beside the eye, at the pixel's offset
     in the camera plane, with ``d = near_clip * forward``, so that here too the
     image plane is at ``t_param = 1``."""
+    first, stop = (0, camera.height) if rows is None else rows.indices(camera.height)[:2]
+    first, stop = first * camera.width, stop * camera.width
+    pixel_blocks = (np.arange(start, min(start + RAYS_BLOCK, stop)) for start in range(first, stop, RAYS_BLOCK))
+    return _rays_at(camera, pixel_offsets, pixel_blocks, stop - first)
+
+
+def _rays_at(camera: Camera, pixel_offsets: np.ndarray, pixel_blocks, count: int) -> Rays:
+    """The rays of :func:`rays_through` of the pixels of ``pixel_blocks`` (arrays of row-major indices,
+    ``count`` in all), in that order."""
     forward, right, up = camera_frame(camera)
     half_w, half_h = image_plane_half_extent(camera)
     eye = np.asarray(camera.eye, dtype=np.float64)
-    count = camera.width * camera.height
     origins, directions = np.empty((count, 3), dtype=np.float32), np.empty((count, 3), dtype=np.float32)
     # Block by block: the float64 temporaries (about 100 bytes a pixel) stay the size of a block; every value
     # is elementwise, so the rays are the same bits as in one pass.
-    for start in range(0, count, RAYS_BLOCK):
-        pixel = np.arange(start, min(start + RAYS_BLOCK, count))
-        rows, cols = np.divmod(pixel, camera.width)
-        x = (cols + pixel_offsets[pixel, 0]) / camera.width
-        y = (rows + pixel_offsets[pixel, 1]) / camera.height
+    done = 0
+    for pixel in pixel_blocks:
+        row, col = np.divmod(pixel, camera.width)
+        x = (col + pixel_offsets[pixel, 0]) / camera.width
+        y = (row + pixel_offsets[pixel, 1]) / camera.height
         u = (2 * x - 1) * half_w
         v = (1 - 2 * y) * half_h
         offsets = u[:, None] * right + v[:, None] * up
+        out = slice(done, done + len(pixel))
         if camera.type == "orthographic":
-            origins[pixel] = eye + offsets
-            directions[pixel] = camera.near_clip * forward
+            origins[out] = eye + offsets
+            directions[out] = camera.near_clip * forward
         else:
-            directions[pixel] = camera.near_clip * forward + offsets
-            origins[pixel] = eye
+            directions[out] = camera.near_clip * forward + offsets
+            origins[out] = eye
+        done += len(pixel)
     return Rays(origins, directions, PRIMARY_T_MIN, np.inf)

@@ -14,13 +14,15 @@ from pathlib import Path
 import numpy as np
 
 from harness import gate
-from harness.compare.hits import REFERENCE_WRONG, check_reference_trust, compare_hits
-from harness.compare.images import compare_images
-from harness.compare.reach import peer_limits
-from harness.compare.sampled import sampled_metrics
+from harness.blocks import blocks
+from harness.compare.hits import REFERENCE_WRONG, HitTally, check_reference_trust, compare_hits
+from harness.compare.images import ImageTally, compare_images
+from harness.compare.reach import exact_sphere_errors, limits_from_errors
+from harness.compare.sampled import Patches, sample_tiles, sampled_metrics
 from harness.compare.stats import convergence_slope, expected_slope, z_test
 from harness.compare.traced import judge_traced
-from harness.custom.render import CustomRenderer
+from harness.custom.render import TRACE_SEED, CustomRenderer
+from harness.custom.shade import TraceLog
 from harness.entrants import Intersector, resolve
 from harness.errors import ReferenceStoreError, SceneError, StaleReference
 from harness.estimators import ladder, noise_corrected_rmse
@@ -28,20 +30,32 @@ from harness.oracle import exact_intersect, sphere_roots
 from harness.oracle.exact import CHUNK
 from harness.plan import plan_scene
 from harness.project import Expectation
-from harness.rays import primary_rays
+from harness.rays import primary_rays, primary_rays_at
+from harness.records import Hits, Render, Surface
 from harness.results import ERROR, SceneResult, status_of
 from harness.scene import REFERENCE_PEER, OutOfReach, Scene
 from harness.scene_file import expect_reason
-from harness.store import load_reference, reference_path, write_render
+from harness.scene_maps import ON_DISK_PIXELS, SceneMaps
+from harness.store import load_reference, reference_path, render_channels, write_channels
+
+
+TILE_PIXELS = 1 << 20
+"""Pixels :func:`run_scene` renders and judges at a time, in whole image rows: what it holds of the rays, the
+custom render and the judge's per-ray answers is a tile's (about 200 bytes a pixel, 0.2 GB), whatever the
+image; the maps go to files (:mod:`harness.scene_maps`). Every shipped scene is one tile. Every number is the
+same whatever the tiles (tests/test_run_tiles.py): per-ray verdicts, counts, maxima, percentiles of the kept
+``t`` errors, and means summed per image row (:class:`harness.compare.images.ImageTally`). A Monte Carlo
+scene is one tile: its estimate draws whole-image passes."""
 
 
 def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
-              renderer: CustomRenderer | None = None, expectation: Expectation | None = None) -> SceneResult:
+              renderer: CustomRenderer | None = None, expectation: Expectation | None = None,
+              tile_pixels: int = TILE_PIXELS) -> SceneResult:
     """Compare ``intersector`` with the stored reference of ``scene``; write the
     custom render and a copy of the reference into ``out_dir``. ``renderer``: the
     custom side (default: ``intersector`` with its shader; the self-test passes
     its faults here). ``expectation``: the project's, which outranks the scene's
-    ``[expect]``."""
+    ``[expect]``. ``tile_pixels``: see :data:`TILE_PIXELS`."""
     renderer = renderer or CustomRenderer(intersector)
     clock = StageClock()
     try:
@@ -50,34 +64,89 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     except ReferenceStoreError as e:
         return _reference_error(scene, intersector, intersector.precision or "f32", e)
     plan = plan_scene(scene)
-    with clock("rays"):
-        rays = primary_rays(scene.camera)
-    with clock("custom"):
-        custom = renderer.render(scene, rays)
-    precision = intersector.precision_of(custom.hits.t_param)
-    thresholds = scene.gates[precision]
-    with clock("compare"):
-        hits = compare_hits(scene, rays, custom, reference, precision=precision, thresholds=thresholds, clock=clock)
-        if hits.metrics["hits_exact"] == 0 and not scene.tests_misses:
-            raise no_exact_hit(scene)
-        try:
-            check_reference_trust(scene, reference, hits.reference, hits.oracle)
-        except ReferenceStoreError as e:
-            return _reference_error(scene, intersector, precision, e)
-        reasons = {}
-        if precision in scene.reach:
-            limits, reasons, peers = _peer_limits(scene, rays, scene.reach[precision], hits.oracle, reference)
-            thresholds = {**thresholds, **limits}
-            hits.metrics.update({f"peer {metric} {name}": v for metric, by_peer in peers.items()
-                                 for name, v in by_peer.items()})
-    shape = (scene.camera.height, scene.camera.width)
-    ray_class = hits.ray_class.reshape(shape)
-    metrics = {"hits": hits.metrics}
-    diagnoses, examples = [d.record() for d in hits.diagnoses], list(hits.examples) + list(hits.reference_examples)
+    height, width = shape = (scene.camera.height, scene.camera.width)
+    sampled = plan.has("monte_carlo")
+    deterministic_shading = plan.has("shading") and not sampled
+    traced_stages = plan.has("shadows") or plan.has("secondary")
+    on_disk = out_dir if height * width > ON_DISK_PIXELS else None
+    maps, planes = SceneMaps(on_disk), SceneMaps(on_disk)  # the report's maps; custom.exr's float32 planes
+    log, trace_rng = TraceLog.for_image(scene, height * width), np.random.default_rng([TRACE_SEED])
+    hit_tally, image_tally, peer_errors = HitTally(), ImageTally(), {}
+    patches = Patches(sample_tiles(height, width)) if deterministic_shading else None
+    # Which spheres are mirrors or glass, by sphere index (the last entry: a miss).
+    specular_sphere = np.isin(np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"]),
+                              ("mirror", "dielectric"))
+    precision = thresholds = None
+    for rows in blocks(height, block=height if sampled else max(1, tile_pixels // width)):
+        ray_rows = slice(rows.start * width, rows.stop * width)
+        with clock("rays"):
+            rays = primary_rays(scene.camera, rows)
+        with clock("custom"):
+            custom = renderer.render(scene, rays, log=log, first_pixel=ray_rows.start)
+        if precision is None:
+            precision, spp = intersector.precision_of(custom.hits.t_param), custom.spp
+            thresholds = scene.gates[precision]
+        mitsuba = _reference_rows(reference, rows, ray_rows)
+        with clock("compare"):
+            hits = compare_hits(scene, rays, custom, mitsuba, precision=precision, thresholds=thresholds,
+                                clock=clock, first_ray=ray_rows.start)
+            hit_tally.join(hits.tally)
+            if precision in scene.reach:
+                for name, errors in _peer_errors(scene, rays, scene.reach[precision], hits.oracle, mitsuba).items():
+                    peer_errors.setdefault(name, []).append(errors)
+        ray_class = hits.ray_class.reshape(-1, width)
+        for key, values in (("ray_class", ray_class), ("t_rel_err", hits.t_rel_err.reshape(-1, width))):
+            maps.fill(key, rows, values, height)
+        for key, values in (("custom_label", hits.custom.label), ("normal_err", hits.normal_err),
+                            ("custom_normal", None if custom.surface is None else custom.surface.n_world),
+                            ("custom_t", custom.hits.t_param), ("custom_index", custom.hits.index),
+                            ("reference_t", mitsuba.hits.t_param), ("reference_index", mitsuba.hits.index),
+                            ("exact_t", hits.oracle.t_float64), ("exact_index", hits.oracle.index)):
+            if values is None:
+                maps.put(key, None)
+            else:
+                maps.fill(key, ray_rows, values, height * width)
+        if traced_stages:
+            with clock("traced"):
+                renderer.traced_rays(scene, rays, custom, log=log, first_pixel=ray_rows.start, rng=trace_rng)
+        if deterministic_shading:
+            with clock("compare"):
+                specular = specular_sphere[mitsuba.hits.index].reshape(-1, width)
+                pixels = compare_images(custom.radiance, mitsuba.radiance,
+                                        hit_disagree=(custom.hits.index != mitsuba.hits.index).reshape(-1, width),
+                                        abs_tol=thresholds["pixel_abs_tol"], rel_tol=thresholds["pixel_rel_tol"],
+                                        secondary=specular if plan.has("secondary") else None,
+                                        reference_wrong=ray_class == REFERENCE_WRONG)
+                image_tally.join(pixels.tally)
+                patches.fill(rows, custom.radiance)
+            for key, values in (("custom", custom.radiance), ("reference", mitsuba.radiance),
+                                ("abs_err", pixels.abs_err), ("over_tolerance", pixels.over_tolerance)):
+                maps.fill(key, rows, values, height)
+            if plan.has("secondary"):
+                maps.fill("secondary_pixels", rows, specular, height)  # their failures are the secondary stage's
+        for name, plane in render_channels(custom, (rows.stop - rows.start, width)).items():
+            planes.fill(name, rows, plane, height)
+
+    metrics = {"hits": hit_tally.metrics()}
+    if metrics["hits"]["hits_exact"] == 0 and not scene.tests_misses:
+        raise no_exact_hit(scene)
+    try:
+        check_reference_trust(scene, hit_tally.counts["reference_wrong"], hit_tally.counts["trust_considered"])
+    except ReferenceStoreError as e:
+        return _reference_error(scene, intersector, precision, e)
+    reasons = {}
+    if precision in scene.reach:
+        reach = scene.reach[precision]
+        errors = {name: np.concatenate(parts) for name, parts in peer_errors.items()}
+        limits, reasons, peers = limits_from_errors(reach, {name: errors.get(name) for name in reach.peers})
+        thresholds = {**thresholds, **limits}
+        metrics["hits"].update({f"peer {metric} {name}": v for metric, by_peer in peers.items()
+                                for name, v in by_peer.items()})
+    diagnoses = [d.record() for d in hit_tally.diagnoses()]
+    examples = hit_tally.examples("custom") + hit_tally.examples("reference")
     traced = {}
-    if plan.has("shadows") or plan.has("secondary"):
+    if traced_stages:
         with clock("traced"):
-            log = renderer.traced_rays(scene, rays, custom)
             tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"],
                           "silhouette_ulps": thresholds["silhouette_ulps_max"]}
             for kind, stage in (("shadow", "shadows"), ("secondary", "secondary")):
@@ -89,44 +158,36 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
                     diagnoses += judged["diagnoses"]
                     examples += judged["examples"]
                     traced[kind] = {"pixels": judged["pixels"], "wrong_rays": judged["wrong_rays"]}
-    maps = {"ray_class": ray_class, "t_rel_err": hits.t_rel_err.reshape(shape), "traced": traced,
-            "custom_label": hits.custom.label, "normal_err": hits.normal_err,
-            "custom_normal": None if custom.surface is None else custom.surface.n_world}
-    maps.update(custom_t=custom.hits.t_param, custom_index=custom.hits.index, reference_t=reference.hits.t_param,
-                reference_index=reference.hits.index, exact_t=hits.oracle.t_float64, exact_index=hits.oracle.index)
-    if plan.has("shading"):
+    maps.put("traced", traced)
+    if deterministic_shading:
+        metrics["shading"] = image_tally.metrics()
+        with clock("compare"):
+            metrics["image metrics"] = image_metrics(patches, reference.radiance, plan, sample=patches.sample)
+    elif sampled:
+        # One tile: rays, custom and mitsuba are the whole image's.
         clock.start("compare")
-        maps.update(custom=custom.radiance, reference=reference.radiance)
-        if plan.has("monte_carlo"):
-            metrics["monte_carlo"], maps["p_value"], maps["alpha_pixel"] = _monte_carlo_stage(
-                custom, reference, thresholds["mc_alpha"])
-            with clock("convergence"):
-                slopes, maps["convergence"] = _convergence(scene, renderer, rays, custom, reference, provenance)
-            metrics["monte_carlo"].update(slopes)
-        else:
-            specular = np.isin(np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"])[
-                reference.hits.index], ("mirror", "dielectric")).reshape(shape)
-            disagree = (custom.hits.index != reference.hits.index).reshape(shape)
-            pixels = compare_images(custom.radiance, reference.radiance, hit_disagree=disagree,
-                                    abs_tol=thresholds["pixel_abs_tol"], rel_tol=thresholds["pixel_rel_tol"],
-                                    secondary=specular if plan.has("secondary") else None,
-                                    reference_wrong=ray_class == REFERENCE_WRONG)
-            metrics["shading"] = pixels.metrics
-            maps.update(abs_err=pixels.abs_err, over_tolerance=pixels.over_tolerance)
-            if plan.has("secondary"):
-                maps["secondary_pixels"] = specular  # their failures are the secondary stage's
+        maps.put("custom", custom.radiance)
+        maps.put("reference", reference.radiance)
+        metrics["monte_carlo"], p_value, alpha_pixel = _monte_carlo_stage(custom, reference, thresholds["mc_alpha"])
+        maps.put("p_value", p_value)
+        maps.put("alpha_pixel", alpha_pixel)
+        with clock("convergence"):
+            slopes, convergence = _convergence(scene, renderer, rays, custom, reference, provenance)
+        maps.put("convergence", convergence)
+        metrics["monte_carlo"].update(slopes)
         metrics["image metrics"] = image_metrics(custom.radiance, reference.radiance, plan)
         clock.stop()
     verdict = gate.evaluate({k: v for stage in metrics.values() for k, v in stage.items()}, thresholds, precision,
                             reasons)
 
-    # What the maps do not hold (the rays, Mitsuba's hit points and normals, the oracle's float32 roots, the
-    # ulp errors) leaves memory before custom.exr's float32 planes are made: 37 bytes a pixel, 0.6 GB at
-    # 4096 x 4096, where this stage peaked.
-    del rays, hits, reference
+    # The last tile's rays, renders and judgement, and the whole reference, leave memory before custom.exr's
+    # float32 planes are read back.
+    del rays, custom, mitsuba, hits, reference
     with clock("report"):
         out_dir.mkdir(parents=True, exist_ok=True)
-        write_render(out_dir / "custom.exr", custom, shape, {"intersector": intersector.name, "spp": str(custom.spp)})
+        write_channels(out_dir / "custom.exr", {name: planes[name] for name in planes},
+                       {"intersector": intersector.name, "spp": str(spp)})
+        del planes
         shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
     return SceneResult(
         scene.name, scene.description,
@@ -135,6 +196,18 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples,
         intersector=intersector.name,
         expectation=expectation.record() if expectation else scene_expectation(scene, intersector), maps=maps)
+
+
+def _reference_rows(reference: Render, rows: slice, ray_rows: slice) -> Render:
+    """The stored reference at image rows ``rows`` (its per-ray arrays at ``ray_rows``): views, no copies."""
+    def part(values, s):
+        return None if values is None else values[s]
+
+    surface = reference.surface
+    return Render(Hits(reference.hits.t_param[ray_rows], reference.hits.index[ray_rows],
+                       part(reference.hits.n_world, ray_rows)),
+                  None if surface is None else Surface(part(surface.p_world, ray_rows), part(surface.n_world, ray_rows)),
+                  part(reference.radiance, rows), part(reference.variance, rows), reference.spp)
 
 
 def scene_expectation(scene: Scene, intersector: Intersector) -> dict | None:
@@ -177,32 +250,41 @@ def require_exact_hit(scene: Scene) -> None:
     looking past everything), and it would pass.
 
     Cheap first: up to :data:`CANDIDATE_RAYS` of the rays the float32 RTG form says hit, among a strided
-    sample of :data:`SAMPLE_RAYS` rays and then among all, go to the oracle, each against the sphere the form
-    names; only if none is confirmed does every ray, block by block, up to the first exact hit."""
+    sample of :data:`SAMPLE_RAYS` rays and then among each tile of rows, go to the oracle, each against the
+    sphere the form names; only if none is confirmed does every ray, tile by tile, up to the first exact
+    hit."""
     if scene.tests_misses:
         return
-    rays = primary_rays(scene.camera)
+    camera = scene.camera
     centers, radii = scene.sphere_arrays()
-    # A strided sample first: the RTG form is brute force, and on all the rays of a large scene it would cost
-    # as much as the custom render itself (measured: 16 s of 1024 x 768 pixels with 1024 spheres).
-    sample = np.unique(np.linspace(0, len(rays) - 1, min(len(rays), SAMPLE_RAYS)).astype(np.int64))
-    for rows in (sample, np.arange(len(rays))):
-        _, index = resolve("rtg-f32")(rays.origins[rows], rays.directions[rows], centers, radii, rays.t_min,
-                                      rays.t_max)
-        likely = rows[np.asarray(index) >= 0]
-        picked = np.linspace(0, len(likely) - 1, min(len(likely), CANDIDATE_RAYS)).astype(int)
-        candidates, spheres = likely[picked], np.asarray(index)[np.asarray(index) >= 0][picked]
+    count = camera.width * camera.height
+    rows_per_tile = max(1, CHUNK // camera.width)
+
+    def confirmed(rays) -> bool:
+        """Whether a candidate of the RTG form among ``rays`` is an exact hit."""
+        _, index = resolve("rtg-f32")(rays.origins, rays.directions, centers, radii, rays.t_min, rays.t_max)
+        index = np.asarray(index)
+        likely = np.flatnonzero(index >= 0)
+        picked = likely[np.linspace(0, len(likely) - 1, min(len(likely), CANDIDATE_RAYS)).astype(int)]
         # A root of the sphere the RTG form names, exact and in [t_min, t_max], is an exact hit (maybe of a
         # closer one).
-        roots = sphere_roots(rays.origins[candidates], rays.directions[candidates], centers, radii, rays.t_min,
-                             spheres)
-        if (roots <= rays.t_max).any():
-            return
-        if len(sample) == len(rays):
-            break
-    for rows in (np.arange(i, min(i + CHUNK, len(rays))) for i in range(0, len(rays), CHUNK)):
-        if rows.size and (exact_intersect(rays.origins[rows], rays.directions[rows], centers, radii,
-                                          rays.t_min, rays.t_max).index >= 0).any():
+        roots = sphere_roots(rays.origins[picked], rays.directions[picked], centers, radii, rays.t_min,
+                             index[picked])
+        return bool((roots <= rays.t_max).any())
+
+    # A strided sample first: the RTG form is brute force, and on all the rays of a large scene it would cost
+    # as much as the custom render itself (measured: 16 s of 1024 x 768 pixels with 1024 spheres). Then every
+    # ray, a tile of rows at a time (the rays of a tile, not of the image, are held).
+    sample = np.unique(np.linspace(0, count - 1, min(count, SAMPLE_RAYS)).astype(np.int64))
+    if confirmed(primary_rays_at(camera, sample)):
+        return
+    if len(sample) < count and any(confirmed(primary_rays(camera, rows))
+                                   for rows in blocks(camera.height, block=rows_per_tile)):
+        return
+    for rows in blocks(camera.height, block=rows_per_tile):
+        rays = primary_rays(camera, rows)
+        if len(rays) and (exact_intersect(rays.origins, rays.directions, centers, radii, rays.t_min,
+                                          rays.t_max).index >= 0).any():
             return
     raise no_exact_hit(scene)
 
@@ -214,13 +296,12 @@ def no_exact_hit(scene: Scene) -> SceneError:
                                                   "declare `tests_misses = true` at the top level if it tests misses")
 
 
-def _peer_limits(scene: Scene, rays, reach: OutOfReach, oracle, reference):
-    """The limits of :func:`harness.compare.reach.peer_limits` from the peers' answers on ``rays``: the
-    registered formulations traced now, Mitsuba's from the stored reference."""
+def _peer_errors(scene: Scene, rays, reach: OutOfReach, oracle, reference) -> dict[str, np.ndarray]:
+    """Each peer's :func:`harness.compare.reach.exact_sphere_errors` on ``rays``: the registered formulations
+    traced now, Mitsuba's from the stored reference (``reference``: its rows of ``rays``)."""
     query = rays.against(*scene.sphere_arrays())
-    peer_hits = {name: reference.hits if name == REFERENCE_PEER else query.answer(resolve(name))
-                 for name in reach.peers}
-    return peer_limits(reach, oracle, peer_hits)
+    return {name: exact_sphere_errors(reference.hits if name == REFERENCE_PEER else query.answer(resolve(name)),
+                                      oracle) for name in reach.peers}
 
 
 class StageClock:
@@ -303,10 +384,11 @@ IMAGE_METRICS = {"deterministic": ("abs", "rel", "rmse", "psnr", "flip", "ciede2
 """Registry metrics each kind of shading stage shows (reported, not gated)."""
 
 
-def image_metrics(custom: np.ndarray, reference: np.ndarray, plan) -> dict[str, float]:
-    """The stage's :data:`IMAGE_METRICS`, on a bounded sample of a large image (:mod:`harness.compare.sampled`),
-    and ``measured_pixels``: how many pixels they cover."""
+def image_metrics(custom, reference: np.ndarray, plan, sample=None) -> dict[str, float]:
+    """The stage's :data:`IMAGE_METRICS`, on a bounded sample of a large image (:mod:`harness.compare.sampled`;
+    ``custom``: the image, or its :class:`~harness.compare.sampled.Patches` of ``sample``), and
+    ``measured_pixels``: how many pixels they cover."""
     names = IMAGE_METRICS["monte_carlo" if plan.has("monte_carlo") else "deterministic"]
-    values, sample = sampled_metrics(names, custom, reference)
+    values, sample = sampled_metrics(names, custom, reference, sample=sample)
     values["measured_pixels"] = sample.pixels
     return values

@@ -130,13 +130,23 @@ def _channels(render: Render, shape: tuple[int, int]) -> dict[str, np.ndarray]:
     return channels
 
 
+def render_channels(render: Render, shape: tuple[int, int]) -> dict[str, np.ndarray]:
+    """The float32 planes (``shape``) that :func:`write_render` writes of ``render``, by channel name: of a
+    tile of image rows as of a whole image."""
+    return _channels(render, shape)
+
+
 def write_render(path: str | Path, render: Render, shape: tuple[int, int],
                  provenance: dict[str, str] | None = None) -> None:
     """Write ``render`` to ``path`` via a temporary file in the same folder and
     a rename, so a reader never sees a half-written file. Stale temporary files
     of earlier writes of ``path`` are removed first."""
+    write_channels(path, _channels(render, shape), provenance)
+
+
+def write_channels(path: str | Path, channels: dict[str, np.ndarray], provenance: dict[str, str] | None = None) -> None:
+    """:func:`write_render` of a render given as its :func:`render_channels` (a tiled run's, joined)."""
     path = Path(path)
-    channels = _channels(render, shape)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     header.update({_PREFIX + k: str(v) for k, v in (provenance or {}).items()})
 
@@ -175,7 +185,8 @@ def _read_exr(path: Path, fix: str) -> tuple[dict[str, str], dict[str, np.ndarra
         with OpenEXR.File(str(path), separate_channels=True) as f:
             # Copy out before the file closes: the bindings clear their dicts on close.
             header = dict(f.header())
-            channels = {name: np.array(c.pixels) for name, c in f.channels().items()}
+            # The pixels are arrays that own their data (no copy needed: the closing file keeps no hold on them).
+            channels = {name: c.pixels for name, c in f.channels().items()}
     except Exception as e:
         raise ReferenceStoreError(path, f"unreadable EXR ({e})", fix) from None
     provenance = {k[len(_PREFIX):]: str(v) for k, v in header.items() if str(k).startswith(_PREFIX)}
@@ -189,25 +200,32 @@ def _require(path: Path, channels: dict, groups, why: str, fix: str) -> None:
 
 
 def _render_of(channels: dict[str, np.ndarray], spp: int, points: bool = True) -> Render:
-    """The render the channels hold; ``points``: with the hit points (``harness run``'s judge reads only the
-    normals, and leaves them out: 12 bytes a pixel)."""
+    """The render the channels hold, taken out of ``channels``; ``points``: with the hit points (``harness
+    run``'s judge reads only the normals, and leaves them out: 12 bytes a pixel)."""
+    # Each plane leaves ``channels`` as it is converted, so that a plane and its conversion are held, not every
+    # plane and every conversion (at 4096 x 4096 the planes are 0.7 GB).
     def flat(name: str) -> np.ndarray:
-        return channels[name].reshape(-1).astype(np.float64)
+        return channels.pop(name).reshape(-1).astype(np.float64)
+
+    def stack(names) -> np.ndarray:
+        return np.stack([channels.pop(name).reshape(-1) for name in names], axis=-1).astype(np.float32)
 
     def rgb(prefix: str) -> np.ndarray | None:
         if f"{prefix}R" not in channels:
             return None
-        return np.stack([channels[f"{prefix}{c}"] for c in "RGB"], axis=-1).astype(np.float32)
+        shape = channels[f"{prefix}R"].shape
+        return stack([f"{prefix}{c}" for c in "RGB"]).reshape(shape + (3,))
 
+    if not points:
+        for axis in _XYZ:
+            channels.pop(f"hit.P.{axis}", None)
     index = flat("hit.index")
     # Only read_render gets here unchecked (the old file that `harness reference` replaces): no cast of NaN.
     index = np.where(np.isfinite(index) & (np.abs(index) < 2**31), index, -1).astype(np.int32)
     hits = Hits(flat("hit.t"), index)
     # Float32 as stored (Mitsuba's own precision): half the memory of float64, and the same values wherever
     # they meet float64 (harness.compare.hits promotes them).
-    surface = Surface(np.stack([channels[f"hit.P.{a}"].reshape(-1) for a in _XYZ], axis=1).astype(np.float32)
-                      if points else None,
-                      np.stack([channels[f"hit.N.{a}"].reshape(-1) for a in _XYZ], axis=1).astype(np.float32))
+    surface = Surface(stack([f"hit.P.{a}" for a in _XYZ]) if points else None, stack([f"hit.N.{a}" for a in _XYZ]))
     return Render(hits, surface, rgb(""), rgb("var."), spp)
 
 
@@ -221,7 +239,8 @@ def read_render(path: str | Path) -> tuple[Render, dict[str, str], tuple[int, in
     layers = provenance.get("layers", "hits rgb").split()
     _require(path, channels, ["hits"] + [g for g in ("rgb", "variance") if g in layers], "harness.layers", fix)
     spp = _integer(path, provenance, "spp", 1, fix, default="1")
-    return _render_of(channels, spp), provenance, channels["hit.t"].shape
+    shape = channels["hit.t"].shape
+    return _render_of(channels, spp), provenance, shape
 
 
 def load_reference(scene: Scene) -> tuple[Render, dict[str, str]]:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
+import math
+
 import numpy as np
 import pytest
 
@@ -304,23 +306,13 @@ def test_compare_hits_judges_with_the_given_tolerances_tiles_and_clock(tmp_path,
 
 def test_trust_refuses_only_past_the_share_and_says_it_in_percent(tmp_path):
     """1 contradicted ray of 100 is the allowed 1 % (kept); 2 of 100 is over (refused, "2.0%")."""
-    from harness.compare.classify import Classification
     from harness.compare.hits import check_reference_trust
     from harness.errors import ReferenceStoreError
-    from harness.records import CORRECT, FALSE_MISS
 
     scene = _scene(tmp_path, [([0.0, 0.0, 0.0], 1.0)])
-    n = 100
-    reference = Render(Hits(np.full(n, 4.0), np.zeros(n, np.int32)), None, None)
-    oracle = type("Oracle", (), {"index": np.zeros(n, np.int64)})()
-
-    def judged(wrong: int) -> Classification:
-        labels = np.array([FALSE_MISS] * wrong + [CORRECT] * (n - wrong), np.int8)
-        return Classification(labels, np.zeros(n), np.zeros(n, bool), np.full(n, np.nan))
-
-    check_reference_trust(scene, reference, judged(1), oracle)
+    check_reference_trust(scene, 1, 100)
     with pytest.raises(ReferenceStoreError) as error:
-        check_reference_trust(scene, reference, judged(2), oracle)
+        check_reference_trust(scene, 2, 100)
     assert "contradicts Mitsuba's hits on 2 of the 100 rays that either hits (2.0%; at most 1% allowed" in str(
         error.value)
 
@@ -389,6 +381,19 @@ def test_compare_images_in_row_blocks_gives_one_pass_bits(monkeypatch, block_pix
     finite_only = np.where(np.isfinite(custom), custom, reference)
     clean = compare_images(finite_only, reference, hit_disagree=disagree, abs_tol=1e-3, rel_tol=1e-3)
     d = np.abs(finite_only - reference.astype(np.float64))
-    assert clean.metrics["abs_err_mean"] == float(d.mean()), f"seed {seed}"
-    assert clean.metrics["rmse"] == float(np.sqrt(np.mean((finite_only - reference.astype(np.float64)) ** 2)))
+    # The means: each image row's sum (numpy's, of its own values), the rows added correctly rounded (fsum), so
+    # that neither blocks nor a run's tiles of rows change a bit; within an ulp or two of numpy's whole mean.
+    assert clean.metrics["abs_err_mean"] == math.fsum(d.sum(axis=(1, 2)).tolist()) / d.size, f"seed {seed}"
+    assert clean.metrics["rmse"] == math.sqrt(math.fsum((d**2).sum(axis=(1, 2)).tolist()) / d.size)
+    assert clean.metrics["abs_err_mean"] == pytest.approx(float(d.mean()), rel=1e-14)
     assert clean.metrics["rel_err_max"] == float((d / np.maximum(np.abs(reference.astype(np.float64)), 1e-2)).max())
+
+
+def test_pixel_means_past_float64_range_are_inf():
+    """Two image rows whose error sums are each finite (1e308) add up past float64's range: the mean is inf
+    (what numpy's whole-image mean gave), not an OverflowError from math.fsum."""
+    reference = np.zeros((2, 1, 3))
+    custom = np.zeros((2, 1, 3))
+    custom[:, 0, 0] = 1e308
+    result = compare_images(custom, reference, hit_disagree=np.zeros((2, 1), bool), abs_tol=1, rel_tol=1)
+    assert result.metrics["abs_err_mean"] == np.inf and result.metrics["abs_err_max"] == 1e308

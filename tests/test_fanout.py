@@ -13,7 +13,9 @@ from pathlib import Path
 import pytest
 
 from harness.cli import main
+from harness.reference.workflow import diff_references
 from harness.scene_folder import DEFAULT_SCENES_DIR
+from harness.store import read_render
 from tests.conftest import stable_results
 
 distributed = pytest.importorskip("distributed")
@@ -97,7 +99,9 @@ def test_stiff_equals_a_local_run(tmp_path, cluster, capsys):
 
 
 def test_reference_equals_a_local_run(tmp_path, cluster, capsys, monkeypatch):
-    """Rendered on the workers and written here: the same bits as rendered here (and as the shipped ones)."""
+    """Rendered on the workers and written here: the same bits as rendered here, and what ``harness reference
+    --check`` accepts of the shipped ones (Mitsuba's LLVM kernels are compiled for the host CPU:
+    harness.reference.workflow.RADIANCE_ATOL and RADIANCE_RTOL)."""
     monkeypatch.delenv("CI", raising=False)  # `harness reference` writes only off CI
     names = ["single_flat_sphere", "far_sphere"]
     for where in ("local", "dask"):
@@ -111,7 +115,10 @@ def test_reference_equals_a_local_run(tmp_path, cluster, capsys, monkeypatch):
     for name in names:
         written = (tmp_path / "dask" / name / "reference.exr").read_bytes()
         assert written == (tmp_path / "local" / name / "reference.exr").read_bytes(), name
-        assert written == (DEFAULT_SCENES_DIR / name / "reference.exr").read_bytes(), name
+        ours, shipped = (read_render(folder / name / "reference.exr") for folder in (tmp_path / "dask",
+                                                                                   DEFAULT_SCENES_DIR))
+        diff = diff_references(shipped[0], shipped[1], ours[0], ours[1])
+        assert not diff.changed, f"{name}: {'; '.join(diff.lines)}"
 
 
 def test_a_plugin_the_workers_cannot_import(tmp_path, cluster, capsys, monkeypatch):

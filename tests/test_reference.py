@@ -14,6 +14,7 @@ from harness.reference.export import export_spec
 from harness.reference.mitsuba_env import load_mitsuba
 from harness.reference.render import SEED, SPP, render_reference
 from harness.reference.scene_spec import material_ids, scene_spec, sphere_index_of, to_mitsuba_dict, to_xml
+from harness.reference.workflow import diff_references
 from harness.scene_file import load_scene
 from harness.scene_folder import DEFAULT_SCENES_DIR, SCENE_FILE
 from harness.store import load_reference
@@ -30,16 +31,15 @@ def test_stored_reference_is_reproduced(name, mitsuba_variant):
     stored, provenance = load_reference(scene)
     if provenance["variant"] != mitsuba_variant:
         pytest.skip(f"{name}: stored with {provenance['variant']}, this machine runs {mitsuba_variant}")
-    fresh, _ = render_reference(scene, mitsuba_variant)
-    # Same variant, same seed: bit-identical layers (as float32, the stored precision).
+    fresh, fresh_provenance = render_reference(scene, mitsuba_variant)
+    # Same variant, same seed: bit-identical hits (as float32, the stored precision), and the radiance that
+    # `harness reference --check` accepts (Mitsuba's LLVM kernels are compiled for the host CPU, and differ in
+    # the last bits between AVX2 and AVX-512 machines: harness.reference.workflow.RADIANCE_ATOL and RADIANCE_RTOL).
     np.testing.assert_array_equal(fresh.hits.index, stored.hits.index, err_msg=name)
     np.testing.assert_array_equal(fresh.hits.t_param.astype(np.float32), stored.hits.t_param.astype(np.float32),
                                   err_msg=name)
-    for layer in ("radiance", "variance"):
-        a, b = getattr(fresh, layer), getattr(stored, layer)
-        assert (a is None) == (b is None), f"{name}: the same layers"
-        if b is not None:
-            np.testing.assert_array_equal(a.astype(np.float32), b, err_msg=f"{name} {layer}")
+    diff = diff_references(stored, provenance, fresh, fresh_provenance)
+    assert not diff.changed, f"{name}: {'; '.join(diff.lines)}"
 
 
 @pytest.mark.parametrize("name", ["far_sphere", "diffuse_shadows_ground", "single_flat_sphere", "orthographic_view",

@@ -42,38 +42,54 @@ class Diagnosis:
 
 def diagnose(query: Query, judged: Judgement, oracle: OracleResult) -> list[Diagnosis]:
     """The diagnoses of the module docstring that ``judged`` (an answer to ``query``) shows."""
+    return diagnoses_of(diagnosis_counts(query, judged, oracle), query.tmin, query.tmax)
+
+
+DISTANCE_RAYS, DISTANCE_MATCHES = "t is a distance: rays", "t is a distance: matches"
+"""The counts 't is a distance' is decided on: the right-sphere hits with a finite error, and those whose
+``t / t_exact`` is ``|d|``."""
+
+
+def diagnosis_counts(query: Query, judged: Judgement, oracle: OracleResult) -> dict[str, int]:
+    """The rays each diagnosis of ``judged`` rests on, by name (:data:`DISTANCE_RAYS` and
+    :data:`DISTANCE_MATCHES` for 't is a distance'): counts, so that the tiles of a query add up to it."""
     t = np.asarray(judged.hits.t_param)
     # float64 bounds, so that a float32 t is compared at full precision (numpy casts it a buffer at a time,
     # with no float64 copy of every t), not with bounds rounded to float32 (NEP 50).
     tmin, tmax = np.float64(query.tmin), np.float64(query.tmax)
     hit = np.asarray(judged.hits.index) >= 0
-    out: list[Diagnosis] = []
-
-    def add(name: str, mask: np.ndarray, text: str) -> None:
-        count = int(np.count_nonzero(mask))
-        if count:
-            out.append(Diagnosis(name, count, text.format(n=count)))
-
     # No errstate: comparisons and isfinite on NaN raise no floating-point warning. The "below tmin" mask is
     # empty when tmin <= 0 (no t satisfies 0 <= t < tmin), so it needs no guard.
-    add("behind origin", hit & (t < 0), "{n} hits lie behind the ray origin (t < 0): the near root is taken "
-        "without checking it against tmin")
-    add("below tmin", hit & (t >= 0) & (t < tmin), "{n} hits lie in [0, tmin): roots below "
-        f"tmin = {query.tmin:g} are accepted (tmin ignored, or taken as 0)")
-    add("beyond tmax", hit & (t > tmax), f"{{n}} hits lie beyond tmax = {query.tmax:g}")
-    add("finite t on a miss", ~hit & np.isfinite(t), "{n} misses return a finite t (a miss returns t = inf)")
-    add("non-finite t", np.isin(judged.classification.label, (NONFINITE,)), "{n} rays return NaN, or an "
-        "infinite t with a hit")
-    distance = _t_is_distance(query, judged, oracle)
-    if distance is not None:
-        out.append(distance)
+    masks = {"behind origin": hit & (t < 0), "below tmin": hit & (t >= 0) & (t < tmin), "beyond tmax": hit & (t > tmax),
+             "finite t on a miss": ~hit & np.isfinite(t),
+             "non-finite t": np.isin(judged.classification.label, (NONFINITE,))}
+    counts = {name: int(np.count_nonzero(mask)) for name, mask in masks.items()}
+    counts[DISTANCE_RAYS], counts[DISTANCE_MATCHES] = _distance_counts(query, judged, oracle)
+    return counts
+
+
+def diagnoses_of(counts: dict[str, int], tmin: float, tmax: float) -> list[Diagnosis]:
+    """The diagnoses that :func:`diagnosis_counts` (of rays on ``[tmin, tmax]``) show."""
+    texts = {"behind origin": "{n} hits lie behind the ray origin (t < 0): the near root is taken without "
+                              "checking it against tmin",
+             "below tmin": f"{{n}} hits lie in [0, tmin): roots below tmin = {tmin:g} are accepted (tmin ignored, "
+                           "or taken as 0)",
+             "beyond tmax": f"{{n}} hits lie beyond tmax = {tmax:g}",
+             "finite t on a miss": "{n} misses return a finite t (a miss returns t = inf)",
+             "non-finite t": "{n} rays return NaN, or an infinite t with a hit"}
+    out = [Diagnosis(name, counts[name], text.format(n=counts[name])) for name, text in texts.items() if counts[name]]
+    rows, matches = counts[DISTANCE_RAYS], counts[DISTANCE_MATCHES]
+    if rows and matches >= DISTANCE_SHARE * rows:
+        out.append(Diagnosis("t is a distance", matches,
+                             f"on {matches} of {rows} hits on the right sphere t = |d| t_exact: t is measured along "
+                             "the normalized direction; return the parametric t = t_distance / |d| (p = o + t d)"))
     return out
 
 
-def _t_is_distance(query: Query, judged: Judgement, oracle: OracleResult) -> Diagnosis | None:
+def _distance_counts(query: Query, judged: Judgement, oracle: OracleResult) -> tuple[int, int]:
     rows = np.flatnonzero(judged.same_sphere & np.isfinite(judged.rel_err))
     if rows.size == 0:
-        return None
+        return 0, 0
     # The rows first, then float64: no float64 copy of every direction.
     length = np.linalg.norm(np.asarray(query.directions[rows], dtype=np.float64), axis=1)
     # No errstate: a finite rel_err = |t - t_exact| / |t_exact| means t and t_exact are finite and t_exact != 0,
@@ -81,12 +97,7 @@ def _t_is_distance(query: Query, judged: Judgement, oracle: OracleResult) -> Dia
     ratio = np.asarray(judged.hits.t_param[rows], dtype=np.float64) / oracle.t_float64[rows]
     telling = np.abs(length - 1) > 1e-3
     # Only telling rows (|d| not 1) can match, so the share test on matches also says most rows are telling.
-    matches = np.count_nonzero(telling & (np.abs(ratio / length - 1) < 1e-3))
-    if matches < DISTANCE_SHARE * rows.size:
-        return None
-    return Diagnosis("t is a distance", int(matches),
-                     f"on {matches} of {rows.size} hits on the right sphere t = |d| t_exact: t is measured along the "
-                     "normalized direction; return the parametric t = t_distance / |d| (p = o + t d)")
+    return int(rows.size), int(np.count_nonzero(telling & (np.abs(ratio / length - 1) < 1e-3)))
 
 
 def examples(query: Query, judged: Judgement, oracle: OracleResult, *,

@@ -29,12 +29,12 @@ import numpy as np
 from harness.blocks import blocks
 from harness.compare.classify import AMBIGUOUS as LABEL_AMBIGUOUS
 from harness.compare.classify import NONFINITE, OUT_OF_CONTRACT, SILHOUETTE, Classification
-from harness.compare.diagnose import Diagnosis, diagnose, examples, first_examples
+from harness.compare.diagnose import Diagnosis, diagnoses_of, diagnosis_counts, examples, first_examples
 from harness.compare.judge import TILE_RAYS, Judgement, judge_in_tiles, p99, statistic
 from harness.errors import ReferenceStoreError
 from harness.oracle import OracleResult
 from harness.rays import Rays, primary_rays
-from harness.records import Render
+from harness.records import LABELS, Render
 from harness.scene import Scene
 from harness.store import reference_path, refresh_command
 
@@ -61,6 +61,104 @@ that hits, a camera off by one pixel on a sphere's rim (about 4 % of the pixels 
 share is of the rays either side hits, so that a small sphere in a wide sky is not diluted by misses."""
 
 
+class HitTally:
+    """What the metrics, the diagnoses, the examples and the reference's trust check reduce of the judged rays,
+    joinable across tiles of rays (:meth:`join`): counts summed, maxima of the tiles' maxima, the ``t`` errors
+    at exact hits kept (their percentiles need every one) and the first examples of each class, so that a
+    query judged in tiles gives the numbers of one judged whole."""
+
+    def __init__(self):
+        self.counts: dict[str, int] = {}
+        self.maxima: dict[str, list[float]] = {}
+        self.t_rel_err: list[np.ndarray] = []
+        """Per tile, the relative ``t`` errors where the custom side hits the exact sphere."""
+        self.t_ulp_err: list[np.ndarray] = []
+        """Per tile, the ulp errors there."""
+        self.found: dict[str, list[dict]] = {"custom": [], "reference": []}
+        self.diagnosis_counts: dict[str, int] = {}
+        self.interval: tuple[float, float] | None = None
+        """The rays' ``(tmin, tmax)``: the diagnoses' texts name them."""
+        self.normals_from_entrant: int | None = None
+        """None where the scene needs no surface; else 1 where the entrant returned its own normals."""
+        self.width = 1
+
+    def count(self, name: str, value) -> None:
+        self.counts[name] = self.counts.get(name, 0) + int(value)
+
+    def maximum(self, name: str, value: float) -> None:
+        self.maxima.setdefault(name, []).append(value)
+
+    def join(self, other: HitTally) -> None:
+        """Add ``other``'s rays, which follow this tally's."""
+        for name, value in other.counts.items():
+            self.count(name, value)
+        for name, values in other.maxima.items():
+            self.maxima.setdefault(name, []).extend(values)
+        self.t_rel_err += other.t_rel_err
+        self.t_ulp_err += other.t_ulp_err
+        for side, found in other.found.items():
+            self.found[side] += found
+        for name, value in other.diagnosis_counts.items():
+            self.diagnosis_counts[name] = self.diagnosis_counts.get(name, 0) + value
+        self.interval = self.interval or other.interval
+        if other.normals_from_entrant is not None:
+            self.normals_from_entrant = other.normals_from_entrant
+        self.width = other.width
+
+    def _max(self, name: str) -> float:
+        # np.max keeps a NaN wherever it lies; every tile's value is >= 0 (0 where it has none).
+        return float(np.max(self.maxima[name]))
+
+    def metrics(self) -> dict[str, float]:
+        c = self.counts
+        errs = np.concatenate(self.t_rel_err)
+        ulps = np.concatenate(self.t_ulp_err)
+        metrics = {
+            "rays": c["rays"],
+            "hits_exact": c["hits_exact"],
+            "hits_custom": c["hits_custom"],
+            "hits_reference": c["hits_reference"],
+            "custom_wrong": c["custom_wrong"],
+            "contract_violations": c["contract_violations"],
+            "reference_wrong": c["reference_wrong"],
+            "both_wrong": c["both_wrong"],
+            "ambiguous": c["ambiguous"],
+            "ambiguous_fraction": float(c["ambiguous"] / c["rays"]),
+            # Maxima of the tiles' maxima (each 0 where it has none, and every value >= 0): the whole query's.
+            "silhouette_ulps": max(self.maxima["silhouette_ulps"]),
+            "oracle_fallback_rays": c["oracle_fallback_rays"],
+            "nonfinite_t": c["nonfinite_t"],
+            "t_rel_err_max": statistic(np.max, errs),
+            "t_rel_err_p99": p99(errs),
+            "t_rel_err_mean": statistic(np.mean, errs),
+            "t_ulp_err_max": statistic(np.max, ulps),
+            "t_ulp_err_median": statistic(np.median, ulps),
+            "reference_t_ulp_err_max": max(self.maxima["reference_t_ulp_err_max"]),
+            "t_rel_err_vs_reference_max": self._max("t_rel_err_vs_reference_max"),
+        }
+        metrics.update({f"custom {k}": c[f"custom {k}"] for k in LABELS if k != "correct"})
+        metrics.update({f"Mitsuba {k}": c[f"Mitsuba {k}"] for k in LABELS if k != "correct"})
+        if self.normals_from_entrant is not None:
+            metrics["normals_from_entrant"] = self.normals_from_entrant
+            metrics["normal_err_max_rad"] = self._max("normal_err_max_rad")
+            if "normal_err_vs_reference_max_rad" in self.maxima:
+                metrics["normal_err_vs_reference_max_rad"] = self._max("normal_err_vs_reference_max_rad")
+        return metrics
+
+    def diagnoses(self) -> list[Diagnosis]:
+        return diagnoses_of(self.diagnosis_counts, *self.interval)
+
+    def examples(self, side: str) -> list[dict]:
+        """The first examples of each class of ``side`` (``custom`` or ``reference``), with their pixels;
+        Mitsuba's classes prefixed ``Mitsuba:``."""
+        out = [dict(e) for e in first_examples(self.found[side])]  # copies: each call gives the same
+        for example in out:
+            example["row"], example["col"] = divmod(example["ray"], self.width)
+            if side == "reference":
+                example["class"] = f"Mitsuba: {example['class']}"
+        return out
+
+
 @dataclass(frozen=True)
 class HitComparison:
     ray_class: np.ndarray
@@ -73,16 +171,30 @@ class HitComparison:
     reference: Classification
     """Mitsuba's verdicts: ``label`` per ray (the other fields None, as above)."""
     oracle: OracleResult
-    metrics: dict[str, float]
-    diagnoses: list[Diagnosis]
-    """What the custom side's errors say (:mod:`harness.compare.diagnose`)."""
-    examples: list[dict]
-    """The custom side's first rays of each error class, with the pixel (``row``, ``col``) each belongs to."""
-    reference_examples: list[dict]
-    """Mitsuba's first rays of each error class (``class`` prefixed ``Mitsuba:``), with their pixels."""
+    tally: HitTally
+    """What the numbers below come from; :meth:`HitTally.join` adds a later tile's."""
     normal_err: np.ndarray | None = None
     """(N,) angle (rad) between the entrant's normal and the exact one where it hits the exact sphere, NaN
     elsewhere; None where the scene needs no surface (the report's per-pixel verdict and inspector)."""
+
+    @property
+    def metrics(self) -> dict[str, float]:
+        return self.tally.metrics()
+
+    @property
+    def diagnoses(self) -> list[Diagnosis]:
+        """What the custom side's errors say (:mod:`harness.compare.diagnose`)."""
+        return self.tally.diagnoses()
+
+    @property
+    def examples(self) -> list[dict]:
+        """The custom side's first rays of each error class, with the pixel (``row``, ``col``) each belongs to."""
+        return self.tally.examples("custom")
+
+    @property
+    def reference_examples(self) -> list[dict]:
+        """Mitsuba's first rays of each error class (``class`` prefixed ``Mitsuba:``), with their pixels."""
+        return self.tally.examples("reference")
 
 
 def arbitrate(custom: Classification, reference: Classification, same_answer: np.ndarray,
@@ -101,20 +213,23 @@ def arbitrate(custom: Classification, reference: Classification, same_answer: np
 
 
 def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *, precision: str,
-                 thresholds: dict[str, float], clock=None, tile_rays: int = TILE_RAYS) -> HitComparison:
+                 thresholds: dict[str, float], clock=None, tile_rays: int = TILE_RAYS,
+                 first_ray: int = 0) -> HitComparison:
     """Judge both sides' hits on ``rays``: the custom side in ``precision`` with ``thresholds`` (that class's,
     the scene's overrides applied), Mitsuba in float32, :data:`TILE_RAYS` rays at a time. ``clock``: an
-    optional :class:`harness.run.StageClock` that times the oracle apart."""
+    optional :class:`harness.run.StageClock` that times the oracle apart. ``first_ray``: where ``rays`` are
+    a tile of the image's rays, the number of its first (examples name their rays and pixels in the image)."""
     tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"], "silhouette_ulps": thresholds["silhouette_ulps_max"]}
     query = rays.against(*scene.sphere_arrays())
-    found = {"custom": [], "reference": []}  # each tile's examples, and its maxima of what is not kept whole
-    maxima = {"silhouette_ulps": [], "reference_t_ulp_err_max": []}
+    tally = HitTally()
+    tally.width, tally.interval = scene.camera.width, (query.tmin, query.tmax)
 
     def each_tile(rows, sub, oracle, judged):
         for name, side in judged.items():
-            found[name] += [{**e, "ray": e["ray"] + rows.start} for e in examples(sub, side, oracle)]
-        maxima["silhouette_ulps"].append(statistic(np.nanmax, np.abs(judged["custom"].classification.silhouette_ulps)))
-        maxima["reference_t_ulp_err_max"].append(statistic(np.nanmax, judged["reference"].classification.ulp_error))
+            tally.found[name] += [{**e, "ray": e["ray"] + rows.start + first_ray} for e in examples(sub, side, oracle)]
+        tally.maximum("silhouette_ulps",
+                      statistic(np.nanmax, np.abs(judged["custom"].classification.silhouette_ulps)))
+        tally.maximum("reference_t_ulp_err_max", statistic(np.nanmax, judged["reference"].classification.ulp_error))
         if custom.surface is None:
             return {}
         normal_err = np.full(len(sub), np.nan)
@@ -146,64 +261,50 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     t_r = np.asarray(reference.hits.t_param[both_same], dtype=np.float64)
     # No errstate: a stored reference's hit t is finite and > 0 (store.check_content), so the division is by a
     # positive number and a non-finite custom t gives inf or NaN without a warning.
-    vs_reference = np.abs(t_c - t_r) / np.abs(t_r)
+    tally.maximum("t_rel_err_vs_reference_max", statistic(np.max, np.abs(t_c - t_r) / np.abs(t_r)))
 
-    count = len(rays)
-    errs = t_rel_err[exact_sphere]
     contract = np.isin(judged_custom.label, (NONFINITE, OUT_OF_CONTRACT))
-    metrics = {
-        "rays": count,
-        "hits_exact": int((oracle.index >= 0).sum()),
-        "hits_custom": int(custom.hits.hit.sum()),
-        "hits_reference": int(reference.hits.hit.sum()),
-        "custom_wrong": int((judged_custom.wrong & ~contract).sum()),
-        "contract_violations": int(contract.sum()),
-        "reference_wrong": int(judged_reference.wrong.sum()),
-        "both_wrong": int((ray_class == BOTH_WRONG).sum()),
-        "ambiguous": int((ray_class == AMBIGUOUS).sum()),
-        "ambiguous_fraction": float((ray_class == AMBIGUOUS).sum() / count),
-        # Maxima of the tiles' maxima (each 0 where it has none, and every value >= 0): the whole query's.
-        "silhouette_ulps": max(maxima["silhouette_ulps"]),
-        "oracle_fallback_rays": oracle.fallback_rays,
-        "nonfinite_t": int((custom.hits.hit & ~np.isfinite(custom.hits.t_param)).sum()),
-        "t_rel_err_max": statistic(np.max, errs),
-        "t_rel_err_p99": p99(errs),
-        "t_rel_err_mean": statistic(np.mean, errs),
-        "t_ulp_err_max": statistic(np.max, judged_custom.ulp_error[exact_sphere]),
-        "t_ulp_err_median": statistic(np.median, judged_custom.ulp_error[exact_sphere]),
-        "reference_t_ulp_err_max": max(maxima["reference_t_ulp_err_max"]),
-        "t_rel_err_vs_reference_max": statistic(np.max, vs_reference),
-    }
-    metrics.update({f"custom {k}": v for k, v in judged_custom.counts().items() if k != "correct"})
-    metrics.update({f"Mitsuba {k}": v for k, v in judged_reference.counts().items() if k != "correct"})
+    for name, value in (
+            ("rays", len(rays)),
+            ("hits_exact", (oracle.index >= 0).sum()),
+            ("hits_custom", custom.hits.hit.sum()),
+            ("hits_reference", reference.hits.hit.sum()),
+            ("custom_wrong", (judged_custom.wrong & ~contract).sum()),
+            ("contract_violations", contract.sum()),
+            ("reference_wrong", judged_reference.wrong.sum()),
+            ("both_wrong", (ray_class == BOTH_WRONG).sum()),
+            ("ambiguous", (ray_class == AMBIGUOUS).sum()),
+            ("oracle_fallback_rays", oracle.fallback_rays),
+            ("nonfinite_t", (custom.hits.hit & ~np.isfinite(custom.hits.t_param)).sum()),
+            # The rays check_reference_trust weighs Mitsuba's errors against: those it or the oracle hits.
+            ("trust_considered", ((oracle.index >= 0) | reference.hits.hit).sum())):
+        tally.count(name, value)
+    for prefix, classification in (("custom", judged_custom), ("Mitsuba", judged_reference)):
+        for k, v in classification.counts().items():
+            tally.count(f"{prefix} {k}", v)
+    tally.t_rel_err.append(t_rel_err[exact_sphere])
+    tally.t_ulp_err.append(judged_custom.ulp_error[exact_sphere])
     normal_err = None
     if custom.surface is not None:
-        metrics["normals_from_entrant"] = int(custom.hits.n_world is not None)
+        tally.normals_from_entrant = int(custom.hits.n_world is not None)
         normal_err = per_ray["normal_err"]
-        metrics["normal_err_max_rad"] = statistic(np.max, normal_err[judged.same_sphere])
+        tally.maximum("normal_err_max_rad", statistic(np.max, normal_err[judged.same_sphere]))
         if reference.surface is not None:
             # The maximum over tiles of rows (np.max keeps a NaN): the same value, with a tile's temporaries.
             rows = np.flatnonzero(both_same)
-            metrics["normal_err_vs_reference_max_rad"] = float(np.max(
-                [statistic(np.max, _angle(custom.surface.n_world[rows[part]], reference.surface.n_world[rows[part]]))
-                 for part in blocks(len(rows), block=tile_rays)]))
-    first, theirs = first_examples(found["custom"]), first_examples(found["reference"])
-    for example in first + theirs:
-        example["row"], example["col"] = divmod(example["ray"], scene.camera.width)
-    for example in theirs:
-        example["class"] = f"Mitsuba: {example['class']}"
-    return HitComparison(ray_class, t_rel_err, judged_custom, judged_reference, oracle, metrics,
-                         diagnose(query, judged, oracle), first, theirs, normal_err)
+            for part in blocks(len(rows), block=tile_rays):
+                tally.maximum("normal_err_vs_reference_max_rad", statistic(
+                    np.max, _angle(custom.surface.n_world[rows[part]], reference.surface.n_world[rows[part]])))
+    tally.diagnosis_counts = diagnosis_counts(query, judged, oracle)
+    return HitComparison(ray_class, t_rel_err, judged_custom, judged_reference, oracle, tally, normal_err)
 
 
-def check_reference_trust(scene: Scene, reference: Render, judged: Classification, oracle: OracleResult,
-                          fix: str | None = None) -> None:
+def check_reference_trust(scene: Scene, wrong: int, considered: int, fix: str | None = None) -> None:
     """Refuse the stored reference of ``scene`` (:class:`ReferenceStoreError`, exit code 2) when the oracle
-    contradicts its hits (``judged``: its verdicts in float32, :data:`REFERENCE_PRECISION`) on more than
-    :data:`REFERENCE_WRONG_SHARE_MAX` of the rays that it or the oracle hits. ``fix``: what to do (default:
-    re-render it)."""
-    wrong = int(judged.wrong.sum())
-    considered = int(((oracle.index >= 0) | reference.hits.hit).sum())
+    contradicts its hits on ``wrong`` rays (its verdicts in float32, :data:`REFERENCE_PRECISION`), more than
+    :data:`REFERENCE_WRONG_SHARE_MAX` of the ``considered`` rays that it or the oracle hits (a
+    :class:`HitTally`'s ``reference_wrong`` and ``trust_considered``). ``fix``: what to do (default: re-render
+    it)."""
     if wrong and wrong > REFERENCE_WRONG_SHARE_MAX * considered:
         raise ReferenceStoreError(
             reference_path(scene),
@@ -222,7 +323,8 @@ def trusted_reference(scene: Scene, reference: Render, fix: str | None = None) -
     oracle, judged, _ = judge_in_tiles(query, {"reference": (reference.hits, REFERENCE_PRECISION)},
                                        band_ulps=gates["ambiguity_band_ulps"],
                                        silhouette_ulps=gates["silhouette_ulps_max"])
-    check_reference_trust(scene, reference, judged["reference"].classification, oracle, fix)
+    check_reference_trust(scene, int(judged["reference"].classification.wrong.sum()),
+                          int(((oracle.index >= 0) | reference.hits.hit).sum()), fix)
 
 
 def exact_normals(query, oracle: OracleResult, rows: np.ndarray) -> np.ndarray:

@@ -21,23 +21,39 @@ from harness.scene import OutOfReach
 KEY_OF = {t.metric: t.key for t in LIMITS}
 
 
+def exact_sphere_errors(hits: Hits, oracle: OracleResult) -> np.ndarray:
+    """The relative ``t`` errors of one answer where it hits the exact sphere
+    (:func:`harness.compare.judge.t_rel_error`): what every metric of :data:`harness.scene.REACH_METRICS`
+    is taken over, so that the tiles of a query can be measured apart and their errors joined."""
+    rel_err, same_sphere = t_rel_error(hits, oracle)
+    return rel_err[same_sphere]
+
+
 def peer_value(metric: str, hits: Hits, oracle: OracleResult) -> float:
     """``metric`` (one of :data:`harness.scene.REACH_METRICS`) of one answer, as the gate measures it: over the
-    rays where it hits the exact sphere (:func:`harness.compare.judge.t_rel_error`)."""
-    rel_err, same_sphere = t_rel_error(hits, oracle)
-    if metric == "t_rel_err_p99":
-        return p99(rel_err[same_sphere])
-    return statistic(np.max, rel_err[same_sphere])
+    rays where it hits the exact sphere."""
+    return _value(metric, exact_sphere_errors(hits, oracle))
+
+
+def _value(metric: str, errors: np.ndarray) -> float:
+    return p99(errors) if metric == "t_rel_err_p99" else statistic(np.max, errors)
 
 
 def peer_limits(reach: OutOfReach, oracle: OracleResult,
                 peer_hits: dict[str, Hits]) -> tuple[dict[str, float], dict[str, str], dict[str, dict[str, float]]]:
-    """For each metric ``reach`` names: its limit (``margin`` times the worst peer on the rays ``oracle``
-    answers) and the reason, by threshold key; and the peers' values, by metric."""
+    """:func:`limits_from_errors` of the peers' answers ``peer_hits`` on the rays ``oracle`` answers."""
+    return limits_from_errors(reach, {name: exact_sphere_errors(hits, oracle) for name, hits in peer_hits.items()})
+
+
+def limits_from_errors(reach: OutOfReach, errors: dict[str, np.ndarray]
+                       ) -> tuple[dict[str, float], dict[str, str], dict[str, dict[str, float]]]:
+    """For each metric ``reach`` names: its limit (``margin`` times the worst peer, each measured on its
+    :func:`exact_sphere_errors` ``errors``) and the reason, by threshold key; and the peers' values, by
+    metric."""
     label = {"f32": "float32", "f64": "float64"}[reach.precision]
     limits, reasons, values = {}, {}, {}
     for metric in reach.metrics:
-        measured = {name: peer_value(metric, hits, oracle) for name, hits in peer_hits.items()}
+        measured = {name: _value(metric, errs) for name, errs in errors.items()}
         key = KEY_OF[metric]
         limits[key] = reach.margin * max(measured.values())
         values[metric] = measured

@@ -76,10 +76,35 @@ def sample_tiles(height: int, width: int, *, pixels_max: int = PIXELS_MAX, tile:
     return Sample(tuple(tiles), len(tiles) * tile_h * tile_w, total)
 
 
+class Patches:
+    """The pixels of an image that ``sample`` measures, filled from its rows as a tiled run makes them
+    (:meth:`fill`), and read by :func:`sampled_metrics` as it reads the whole image (``image[top:top + h,
+    left:left + w]`` of a sampled tile)."""
+
+    def __init__(self, sample: Sample):
+        self.sample = sample
+        self._tiles: dict[tuple[int, int], np.ndarray] = {}
+
+    def fill(self, rows: slice, values: np.ndarray) -> None:
+        """``values``: the image's rows ``rows`` (rows, W, ...)."""
+        for top, left, h, w in self.sample.tiles:
+            first, last = max(top, rows.start), min(top + h, rows.stop)
+            if first >= last:
+                continue
+            tile = self._tiles.get((top, left))
+            if tile is None:
+                tile = self._tiles[top, left] = np.empty((h, w) + values.shape[2:], dtype=values.dtype)
+            tile[first - top:last - top] = values[first - rows.start:last - rows.start, left:left + w]
+
+    def __getitem__(self, key: tuple[slice, slice]) -> np.ndarray:
+        return self._tiles[key[0].start, key[1].start]
+
+
 def sampled_metrics(names, test: np.ndarray, reference: np.ndarray, *,
                     sample: Sample | None = None) -> tuple[dict[str, float], Sample]:
-    """The metrics ``names`` of ``test`` against ``reference`` ((H, W, 3) linear RGB) on ``sample`` (default:
-    :func:`sample_tiles` of the image), as ``{name: value}``, and the sample. A metric that refuses the
+    """The metrics ``names`` of ``test`` against ``reference`` ((H, W, 3) linear RGB; ``test`` may be the
+    :class:`Patches` of ``sample``) on ``sample`` (default: :func:`sample_tiles` of the image), as
+    ``{name: value}``, and the sample. A metric that refuses the
     images (FLIP on an all-black reference without exposures) is NaN."""
     height, width = reference.shape[:2]
     sample = sample or sample_tiles(height, width)

@@ -71,24 +71,31 @@ class CustomRenderer:
     def shade(self) -> ShadeFn:
         return self.shader or shader_for(self.intersector)
 
-    def render(self, scene: Scene, rays: Rays | None = None, *, spp: int | None = None, seed: int = 0) -> Render:
-        """Render ``scene`` on ``rays`` (default: the harness's primary rays)."""
+    def render(self, scene: Scene, rays: Rays | None = None, *, spp: int | None = None, seed: int = 0,
+               log: TraceLog | None = None, first_pixel: int = 0) -> Render:
+        """Render ``scene`` on ``rays`` (default: the harness's primary rays). ``log``, ``first_pixel``: where
+        ``rays`` are the primary rays of the pixels from ``first_pixel`` on, of a tile of the image, the
+        whole image's trace log that the numpy shader's rays of this tile join (default: a log of these
+        rays alone, numbered from 0)."""
         plan = plan_scene(scene)
         rays = primary_rays(scene.camera) if rays is None else rays
         block = self.rays_per_block or _rays_per_pass(self.intersector)
         hits, surface = self._primary(scene, rays, block)
-        shape = (scene.camera.height, scene.camera.width, 3)
+        shape = (len(rays) // scene.camera.width, scene.camera.width, 3)  # the rows of a tile, or every row
         if not plan.has("shading"):
             return Render(hits, surface, None)
         if not plan.has("monte_carlo"):
             # The numpy shader records the rays it traces: the very log traced_rays would trace again.
-            log = TraceLog.for_image(scene, len(rays)) if self.shade is shade else None
+            if self.shade is not shade:
+                log = None
+            elif log is None:
+                log = TraceLog.for_image(scene, len(rays))
 
             def radiance(s: slice) -> tuple[np.ndarray]:
                 args = (scene, _rows(rays, s), _rows(hits, s), _rows(surface, s), self.intersector)
                 if log is None:
                     return (self.shade(*args),)
-                return (shade(*args, log=log, pixels=np.arange(s.start, s.stop)),)
+                return (shade(*args, log=log, pixels=np.arange(s.start, s.stop) + first_pixel),)
 
             image = _in_blocks(len(rays), block, radiance)[0].reshape(shape)
             if log is not None and surface is not None:
@@ -100,24 +107,28 @@ class CustomRenderer:
         mean, variance = self.estimate(scene, rays, hits, surface, spp, seed)
         return Render(hits, surface, mean.reshape(shape), variance.reshape(shape), spp)
 
-    def traced_rays(self, scene: Scene, rays: Rays, render: Render, seed: int = TRACE_SEED) -> TraceLog:
+    def traced_rays(self, scene: Scene, rays: Rays, render: Render, seed: int = TRACE_SEED, *,
+                    log: TraceLog | None = None, first_pixel: int = 0,
+                    rng: np.random.Generator | None = None) -> TraceLog:
         """The shadow and secondary rays of one shading pass from ``render``'s primary hits on ``rays`` (one
         sample where the scene samples), each traced by the intersector through its contract and recorded
         with its answer: what the judge checks beyond the primary rays. The numpy shader generates them,
         whichever shader renders: the Dr.Jit one traces such rays inside its kernel, with the same formula
         lines, where no contract call could record them. The pass runs in blocks of rays, drawing one random
         stream block after block: where the image is one block (every shipped scene), the sample of one
-        whole-image pass; past that, a sample that depends on the block size (and is the same every run)."""
+        whole-image pass; past that, a sample that depends on the block size (and is the same every run).
+        ``log``, ``first_pixel``, ``rng``: where ``rays`` are a tile's (as :meth:`render` says), the whole
+        image's log and random stream that this tile's rays continue."""
         if render.trace_log is not None:  # recorded by the deterministic numpy shading of render()
             return render.trace_log
-        log = TraceLog.for_image(scene, len(rays))
-        rng = np.random.default_rng([seed])  # one stream, drawn block after block
+        log = TraceLog.for_image(scene, len(rays)) if log is None else log
+        rng = np.random.default_rng([seed]) if rng is None else rng  # one stream, drawn block after block
         for s in blocks(len(rays), block=self.rays_per_block or NUMPY_RAYS_PER_PASS):
             block_rays, hits = _rows(rays, s), _rows(render.hits, s)
             surface = _rows(render.surface, s)
             if surface is None and scene.needs_surface:
                 surface = surface_at(scene, block_rays, hits)
-            pixels = np.arange(s.start, s.stop)
+            pixels = np.arange(s.start, s.stop) + first_pixel
             shade(scene, block_rays, hits, surface, self.intersector, rng, log=log, pixels=pixels)
         return log
 

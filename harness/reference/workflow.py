@@ -12,7 +12,17 @@ from harness.records import Render
 
 RADIANCE_ATOL = 1e-6
 """Re-rendering with the same variant and seed reproduces a reference to float32
-rounding; more than this is a change (measured: 0 here on llvm_ad_rgb)."""
+rounding; more than this is a change. Mitsuba's LLVM kernels are compiled for the host CPU, so the last bits
+depend on it: on the machine that rendered the shipped references, 0; on an AVX2 AMD EPYC (no AVX-512), the
+hits bit for bit and the radiance of half of diffuse_shadows_ground's values off by a median 4 float32 ulps,
+at most 1.3e-8 (far_sphere: 1.2e-8); on brighter pixels a few ulps are more than this, hence
+:data:`RADIANCE_RTOL`."""
+RADIANCE_RTOL = 2e-3
+"""And this share of the stored value. Mitsuba's kernels on another CPU round differently, and a few of those
+differences grow where terms cancel: on that AVX2 machine, deterministic scenes up to 1.9e-4 of the value
+(many_spheres, a pixel of 0.058 off by 2,405 float32 ulps), and a Monte Carlo one up to 1.3e-3 (antialiased_edges:
+a pixel-area sample that lands elsewhere). Twice the gate's own per-pixel ``pixel_rel_tol`` (1e-3): a change below
+it cannot be told from the host's rounding, and moves no verdict."""
 T_RTOL = 1e-6
 
 
@@ -45,8 +55,8 @@ def diff_references(old: Render, old_provenance: dict, new: Render, new_provenan
         if (a is None) != (b is None):
             lines.append(f"{name}: {'absent' if a is None else 'present'} -> {'absent' if b is None else 'present'}")
         elif a is not None:
-            delta = np.abs(a.astype(np.float64) - b.astype(np.float64)).max(axis=-1)
-            over = int((delta > RADIANCE_ATOL).sum())
+            delta = np.abs(a.astype(np.float64) - b.astype(np.float64))
+            over = int((delta > RADIANCE_ATOL + RADIANCE_RTOL * np.abs(b.astype(np.float64))).any(axis=-1).sum())
             if over:
                 lines.append(f"{name} changed on {over} pixels, by up to {delta.max():.3g}")
     return ReferenceDiff(lines)

@@ -10,6 +10,7 @@ failing checks first; then the worst pixels, each a click away in the viewer; th
 from __future__ import annotations
 
 import math
+from collections import ChainMap
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -121,10 +122,13 @@ def write_figures(scene_dir: Path, result: SceneResult, out) -> dict:
     counts = {kind: traced_counts(maps, kind, size) for kind in ("shadow", "secondary")}  # for both, once
     tests = measures(maps, thresholds, size, counts)
     worst = worst_pixels(maps, thresholds, tests, width)
-    view = dict(maps, verdict=verdict_bits(tests, size))
+    # The maps looked up one at a time as the viewer data is written, not copied out at once (on disk, each
+    # lookup maps its file afresh: harness.scene_maps).
+    added = {"verdict": verdict_bits(tests, size)}
     for kind, per_pixel in counts.items():
         if per_pixel is not None:
-            view.update({f"{kind}_{k}": v for k, v in per_pixel.items() if kind == "shadow" or k != "blocked"})
+            added.update({f"{kind}_{k}": v for k, v in per_pixel.items() if kind == "shadow" or k != "blocked"})
+    view = ChainMap(added, maps)
     error_kind = "radiance" if "abs_err" in maps else "t"
     tolerance = thresholds["pixel_abs_tol"] if error_kind == "radiance" else thresholds["t_rel_err_p99_max"]
     extra = {

@@ -1,0 +1,95 @@
+"""harness.run.run_scene in tiles of image rows (TILE_PIXELS), its maps on disk (harness.scene_maps): every
+number, verdict, diagnosis, example, map and written file is the same as in one tile with the maps in memory,
+on shipped scenes of each kind (flat, shaded with shadows, mirrors, many spheres, a scale out of float32's
+reach, rays at the near clip, a camera inside a sphere), with a float32 entrant that errs across tiles and a
+Dr.Jit one (its shadow rays traced apart, tile after tile)."""
+
+import numpy as np
+import pytest
+
+import harness.run
+from harness.entrants import resolve
+from harness.report.html import write_scene_figures
+from harness.run import run_scene
+from harness.scene_folder import DEFAULT_SCENES_DIR
+from harness.scene_file import load_scene
+from harness.scene_maps import SceneMaps
+
+CASES = [("three_overlapping_spheres", "naive-f32"), ("far_small_sphere", "naive-f32"),
+         ("diffuse_shadows_ground", "rtg-f32"), ("mirror_ball", "naive-f32"), ("many_spheres", "rtg-f32"),
+         ("huge_ground_sphere", "rtg-f32"), ("near_clip_spheres", "naive-f32"),
+         ("camera_inside_sphere", "stable-f64-drjit"), ("orthographic_view", "rtg-f64")]
+TILE_ROWS = 7
+"""Rows a tile: no shipped scene's height is a multiple of it, so the last tile is short."""
+
+
+def files(folder):
+    """Every file written under ``folder``, but the maps' own (alive while the result is)."""
+    return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and not p.parent.name.startswith(".maps-")}
+
+
+def same_value(a, b) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        a, b = np.asarray(a), np.asarray(b)
+        return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+    return repr(a) == repr(b)  # repr: NaN equal to itself
+
+
+@pytest.mark.parametrize("name,intersector", CASES)
+def test_tiles_and_maps_on_disk_give_the_bits_of_one_tile(name, intersector, tmp_path, monkeypatch):
+    scene = load_scene(DEFAULT_SCENES_DIR / name / "scene.toml")
+    entrant = resolve(intersector)
+    whole = run_scene(scene, entrant, tmp_path / "whole" / name)
+    monkeypatch.setattr(harness.run, "ON_DISK_PIXELS", 0)
+    tiled = run_scene(scene, entrant, tmp_path / "tiled" / name, tile_pixels=scene.camera.width * TILE_ROWS)
+    where = f"scene {name}, {intersector}, tiles of {TILE_ROWS} rows"
+    assert isinstance(tiled.maps, SceneMaps) and tiled.maps.on_disk and not whole.maps.on_disk, where
+    for field in ("status", "verdict", "metrics", "diagnoses", "examples", "thresholds", "precision"):
+        assert repr(getattr(tiled, field)) == repr(getattr(whole, field)), (where, field)
+    assert sorted(tiled.maps) == sorted(whole.maps), where
+    for key in whole.maps:
+        assert same_value(tiled.maps[key], whole.maps[key]), (where, key)
+    if (name, intersector) == ("far_small_sphere", "naive-f32"):
+        rows = {e["row"] // TILE_ROWS for e in whole.examples}
+        assert len(rows) > 1, f"{where}: examples from more than one tile"
+    figures = [write_scene_figures(tmp_path / side / name / "report", result) for side, result in
+               (("whole", whole), ("tiled", tiled))]
+    assert repr(figures[1].files) == repr(figures[0].files) and repr(figures[1].extra) == repr(figures[0].extra)
+    written = [files(tmp_path / side / name) for side in ("whole", "tiled")]
+    assert len(list((tmp_path / "tiled" / name).glob(".maps-*"))) == 1, f"{where}: custom.exr's planes left"
+    assert written[1].keys() == written[0].keys(), where
+    for path in written[0]:
+        assert written[1][path] == written[0][path], (where, str(path))
+
+
+def test_a_monte_carlo_scene_is_one_tile(tmp_path):
+    """Its estimate draws whole-image passes: asked for tiles, it is judged whole all the same."""
+    scene = load_scene(DEFAULT_SCENES_DIR / "glass_ball" / "scene.toml")
+    entrant = resolve("rtg-f32")
+    whole = run_scene(scene, entrant, tmp_path / "whole")
+    tiled = run_scene(scene, entrant, tmp_path / "tiled", tile_pixels=scene.camera.width * TILE_ROWS)
+    assert repr(tiled.metrics) == repr(whole.metrics)
+    assert (tmp_path / "tiled" / "custom.exr").read_bytes() == (tmp_path / "whole" / "custom.exr").read_bytes()
+
+
+def test_maps_on_disk_read_as_written_and_leave_with_the_maps(tmp_path):
+    """Filled in rows out of order, read back as one array (a read-only memory map), set values kept in
+    memory; the private folder goes when the maps are dropped, and a pickled copy is a plain dict."""
+    import gc
+    import pickle
+
+    maps = SceneMaps(tmp_path)
+    values = np.arange(30, dtype=np.int16).reshape(10, 3)
+    maps.fill("a", slice(5, 10), values[5:], 10)
+    maps.fill("a", slice(0, 5), values[:5], 10)
+    maps.put("b", {"x": 1})
+    assert maps.on_disk and sorted(maps) == ["a", "b"] and len(maps) == 2
+    got = maps["a"]
+    assert got.dtype == np.int16 and np.array_equal(got, values) and not got.flags.writeable
+    copy = pickle.loads(pickle.dumps(maps))
+    assert type(copy) is dict and np.array_equal(copy["a"], values) and copy["b"] == {"x": 1}
+    folder = next(tmp_path.iterdir())
+    del got, maps
+    gc.collect()
+    assert not folder.exists()
