@@ -395,5 +395,6 @@ def test_pixel_means_past_float64_range_are_inf():
     reference = np.zeros((2, 1, 3))
     custom = np.zeros((2, 1, 3))
     custom[:, 0, 0] = 1e308
-    result = compare_images(custom, reference, hit_disagree=np.zeros((2, 1), bool), abs_tol=1, rel_tol=1)
+    with np.errstate(over="ignore"):  # the squares (rmse) overflow as they should
+        result = compare_images(custom, reference, hit_disagree=np.zeros((2, 1), bool), abs_tol=1, rel_tol=1)
     assert result.metrics["abs_err_mean"] == np.inf and result.metrics["abs_err_max"] == 1e308
