@@ -191,14 +191,14 @@ class Fanout:
         ``run_dir / scene.name``, on the cluster: the results yielded one at a time in the scenes' order, so
         that the caller holds one scene's maps at a time (:mod:`harness.suite`)."""
         from harness.run import run_scene, scene_expectation
-        from harness.store import load_reference, reference_path
+        from harness.store import open_reference, reference_path
 
         entrant = (intersector.name, intersector.precision, self.limits)
         results: list[SceneResult | None] = [None] * len(scenes)
         futures, remote = [], []
         for k, (scene, expectation) in enumerate(zip(scenes, expectations)):
             try:
-                load_reference(scene)  # a reference that cannot be judged: its error record, on the client
+                open_reference(scene)  # a reference that cannot be judged: its error record, on the client
             except ReferenceStoreError:
                 results[k] = run_scene(scene, intersector, run_dir / scene.name, expectation=expectation)
                 continue

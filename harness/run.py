@@ -17,6 +17,7 @@ from harness import gate
 from harness.blocks import blocks
 from harness.compare.hits import REFERENCE_WRONG, HitTally, check_reference_trust, compare_hits
 from harness.compare.images import ImageTally, compare_images
+from harness.compare.metrics import exposure_options, lit_luminance
 from harness.compare.reach import exact_sphere_errors, limits_from_errors
 from harness.compare.sampled import Patches, sample_tiles, sampled_metrics
 from harness.compare.stats import convergence_slope, expected_slope, z_test
@@ -31,12 +32,11 @@ from harness.oracle.exact import CHUNK
 from harness.plan import plan_scene
 from harness.project import Expectation
 from harness.rays import primary_rays, primary_rays_at
-from harness.records import Hits, Render, Surface
 from harness.results import ERROR, SceneResult, status_of
 from harness.scene import REFERENCE_PEER, OutOfReach, Scene
 from harness.scene_file import expect_reason
 from harness.scene_maps import ON_DISK_PIXELS, SceneMaps
-from harness.store import load_reference, reference_path, render_channels, write_channels
+from harness.store import open_reference, reference_path, render_channels, write_rows
 
 
 TILE_PIXELS = 1 << 20
@@ -60,7 +60,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     clock = StageClock()
     try:
         with clock("reference"):
-            reference, provenance = load_reference(scene)
+            reference, provenance = open_reference(scene)  # checked whole, read a tile at a time
     except ReferenceStoreError as e:
         return _reference_error(scene, intersector, intersector.precision or "f32", e)
     plan = plan_scene(scene)
@@ -72,7 +72,10 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     maps, planes = SceneMaps(on_disk), SceneMaps(on_disk)  # the report's maps; custom.exr's float32 planes
     log, trace_rng = TraceLog.for_image(scene, height * width), np.random.default_rng([TRACE_SEED])
     hit_tally, image_tally, peer_errors = HitTally(), ImageTally(), {}
-    patches = Patches(sample_tiles(height, width)) if deterministic_shading else None
+    sample = sample_tiles(height, width)
+    # The sampled pixels of both images, and the luminance of the whole reference FLIP's exposures come from.
+    patches, reference_patches = Patches(sample), Patches(sample)
+    luminance = np.empty(shape, np.float32) if deterministic_shading and not sample.whole else None
     # Which spheres are mirrors or glass, by sphere index (the last entry: a miss).
     specular_sphere = np.isin(np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"]),
                               ("mirror", "dielectric"))
@@ -86,7 +89,8 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         if precision is None:
             precision, spp = intersector.precision_of(custom.hits.t_param), custom.spp
             thresholds = scene.gates[precision]
-        mitsuba = _reference_rows(reference, rows, ray_rows)
+        with clock("reference"):
+            mitsuba = reference.rows(rows)
         with clock("compare"):
             hits = compare_hits(scene, rays, custom, mitsuba, precision=precision, thresholds=thresholds,
                                 clock=clock, first_ray=ray_rows.start)
@@ -119,6 +123,9 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
                                         reference_wrong=ray_class == REFERENCE_WRONG)
                 image_tally.join(pixels.tally)
                 patches.fill(rows, custom.radiance)
+                reference_patches.fill(rows, mitsuba.radiance)
+                if luminance is not None:
+                    luminance[rows] = lit_luminance(mitsuba.radiance)
             for key, values in (("custom", custom.radiance), ("reference", mitsuba.radiance),
                                 ("abs_err", pixels.abs_err), ("over_tolerance", pixels.over_tolerance)):
                 maps.fill(key, rows, values, height)
@@ -162,31 +169,34 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     if deterministic_shading:
         metrics["shading"] = image_tally.metrics()
         with clock("compare"):
-            metrics["image metrics"] = image_metrics(patches, reference.radiance, plan, sample=patches.sample)
+            metrics["image metrics"] = image_metrics(patches, reference_patches, plan, sample=sample,
+                                                     flip_options=lambda: exposure_options(luminance))
+        del luminance
     elif sampled:
         # One tile: rays, custom and mitsuba are the whole image's.
         clock.start("compare")
         maps.put("custom", custom.radiance)
-        maps.put("reference", reference.radiance)
-        metrics["monte_carlo"], p_value, alpha_pixel = _monte_carlo_stage(custom, reference, thresholds["mc_alpha"])
+        maps.put("reference", mitsuba.radiance)
+        metrics["monte_carlo"], p_value, alpha_pixel = _monte_carlo_stage(custom, mitsuba, thresholds["mc_alpha"])
         maps.put("p_value", p_value)
         maps.put("alpha_pixel", alpha_pixel)
         with clock("convergence"):
-            slopes, convergence = _convergence(scene, renderer, rays, custom, reference, provenance)
+            slopes, convergence = _convergence(scene, renderer, rays, custom, mitsuba, provenance)
         maps.put("convergence", convergence)
         metrics["monte_carlo"].update(slopes)
-        metrics["image metrics"] = image_metrics(custom.radiance, reference.radiance, plan)
+        metrics["image metrics"] = image_metrics(custom.radiance, mitsuba.radiance, plan)
         clock.stop()
     verdict = gate.evaluate({k: v for stage in metrics.values() for k, v in stage.items()}, thresholds, precision,
                             reasons)
 
-    # The last tile's rays, renders and judgement, and the whole reference, leave memory before custom.exr's
-    # float32 planes are read back.
-    del rays, custom, mitsuba, hits, reference
+    # The last tile's rays, renders and judgement leave memory before custom.exr's float32 planes are read back.
+    del rays, custom, mitsuba, hits
     with clock("report"):
         out_dir.mkdir(parents=True, exist_ok=True)
-        write_channels(out_dir / "custom.exr", {name: planes[name] for name in planes},
-                       {"intersector": intersector.name, "spp": str(spp)})
+        # Read back a tile of rows at a time (each lookup maps the plane's file afresh: harness.scene_maps).
+        write_rows(out_dir / "custom.exr", list(planes), shape,
+                   lambda rows: {name: planes[name][rows] for name in planes},
+                   {"intersector": intersector.name, "spp": str(spp)})
         del planes
         shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
     return SceneResult(
@@ -196,18 +206,6 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples,
         intersector=intersector.name,
         expectation=expectation.record() if expectation else scene_expectation(scene, intersector), maps=maps)
-
-
-def _reference_rows(reference: Render, rows: slice, ray_rows: slice) -> Render:
-    """The stored reference at image rows ``rows`` (its per-ray arrays at ``ray_rows``): views, no copies."""
-    def part(values, s):
-        return None if values is None else values[s]
-
-    surface = reference.surface
-    return Render(Hits(reference.hits.t_param[ray_rows], reference.hits.index[ray_rows],
-                       part(reference.hits.n_world, ray_rows)),
-                  None if surface is None else Surface(part(surface.p_world, ray_rows), part(surface.n_world, ray_rows)),
-                  part(reference.radiance, rows), part(reference.variance, rows), reference.spp)
 
 
 def scene_expectation(scene: Scene, intersector: Intersector) -> dict | None:
@@ -384,11 +382,11 @@ IMAGE_METRICS = {"deterministic": ("abs", "rel", "rmse", "psnr", "flip", "ciede2
 """Registry metrics each kind of shading stage shows (reported, not gated)."""
 
 
-def image_metrics(custom, reference: np.ndarray, plan, sample=None) -> dict[str, float]:
+def image_metrics(custom, reference, plan, sample=None, flip_options=None) -> dict[str, float]:
     """The stage's :data:`IMAGE_METRICS`, on a bounded sample of a large image (:mod:`harness.compare.sampled`;
-    ``custom``: the image, or its :class:`~harness.compare.sampled.Patches` of ``sample``), and
-    ``measured_pixels``: how many pixels they cover."""
+    ``custom``, ``reference``: the images, or their :class:`~harness.compare.sampled.Patches` of ``sample``
+    with ``flip_options``), and ``measured_pixels``: how many pixels they cover."""
     names = IMAGE_METRICS["monte_carlo" if plan.has("monte_carlo") else "deterministic"]
-    values, sample = sampled_metrics(names, custom, reference, sample=sample)
+    values, sample = sampled_metrics(names, custom, reference, sample=sample, flip_options=flip_options)
     values["measured_pixels"] = sample.pixels
     return values

@@ -5,9 +5,9 @@ Small images keep their maps in memory. A large one keeps each map in a ``.npy``
 beside the scene's outputs (:data:`ON_DISK_PIXELS`): a tile's rows are written through a memory map that is
 closed again at once, so that the written pages leave the process, and a reader gets a fresh read-only memory
 map of the file on every access, so that the report holds the maps it is drawing, and of those the pages it
-touched, not every map (at 4096 x 4096 the maps are about 115 bytes a pixel, 1.9 GB). The folder goes when the maps are dropped (the
-run drops them once the scene's figures are written, :mod:`harness.suite`), and with the process at the
-latest.
+touched, not every map (at 4096 x 4096 the maps are about 115 bytes a pixel, 1.9 GB). The folder goes when the
+maps are dropped (the run drops them once the scene's figures are written, :mod:`harness.suite`), and with the
+process at the latest.
 
 Values that are not per-pixel arrays (the traced rays' records, a Monte Carlo scene's convergence series) are
 kept in memory either way.

@@ -11,7 +11,8 @@ attributes ``harness.<key>`` in the header: Mitsuba version, variant,
 integrator, the layers, spp, seed, the scene's content hash, Mitsuba's
 convergence study (Monte Carlo scenes) and the harness version.
 
-A stored reference is checked when it is loaded (:func:`load_reference`), so
+A stored reference is checked when it is opened (:func:`open_reference`, which reads it a tile of rows
+at a time; :func:`load_reference` reads it whole), so
 that a corrupt or edited file is refused with one line naming the file and the
 layer or header key, never judged: every layer the scene's stages need,
 finite radiance and variance (an infinite reference pixel would accept any
@@ -36,9 +37,11 @@ import tempfile
 import time
 from pathlib import Path
 
+import Imath
 import numpy as np
 import OpenEXR
 
+from harness.blocks import blocks
 from harness.errors import MissingReference, ReferenceStoreError, StaleReference
 from harness.estimators import ladder
 from harness.plan import plan_scene
@@ -109,7 +112,9 @@ def remove_stale_temp_files(folder: str | Path, name: str = REFERENCE_NAME) -> l
 
 # --- writing -------------------------------------------------------------------------------------------
 
-def _channels(render: Render, shape: tuple[int, int]) -> dict[str, np.ndarray]:
+def render_channels(render: Render, shape: tuple[int, int]) -> dict[str, np.ndarray]:
+    """The float32 planes (``shape``) that :func:`write_render` writes of ``render``, by channel name: of a
+    tile of image rows as of a whole image."""
     height, width = shape
 
     def plane(values: np.ndarray) -> np.ndarray:
@@ -130,33 +135,66 @@ def _channels(render: Render, shape: tuple[int, int]) -> dict[str, np.ndarray]:
     return channels
 
 
-def render_channels(render: Render, shape: tuple[int, int]) -> dict[str, np.ndarray]:
-    """The float32 planes (``shape``) that :func:`write_render` writes of ``render``, by channel name: of a
-    tile of image rows as of a whole image."""
-    return _channels(render, shape)
-
-
 def write_render(path: str | Path, render: Render, shape: tuple[int, int],
                  provenance: dict[str, str] | None = None) -> None:
     """Write ``render`` to ``path`` via a temporary file in the same folder and
     a rename, so a reader never sees a half-written file. Stale temporary files
     of earlier writes of ``path`` are removed first."""
-    write_channels(path, _channels(render, shape), provenance)
+    write_channels(path, render_channels(render, shape), provenance)
 
 
 def write_channels(path: str | Path, channels: dict[str, np.ndarray], provenance: dict[str, str] | None = None) -> None:
-    """:func:`write_render` of a render given as its :func:`render_channels` (a tiled run's, joined)."""
-    path = Path(path)
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    header.update({_PREFIX + k: str(v) for k, v in (provenance or {}).items()})
+    """:func:`write_render` of a render given as its :func:`render_channels`."""
+    shape = next(iter(channels.values())).shape
+    write_rows(path, list(channels), shape, lambda rows: {name: plane[rows] for name, plane in channels.items()},
+               provenance)
 
+
+WRITE_ROWS_PIXELS = 1 << 20
+"""Pixels of the rows :func:`write_rows` asks for and writes at a time."""
+
+_SCANLINES = hasattr(OpenEXR, "OutputFile") and hasattr(OpenEXR, "InputFile")
+"""Whether the bindings still have their scanline-range files (deprecated since OpenEXR 3.3's ``File`` API,
+which reads and writes whole images only): where they are gone, a reference is read and written whole."""
+
+
+def write_rows(path: str | Path, names: list[str], shape: tuple[int, int], rows_of,
+               provenance: dict[str, str] | None = None) -> None:
+    """Write an EXR of the float32 channels ``names`` of ``shape`` (ZIP-compressed scanlines, ``provenance``
+    as ``harness.<key>`` string attributes) to ``path`` via a temporary file in the same folder and a rename,
+    so that a reader never sees a half-written file; ``rows_of(rows)``: ``{name: (rows, width) plane}`` of
+    image rows ``rows``, asked for :data:`WRITE_ROWS_PIXELS` at a time, so that only those rows are held.
+    Stale temporary files of earlier writes of ``path`` are removed first."""
+    path = Path(path)
+    height, width = shape
     path.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temps(path.parent, path.name)  # those of a killed write (harness.outputs.TEMP_MARK)
     fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=".tmp", dir=path.parent)
     os.close(fd)
+    attributes = {_PREFIX + k: str(v) for k, v in (provenance or {}).items()}
+    tiles = blocks(height, block=max(1, WRITE_ROWS_PIXELS // max(width, 1)))
     try:
-        with OpenEXR.File(header, channels) as f:
-            f.write(tmp)
+        if _SCANLINES:
+            header = OpenEXR.Header(width, height)
+            header["compression"] = Imath.Compression(Imath.Compression.ZIP_COMPRESSION)
+            header["channels"] = {name: Imath.Channel(_FLOAT) for name in names}
+            header.update({k: v.encode() for k, v in attributes.items()})
+            out = OpenEXR.OutputFile(tmp, header)
+            try:
+                for rows in tiles:
+                    planes = rows_of(rows)
+                    out.writePixels({name: np.ascontiguousarray(planes[name], dtype=np.float32).tobytes()
+                                     for name in names}, rows.stop - rows.start)
+            finally:
+                out.close()
+        else:
+            parts = [rows_of(rows) for rows in tiles]
+            channels = {name: np.ascontiguousarray(np.concatenate([p[name] for p in parts]), dtype=np.float32)
+                        for name in names}
+            del parts
+            with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+                               **attributes}, channels) as f:
+                f.write(tmp)
         os.chmod(tmp, 0o644)  # mkstemp makes it private; a reference is shared data
         os.replace(tmp, path)
     except BaseException:
@@ -168,6 +206,37 @@ def write_channels(path: str | Path, channels: dict[str, np.ndarray], provenance
 
 def _read_exr(path: Path, fix: str) -> tuple[dict[str, str], dict[str, np.ndarray]]:
     """The provenance and the channels of the EXR at ``path``, which must be a regular file."""
+    _regular_file(path, fix)
+    try:
+        with OpenEXR.File(str(path), separate_channels=True) as f:
+            # Copy out before the file closes: the bindings clear their dicts on close.
+            header = dict(f.header())
+            # The pixels are arrays that own their data (no copy needed: the closing file keeps no hold on them).
+            channels = {name: c.pixels for name, c in f.channels().items()}
+    except Exception as e:
+        raise ReferenceStoreError(path, f"unreadable EXR ({e})", fix) from None
+    return _provenance(header), channels
+
+
+def _read_header(path: Path, fix: str) -> tuple[dict[str, str], list[str], tuple[int, int] | None]:
+    """The provenance, the channel names and the ``(height, width)`` of the EXR at ``path`` (a regular file),
+    its pixels not read (None: no channels)."""
+    _regular_file(path, fix)
+    try:
+        with OpenEXR.File(str(path), header_only=True) as f:
+            header = dict(f.header())
+    except Exception as e:
+        raise ReferenceStoreError(path, f"unreadable EXR ({e})", fix) from None
+    names = [c.name for c in header.get("channels", [])]
+    (x0, y0), (x1, y1) = header["dataWindow"]
+    return _provenance(header), names, ((int(y1 - y0) + 1, int(x1 - x0) + 1) if names else None)
+
+
+def _provenance(header: dict) -> dict[str, str]:
+    return {k[len(_PREFIX):]: str(v) for k, v in header.items() if str(k).startswith(_PREFIX)}
+
+
+def _regular_file(path: Path, fix: str) -> None:
     try:
         mode = os.stat(path).st_mode
     except FileNotFoundError:
@@ -181,16 +250,6 @@ def _read_exr(path: Path, fix: str) -> tuple[dict[str, str], dict[str, np.ndarra
         raise ReferenceStoreError(path, "unreadable reference: is a directory", fix)
     if not stat.S_ISREG(mode):
         raise ReferenceStoreError(path, "unreadable reference: not a regular file", fix)
-    try:
-        with OpenEXR.File(str(path), separate_channels=True) as f:
-            # Copy out before the file closes: the bindings clear their dicts on close.
-            header = dict(f.header())
-            # The pixels are arrays that own their data (no copy needed: the closing file keeps no hold on them).
-            channels = {name: c.pixels for name, c in f.channels().items()}
-    except Exception as e:
-        raise ReferenceStoreError(path, f"unreadable EXR ({e})", fix) from None
-    provenance = {k[len(_PREFIX):]: str(v) for k, v in header.items() if str(k).startswith(_PREFIX)}
-    return provenance, channels
 
 
 def _require(path: Path, channels: dict, groups, why: str, fix: str) -> None:
@@ -243,42 +302,88 @@ def read_render(path: str | Path) -> tuple[Render, dict[str, str], tuple[int, in
     return _render_of(channels, spp), provenance, shape
 
 
-def load_reference(scene: Scene) -> tuple[Render, dict[str, str]]:
-    """The stored reference of ``scene``, checked against the scene: present,
-    readable, complete, of the right size, rendered from this scene content,
-    and holding values a reference can hold (:func:`check_content`). Stale
-    temporary files of killed writes in the scene's folder are removed first."""
+READ_ROWS_PIXELS = 1 << 20
+"""Pixels of the rows :func:`open_reference` checks at a time: its planes are a tile's, whatever the image."""
+
+
+class ReferenceRows:
+    """A stored reference that :func:`open_reference` checked, read a tile of image rows at a time: each tile's
+    scanlines decoded once for every channel it needs (OpenEXR's ``InputFile.channels``), the hit points left
+    out (the judge reads only the normals)."""
+
+    def __init__(self, path: Path, names: list[str], shape: tuple[int, int], spp: int, fix: str):
+        self.path, self.shape, self.spp, self.fix = path, shape, spp, fix
+        self.names = [n for n in names if n in _LOADED]
+
+    def planes(self, rows: slice, names: list[str] | None = None) -> dict[str, np.ndarray]:
+        """The float32 planes ``(rows, width)`` of ``names`` (default: every channel a judge reads) at ``rows``."""
+        names = self.names if names is None else names
+        count = rows.stop - rows.start
+        if count <= 0:
+            return {name: np.empty((0, self.shape[1]), np.float32) for name in names}
+        if not _SCANLINES:
+            channels = _read_exr(self.path, self.fix)[1]
+            return {name: np.asarray(channels[name], dtype=np.float32)[rows] for name in names}
+        try:
+            data = OpenEXR.InputFile(str(self.path)).channels(names, _FLOAT, rows.start, rows.stop - 1)
+        except Exception as e:
+            raise ReferenceStoreError(self.path, f"unreadable EXR ({e})", self.fix) from None
+        return {name: np.frombuffer(plane, np.float32).reshape(count, self.shape[1])
+                for name, plane in zip(names, data)}
+
+    def rows(self, rows: slice) -> Render:
+        """The reference at image rows ``rows`` (its per-ray arrays those rows' pixels)."""
+        return _render_of(self.planes(rows), self.spp, points=False)
+
+
+_LOADED = tuple(n for n in LAYERS["hits"] if not n.startswith("hit.P.")) + LAYERS["rgb"] + LAYERS["variance"]
+"""The channels a loaded reference keeps (its hit points are not read: the judge reads only normals)."""
+_FLOAT = Imath.PixelType(Imath.PixelType.FLOAT)
+
+
+def open_reference(scene: Scene) -> tuple[ReferenceRows, dict[str, str]]:
+    """The stored reference of ``scene``, checked against the scene: present, readable, complete, of the
+    right size, rendered from this scene content, and holding values a reference can hold
+    (:func:`check_content`, tile by tile with the whole file's counts and first positions), as a reader of
+    row tiles, and its provenance. Stale temporary files of killed writes in the scene's folder are removed
+    first."""
     path = reference_path(scene)
     fix = f"run `{refresh_command(scene)}`"
     remove_stale_temp_files(path.parent, path.name)
-    provenance, channels = _read_exr(path, fix)
+    provenance, names, shape = _read_header(path, fix)
     missing = [k for k in PROVENANCE_KEYS if k not in provenance]
     if missing:
         raise ReferenceStoreError(path, f"header lacks provenance {', '.join(missing)}", fix)
-    if channels:
-        height, width = next(iter(channels.values())).shape
-        if (height, width) != (scene.camera.height, scene.camera.width):
-            raise StaleReference(path, f"resolution {width}x{height} differs from the scene's "
-                                       f"{scene.camera.width}x{scene.camera.height}", fix)
+    if shape is not None and shape != (scene.camera.height, scene.camera.width):
+        raise StaleReference(path, f"resolution {shape[1]}x{shape[0]} differs from the scene's "
+                                   f"{scene.camera.width}x{scene.camera.height}", fix)
     if provenance["scene_hash"] != scene.content_hash:
         raise StaleReference(path, "stale: the scene changed since the reference was rendered", fix)
-    check_content(path, channels, provenance, scene, fix)
-    return _render_of(channels, int(provenance["spp"]), points=False), provenance
+    content = _Content(path, scene, fix)
+    content.require(names)
+    reader = ReferenceRows(path, names, (scene.camera.height, scene.camera.width), 1, fix)
+    checked = [n for n in names if n in _CHECKED]
+    for rows in blocks(scene.camera.height, block=max(1, READ_ROWS_PIXELS // scene.camera.width)):
+        content.add(reader.planes(rows, checked), rows.start)
+    content.finish(provenance)
+    reader.spp = int(provenance["spp"])
+    return reader, provenance
+
+
+def load_reference(scene: Scene) -> tuple[Render, dict[str, str]]:
+    """:func:`open_reference`'s reference read whole."""
+    reader, provenance = open_reference(scene)
+    return reader.rows(slice(0, scene.camera.height)), provenance
 
 
 def check_reference(path: str | Path, render: Render, provenance: dict[str, str], scene: Scene, fix: str) -> None:
     """:func:`check_content` of a reference before it is stored (``harness reference``), so that what Mitsuba
     rendered is refused as a stored one would be."""
     shape = (scene.camera.height, scene.camera.width)
-    check_content(Path(path), _channels(render, shape), provenance, scene, fix)
+    check_content(Path(path), render_channels(render, shape), provenance, scene, fix)
 
 
 # --- what a reference may hold ---------------------------------------------------------------------------
-
-def _first(bad: np.ndarray) -> str:
-    row, col = divmod(int(np.flatnonzero(bad)[0]), bad.shape[1])
-    return f"row {row}, col {col}"
-
 
 def _integer(path: Path, provenance: dict, key: str, minimum: int, fix: str, default: str | None = None) -> int:
     text = provenance.get(key, default)
@@ -299,40 +404,79 @@ def check_content(path: Path, channels: dict[str, np.ndarray], provenance: dict[
     finite and > 0, a miss whose ``t`` is not inf, a non-finite hit point or normal, or Monte Carlo metadata
     (``harness.spp``, ``harness.convergence``) other than the scene's. These are what :mod:`harness.store`
     and Mitsuba write; anything else is a corrupt or edited file that would otherwise be judged."""
-    plan = plan_scene(scene)
-    groups = ["hits"] + (["rgb"] if plan.has("shading") else []) + (["variance"] if plan.has("monte_carlo") else [])
-    _require(path, channels, groups, f"the scene's stages: {' '.join(plan.stages)}", fix)
-    spheres = len(scene.spheres)
-    index = np.asarray(channels["hit.index"], dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        bad = ~np.isfinite(index) | (index != np.round(index)) | (index < -1) | (index > spheres - 1)
-    if bad.any():
-        value = index.reshape(-1)[np.flatnonzero(bad)[0]]
-        raise ReferenceStoreError(path, f"hit.index: {int(bad.sum())} pixels hold a value that is not a sphere "
-                                        f"index (first {value:g} at {_first(bad)}): an integer in -1..{spheres - 1} "
-                                        f"(-1 a miss; the scene has {spheres} spheres)", fix)
-    hit = index >= 0
-    t = np.asarray(channels["hit.t"], dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        bad = hit & ~(np.isfinite(t) & (t > 0))
-    if bad.any():
-        raise ReferenceStoreError(path, f"hit.t: {int(bad.sum())} hits have a t that is not finite and > 0 (first "
-                                        f"{t[bad][0]:g} at {_first(bad)})", fix)
-    bad = ~hit & (t != np.inf)
-    if bad.any():
-        raise ReferenceStoreError(path, f"hit.t: {int(bad.sum())} misses have a t other than inf (first "
-                                        f"{t[bad][0]:g} at {_first(bad)})", fix)
-    for name in LAYERS["hits"][2:] + LAYERS["rgb"] + LAYERS["variance"]:
-        if name not in channels:
-            continue
-        values = np.asarray(channels[name], dtype=np.float64)
+    content = _Content(path, scene, fix)
+    content.require(channels)
+    content.add(channels, 0)
+    content.finish(provenance)
+
+
+_CHECKED = LAYERS["hits"] + LAYERS["rgb"] + LAYERS["variance"]
+
+
+class _Content:
+    """:func:`check_content` over tiles of image rows: each check's count and first bad pixel (row-major) are
+    tallied over the tiles, and :meth:`finish` refuses the file on the first failing check in the order of
+    :func:`check_content`, with the whole file's count and first pixel."""
+
+    def __init__(self, path: Path, scene: Scene, fix: str):
+        self.path, self.fix, self.spheres = path, fix, len(scene.spheres)
+        self.plan = plan_scene(scene)
+        self.scene = scene
+        self.found: dict[str, list] = {}
+
+    def require(self, names) -> None:
+        plan = self.plan
+        groups = ["hits"] + (["rgb"] if plan.has("shading") else []) + (["variance"] if plan.has("monte_carlo")
+                                                                         else [])
+        _require(self.path, set(names), groups, f"the scene's stages: {' '.join(plan.stages)}", self.fix)
+
+    def _note(self, key: str, bad: np.ndarray, values: np.ndarray, first_row: int) -> None:
+        entry = self.found.setdefault(key, [0, None, None])
+        count = int(np.count_nonzero(bad))
+        entry[0] += count
+        if count and entry[1] is None:
+            k = int(np.flatnonzero(bad)[0])
+            row, col = divmod(k, bad.shape[1])
+            entry[1], entry[2] = f"row {row + first_row}, col {col}", values.reshape(-1)[k]
+
+    def add(self, channels: dict[str, np.ndarray], first_row: int) -> None:
+        """The planes of the image rows from ``first_row`` on."""
+        index = np.asarray(channels["hit.index"], dtype=np.float64)
         with np.errstate(invalid="ignore"):
-            bad = ~np.isfinite(values) | ((values < 0) if name.startswith("var.") else False)
-        if bad.any():
-            what = "NaN, infinite or negative" if name.startswith("var.") else "NaN or infinite"
-            raise ReferenceStoreError(path, f"{name}: {int(bad.sum())} pixels are {what} (first "
-                                            f"{values[bad][0]:g} at {_first(bad)})", fix)
-    _check_monte_carlo(path, provenance, scene, plan.has("monte_carlo"), fix)
+            bad = ~np.isfinite(index) | (index != np.round(index)) | (index < -1) | (index > self.spheres - 1)
+        self._note("hit.index", bad, index, first_row)
+        hit = index >= 0
+        t = np.asarray(channels["hit.t"], dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            self._note("hit.t hits", hit & ~(np.isfinite(t) & (t > 0)), t, first_row)
+        self._note("hit.t misses", ~hit & (t != np.inf), t, first_row)
+        for name in LAYERS["hits"][2:] + LAYERS["rgb"] + LAYERS["variance"]:
+            if name not in channels:
+                continue
+            values = np.asarray(channels[name], dtype=np.float64)
+            with np.errstate(invalid="ignore"):
+                bad = ~np.isfinite(values) | ((values < 0) if name.startswith("var.") else False)
+            self._note(name, bad, values, first_row)
+
+    def finish(self, provenance: dict[str, str]) -> None:
+        """Refuse the file on the first failing check (the order of :meth:`add`), then its Monte Carlo
+        metadata."""
+        for key, (count, where, value) in self.found.items():
+            if not count:
+                continue
+            if key == "hit.index":
+                message = (f"hit.index: {count} pixels hold a value that is not a sphere index (first {value:g} "
+                           f"at {where}): an integer in -1..{self.spheres - 1} (-1 a miss; the scene has "
+                           f"{self.spheres} spheres)")
+            elif key == "hit.t hits":
+                message = f"hit.t: {count} hits have a t that is not finite and > 0 (first {value:g} at {where})"
+            elif key == "hit.t misses":
+                message = f"hit.t: {count} misses have a t other than inf (first {value:g} at {where})"
+            else:
+                what = "NaN, infinite or negative" if key.startswith("var.") else "NaN or infinite"
+                message = f"{key}: {count} pixels are {what} (first {value:g} at {where})"
+            raise ReferenceStoreError(self.path, message, self.fix)
+        _check_monte_carlo(self.path, provenance, self.scene, self.plan.has("monte_carlo"), self.fix)
 
 
 def _check_monte_carlo(path: Path, provenance: dict[str, str], scene: Scene, sampled: bool, fix: str) -> None:

@@ -315,6 +315,7 @@ def killed(self, path):
     os.kill(os.getpid(), signal.SIGKILL)  # as if killed while the temporary file is being written
 
 OpenEXR.File.write = killed
+OpenEXR.OutputFile = lambda path, header: killed(None, path)  # the scanline writer, where the bindings have it
 n = 4
 write_render(sys.argv[1], Render(Hits(np.ones(n), np.zeros(n, dtype=np.int32)), Surface(np.zeros((n, 3)),
              np.zeros((n, 3))), None), (2, 2), {})
@@ -362,3 +363,32 @@ def test_what_mitsuba_renders_is_checked_before_it_is_stored(tmp_path, capsys, m
     errors = [x for x in err.splitlines() if x.startswith("error:")]
     assert code == 2 and len(errors) == 1 and "blinding" in errors[0], out + err
     assert sorted(p.name for p in scene_file.parent.iterdir()) == [SCENE_FILE]
+
+
+def _several(provenance, channels):
+    """Bad values in several tiles of 3 rows: a NaN index late, an index out of range early; a negative t on
+    a hit; a NaN normal in the last rows."""
+    hits = np.argwhere(channels["hit.index"] >= 0)
+    late, early = tuple(hits[-1]), tuple(hits[0])
+    channels["hit.index"][late] = np.nan
+    channels["hit.index"][early] = 7
+    channels["hit.t"][tuple(hits[len(hits) // 2])] = -1.0
+    channels["hit.N.Z"][late] = np.nan
+
+
+@pytest.mark.parametrize("change", [_several, _set("hit.t", -2.0), _set("R", np.inf, (0, 0)), _set("hit.N.X", np.nan)])
+def test_content_checked_in_tiles_says_what_a_whole_check_says(tmp_path, monkeypatch, change):
+    """open_reference checks a reference a few rows at a time (store.READ_ROWS_PIXELS), tallying each check's
+    count and first pixel over the tiles: its message is the one check_content gives on the whole file."""
+    reference = _copy(tmp_path, SHADED)
+    _edit(reference, change)
+    scene = load_scene(reference.parent / SCENE_FILE)
+    fix = f"run `{store.refresh_command(scene)}`"
+    provenance, channels = store._read_exr(reference, fix)
+    with pytest.raises(ReferenceStoreError) as whole:
+        store.check_content(reference, channels, provenance, scene, fix)
+    monkeypatch.setattr(store, "READ_ROWS_PIXELS", scene.camera.width * 3)
+    with pytest.raises(ReferenceStoreError) as tiled:
+        store.open_reference(scene)
+    assert str(tiled.value) == str(whole.value)
+    assert "hit.index: 2 pixels" in str(tiled.value) or change is not _several

@@ -296,6 +296,12 @@ def lit_exposure_options(reference: np.ndarray, tonemapper: str = "aces") -> dic
     so that parts of an image (:mod:`harness.compare.sampled`) are seen at the whole image's exposures.
     ``ValueError`` for a (nearly) black reference. The luminance is computed in row blocks (per pixel, the
     same bits as :func:`flip_error`'s whole-image pass), so only it, float32, is whole."""
+    return exposure_options(lit_luminance(reference), tonemapper)
+
+
+def lit_luminance(reference: np.ndarray) -> np.ndarray:
+    """(H, W) float32: the luminance :func:`flip_error` sees of ``reference`` (H, W, 3), per pixel (so rows of
+    an image give those rows of the whole image's), computed in row blocks."""
     reference = np.asarray(reference)
     _prepare(reference[:0], reference[:0])  # its shape checks, on no pixels
     luminance = np.empty(reference.shape[:2], dtype=np.float32)
@@ -303,6 +309,11 @@ def lit_exposure_options(reference: np.ndarray, tonemapper: str = "aces") -> dic
         _, r, _ = _prepare(reference[rows], reference[rows])
         luminance[rows] = _luminance(np.ascontiguousarray(np.clip(r, 0.0, float(np.finfo(np.float32).max)),
                                                           dtype=np.float32))
+    return luminance
+
+
+def exposure_options(luminance: np.ndarray, tonemapper: str = "aces") -> dict[str, float | int]:
+    """:func:`lit_exposure_options` from the whole reference's :func:`lit_luminance`."""
     chosen = lit_exposures(_checked_lit(luminance), tonemapper.lower(), None)
     return {"start_exposure": chosen["startExposure"], "stop_exposure": chosen["stopExposure"],
             "num_exposures": chosen["numExposures"]}

@@ -100,19 +100,21 @@ class Patches:
         return self._tiles[key[0].start, key[1].start]
 
 
-def sampled_metrics(names, test: np.ndarray, reference: np.ndarray, *,
-                    sample: Sample | None = None) -> tuple[dict[str, float], Sample]:
+def sampled_metrics(names, test: np.ndarray, reference: np.ndarray, *, sample: Sample | None = None,
+                    flip_options=None) -> tuple[dict[str, float], Sample]:
     """The metrics ``names`` of ``test`` against ``reference`` ((H, W, 3) linear RGB; ``test`` may be the
-    :class:`Patches` of ``sample``) on ``sample`` (default: :func:`sample_tiles` of the image), as
-    ``{name: value}``, and the sample. A metric that refuses the
-    images (FLIP on an all-black reference without exposures) is NaN."""
-    height, width = reference.shape[:2]
-    sample = sample or sample_tiles(height, width)
+    :class:`Patches` of ``sample``, and so may ``reference`` where ``flip_options`` is given) on ``sample``
+    (default: :func:`sample_tiles` of the image), as ``{name: value}``, and the sample. ``flip_options()``:
+    FLIP's exposures for the whole reference (default: :func:`harness.compare.metrics.lit_exposure_options` of
+    ``reference``). A metric that refuses the images (FLIP on an all-black reference without exposures) is
+    NaN."""
+    sample = sample or sample_tiles(*reference.shape[:2])
+    flip_options = flip_options or (lambda: registry.lit_exposure_options(reference))
     values = {}
     for name in names:
         per_tile = []
         try:
-            options = registry.lit_exposure_options(reference) if name == "flip" and not sample.whole else {}
+            options = flip_options() if name == "flip" and not sample.whole else {}
             for top, left, h, w in sample.tiles:
                 per_tile.append(registry.compute(name, test[top:top + h, left:left + w],
                                                  reference[top:top + h, left:left + w], **options).value)
