@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from harness import __version__, gate
+from harness.blocks import blocks
 from harness.errors import InputError
 from harness.exit_codes import (  # noqa: F401  (the documented exit codes, importable from here too)
     EXIT_FAIL,
@@ -353,30 +354,56 @@ def check_evidence(result: SceneResult) -> dict[str, dict]:
     maps, out = result.maps, {}
     if "t_rel_err" in maps and "custom_index" in maps:
         width = maps["t_rel_err"].shape[-1]
-        rel = np.asarray(maps["t_rel_err"], dtype=np.float64).ravel()
-        index = np.asarray(maps["custom_index"]).ravel()
-        same = (index >= 0) & (index == np.asarray(maps["exact_index"]).ravel())
-        if same.any():
+        limit = result.thresholds.get("t_rel_err_p99_max")
+        worst, over, of = _Worst(), 0, 0
+        # A block of pixels at a time, each map looked up afresh (harness.scene_maps: read from its file).
+        for rows in blocks(np.size(maps["custom_index"])):
+            rel = np.asarray(maps["t_rel_err"], dtype=np.float64).reshape(-1)[rows]
+            index = np.asarray(maps["custom_index"]).reshape(-1)[rows]
+            same = (index >= 0) & (index == np.asarray(maps["exact_index"]).reshape(-1)[rows])
             rank = np.where(same, np.where(np.isfinite(rel), rel, np.inf), -1.0)  # non-finite: the worst
-            k = int(np.argmax(rank))
-            out["t_rel_err_max"] = {"pixel": list(divmod(k, width)), "value": float(rel[k])}
-            limit = result.thresholds.get("t_rel_err_p99_max")
+            worst.add(rank, rel, rows.start)
+            over += int(np.count_nonzero(rank > limit)) if limit is not None else 0
+            of += int(same.sum())
+        if of:
+            out["t_rel_err_max"] = {"pixel": list(divmod(worst.k, width)), "value": worst.value}
             if limit is not None:
-                out["t_rel_err_p99"] = {"over": int(np.count_nonzero(rank > limit)), "of": int(same.sum())}
-    over = maps.get("over_tolerance")
-    if over is not None and "abs_err" in maps:
-        secondary = maps.get("secondary_pixels")
-        for metric, mask in (("pixel_fail_fraction", over if secondary is None else over & ~secondary),
-                             ("secondary_fail_fraction", None if secondary is None else over & secondary)):
-            if mask is not None and mask.any():
-                err = np.nan_to_num(np.asarray(maps["abs_err"], dtype=np.float64), nan=np.inf)
-                k = int(np.argmax(np.where(mask, err, -1.0)))
-                out[metric] = {"pixel": list(divmod(k, mask.shape[1])), "value": float(err.flat[k])}
+                out["t_rel_err_p99"] = {"over": over, "of": of}
+    if maps.get("over_tolerance") is not None and "abs_err" in maps:
+        width = np.shape(maps["over_tolerance"])[1]
+        has_secondary = maps.get("secondary_pixels") is not None
+        found = {"pixel_fail_fraction": _Worst(), "secondary_fail_fraction": _Worst()}
+        for rows in blocks(np.size(maps["over_tolerance"])):
+            over = np.asarray(maps["over_tolerance"]).reshape(-1)[rows]
+            secondary = np.asarray(maps["secondary_pixels"]).reshape(-1)[rows] if has_secondary else None
+            err = np.nan_to_num(np.asarray(maps["abs_err"], dtype=np.float64).reshape(-1)[rows], nan=np.inf)
+            for metric, mask in (("pixel_fail_fraction", over if secondary is None else over & ~secondary),
+                                 ("secondary_fail_fraction", None if secondary is None else over & secondary)):
+                if mask is not None and mask.any():
+                    found[metric].add(np.where(mask, err, -1.0), err, rows.start)
+        for metric, worst in found.items():
+            if worst.k is not None:
+                out[metric] = {"pixel": list(divmod(worst.k, width)), "value": worst.value}
     if maps.get("p_value") is not None:
         p_value = np.asarray(maps["p_value"], dtype=np.float64)
         k = int(np.argmin(np.nan_to_num(p_value, nan=-1.0)))  # a NaN (a non-finite pixel) is the worst
         out["mc_fail_fraction"] = {"pixel": list(divmod(k, p_value.shape[1])), "value": float(p_value.flat[k])}
     return out
+
+
+class _Worst:
+    """The first pixel of the largest rank over blocks of pixels, as ``np.argmax`` of them all gives it."""
+
+    def __init__(self):
+        self.k, self.rank, self.value = None, -np.inf, None
+
+    def add(self, rank: np.ndarray, values: np.ndarray, start: int) -> None:
+        """``rank`` and ``values`` of the pixels from ``start`` on; a later block wins only with a larger rank."""
+        if rank.size == 0:
+            return
+        k = int(np.argmax(rank))
+        if self.k is None or rank[k] > self.rank:
+            self.k, self.rank, self.value = start + k, rank[k], float(values[k])
 
 
 def stiff_record(outcome: StiffOutcome) -> dict:

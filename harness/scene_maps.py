@@ -94,3 +94,31 @@ class SceneMaps(Mapping):
         # Pickled (a Dask worker's result) as the plain dict it reads as: the folder is this process's.
         return dict, ({key: np.array(value) if isinstance(value, np.memmap) else value
                        for key, value in self.items()},)
+
+
+class Rows:
+    """``maps[key]`` read a block of rows at a time, each block from a fresh look-up (on disk, a fresh memory
+    map), so that a map is paged in a block at a time and the block's pages leave with it: for writers that
+    walk a whole map in blocks (the viewer data, the sRGB images). ``rows[s]`` is a copy of rows ``s``;
+    ``reshape(-1)`` the same map, flat."""
+
+    def __init__(self, maps: Mapping, key: str, flat: bool = False):
+        self.maps, self.key, self.flat = maps, key, flat
+        values = np.asarray(maps[key])
+        self.dtype = values.dtype
+        self.shape = (values.size,) if flat else values.shape
+        self.size, self.ndim = values.size, len(self.shape)
+
+    def reshape(self, *shape) -> Rows:
+        if shape not in ((-1,), ((-1,),)):
+            raise ValueError(f"Rows.reshape: only (-1,), got {shape}")
+        return Rows(self.maps, self.key, flat=True)
+
+    def __getitem__(self, rows) -> np.ndarray:
+        values = np.asarray(self.maps[self.key])
+        return np.array((values.reshape(-1) if self.flat else values)[rows])
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        """The whole map (for what needs it whole: a payload built in memory)."""
+        values = np.asarray(self.maps[self.key], dtype=dtype)
+        return np.array(values.reshape(-1) if self.flat else values)

@@ -32,6 +32,7 @@ from harness.compare.hits import CLASSES  # noqa: E402
 from harness.compare.stats import ConvergenceFit, convergence_slope, expected_slope  # noqa: E402
 from harness.report import error_scale  # noqa: E402
 from harness.blocks import blocks  # noqa: E402
+from harness.scene_maps import Rows  # noqa: E402
 from harness.report.canvas import (  # noqa: E402
     BAR_WIDTH_PX,
     LEGEND_ROW_PX,
@@ -59,8 +60,8 @@ def write_srgb_png(path: Path, radiance: np.ndarray) -> None:
     """Linear radiance -> sRGB-encoded 8-bit PNG (IEC 61966-2-1 via colour-science).
     Values are clipped to [0, 1]; NaN shows as magenta so it cannot hide. Encoded a block of rows at a time
     (:mod:`harness.blocks`): the float64 temporaries of the encoding are a block's, the image's only
-    its 8-bit pixels."""
-    radiance = np.asarray(radiance)
+    its 8-bit pixels. ``radiance``: an array, or a map read a block at a time (:class:`harness.scene_maps.Rows`)."""
+    radiance = radiance if isinstance(radiance, Rows) else np.asarray(radiance)
     height, width = radiance.shape[:2]
     pixels = np.empty((height, width, 3), dtype=np.uint8)
     for rows in blocks(height, 3 * width):  # a block of values: the encoding makes many temporaries of them
@@ -189,15 +190,34 @@ def write_error_map(path: Path, values: np.ndarray, tolerance: float, label: str
     anchored on ``tolerance``, with its colour bar (the tolerance and the values of ``named`` marked by a black
     line and labelled), a legend of the colours off the scale, and the pixels of ``over`` (H, W, bool: those
     the judge fails) outlined. ``miss`` and ``other``: masks drawn in their special colours."""
-    values = np.asarray(values)
-    rgba = error_scale.error_rgba(values, tolerance, miss=miss, other=other)
+    rgba = error_scale.error_rgba(np.asarray(values), tolerance, miss=miss, other=other)
+    _draw_error_map(path, rgba, over, tolerance, label, named=named, title=title, with_miss=miss is not None,
+                    with_other=other is not None)
+
+
+def write_error_map_rows(path: Path, shape: tuple[int, int], rows_of, tolerance: float, label: str, *,
+                         named: dict[float, str] | None = None, title: str = "") -> None:
+    """:func:`write_error_map` of ``(values, miss, other, over)`` given a block of image rows at a time
+    (``rows_of(rows)``, ``over`` None where nothing is outlined), so that only the map's colours and its
+    outline mask are whole: the same file (a pixel's colour is its value's alone)."""
+    rgba = np.empty(tuple(shape) + (4,), dtype=np.uint8)
+    over = np.zeros(shape, dtype=bool)
+    for rows in blocks(shape[0], per_item=shape[1]):
+        values, miss, other, outlined = rows_of(rows)
+        rgba[rows] = error_scale.error_rgba(values, tolerance, miss=miss, other=other)
+        if outlined is not None:
+            over[rows] = outlined
+    _draw_error_map(path, rgba, over, tolerance, label, named=named, title=title, with_miss=True, with_other=True)
+
+
+def _draw_error_map(path: Path, rgba: np.ndarray, over: np.ndarray | None, tolerance: float, label: str, *,
+                    named: dict[float, str] | None, title: str, with_miss: bool, with_other: bool) -> None:
     cmap, norm = error_scale.colour_map(), error_scale.norm(tolerance)
     marks = {tolerance: "tolerance", **(named or {})}
-    keys = ["zero"] + (["miss"] if miss is not None else []) + (["other"] if other is not None else []) + [
-        "nonfinite", "over"]
+    keys = ["zero"] + (["miss"] if with_miss else []) + (["other"] if with_other else []) + ["nonfinite", "over"]
     entries = [(error_scale.SPECIAL[k], error_scale.SPECIAL_LABELS[k]) for k in keys]
     entries.append((error_scale.OUTLINE, "outline: fails its own test"))
-    layout = map_layout(values.shape[1], values.shape[0], title=bool(title),
+    layout = map_layout(rgba.shape[1], rgba.shape[0], title=bool(title),
                         min_height=max(text_width(label) + 2 * MARGIN_PX, len(entries) * LEGEND_ROW_PX))
     column_top, column_h = layout.column
     ticks = _marked_ticks(bar_ticks(norm, column_h, plain_number), marks)

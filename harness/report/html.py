@@ -19,6 +19,7 @@ import jinja2
 
 from harness import results as results_layer
 from harness.report import scene_page
+from harness.scene_maps import Rows
 from harness.report.figures import plot_convergence, write_pvalue_map, write_srgb_png
 from harness.report.index_figures import write_suite_chart, write_sweep_chart, write_thumbnails
 from harness.report.stability import write_stability
@@ -199,8 +200,8 @@ def _write_figures(scene_dir: Path, result: SceneResult) -> tuple[dict[str, str]
         return scene_dir / name
 
     if maps.get("custom") is not None:
-        write_srgb_png(out("custom_png", "custom.png"), maps["custom"])
-        write_srgb_png(out("reference_png", "reference.png"), maps["reference"])
+        write_srgb_png(out("custom_png", "custom.png"), Rows(maps, "custom"))
+        write_srgb_png(out("reference_png", "reference.png"), Rows(maps, "reference"))
     if "p_value" in maps:
         write_pvalue_map(out("p_value_png", "p_value.png"), maps["p_value"], maps["alpha_pixel"])
     if "convergence" in maps:

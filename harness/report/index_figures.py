@@ -139,11 +139,13 @@ def write_thumbnails(scene_dir: Path, maps: dict) -> dict[str, str]:
     names = {"thumb_custom": "thumb_custom.png", "thumb_reference": "thumb_reference.png",
              "thumb_diff": "thumb_diff.png"}
     if maps.get("custom") is not None and maps.get("reference") is not None:
-        custom, reference = np.asarray(maps["custom"]), np.asarray(maps["reference"])
-        for key, image in (("thumb_custom", custom), ("thumb_reference", reference)):
-            mean = _by_bands(shape, k, lambda rows: shrink_mean(np.asarray(image[rows], dtype=np.float64), k))
+        # Each band looks its images up afresh (on disk, a fresh memory map: harness.scene_maps), so that the
+        # pages of a band leave with it.
+        for key, side in (("thumb_custom", "custom"), ("thumb_reference", "reference")):
+            mean = _by_bands(shape, k, lambda rows: shrink_mean(np.asarray(maps[side][rows], dtype=np.float64), k))
             write_srgb_png(scene_dir / names[key], enlarge(mean, scale))
-        diff = _by_bands(shape, k, lambda rows: shrink_max(_difference(custom[rows], reference[rows]), k))
+        diff = _by_bands(shape, k, lambda rows: shrink_max(_difference(maps["custom"][rows], maps["reference"][rows]),
+                                                           k))
         _save(scene_dir / names["thumb_diff"], enlarge(difference_colours(diff), scale))
     else:
         for key, side in (("thumb_custom", "custom_index"), ("thumb_reference", "reference_index")):

@@ -18,7 +18,7 @@ import numpy as np
 
 from harness.compare.hits import CLASSES
 from harness.report import error_scale
-from harness.report.figures import CLASS_COLOURS, write_class_panels, write_error_map
+from harness.report.figures import CLASS_COLOURS, write_class_panels, write_error_map_rows
 from harness.report.pixels import (
     BITS,
     CRITERIA,
@@ -63,41 +63,58 @@ def check_rows(checks: list[dict]) -> list[dict]:
 
 
 def _error_maps(maps: dict, thresholds: dict) -> Iterator[dict]:
-    """The error maps this scene has: key, file, values, tolerance, masks, caption; one at a time, so that one
-    map's values and masks are held while it is drawn, not every map's."""
+    """The error maps this scene has: key, file, tolerance, caption, and ``rows_of(rows)``: the values and the
+    masks (miss, other, outlined) of a block of image rows, each map looked up afresh (on disk, a fresh memory
+    map: harness.scene_maps), so that a block's values and masks are held while a map is drawn, not an
+    image's."""
     shape = np.shape(maps["ray_class"])
-    c_index = np.asarray(maps["custom_index"]).reshape(shape)
-    e_index = np.asarray(maps["exact_index"]).reshape(shape)
-    r_index = np.asarray(maps["reference_index"]).reshape(shape)
+
+    def rows_of(key: str, rows: slice, dtype=None) -> np.ndarray:
+        return np.asarray(maps[key], dtype=dtype).reshape(shape)[rows]
+
+    def hits(rows: slice):
+        c_index, e_index = rows_of("custom_index", rows), rows_of("exact_index", rows)
+        same, both_miss = (c_index == e_index) & (e_index >= 0), (c_index < 0) & (e_index < 0)
+        return same, both_miss, ~same & ~both_miss
+
     if "abs_err" in maps:
         tol = thresholds["pixel_abs_tol"]
-        both_miss = (c_index < 0) & (r_index < 0) & (np.asarray(maps["abs_err"]) == 0)
-        yield {"key": "abs_err_png", "file": "abs_err.png", "values": maps["abs_err"], "tolerance": tol,
-               "miss": both_miss, "other": (c_index != r_index), "over": maps.get("over_tolerance"),
+
+        def radiance(rows: slice):
+            c_index, r_index = rows_of("custom_index", rows), rows_of("reference_index", rows)
+            abs_err = rows_of("abs_err", rows)
+            over = None if maps.get("over_tolerance") is None else rows_of("over_tolerance", rows)
+            return abs_err, (c_index < 0) & (r_index < 0) & (abs_err == 0), c_index != r_index, over
+
+        yield {"key": "abs_err_png", "file": "abs_err.png", "rows_of": radiance, "tolerance": tol,
                "label": "|custom - Mitsuba|, largest channel", "named": {},
                "caption": f"radiance error, log scale {number(tol / 1e3)} .. {number(tol * 1e3)} anchored on "
                           f"pixel_abs_tol = {number(tol)} (the black line); outlined: over the per-pixel "
                           f"tolerance pixel_abs_tol + pixel_rel_tol × |Mitsuba|; purple: the hits differ, "
                           f"the hit stage judges the pixel"}
-    same = (c_index == e_index) & (e_index >= 0)
     tol, ray_limit = thresholds["t_rel_err_p99_max"], thresholds["t_rel_err_max"]
-    t_err = np.where(same, maps["t_rel_err"], np.nan)
-    yield {"key": "t_rel_err_png", "file": "t_rel_err.png", "values": t_err, "tolerance": tol,
-           "miss": (c_index < 0) & (e_index < 0), "other": ~same & ~((c_index < 0) & (e_index < 0)),
-           "over": ~(t_err <= ray_limit) & same, "label": "relative t error against the exact root",
-           "named": {ray_limit: "max"} if ray_limit != tol else {},
+
+    def t_error(rows: slice):
+        same, both_miss, other = hits(rows)
+        t_err = np.where(same, rows_of("t_rel_err", rows), np.nan)
+        return t_err, both_miss, other, ~(t_err <= ray_limit) & same
+
+    yield {"key": "t_rel_err_png", "file": "t_rel_err.png", "rows_of": t_error, "tolerance": tol,
+           "label": "relative t error against the exact root", "named": {ray_limit: "max"} if ray_limit != tol else {},
            "caption": f"relative t error, log scale anchored on t_rel_err_p99_max = {number(tol)} (the limit "
                       f"of the 99th percentile); outlined: over t_rel_err_max = {number(ray_limit)}, a single "
                       f"ray's limit; purple: another sphere than the exact one"}
-    del t_err  # drawn: not held while the next map is made
     if maps.get("normal_err") is not None:
-        tol = thresholds["normal_err_max_rad"]
-        normal = np.asarray(maps["normal_err"], dtype=np.float64).reshape(shape)
-        yield {"key": "normal_err_png", "file": "normal_err.png", "values": np.where(same, normal, np.nan),
-               "tolerance": tol, "miss": (c_index < 0) & (e_index < 0),
-               "other": ~same & ~((c_index < 0) & (e_index < 0)), "over": ~(normal <= tol) & same,
+        normal_tol = thresholds["normal_err_max_rad"]
+
+        def normal(rows: slice):
+            same, both_miss, other = hits(rows)
+            angle = rows_of("normal_err", rows, np.float64)
+            return np.where(same, angle, np.nan), both_miss, other, ~(angle <= normal_tol) & same
+
+        yield {"key": "normal_err_png", "file": "normal_err.png", "rows_of": normal, "tolerance": normal_tol,
                "label": "angle to the exact normal (rad)", "named": {},
-               "caption": f"normal error, log scale anchored on normal_err_max_rad = {number(tol)} rad; "
+               "caption": f"normal error, log scale anchored on normal_err_max_rad = {number(normal_tol)} rad; "
                           f"outlined: over it; purple: another sphere than the exact one"}
 
 
@@ -111,8 +128,8 @@ def write_figures(scene_dir: Path, result: SceneResult, out) -> dict:
     size = height * width
     figures = []
     for spec in _error_maps(maps, thresholds):
-        write_error_map(out(spec["key"], spec["file"]), spec["values"], spec["tolerance"], spec["label"],
-                        miss=spec["miss"], other=spec["other"], over=spec["over"], named=spec["named"])
+        write_error_map_rows(out(spec["key"], spec["file"]), shape, spec["rows_of"], spec["tolerance"], spec["label"],
+                             named=spec["named"])
         figures.append({"key": spec["key"], "file": spec["file"], "caption": spec["caption"],
                         "tolerance": spec["tolerance"], "bottom": error_scale.scale_range(spec["tolerance"])[0],
                         "top": error_scale.scale_range(spec["tolerance"])[1]})

@@ -37,6 +37,7 @@ from harness.compare.hits import CLASSES
 from harness.records import LABELS
 from harness.blocks import blocks
 from harness.results import json_safe
+from harness.scene_maps import Rows
 
 GLOBAL = "HARNESS_VIEWER_DATA"
 FILE_NAME = "viewer_data.js"
@@ -63,7 +64,9 @@ def _narrowest(values: np.ndarray) -> np.dtype:
     if values.dtype.kind in "iu":
         if values.size == 0:
             return np.dtype("<i1")
-        low, high = int(values.min()), int(values.max())
+        flat = values.reshape(-1)
+        parts = [flat[rows] for rows in blocks(flat.size)]
+        low, high = min(int(p.min()) for p in parts if p.size), max(int(p.max()) for p in parts if p.size)
         for dtype in ("<i1", "<i2", "<i4"):
             info = np.iinfo(dtype)
             if info.min <= low and high <= info.max:
@@ -132,18 +135,20 @@ def _arrays(maps: dict, shape: tuple[int, int]) -> Iterator[tuple[str, np.ndarra
     """The arrays of ``maps`` the viewer knows that have the right size: ``(key, values, dtype)``, ``dtype``
     None for the narrowest exact type, float32 for :data:`DISPLAY`."""
     height, width = shape
+    # Each array read a block at a time, each block looked up afresh (harness.scene_maps.Rows): a map on disk
+    # is paged in a block at a time, not whole.
     for key in IMAGES:
         image = maps.get(key)
         if image is not None and np.shape(image) == (height, width, 3):
-            yield key, np.asarray(image), None
+            yield key, Rows(maps, key), None
     for key in PER_RAY + PER_PIXEL:
         values = maps.get(key)
         if values is not None and np.size(values) == height * width:
-            yield key, np.asarray(values).reshape(-1), None
+            yield key, Rows(maps, key).reshape(-1), None
     for key, channels in DISPLAY.items():
         values = maps.get(key)
         if values is not None and np.size(values) == height * width * channels:
-            yield key, np.asarray(values).reshape(-1), "<f4"
+            yield key, Rows(maps, key).reshape(-1), "<f4"
 
 
 _ARRAYS = object()
