@@ -8,6 +8,7 @@ import numpy as np
 import OpenEXR
 import pytest
 
+from harness import store
 from harness.errors import MissingReference, ReferenceStoreError, StaleReference
 from harness.outputs import TEMP_MARK
 from harness.records import Hits, Render, Surface
@@ -173,3 +174,34 @@ def test_a_reference_loaded_for_judging_leaves_out_its_hit_points():
     assert judged.surface.p_world is None and whole.surface.p_world.shape == (len(whole.hits.index), 3)
     np.testing.assert_array_equal(judged.surface.n_world, whole.surface.n_world)
     np.testing.assert_array_equal(judged.hits.t_param, whole.hits.t_param)
+
+
+@pytest.mark.parametrize("scanlines", [True, False])
+def test_tiles_of_rows_read_and_written_as_whole_images(tmp_path, monkeypatch, scanlines):
+    """A shipped reference opened and read a few rows at a time, and written back a few rows at a time, holds
+    the values read whole; the same without the bindings' scanline files (store._SCANLINES False: a release
+    that drops them), where both are whole-image reads and writes."""
+    from harness.scene_file import load_scene
+    from harness.scene_folder import DEFAULT_SCENES_DIR
+    from harness.store import open_reference, read_render, write_rows
+
+    monkeypatch.setattr(store, "_SCANLINES", scanlines)
+    scene = load_scene(DEFAULT_SCENES_DIR / "diffuse_shadows_ground" / "scene.toml")
+    monkeypatch.setattr(store, "READ_ROWS_PIXELS", scene.camera.width * 7)
+    monkeypatch.setattr(store, "WRITE_ROWS_PIXELS", scene.camera.width * 5)
+    reader, provenance = open_reference(scene)
+    whole, _, shape = read_render(DEFAULT_SCENES_DIR / "diffuse_shadows_ground" / "reference.exr")
+    rows = slice(11, 30)
+    part = reader.rows(rows)
+    pixels = slice(rows.start * shape[1], rows.stop * shape[1])
+    assert np.array_equal(part.hits.t_param, whole.hits.t_param[pixels])
+    assert np.array_equal(part.hits.index, whole.hits.index[pixels])
+    assert np.array_equal(part.surface.n_world, whole.surface.n_world[pixels]) and part.surface.p_world is None
+    assert np.array_equal(part.radiance, whole.radiance[rows])
+    planes = reader.planes(slice(0, shape[0]))
+    write_rows(tmp_path / "copy.exr", list(planes), shape, lambda r: {n: p[r] for n, p in planes.items()},
+               {"spp": "1"})
+    with OpenEXR.File(str(tmp_path / "copy.exr"), separate_channels=True) as f:
+        assert str(dict(f.header())["harness.spp"]) == "1"
+        copy = {name: c.pixels for name, c in f.channels().items()}
+    assert copy.keys() == planes.keys() and all(np.array_equal(copy[n], planes[n], equal_nan=True) for n in copy)
