@@ -83,7 +83,7 @@ class Surface:
     """Hit point and outward unit normal per ray, world space; zero on a miss."""
 
     p_world: np.ndarray | None
-    """None in a stored reference loaded for judging (:func:`harness.store.load_reference`): nothing reads it."""
+    """None in a stored reference loaded for judging (:func:`harness.store.open_reference`): nothing reads it."""
     n_world: np.ndarray
 
 

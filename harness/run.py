@@ -98,18 +98,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
             if precision in scene.reach:
                 for name, errors in _peer_errors(scene, rays, scene.reach[precision], hits.oracle, mitsuba).items():
                     peer_errors.setdefault(name, []).append(errors)
-        ray_class = hits.ray_class.reshape(-1, width)
-        for key, values in (("ray_class", ray_class), ("t_rel_err", hits.t_rel_err.reshape(-1, width))):
-            maps.fill(key, rows, values, height)
-        for key, values in (("custom_label", hits.custom.label), ("normal_err", hits.normal_err),
-                            ("custom_normal", None if custom.surface is None else custom.surface.n_world),
-                            ("custom_t", custom.hits.t_param), ("custom_index", custom.hits.index),
-                            ("reference_t", mitsuba.hits.t_param), ("reference_index", mitsuba.hits.index),
-                            ("exact_t", hits.oracle.t_float64), ("exact_index", hits.oracle.index)):
-            if values is None:
-                maps.put(key, None)
-            else:
-                maps.fill(key, ray_rows, values, height * width)
+        _fill_hit_maps(maps, rows, hits, custom, mitsuba, shape)
         if traced_stages:
             with clock("traced"):
                 renderer.traced_rays(scene, rays, custom, log=log, first_pixel=ray_rows.start, rng=trace_rng)
@@ -120,7 +109,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
                                         hit_disagree=(custom.hits.index != mitsuba.hits.index).reshape(-1, width),
                                         abs_tol=thresholds["pixel_abs_tol"], rel_tol=thresholds["pixel_rel_tol"],
                                         secondary=specular if plan.has("secondary") else None,
-                                        reference_wrong=ray_class == REFERENCE_WRONG)
+                                        reference_wrong=hits.ray_class.reshape(-1, width) == REFERENCE_WRONG)
                 image_tally.join(pixels.tally)
                 patches.fill(rows, custom.radiance)
                 reference_patches.fill(rows, mitsuba.radiance)
@@ -206,6 +195,23 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples,
         intersector=intersector.name,
         expectation=expectation.record() if expectation else scene_expectation(scene, intersector), maps=maps)
+
+
+def _fill_hit_maps(maps: SceneMaps, rows: slice, hits, custom, mitsuba, shape: tuple[int, int]) -> None:
+    """Image rows ``rows`` of the maps the report draws of the primary hits: per pixel the hit class and the
+    relative ``t`` error, per ray each side's answer, the oracle's and the custom side's verdict and normals."""
+    height, width = shape
+    for key, values in (("ray_class", hits.ray_class), ("t_rel_err", hits.t_rel_err)):
+        maps.fill(key, rows, values.reshape(-1, width), height)
+    for key, values in (("custom_label", hits.custom.label), ("normal_err", hits.normal_err),
+                        ("custom_normal", None if custom.surface is None else custom.surface.n_world),
+                        ("custom_t", custom.hits.t_param), ("custom_index", custom.hits.index),
+                        ("reference_t", mitsuba.hits.t_param), ("reference_index", mitsuba.hits.index),
+                        ("exact_t", hits.oracle.t_float64), ("exact_index", hits.oracle.index)):
+        if values is None:
+            maps.put(key, None)
+        else:
+            maps.fill(key, slice(rows.start * width, rows.stop * width), values, height * width)
 
 
 def scene_expectation(scene: Scene, intersector: Intersector) -> dict | None:
