@@ -79,3 +79,31 @@ def test_traced_rays_in_tiles_are_judged_as_in_one_pass(name):
         assert tiled["diagnoses"] == whole["diagnoses"] and tiled["wrong_rays"] == whole["wrong_rays"], where
         for key in whole["pixels"]:
             assert same(tiled["pixels"][key], whole["pixels"][key]), (where, key)
+
+
+def test_tallies_keep_a_nan_maximum_whichever_tile_holds_it():
+    """A NaN maximum (a NaN t of a hit, a NaN pixel) fails the gate whether its tile comes first or last:
+    HitTally and ImageTally join their tiles' maxima with np.max, not Python's max (which keeps a NaN only
+    where it comes first)."""
+    import math
+
+    from harness.compare.hits import HitTally
+    from harness.compare.images import ImageTally, compare_images
+
+    for order in ([0.5, math.nan], [math.nan, 0.5]):
+        tally = HitTally()
+        for value in order:
+            tile = HitTally()
+            tile.maximum("t_rel_err_vs_reference_max", value)
+            tally.join(tile)
+        assert math.isnan(tally._max("t_rel_err_vs_reference_max")), order
+    none = np.zeros((1, 2), bool)
+    clean, broken = np.zeros((1, 2, 3)), np.zeros((1, 2, 3))
+    broken[0, 1, 2] = np.nan
+    for tiles in ((clean, broken), (broken, clean)):
+        joined = ImageTally()
+        for custom in tiles:
+            joined.join(compare_images(custom, np.zeros((1, 2, 3)), hit_disagree=none, abs_tol=1, rel_tol=1).tally)
+        metrics = joined.metrics()
+        assert math.isnan(metrics["abs_err_max"]) and math.isnan(metrics["abs_err_mean"]), tiles[0] is clean
+        assert metrics["pixels"] == 4 and metrics["nonfinite_pixels"] == 1

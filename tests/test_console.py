@@ -317,3 +317,25 @@ def update_readme() -> None:
 
 if __name__ == "__main__":
     sys.exit(update_readme())
+
+
+@pytest.mark.parametrize("block", [1, 2, 3, 5, 1 << 18])
+def test_evidence_in_blocks_is_the_whole_images(block, monkeypatch):
+    """check_evidence walks the maps a block of pixels at a time (harness.blocks): the worst pixel is the
+    first of the largest rank over all blocks (a tie in a later block does not win, a block with no hit on
+    the exact sphere or no pixel over tolerance gives nothing), the counts add up; as np.argmax of them all."""
+    import harness.blocks
+
+    monkeypatch.setattr(harness.blocks, "BLOCK", block)
+    t = np.array([[0.0, 0.3, 0.2], [0.3, np.inf, 0.1], [0.3, 0.05, 0.0]])
+    index = np.array([-1, 0, 0, 0, -1, 0, 0, 0, -1])  # the inf lies on a miss; 0.3 three times, first at (0, 1)
+    abs_err = np.array([[0.0, 0.4, 0.1], [0.4, 0.0, np.nan], [0.4, 0.0, 0.2]])
+    over = np.array([[False, True, False], [True, False, False], [True, False, True]])
+    mirror = np.array([[False, False, False], [True, False, False], [True, False, False]])
+    maps = {"t_rel_err": t, "custom_index": index, "exact_index": np.zeros(9, dtype=int), "abs_err": abs_err,
+            "over_tolerance": over, "secondary_pixels": mirror}
+    evidence = check_evidence(SceneResult("s", "", FAIL, maps=maps, thresholds={"t_rel_err_p99_max": 0.15}))
+    assert evidence["t_rel_err_max"] == {"pixel": [0, 1], "value": 0.3}, block
+    assert evidence["t_rel_err_p99"] == {"over": 4, "of": 6}, block
+    assert evidence["pixel_fail_fraction"] == {"pixel": [0, 1], "value": 0.4}, block
+    assert evidence["secondary_fail_fraction"] == {"pixel": [1, 0], "value": 0.4}, block
