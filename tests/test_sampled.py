@@ -185,3 +185,27 @@ def test_every_registered_metric_combines_over_tiles_and_an_unknown_one_is_refus
     assert set(values) == set(registry.METRICS) and all(math.isfinite(v) for v in values.values()), values
     with pytest.raises(ValueError, match="no rule to combine tiles of 'median'"):
         _combine("median", np.array([1.0, 2.0]))
+
+
+@pytest.mark.parametrize("shape,rows_per_tile", [((600, 500), 37), ((48, 64), 5)])
+def test_patches_filled_from_row_tiles_give_the_whole_images_metrics(shape, rows_per_tile):
+    """What harness.run does on a large image: both images' sampled pixels gathered from tiles of rows
+    (Patches), FLIP's exposures from the reference's luminance filled tile by tile; every metric the same
+    bits as sampled_metrics of the whole images, sampled (600 x 500) or whole (48 x 64)."""
+    from harness.blocks import blocks
+    from harness.compare.metrics import exposure_options, lit_luminance
+    from harness.compare.sampled import Patches
+
+    test, reference = images(*shape)
+    names = ("abs", "rel", "rmse", "psnr", "flip", "ciede2000")
+    whole, sample = sampled_metrics(names, test, reference)
+    patches, reference_patches = Patches(sample), Patches(sample)
+    luminance = np.empty(shape, np.float32)
+    for rows in blocks(shape[0], block=rows_per_tile):
+        patches.fill(rows, test[rows])
+        reference_patches.fill(rows, reference[rows])
+        luminance[rows] = lit_luminance(reference[rows])
+    tiled, _ = sampled_metrics(names, patches, reference_patches, sample=sample,
+                               flip_options=lambda: exposure_options(luminance))
+    assert repr(tiled) == repr(whole), (shape, f"seed {SEED}")
+    assert sample.whole == (shape == (48, 64))
