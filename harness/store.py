@@ -137,15 +137,10 @@ def render_channels(render: Render, shape: tuple[int, int]) -> dict[str, np.ndar
 
 def write_render(path: str | Path, render: Render, shape: tuple[int, int],
                  provenance: dict[str, str] | None = None) -> None:
-    """Write ``render`` to ``path`` via a temporary file in the same folder and
-    a rename, so a reader never sees a half-written file. Stale temporary files
-    of earlier writes of ``path`` are removed first."""
-    write_channels(path, render_channels(render, shape), provenance)
-
-
-def write_channels(path: str | Path, channels: dict[str, np.ndarray], provenance: dict[str, str] | None = None) -> None:
-    """:func:`write_render` of a render given as its :func:`render_channels`."""
-    shape = next(iter(channels.values())).shape
+    """Write ``render`` to ``path`` (:func:`write_rows` of its :func:`render_channels`): via a temporary file
+    in the same folder and a rename, so a reader never sees a half-written file. Stale temporary files of
+    earlier writes of ``path`` are removed first."""
+    channels = render_channels(render, shape)
     write_rows(path, list(channels), shape, lambda rows: {name: plane[rows] for name, plane in channels.items()},
                provenance)
 

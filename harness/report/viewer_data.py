@@ -64,9 +64,11 @@ def _narrowest(values: np.ndarray) -> np.dtype:
     if values.dtype.kind in "iu":
         if values.size == 0:
             return np.dtype("<i1")
-        flat = values.reshape(-1)
-        parts = [flat[rows] for rows in blocks(flat.size)]
-        low, high = min(int(p.min()) for p in parts if p.size), max(int(p.max()) for p in parts if p.size)
+        flat, low, high = values.reshape(-1), None, None
+        for rows in blocks(flat.size):  # one block held at a time
+            part = flat[rows]
+            low = int(part.min()) if low is None else min(low, int(part.min()))
+            high = int(part.max()) if high is None else max(high, int(part.max()))
         for dtype in ("<i1", "<i2", "<i4"):
             info = np.iinfo(dtype)
             if info.min <= low and high <= info.max:
