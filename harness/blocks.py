@@ -20,6 +20,19 @@ BLOCK = 1 << 18
 2 MiB a float64 temporary; large enough that numpy's cost per call does not show (a 2048 x 1536 map is 12
 blocks, its RGB radiance 36)."""
 
+TILE_PIXELS = 1 << 20
+"""Pixels of a tile of whole image rows, the unit in which ``harness run`` (:func:`harness.run.run_scene`) and
+``harness reference`` (:mod:`harness.references`) render, judge and store a scene: what they hold of the rays,
+the renders and the judge's per-ray answers is a tile's (about 200 bytes a pixel, 0.2 GB), whatever the image.
+Every shipped scene is one tile."""
+
+
+def image_tiles(height: int, width: int, tile_pixels: int = TILE_PIXELS, whole: bool = False) -> list[slice]:
+    """The tiles of whole image rows, about ``tile_pixels`` pixels each, in which a ``height`` x ``width``
+    image is rendered and judged (:data:`TILE_PIXELS`); ``whole``: one tile of every row (a Monte Carlo
+    estimate draws whole-image passes)."""
+    return list(blocks(height, block=height if whole else max(1, tile_pixels // max(width, 1))))
+
 
 def blocks(count: int, per_item: int = 1, block: int | None = None) -> Iterator[slice]:
     """Consecutive slices covering ``range(count)``, each of about ``block`` (default :data:`BLOCK`) elements

@@ -11,7 +11,8 @@ The units of work, each one task:
 - ``stiff`` (and the stiff stage of ``run``): one stiff family for every entrant, so that the oracle solves
   each case once, as in :func:`harness.stiff.measure.measure`; the client joins the families
   (:func:`harness.stiff.stability.join`) and judges them (:func:`harness.stiff.measure.outcome_of`);
-- ``reference``: one scene, :func:`harness.reference.render.render_reference` on a worker.
+- ``reference``: one tile of a scene's image rows (:func:`harness.reference.render.reference_tiles`),
+  :class:`harness.reference.render.ReferenceRenderer` on a worker.
 
 Workers compute and return data; the client writes every file, so neither the scene folder nor the reports
 folder need be shared with the workers. A scene's task gets the scene and its stored reference's bytes (the
@@ -19,9 +20,9 @@ reference is first loaded and checked on the client: one that cannot be loaded i
 where its message names the client's file), stages the reference in a temporary folder of the worker, runs
 ``run_scene`` there, and returns the :class:`~harness.results.SceneResult` and the custom render's EXR bytes;
 a path of the staging folder in the result is given back as the client's, and the scene's own expectation
-is recorded on the client, as a local run records it. A reference's task returns the
-:class:`~harness.records.Render` and its provenance, which the client writes with
-:func:`harness.store.write_render`, as a local run does: the same EXR bits.
+is recorded on the client, as a local run records it. A reference's task returns the tile's
+:class:`~harness.records.Render` and its provenance, which the client checks and writes with
+:func:`harness.references.take_reference`, as a local run does: the same EXR bits.
 
 So the results are a local run's (the same records up to timings, the same verdict, exit code and files), and
 an error is the one a local run meets first: the tasks' answers are taken in the run's order. What a worker
@@ -48,9 +49,11 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from harness import __version__
+from harness.blocks import TILE_PIXELS
 from harness.entrants import Intersector, resolve
 from harness.errors import ClusterError, HarnessError, InputError, ReferenceStoreError
 from harness.outputs import temp_prefix
+from harness.reference.render import reference_tiles
 from harness.results import SceneResult
 from harness.sandbox import DEFAULT_LIMITS, Limits
 from harness.scene import Scene
@@ -246,26 +249,31 @@ class Fanout:
 
     # --- harness reference ----------------------------------------------------------------------------
 
-    def render_references(self, scenes: list[Scene], variant: str) -> "Renders":
-        """Every scene's reference rendered on the cluster (:func:`harness.reference.render.render_reference`),
-        started now; :class:`Renders` gives them in the scenes' order."""
-        futures = [self._submit(reference_task, f"reference-{s.name}", s, variant) for s in scenes]
-        return Renders(self, futures, [f"the reference of {s.name}" for s in scenes])
+    def render_references(self, scenes: list[Scene], variant: str, tile_pixels: int = TILE_PIXELS) -> "Renders":
+        """Every scene's reference rendered on the cluster a tile at a time, one task per tile of
+        :func:`harness.reference.render.reference_tiles`, started now; :class:`Renders` gives them in order."""
+        tiles = [reference_tiles(s, tile_pixels) for s in scenes]
+        futures = [[self._submit(reference_task, f"reference-{s.name}-{rows.start}", s, variant, rows)
+                    for rows in scene_tiles] for s, scene_tiles in zip(scenes, tiles)]
+        return Renders(self, futures, tiles, [f"the reference of {s.name}" for s in scenes])
 
 
 class Renders:
-    """The references being rendered, taken one at a time in order: ``renders(k)`` is the k-th scene's
-    ``(render, provenance)``; a render never taken (``reference --check`` skips an invalid reference) is
-    dropped when the client closes (:func:`connect`)."""
+    """The references being rendered, taken one scene at a time in order: ``renders(k)`` is the k-th scene's
+    tiles, ``(rows, render, provenance)`` top to bottom, each fetched as it is asked for (what the client holds
+    is a tile); a render never taken (``reference --check`` skips an invalid reference) is dropped when the
+    client closes (:func:`connect`)."""
 
-    def __init__(self, fanout: Fanout, futures: list, labels: list[str]):
-        self.fanout, self.futures, self.labels = fanout, futures, labels
+    def __init__(self, fanout: Fanout, futures: list[list], tiles: list[list[slice]], labels: list[str]):
+        self.fanout, self.futures, self.tiles, self.labels = fanout, futures, tiles, labels
 
     def __call__(self, k: int):
-        answer = self.fanout._answer(self.futures[k], self.labels[k])
-        if answer[0] == "error":
-            raise InputError(answer[1])
-        return answer[1]
+        for rows, future in zip(self.tiles[k], self.futures[k]):
+            answer = self.fanout._answer(future, f"{self.labels[k]} (rows {rows.start}-{rows.stop - 1})")
+            if answer[0] == "error":
+                raise InputError(answer[1])
+            yield (rows, *answer[1])
+            future.release()  # its result is written: the worker may drop it
 
 
 def write_bytes(path: Path, data: bytes) -> None:
@@ -352,12 +360,12 @@ def stiff_task(specs: list[tuple], families: list[str], seed: int, n_rays: int):
         return "error", str(e) + _where()
 
 
-def reference_task(scene: Scene, variant: str):
-    """On a worker: ``("ok", (render, provenance))`` of :func:`harness.reference.render.render_reference`,
-    or ``("error", message)``."""
-    from harness.reference.render import render_reference
+def reference_task(scene: Scene, variant: str, rows: slice):
+    """On a worker: ``("ok", (render, provenance))`` of the reference at image rows ``rows``
+    (:class:`harness.reference.render.ReferenceRenderer`), or ``("error", message)``."""
+    from harness.reference.render import ReferenceRenderer
 
     try:
-        return "ok", render_reference(scene, variant)
+        return "ok", ReferenceRenderer(scene, variant).render(rows)
     except HarnessError as e:
         return "error", str(e) + _where()

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from harness import gate
-from harness.blocks import blocks
+from harness.blocks import TILE_PIXELS, blocks, image_tiles
 from harness.compare.hits import REFERENCE_WRONG, HitTally, check_reference_trust, compare_hits
 from harness.compare.images import ImageTally, compare_images
 from harness.compare.metrics import exposure_options, lit_luminance
@@ -39,13 +39,10 @@ from harness.scene_maps import ON_DISK_PIXELS, SceneMaps
 from harness.store import open_reference, reference_path, render_channels, write_rows
 
 
-TILE_PIXELS = 1 << 20
-"""Pixels :func:`run_scene` renders and judges at a time, in whole image rows: what it holds of the rays, the
-custom render and the judge's per-ray answers is a tile's (about 200 bytes a pixel, 0.2 GB), whatever the
-image; the maps go to files (:mod:`harness.scene_maps`). Every shipped scene is one tile. Every number is the
-same whatever the tiles (tests/test_run_tiles.py): per-ray verdicts, counts, maxima, percentiles of the kept
-``t`` errors, and means summed per image row (:class:`harness.compare.images.ImageTally`). A Monte Carlo
-scene is one tile: its estimate draws whole-image passes."""
+# TILE_PIXELS (harness.blocks): every number is the same whatever the tiles (tests/test_run_tiles.py): per-ray
+# verdicts, counts, maxima, percentiles of the kept ``t`` errors, and means summed per image row
+# (harness.compare.images.ImageTally); the maps go to files (harness.scene_maps). A Monte Carlo scene is one
+# tile: its estimate draws whole-image passes.
 
 
 def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
@@ -55,7 +52,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     custom render and a copy of the reference into ``out_dir``. ``renderer``: the
     custom side (default: ``intersector`` with its shader; the self-test passes
     its faults here). ``expectation``: the project's, which outranks the scene's
-    ``[expect]``. ``tile_pixels``: see :data:`TILE_PIXELS`."""
+    ``[expect]``. ``tile_pixels``: see :data:`harness.blocks.TILE_PIXELS`."""
     renderer = renderer or CustomRenderer(intersector)
     clock = StageClock()
     try:
@@ -80,7 +77,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     specular_sphere = np.isin(np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"]),
                               ("mirror", "dielectric"))
     precision = thresholds = None
-    for rows in blocks(height, block=height if sampled else max(1, tile_pixels // width)):
+    for rows in image_tiles(height, width, tile_pixels, whole=sampled):
         ray_rows = slice(rows.start * width, rows.stop * width)
         with clock("rays"):
             rays = primary_rays(scene.camera, rows)

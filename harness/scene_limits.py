@@ -86,7 +86,7 @@ LIMITS = {limit.name: limit for limit in (
     Limit("pixels_max", 2**24, "2^24",
           "4096 x 4096, held by `harness reference`: Mitsuba renders the whole film at once and its trust check "
           "judges every ray (measured peaks 3.4 GB at 4096 x 4096, 6.3 GB at 8192 x 4096). `harness run` renders, "
-          "judges and reports in tiles of image rows (harness.run.TILE_PIXELS) and keeps for every pixel only the "
+          "judges and reports in tiles of image rows (harness.blocks.TILE_PIXELS) and keeps for every pixel only the "
           "t errors at exact hits (16 bytes a hit) and the report's 8-bit rasters: measured peaks 0.92 GB at "
           "4096 x 4096 shaded (3.7 GB before the tiles), 0.54 GB at 2048 x 1536, 1.54 GB at 8192 x 4096 with "
           "this limit lifted"),

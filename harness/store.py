@@ -155,46 +155,85 @@ which reads and writes whole images only): where they are gone, a reference is r
 
 def write_rows(path: str | Path, names: list[str], shape: tuple[int, int], rows_of,
                provenance: dict[str, str] | None = None) -> None:
-    """Write an EXR of the float32 channels ``names`` of ``shape`` (ZIP-compressed scanlines, ``provenance``
-    as ``harness.<key>`` string attributes) to ``path`` via a temporary file in the same folder and a rename,
-    so that a reader never sees a half-written file; ``rows_of(rows)``: ``{name: (rows, width) plane}`` of
-    image rows ``rows``, asked for :data:`WRITE_ROWS_PIXELS` at a time, so that only those rows are held.
-    Stale temporary files of earlier writes of ``path`` are removed first."""
-    path = Path(path)
-    height, width = shape
-    path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temps(path.parent, path.name)  # those of a killed write (harness.outputs.TEMP_MARK)
-    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    attributes = {_PREFIX + k: str(v) for k, v in (provenance or {}).items()}
-    tiles = blocks(height, block=max(1, WRITE_ROWS_PIXELS // max(width, 1)))
-    try:
+    """Write an EXR of the float32 channels ``names`` of ``shape`` to ``path`` (:class:`RowWriter`);
+    ``rows_of(rows)``: ``{name: (rows, width) plane}`` of image rows ``rows``, asked for
+    :data:`WRITE_ROWS_PIXELS` at a time, so that only those rows are held."""
+    with RowWriter(path, names, shape, provenance) as out:
+        for rows in blocks(shape[0], block=max(1, WRITE_ROWS_PIXELS // max(shape[1], 1))):
+            out.write(rows_of(rows))
+        out.commit()
+
+
+class RowWriter:
+    """An EXR of the float32 channels ``names`` of ``shape`` (ZIP-compressed scanlines, ``provenance`` as
+    ``harness.<key>`` string attributes), written a tile of image rows at a time (:meth:`write`, top to
+    bottom) into a temporary file beside ``path``, which becomes ``path`` only at :meth:`commit`, once every
+    row is written: a reader never sees a half-written file, and a write left without a commit (an error, a
+    check that refused what was rendered) leaves nothing. Use it as a context manager. Stale temporary files
+    of earlier writes of ``path`` are removed first. Without scanline files in the bindings (:data:`_SCANLINES`)
+    the tiles are held and written whole at the commit."""
+
+    def __init__(self, path: str | Path, names: list[str], shape: tuple[int, int],
+                 provenance: dict[str, str] | None = None):
+        self.path, self.names, self.shape = Path(path), list(names), shape
+        self.rows_written, self._out, self._parts = 0, None, []
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temps(self.path.parent, self.path.name)  # those of a killed write (harness.outputs.TEMP_MARK)
+        fd, self._tmp = tempfile.mkstemp(prefix=temp_prefix(self.path.name), suffix=".tmp", dir=self.path.parent)
+        os.close(fd)
+        self._attributes = {_PREFIX + k: str(v) for k, v in (provenance or {}).items()}
         if _SCANLINES:
+            height, width = shape
             header = OpenEXR.Header(width, height)
             header["compression"] = Imath.Compression(Imath.Compression.ZIP_COMPRESSION)
-            header["channels"] = {name: Imath.Channel(_FLOAT) for name in names}
-            header.update({k: v.encode() for k, v in attributes.items()})
-            out = OpenEXR.OutputFile(tmp, header)
+            header["channels"] = {name: Imath.Channel(_FLOAT) for name in self.names}
+            header.update({k: v.encode() for k, v in self._attributes.items()})
             try:
-                for rows in tiles:
-                    planes = rows_of(rows)
-                    out.writePixels({name: np.ascontiguousarray(planes[name], dtype=np.float32).tobytes()
-                                     for name in names}, rows.stop - rows.start)
-            finally:
-                out.close()
+                self._out = OpenEXR.OutputFile(self._tmp, header)
+            except BaseException:
+                Path(self._tmp).unlink(missing_ok=True)
+                raise
+
+    def __enter__(self) -> RowWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._tmp is not None:  # not committed
+            self._close()
+            Path(self._tmp).unlink(missing_ok=True)
+            self._tmp = None
+
+    def write(self, planes: dict[str, np.ndarray]) -> None:
+        """The next image rows: ``{name: (rows, width) plane}`` of every channel."""
+        count = int(np.shape(planes[self.names[0]])[0])
+        if self.rows_written + count > self.shape[0]:
+            raise ValueError(f"{self.path}: {self.rows_written + count} rows written of {self.shape[0]}")
+        planes = {name: np.ascontiguousarray(planes[name], dtype=np.float32) for name in self.names}
+        if self._out is not None:
+            self._out.writePixels({name: plane.tobytes() for name, plane in planes.items()}, count)
         else:
-            parts = [rows_of(rows) for rows in tiles]
-            channels = {name: np.ascontiguousarray(np.concatenate([p[name] for p in parts]), dtype=np.float32)
-                        for name in names}
-            del parts
+            self._parts.append(planes)
+        self.rows_written += count
+
+    def commit(self) -> None:
+        """Make the written file ``path`` (every row must have been written)."""
+        if self.rows_written != self.shape[0]:
+            raise ValueError(f"{self.path}: {self.rows_written} rows written of {self.shape[0]}")
+        self._close()
+        if not _SCANLINES:
+            channels = {name: np.concatenate([p[name] for p in self._parts]) for name in self.names}
+            self._parts = []
             with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
-                               **attributes}, channels) as f:
-                f.write(tmp)
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; a reference is shared data
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+                               **self._attributes}, channels) as f:
+                f.write(self._tmp)
+        os.chmod(self._tmp, 0o644)  # mkstemp makes it private; a reference is shared data
+        os.replace(self._tmp, self.path)
+        self._tmp = None
+
+    def _close(self) -> None:
+        out, self._out = self._out, None
+        if out is not None:
+            out.close()
 
 
 # --- reading -------------------------------------------------------------------------------------------
@@ -284,17 +323,25 @@ def _render_of(channels: dict[str, np.ndarray], spp: int, points: bool = True) -
 
 
 def read_render(path: str | Path) -> tuple[Render, dict[str, str], tuple[int, int]]:
-    """Read a file written by :func:`write_render`, with the layers its header's ``harness.layers`` names
-    (no check against a scene: :func:`load_reference` does that); raises :class:`ReferenceStoreError` naming
-    the file and what is wrong."""
+    """Read a file written by :func:`write_render`, whole, with the layers its header's ``harness.layers``
+    names (no check against a scene: :func:`load_reference` does that); raises :class:`ReferenceStoreError`
+    naming the file and what is wrong."""
+    reader, provenance = open_stored(path, points=True)
+    return reader.rows(slice(0, reader.shape[0])), provenance, reader.shape
+
+
+def open_stored(path: str | Path, points: bool = False) -> tuple[ReferenceRows, dict[str, str]]:
+    """The file at ``path`` written by :func:`write_render` as a reader of row tiles, and its provenance: its
+    header read, and the layers its ``harness.layers`` names present (no check against a scene, nor of its
+    values: the old file that ``harness reference`` compares with what it renders). ``points``: with the hit
+    points."""
     path = Path(path)
     fix = "re-render it with `harness reference`"
-    provenance, channels = _read_exr(path, fix)
+    provenance, names, shape = _read_header(path, fix)
     layers = provenance.get("layers", "hits rgb").split()
-    _require(path, channels, ["hits"] + [g for g in ("rgb", "variance") if g in layers], "harness.layers", fix)
+    _require(path, set(names), ["hits"] + [g for g in ("rgb", "variance") if g in layers], "harness.layers", fix)
     spp = _integer(path, provenance, "spp", 1, fix, default="1")
-    shape = channels["hit.t"].shape
-    return _render_of(channels, spp), provenance, shape
+    return ReferenceRows(path, names, shape, spp, fix, points), provenance
 
 
 READ_ROWS_PIXELS = 1 << 20
@@ -304,11 +351,12 @@ READ_ROWS_PIXELS = 1 << 20
 class ReferenceRows:
     """A stored reference that :func:`open_reference` checked, read a tile of image rows at a time: each tile's
     scanlines decoded once for every channel it needs (OpenEXR's ``InputFile.channels``), the hit points left
-    out (the judge reads only the normals)."""
+    out unless ``points`` (the judge reads only the normals)."""
 
-    def __init__(self, path: Path, names: list[str], shape: tuple[int, int], spp: int, fix: str):
-        self.path, self.shape, self.spp, self.fix = path, shape, spp, fix
-        self.names = [n for n in names if n in _LOADED]
+    def __init__(self, path: Path, names: list[str], shape: tuple[int, int], spp: int, fix: str,
+                 points: bool = False):
+        self.path, self.shape, self.spp, self.fix, self.points = path, shape, spp, fix, points
+        self.names = [n for n in names if n in _LOADED or (points and n.startswith("hit.P."))]
 
     def planes(self, rows: slice, names: list[str] | None = None) -> dict[str, np.ndarray]:
         """The float32 planes ``(rows, width)`` of ``names`` (default: every channel a judge reads) at ``rows``."""
@@ -328,7 +376,7 @@ class ReferenceRows:
 
     def rows(self, rows: slice) -> Render:
         """The reference at image rows ``rows`` (its per-ray arrays those rows' pixels)."""
-        return _render_of(self.planes(rows), self.spp, points=False)
+        return _render_of(self.planes(rows), self.spp, points=self.points)
 
 
 _LOADED = tuple(n for n in LAYERS["hits"] if not n.startswith("hit.P.")) + LAYERS["rgb"] + LAYERS["variance"]
@@ -354,7 +402,7 @@ def open_reference(scene: Scene) -> tuple[ReferenceRows, dict[str, str]]:
                                    f"{scene.camera.width}x{scene.camera.height}", fix)
     if provenance["scene_hash"] != scene.content_hash:
         raise StaleReference(path, "stale: the scene changed since the reference was rendered", fix)
-    content = _Content(path, scene, fix)
+    content = ContentCheck(path, scene, fix)
     content.require(names)
     reader = ReferenceRows(path, names, (scene.camera.height, scene.camera.width), 1, fix)
     checked = [n for n in names if n in _CHECKED]
@@ -399,7 +447,7 @@ def check_content(path: Path, channels: dict[str, np.ndarray], provenance: dict[
     finite and > 0, a miss whose ``t`` is not inf, a non-finite hit point or normal, or Monte Carlo metadata
     (``harness.spp``, ``harness.convergence``) other than the scene's. These are what :mod:`harness.store`
     and Mitsuba write; anything else is a corrupt or edited file that would otherwise be judged."""
-    content = _Content(path, scene, fix)
+    content = ContentCheck(path, scene, fix)
     content.require(channels)
     content.add(channels, 0)
     content.finish(provenance)
@@ -408,7 +456,7 @@ def check_content(path: Path, channels: dict[str, np.ndarray], provenance: dict[
 _CHECKED = LAYERS["hits"] + LAYERS["rgb"] + LAYERS["variance"]
 
 
-class _Content:
+class ContentCheck:
     """:func:`check_content` over tiles of image rows: each check's count and first bad pixel (row-major) are
     tallied over the tiles, and :meth:`finish` refuses the file on the first failing check in the order of
     :func:`check_content`, with the whole file's count and first pixel."""

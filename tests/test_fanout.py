@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from harness.cli import main
@@ -119,6 +120,25 @@ def test_reference_equals_a_local_run(tmp_path, cluster, capsys, monkeypatch):
                                                                                    DEFAULT_SCENES_DIR))
         diff = diff_references(shipped[0], shipped[1], ours[0], ours[1])
         assert not diff.changed, f"{name}: {'; '.join(diff.lines)}"
+
+
+def test_reference_tiles_equal_local_ones(cluster, mitsuba_variant):
+    """A task per tile of image rows, taken in order: each tile the one rendered here, bit for bit."""
+    from harness.fanout import connect
+    from harness.reference.render import render_tiles
+    from harness.scene_file import load_scene
+
+    scene = load_scene(DEFAULT_SCENES_DIR / "diffuse_shadows_ground" / "scene.toml")
+    tile_pixels = 40 * scene.camera.width
+    local = list(render_tiles(scene, mitsuba_variant, tile_pixels))
+    with connect(cluster) as fanout:
+        fanned = list(fanout.render_references([scene], mitsuba_variant, tile_pixels)(0))
+    assert [rows for rows, _, _ in fanned] == [rows for rows, _, _ in local] and len(local) == 4
+    for (rows, ours, provenance), (_, theirs, local_provenance) in zip(fanned, local):
+        assert provenance == local_provenance
+        for a, b in ((ours.hits.t_param, theirs.hits.t_param), (ours.hits.index, theirs.hits.index),
+                     (ours.surface.p_world, theirs.surface.p_world), (ours.radiance, theirs.radiance)):
+            np.testing.assert_array_equal(a, b, err_msg=f"rows {rows}")
 
 
 def test_a_plugin_the_workers_cannot_import(tmp_path, cluster, capsys, monkeypatch):

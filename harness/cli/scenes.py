@@ -16,7 +16,7 @@ from harness.cli.common import (
     write_out,
     xml_scenes,
 )
-from harness.errors import HarnessError, InputError
+from harness.errors import InputError
 from harness.exit_codes import EXIT_FAIL, EXIT_INPUT, EXIT_PASS, EXIT_STALE
 from harness.progress import Progress
 
@@ -63,11 +63,11 @@ def cmd_reference(args) -> int:
     from harness.compare.hits import trusted_reference
     from harness.errors import MissingReference, ReferenceStoreError, StaleReference
     from harness.reference.mitsuba_env import choose_variant
-    from harness.reference.render import render_reference
-    from harness.reference.workflow import diff_references
+    from harness.reference.render import render_tiles
+    from harness.references import take_reference
     from harness.results import worst_exit_code
     from harness.run import require_exact_hit
-    from harness.store import check_reference, load_reference, read_render, reference_path, write_render
+    from harness.store import open_reference, reference_path
 
     writes = not args.check
     if writes and os.environ.get("CI"):
@@ -89,9 +89,9 @@ def cmd_reference(args) -> int:
     choice = choose_variant(args.variant)
     if choice.note:
         print(choice.note)
-    with fanout_of(args) as fanout:  # --dask: every render started on a cluster, taken in order
-        renders = (fanout.render_references(scenes, choice.variant) if fanout
-                   else lambda k: render_reference(scenes[k], choice.variant))
+    with fanout_of(args) as fanout:  # --dask: every tile started on a cluster, taken in order
+        tiles_of = (fanout.render_references(scenes, choice.variant) if fanout
+                    else lambda k: render_tiles(scenes[k], choice.variant))
         stale = invalid = 0
         progress = Progress("references")
         for done, scene in enumerate(scenes):
@@ -99,36 +99,31 @@ def cmd_reference(args) -> int:
             path = reference_path(scene)
             if args.check:
                 try:  # the checks of `harness run`, with its messages
-                    trusted_reference(scene, load_reference(scene)[0])
+                    trusted_reference(scene, open_reference(scene)[0])
                 except (MissingReference, StaleReference):
                     pass  # re-rendered below: the difference says what changed
                 except ReferenceStoreError as e:
                     print(f"error: {e}", file=sys.stderr)
                     invalid += 1
                     continue
-            render, provenance = renders(done)
-            old = None
-            if path.is_file():
-                try:
-                    old = read_render(path)
-                except HarnessError as e:
-                    print(f"{scene.name}: the stored reference is unreadable ({e})")
-            diff = diff_references(old[0], old[1], render, provenance) if old else None
+
+            def fix_of(provenance, name=scene.name):  # what Mitsuba rendered is refused as a stored one would be
+                return (f"Mitsuba {provenance['mitsuba_version']} {choice.variant} renders the scene so: check its "
+                        f"values (`harness export {name}` shows what Mitsuba is given)")
+
+            outcome = take_reference(scene, tiles_of(done), write=writes, fix_of=fix_of)
+            if outcome.unreadable:
+                print(f"{scene.name}: the stored reference is unreadable ({outcome.unreadable})")
+            diff, provenance = outcome.diff, outcome.provenance
             if args.check:
-                if old is None or diff.changed:
+                if diff is None or diff.changed:
                     stale += 1
                     print(f"{scene.name}: STALE "
-                          + ("(no readable reference)" if old is None else "; ".join(diff.lines)))
+                          + ("(no readable reference)" if diff is None else "; ".join(diff.lines)))
                 else:
                     print(f"{scene.name}: matches Mitsuba {provenance['mitsuba_version']} {choice.variant}")
                 continue
-            # What Mitsuba rendered is held to what a stored reference may hold, so no run refuses it later.
-            fix = (f"Mitsuba {provenance['mitsuba_version']} {choice.variant} renders the scene so: check its values "
-                   f"(`harness export {scene.name}` shows what Mitsuba is given)")
-            check_reference(path, render, provenance, scene, fix)
-            trusted_reference(scene, render, fix=fix)
-            write_render(path, render, (scene.camera.height, scene.camera.width), provenance)
-            change = "new" if old is None else ("unchanged" if not diff.changed else "; ".join(diff.lines))
+            change = "new" if diff is None else ("unchanged" if not diff.changed else "; ".join(diff.lines))
             print(f"{scene.name}: wrote {path} (Mitsuba {provenance['mitsuba_version']} {choice.variant}, "
                   f"{provenance['integrator']}): {change}")
     progress(len(scenes), len(scenes), "done")

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.blocks import blocks
+from harness.blocks import blocks, image_tiles
 from harness.compare.classify import AMBIGUOUS as LABEL_AMBIGUOUS
 from harness.compare.classify import NONFINITE, OUT_OF_CONTRACT, SILHOUETTE, Classification
 from harness.compare.diagnose import Diagnosis, diagnoses_of, diagnosis_counts, examples, first_examples
@@ -34,9 +34,9 @@ from harness.compare.judge import TILE_RAYS, Judgement, judge_in_tiles, p99, sta
 from harness.errors import ReferenceStoreError
 from harness.oracle import OracleResult
 from harness.rays import Rays, primary_rays
-from harness.records import LABELS, Render
+from harness.records import LABELS, Hits, Render
 from harness.scene import Scene
-from harness.store import reference_path, refresh_command
+from harness.store import ReferenceRows, reference_path, refresh_command
 
 AGREE_MISS, AGREE_HIT, CUSTOM_WRONG, REFERENCE_WRONG, BOTH_WRONG, AMBIGUOUS = range(6)
 CLASSES = {
@@ -314,17 +314,42 @@ def check_reference_trust(scene: Scene, wrong: int, considered: int, fix: str | 
             fix or f"re-render it: run `{refresh_command(scene)}`")
 
 
-def trusted_reference(scene: Scene, reference: Render, fix: str | None = None) -> None:
-    """:func:`check_reference_trust` of a loaded reference on the scene's primary rays, with the float32
-    tolerances of the scene (what ``harness reference --check`` runs; ``harness run`` checks the verdicts
-    it computes anyway)."""
-    query = primary_rays(scene.camera).against(*scene.sphere_arrays())
-    gates = scene.gates[REFERENCE_PRECISION]
-    oracle, judged, _ = judge_in_tiles(query, {"reference": (reference.hits, REFERENCE_PRECISION)},
-                                       band_ulps=gates["ambiguity_band_ulps"],
-                                       silhouette_ulps=gates["silhouette_ulps_max"])
-    check_reference_trust(scene, int(judged["reference"].classification.wrong.sum()),
-                          int(((oracle.index >= 0) | reference.hits.hit).sum()), fix)
+class TrustTally:
+    """:func:`check_reference_trust` of a reference of ``scene`` over tiles of its primary rays (:meth:`add`
+    a tile's hits), with the float32 tolerances of the scene: what ``harness reference`` checks before it
+    stores what Mitsuba rendered, and ``--check`` of what is stored (``harness run`` checks the verdicts it
+    computes anyway)."""
+
+    def __init__(self, scene: Scene):
+        self.scene, self.wrong, self.considered = scene, 0, 0
+        self.spheres = scene.sphere_arrays()
+
+    def add(self, rows: slice, hits: Hits) -> None:
+        """The reference's hits of image rows ``rows``."""
+        query = primary_rays(self.scene.camera, rows).against(*self.spheres)
+        gates = self.scene.gates[REFERENCE_PRECISION]
+        oracle, judged, _ = judge_in_tiles(query, {"reference": (hits, REFERENCE_PRECISION)},
+                                           band_ulps=gates["ambiguity_band_ulps"],
+                                           silhouette_ulps=gates["silhouette_ulps_max"])
+        self.wrong += int(judged["reference"].classification.wrong.sum())
+        self.considered += int(((oracle.index >= 0) | hits.hit).sum())
+
+    def check(self, fix: str | None = None) -> None:
+        check_reference_trust(self.scene, self.wrong, self.considered, fix)
+
+
+def trusted_reference(scene: Scene, reference: Render | ReferenceRows, fix: str | None = None) -> None:
+    """:class:`TrustTally` of a whole reference, a render or a stored one (:func:`harness.store.open_reference`),
+    a tile of image rows at a time (:data:`harness.blocks.TILE_PIXELS`)."""
+    tally, width = TrustTally(scene), scene.camera.width
+    for rows in image_tiles(scene.camera.height, width):
+        if isinstance(reference, ReferenceRows):
+            hits = reference.rows(rows).hits
+        else:
+            rays = slice(rows.start * width, rows.stop * width)
+            hits = Hits(reference.hits.t_param[rays], reference.hits.index[rays])
+        tally.add(rows, hits)
+    tally.check(fix)
 
 
 def exact_normals(query, oracle: OracleResult, rows: np.ndarray) -> np.ndarray:

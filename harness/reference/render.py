@@ -18,6 +18,7 @@ import json
 import numpy as np
 
 from harness import __version__
+from harness.blocks import TILE_PIXELS, image_tiles
 from harness.estimators import ladder, mean_var_from_sums, noise_corrected_rmse
 from harness.plan import plan_scene
 from harness.rays import Rays, primary_rays
@@ -30,14 +31,20 @@ SPP = 1
 SEED = 0
 
 
-def load_scene_in_mitsuba(scene: Scene, variant: str, light_indices: list[int] | None = None):
+def load_scene_in_mitsuba(scene: Scene, variant: str, light_indices: list[int] | None = None,
+                          rows: slice | None = None):
+    """Mitsuba and the scene loaded in it; ``rows``: its film cropped to those image rows (whole rows)."""
     mi = load_mitsuba(variant)
-    return mi, mi.load_dict(to_mitsuba_dict(scene_spec(scene, light_indices), mi))
+    spec = to_mitsuba_dict(scene_spec(scene, light_indices), mi)
+    if rows is not None:
+        spec["sensor"]["film"].update({"crop_offset_x": 0, "crop_offset_y": rows.start,
+                                       "crop_width": scene.camera.width, "crop_height": rows.stop - rows.start})
+    return mi, mi.load_dict(spec)
 
 
-def _render(mi, mi_scene, scene: Scene) -> np.ndarray:
+def _render(mi, mi_scene, shape: tuple[int, int]) -> np.ndarray:
     image = mi.render(mi_scene, spp=SPP, seed=SEED)
-    return np.array(image, dtype=np.float64).reshape(scene.camera.height, scene.camera.width, 3)
+    return np.array(image, dtype=np.float64).reshape(*shape, 3)
 
 
 def light_by_light(scene: Scene) -> bool:
@@ -47,21 +54,30 @@ def light_by_light(scene: Scene) -> bool:
     return scene.has_diffuse and len(scene.lights) > 1 and not scene.lights_of("constant")
 
 
-def render_image(scene: Scene, variant: str) -> np.ndarray:
-    """(height, width, 3) float32 linear RGB, one sample at each pixel centre.
+def render_image(scene: Scene, variant: str, rows: slice | None = None) -> np.ndarray:
+    """(rows, width, 3) float32 linear RGB, one sample at each pixel centre, of the image rows ``rows`` (default:
+    all): Mitsuba's film cropped to them, unless they are all.
 
     Mitsuba's ``direct`` integrator chooses one emitter at random per sample, so
     with one sample a scene with several lights would be noisy. Light is
     additive: each point light is rendered alone (then the choice is
     deterministic) and the images are summed, in float64 (:func:`light_by_light`).
+
+    A crop is the whole film's rows up to float32 rounding, not bit for bit: Mitsuba maps a film position to
+    the camera's ray through the crop window, which rounds differently (measured: rows 13-40 of mirror_ball
+    identical, of diffuse_shadows_ground up to 1.3e-7 off, of far_sphere, whose rays cancel 1000 units away,
+    up to 1.7e-5). So the tiles of :func:`reference_tiles` are fixed: the same scene is always cut alike.
     """
+    cam = scene.camera
+    crop = None if rows is None or (rows.start, rows.stop) == (0, cam.height) else rows
+    shape = ((rows.stop - rows.start) if crop else cam.height, cam.width)
     if not light_by_light(scene):
-        mi, mi_scene = load_scene_in_mitsuba(scene, variant)
-        return _render(mi, mi_scene, scene).astype(np.float32)
-    total = np.zeros((scene.camera.height, scene.camera.width, 3))
+        mi, mi_scene = load_scene_in_mitsuba(scene, variant, rows=crop)
+        return _render(mi, mi_scene, shape).astype(np.float32)
+    total = np.zeros((*shape, 3))
     for k in range(len(scene.lights)):
-        mi, mi_scene = load_scene_in_mitsuba(scene, variant, [k])
-        total += _render(mi, mi_scene, scene)
+        mi, mi_scene = load_scene_in_mitsuba(scene, variant, [k], rows=crop)
+        total += _render(mi, mi_scene, shape)
     return total.astype(np.float32)
 
 
@@ -195,36 +211,82 @@ def _trace_scalar(mi, mi_scene, start, unit, shapes, shape_index):
     return t_dist, index, p, n
 
 
-def render_reference(scene: Scene, variant: str) -> tuple[Render, dict[str, str]]:
-    """The reference for ``scene`` and its provenance (for the EXR header)."""
-    plan = plan_scene(scene)
-    mi, mi_scene = load_scene_in_mitsuba(scene, variant)
-    rays = primary_rays(scene.camera)
-    hits, surface = trace_hits(mi, mi_scene, rays)
-    shape = (scene.camera.height, scene.camera.width, 3)
-    image, variance, spp = None, None, SPP
-    convergence = {}
-    if plan.has("monte_carlo"):
-        spp = scene.render.reference_spp
-        sample = _antialiased(scene, variant) if plan.has("antialiased") else (
-            lambda count, seed: sample_on_rays(mi, mi_scene, rays, count, seed))
-        mean, var = sample(spp, SEED)
-        image, variance = mean.reshape(shape).astype(np.float32), var.reshape(shape).astype(np.float32)
-        # Mitsuba's own convergence, at the custom renderer's spp ladder, with other seeds.
-        for k, samples in enumerate(ladder(scene.render.spp)):
-            estimate, _ = sample(samples, SEED + 1 + k)
-            convergence[str(samples)] = noise_corrected_rmse(estimate, mean, var, spp)
-    elif plan.has("shading"):
-        image = render_image(scene, variant)
-    provenance = {
-        "mitsuba_version": mi.__version__,
-        "variant": variant,
-        "integrator": plan.integrator["type"],
-        "layers": " ".join(plan.reference_layers),
-        "spp": str(spp),
-        "seed": str(SEED),
-        "scene_hash": scene.content_hash,
-        "convergence": json.dumps(convergence),
-        "harness_version": __version__,
-    }
-    return Render(hits, surface, image, variance, spp), provenance
+def reference_tiles(scene: Scene, tile_pixels: int = TILE_PIXELS) -> list[slice]:
+    """The tiles of image rows in which ``harness reference`` renders, checks and stores ``scene``'s reference
+    (:data:`harness.blocks.TILE_PIXELS`): fixed by the scene, since a film crop rounds a little differently
+    from the whole film (:func:`render_image`). A Monte Carlo scene is one tile: its estimate and its
+    convergence study draw whole-image passes."""
+    sampled = plan_scene(scene).has("monte_carlo")
+    return image_tiles(scene.camera.height, scene.camera.width, tile_pixels, whole=sampled)
+
+
+class ReferenceRenderer:
+    """Mitsuba's reference for ``scene``, a tile of image rows at a time (:meth:`render`): the hits of that
+    tile's primary rays, and its pixel-centre image from the film cropped to those rows. What it holds between
+    tiles is the scene loaded in Mitsuba for ray tracing."""
+
+    def __init__(self, scene: Scene, variant: str):
+        self.scene, self.variant, self.plan = scene, variant, plan_scene(scene)
+        self.mi, self.mi_scene = load_scene_in_mitsuba(scene, variant)
+
+    def render(self, rows: slice) -> tuple[Render, dict[str, str]]:
+        """The reference at image rows ``rows`` (a tile of :func:`reference_tiles`) and its provenance (for the
+        EXR header: the same for every tile)."""
+        scene, plan, mi = self.scene, self.plan, self.mi
+        rays = primary_rays(scene.camera, rows)
+        hits, surface = trace_hits(mi, self.mi_scene, rays)
+        image, variance, spp, convergence = None, None, SPP, {}
+        if plan.has("monte_carlo"):
+            if (rows.start, rows.stop) != (0, scene.camera.height):
+                raise ValueError(f"{scene.name}: a Monte Carlo reference is rendered whole, not rows {rows}")
+            shape = (scene.camera.height, scene.camera.width, 3)
+            spp = scene.render.reference_spp
+            sample = _antialiased(scene, self.variant) if plan.has("antialiased") else (
+                lambda count, seed: sample_on_rays(mi, self.mi_scene, rays, count, seed))
+            mean, var = sample(spp, SEED)
+            image, variance = mean.reshape(shape).astype(np.float32), var.reshape(shape).astype(np.float32)
+            # Mitsuba's own convergence, at the custom renderer's spp ladder, with other seeds.
+            for k, samples in enumerate(ladder(scene.render.spp)):
+                estimate, _ = sample(samples, SEED + 1 + k)
+                convergence[str(samples)] = noise_corrected_rmse(estimate, mean, var, spp)
+        elif plan.has("shading"):
+            image = render_image(scene, self.variant, rows)
+        provenance = {
+            "mitsuba_version": mi.__version__,
+            "variant": self.variant,
+            "integrator": plan.integrator["type"],
+            "layers": " ".join(plan.reference_layers),
+            "spp": str(spp),
+            "seed": str(SEED),
+            "scene_hash": scene.content_hash,
+            "convergence": json.dumps(convergence),
+            "harness_version": __version__,
+        }
+        return Render(hits, surface, image, variance, spp), provenance
+
+
+def join_tiles(tiles: list[Render]) -> Render:
+    """One render of the consecutive row tiles ``tiles`` (their per-ray arrays and images in order)."""
+    def cat(values):
+        return None if values[0] is None else np.concatenate(values)
+
+    surfaces = [t.surface for t in tiles]
+    surface = None if surfaces[0] is None else Surface(cat([s.p_world for s in surfaces]),
+                                                       cat([s.n_world for s in surfaces]))
+    hits = Hits(cat([t.hits.t_param for t in tiles]), cat([t.hits.index for t in tiles]))
+    return Render(hits, surface, cat([t.radiance for t in tiles]), cat([t.variance for t in tiles]), tiles[0].spp)
+
+
+def render_tiles(scene: Scene, variant: str, tile_pixels: int = TILE_PIXELS):
+    """``(rows, render, provenance)`` of each tile of :func:`reference_tiles`, top to bottom, rendered as it is
+    asked for."""
+    renderer = ReferenceRenderer(scene, variant)
+    for rows in reference_tiles(scene, tile_pixels):
+        yield (rows, *renderer.render(rows))
+
+
+def render_reference(scene: Scene, variant: str, tile_pixels: int = TILE_PIXELS) -> tuple[Render, dict[str, str]]:
+    """The reference for ``scene`` and its provenance (for the EXR header), held whole: the tiles of
+    :func:`render_tiles` joined (``harness reference`` stores them a tile at a time, :mod:`harness.references`)."""
+    tiles = list(render_tiles(scene, variant, tile_pixels))
+    return join_tiles([render for _, render, _ in tiles]), tiles[0][2]

@@ -36,27 +36,60 @@ class ReferenceDiff:
 
 
 def diff_references(old: Render, old_provenance: dict, new: Render, new_provenance: dict) -> ReferenceDiff:
-    lines = []
-    for key in ("mitsuba_version", "variant", "integrator", "layers", "spp"):
-        if old_provenance.get(key) != new_provenance.get(key):
-            lines.append(f"{key}: {old_provenance.get(key)} -> {new_provenance.get(key)}")
-    if old.hits.index.shape != new.hits.index.shape:
-        return ReferenceDiff(lines + [f"rays: {old.hits.index.size} -> {new.hits.index.size}"])
-    index_changed = int((old.hits.index != new.hits.index).sum())
-    if index_changed:
-        lines.append(f"hit or sphere changed on {index_changed} rays")
-    same = (old.hits.index == new.hits.index) & new.hits.hit
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t_rel = np.abs(old.hits.t_param[same] - new.hits.t_param[same]) / np.abs(new.hits.t_param[same])
-    if t_rel.size and t_rel.max() > T_RTOL:
-        lines.append(f"t changed by up to {t_rel.max():.3g} (relative) on {int((t_rel > T_RTOL).sum())} rays")
-    for name in ("radiance", "variance"):
-        a, b = getattr(old, name), getattr(new, name)
-        if (a is None) != (b is None):
-            lines.append(f"{name}: {'absent' if a is None else 'present'} -> {'absent' if b is None else 'present'}")
-        elif a is not None:
-            delta = np.abs(a.astype(np.float64) - b.astype(np.float64))
-            over = int((delta > RADIANCE_ATOL + RADIANCE_RTOL * np.abs(b.astype(np.float64))).any(axis=-1).sum())
-            if over:
-                lines.append(f"{name} changed on {over} pixels, by up to {delta.max():.3g}")
-    return ReferenceDiff(lines)
+    """What changed from the reference ``old`` to ``new`` (:class:`DiffTally` of one tile, the whole image)."""
+    tally = DiffTally(old_provenance, new_provenance, old.hits.index.shape, new.hits.index.shape)
+    tally.add(old, new)
+    return tally.diff()
+
+
+class DiffTally:
+    """What changed from an old reference to a new one, tallied over tiles of image rows (:meth:`add` the two
+    references' renders of the same rows): the provenance keys that differ, then, if both have the same
+    rays (``old_shape``, ``new_shape``), the rays whose hit or sphere changed, how far ``t`` moved
+    (:data:`T_RTOL`), and the pixels whose radiance or variance moved beyond :data:`RADIANCE_ATOL` +
+    :data:`RADIANCE_RTOL` of the new value. The counts and maxima are those of the whole image."""
+
+    def __init__(self, old_provenance: dict, new_provenance: dict, old_shape: tuple, new_shape: tuple):
+        self.lines = [f"{key}: {old_provenance.get(key)} -> {new_provenance.get(key)}"
+                      for key in ("mitsuba_version", "variant", "integrator", "layers", "spp")
+                      if old_provenance.get(key) != new_provenance.get(key)]
+        self.rays = (int(np.prod(old_shape)), int(np.prod(new_shape)))
+        self.index_changed, self.t_over, self.t_max = 0, 0, 0.0
+        self.presence: dict[str, str] = {}
+        self.over = {"radiance": [0, 0.0], "variance": [0, 0.0]}
+
+    def add(self, old: Render, new: Render) -> None:
+        if self.rays[0] != self.rays[1]:
+            return
+        self.index_changed += int((old.hits.index != new.hits.index).sum())
+        same = (old.hits.index == new.hits.index) & new.hits.hit
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t_rel = np.abs(old.hits.t_param[same] - new.hits.t_param[same]) / np.abs(new.hits.t_param[same])
+        if t_rel.size:
+            self.t_max = max(self.t_max, float(t_rel.max()))
+            self.t_over += int((t_rel > T_RTOL).sum())
+        for name, tally in self.over.items():
+            a, b = getattr(old, name), getattr(new, name)
+            if (a is None) != (b is None):
+                self.presence[name] = (f"{name}: {'absent' if a is None else 'present'} -> "
+                                       f"{'absent' if b is None else 'present'}")
+            elif a is not None:
+                delta = np.abs(a.astype(np.float64) - b.astype(np.float64))
+                tally[0] += int((delta > RADIANCE_ATOL + RADIANCE_RTOL * np.abs(b.astype(np.float64)))
+                                .any(axis=-1).sum())
+                tally[1] = max(tally[1], float(delta.max(initial=0.0)))
+
+    def diff(self) -> ReferenceDiff:
+        if self.rays[0] != self.rays[1]:
+            return ReferenceDiff(self.lines + [f"rays: {self.rays[0]} -> {self.rays[1]}"])
+        lines = list(self.lines)
+        if self.index_changed:
+            lines.append(f"hit or sphere changed on {self.index_changed} rays")
+        if self.t_max > T_RTOL:
+            lines.append(f"t changed by up to {self.t_max:.3g} (relative) on {self.t_over} rays")
+        for name, (over, largest) in self.over.items():
+            if name in self.presence:
+                lines.append(self.presence[name])
+            elif over:
+                lines.append(f"{name} changed on {over} pixels, by up to {largest:.3g}")
+        return ReferenceDiff(lines)
