@@ -83,13 +83,13 @@ LIMITS = {limit.name: limit for limit in (
           "lecture's brute-force search tests one by one (the numpy entrants about 60 M pairs/s: 2^31 pairs "
           "take about 40 s; measured at 1024 x 768 with 1024 spheres and a light, 1.6 G pairs: `harness run` "
           "53 s, Mitsuba's reference 31 s); the oracle culls, so it is not what sets this"),
-    Limit("pixels_max", 2**24, "2^24",
-          "4096 x 4096, held by `harness reference`: Mitsuba renders the whole film at once and its trust check "
-          "judges every ray (measured peaks 3.4 GB at 4096 x 4096, 6.3 GB at 8192 x 4096). `harness run` renders, "
-          "judges and reports in tiles of image rows (harness.blocks.TILE_PIXELS) and keeps for every pixel only the "
-          "t errors at exact hits (16 bytes a hit) and the report's 8-bit rasters: measured peaks 0.92 GB at "
-          "4096 x 4096 shaded (3.7 GB before the tiles), 0.54 GB at 2048 x 1536, 1.54 GB at 8192 x 4096 with "
-          "this limit lifted"),
+    Limit("pixels_max", 2**25, "2^25",
+          "8192 x 4096, held by `harness run`'s memory: it renders, judges and reports in tiles of image rows "
+          "(harness.blocks.TILE_PIXELS) but keeps for every pixel the t errors at exact hits (16 bytes a hit) and "
+          "the report's 8-bit rasters: measured peaks 1.81 GB at 8192 x 4096 shaded, 1.08 GB at 4096 x 4096 "
+          "(3.7 GB before the tiles), 0.54 GB at 2048 x 1536, so twice this would pass the issue's 2 GB. "
+          "`harness reference` renders Mitsuba's film cropped to the same tiles: 0.62 GB at 8192 x 4096, "
+          "0.59 GB at 4096 x 4096 (3.4 GB and 6.3 GB when it rendered the whole film at once)"),
     Limit("file_bytes_max", 2**22, "4 MiB",
           "largest scene.toml read: 10^4 spheres take about 0.9 MB (`harness bench --scale`'s), and a runaway file (or /dev/zero behind a "
           "symlink) is refused before it is read into memory"),

@@ -78,8 +78,9 @@ class Ladder:
 
 
 IMAGE_SIZES = ((256, 192), (1024, 768), (2048, 1536), (4096, 4096))
-"""The image-size ladder: many_spheres' 4:3 frame from about its own size (256 x 192) to the largest image a
-scene may have (``pixels_max`` in :mod:`harness.scene_limits`, 4096 x 4096)."""
+"""The image-size ladder: many_spheres' 4:3 frame from about its own size (256 x 192) to 4096 x 4096, the
+ladder of issue 15 (a scene may have twice that, ``pixels_max`` in :mod:`harness.scene_limits`, measured apart
+there: one 8192 x 4096 rung would take the ladder's 3 repeats about 15 minutes more)."""
 IMAGE_SPHERES = 3
 """Spheres of the image-size ladder: few, so that the image size is what grows."""
 SPHERE_COUNTS = (1, 8, 64, 256, 1024, 4096, 10_000)
