@@ -2,8 +2,8 @@
 by tile as :func:`harness.run.run_scene` judges rows of the image.
 
 Small images keep their maps in memory. A large one keeps each map in a ``.npy`` file of a private folder
-beside the scene's outputs (:data:`ON_DISK_PIXELS`): a tile's rows are written through a memory map that is
-closed again at once, so that the written pages leave the process, and a reader gets a fresh read-only memory
+beside the scene's outputs (:data:`ON_DISK_PIXELS`): a tile's rows are written into the file, so that they
+leave the process, and a reader gets a fresh read-only memory
 map of the file on every access, so that the report holds the maps it is drawing, and of those the pages it
 touched, not every map (at 4096 x 4096 the maps are about 115 bytes a pixel, 1.9 GB). The folder goes when the
 maps are dropped (the run drops them once the scene's figures are written, :mod:`harness.suite`), and with the
@@ -37,6 +37,7 @@ class SceneMaps(Mapping):
         """``folder``: where a private folder of ``.npy`` files is made; None keeps every map in memory."""
         self._values: dict[str, object] = {}
         self._files: dict[str, Path] = {}
+        self._layout: dict[str, tuple[int, np.dtype, tuple]] = {}  # a file's data offset, dtype and shape
         self._folder = None
         if folder is not None:
             folder.mkdir(parents=True, exist_ok=True)
@@ -69,12 +70,21 @@ class SceneMaps(Mapping):
         path = self._files.get(key)
         if path is None:
             path = self._files[key] = self._folder / f"{len(self._files)}.npy"
-            stored = np.lib.format.open_memmap(path, mode="w+", dtype=values.dtype, shape=shape)
-        else:
-            stored = np.lib.format.open_memmap(path, mode="r+")
-        stored[rows] = values
-        stored.flush()
-        del stored  # unmapped: its pages are the file's, not the process's
+            made = np.lib.format.open_memmap(path, mode="w+", dtype=values.dtype, shape=shape)
+            self._layout[key] = (made.offset, made.dtype, made.shape)
+            del made  # the header written and the file sized (sparse): the rows are written below
+        offset, dtype, stored_shape = self._layout[key]
+        start, stop, _ = rows.indices(total)
+        row_bytes = int(np.prod(stored_shape[1:], dtype=np.int64)) * dtype.itemsize
+        data = np.ascontiguousarray(values, dtype=dtype)
+        if data.shape != (stop - start,) + stored_shape[1:]:
+            raise ValueError(f"SceneMaps.fill {key}: rows {start}:{stop} of {stored_shape}, got {values.shape}")
+        # Written, not assigned through a memory map: a mapped write faults every page in and its flush waits
+        # for the disk (measured: three maps of 4096 x 4096, 480 MB in 16 tiles, 1.4-2.7 s mapped, 0.5-1.3 s
+        # written; in a profiled `harness run` at 4096 x 4096 the mapped fills were 10 s of 120).
+        with open(path, "r+b") as f:
+            f.seek(offset + start * row_bytes)
+            f.write(data.data)
 
     def __getitem__(self, key: str):
         if key in self._files:

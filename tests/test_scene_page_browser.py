@@ -328,3 +328,33 @@ def test_every_number_on_the_page_has_one_format(browser, run):  # noqa: F811
         if isinstance(value, (int, float)) and math.isfinite(value):
             assert shown[key] == number(value), key
     assert problems == []
+
+
+def test_an_image_past_the_viewers_size_gets_the_page_without_the_viewer(browser, tmp_path, monkeypatch):  # noqa: F811
+    """Past harness.report.viewer_data.VIEWER_PIXELS_MAX (here lowered below far_sphere's 160 x 120): no
+    viewer data and no viewer, a line that says why with both pixel counts, and the rest of the page as
+    before: the worst pixels' table (as text), the figures, no problem in the console."""
+    from harness.report import viewer_data
+
+    monkeypatch.setattr(viewer_data, "VIEWER_PIXELS_MAX", 160 * 120 - 1)
+    assert main(["run", "--intersector", "naive-f32", "--no-stiff", "--reports", str(tmp_path), FAILING]) == 1
+    scene_dir = (tmp_path / "latest" / FAILING).resolve()
+    assert not (scene_dir / "viewer_data.js").exists()
+    assert "viewer_data_js" not in _record(tmp_path / "latest", FAILING)["files"]
+    page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    problems: list[str] = []
+    page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}")
+            if m.type in ("error", "warning") else None)
+    page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
+    page.on("requestfailed", lambda r: problems.append(f"request failed: {r.url}"))
+    page.goto((scene_dir / "index.html").as_uri())
+    page.wait_for_load_state("load")
+    text = page.locator("#viewer-omitted").inner_text()
+    assert f"up to {160 * 120 - 1:,} pixels" in text and f"this one has {160 * 120:,}" in text, text
+    assert page.locator("#viewer-canvas").count() == 0 and page.locator(".worst-go").count() == 0
+    rows = page.locator("table.worst tbody tr")
+    assert rows.count() > 0 and rows.first.get_attribute("class") == "fail"
+    assert page.evaluate("Array.from(document.images).every(i => i.complete && i.naturalWidth > 0)")
+    assert page.locator("figure.error-map").count() > 0
+    assert problems == [], problems
+    page.close()

@@ -29,7 +29,7 @@ from harness.report.pixels import (
     worst_pixels,
 )
 from harness.report.viewer_data import FILE_NAME as VIEWER_DATA
-from harness.report.viewer_data import write_viewer_data
+from harness.report.viewer_data import omitted_because, write_viewer_data
 from harness.results import SceneResult
 
 
@@ -120,7 +120,8 @@ def _error_maps(maps: dict, thresholds: dict) -> Iterator[dict]:
 
 def write_figures(scene_dir: Path, result: SceneResult, out) -> dict:
     """The scene's error maps, hit-class panels and viewer data (``out(key, name)``: the path of figure
-    ``key`` named ``name``, recorded in the scene's files); returns what the page template needs beyond the
+    ``key`` named ``name``, recorded in the scene's files; no viewer data for an image past
+    :data:`harness.report.viewer_data.VIEWER_PIXELS_MAX`); returns what the page template needs beyond the
     record."""
     maps, thresholds = result.maps, result.thresholds
     shape = np.shape(maps["ray_class"])
@@ -139,6 +140,10 @@ def write_figures(scene_dir: Path, result: SceneResult, out) -> dict:
     counts = {kind: traced_counts(maps, kind, size) for kind in ("shadow", "secondary")}  # for both, once
     tests = measures(maps, thresholds, size, counts)
     worst = worst_pixels(maps, thresholds, tests, width)
+    page = {"error_figures": figures, "worst": worst, "tests": sorted(tests, key=CRITERIA.index),
+            "viewer_omitted": omitted_because(shape)}
+    if page["viewer_omitted"]:
+        return page
     # The maps looked up one at a time as the viewer data is written, not copied out at once (on disk, each
     # lookup maps its file afresh: harness.scene_maps).
     added = {"verdict": verdict_bits(tests, size)}
@@ -160,7 +165,7 @@ def write_figures(scene_dir: Path, result: SceneResult, out) -> dict:
         "class_colours": {str(code): colour for code, colour in CLASS_COLOURS.items()},
     }
     write_viewer_data(out("viewer_data_js", VIEWER_DATA), result.name, view, shape, extra)
-    return {"error_figures": figures, "worst": worst, "tests": sorted(tests, key=CRITERIA.index)}
+    return page
 
 
 TEST_NAMES = {"primary": "primary ray", "radiance": "radiance", "t": "t error", "normal": "normal",

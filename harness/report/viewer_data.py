@@ -43,6 +43,22 @@ GLOBAL = "HARNESS_VIEWER_DATA"
 FILE_NAME = "viewer_data.js"
 FORMAT_VERSION = 2
 
+VIEWER_PIXELS_MAX = 1 << 22
+"""Images of more pixels than this (2048 x 2048) get no viewer data; their page says so, and keeps the figures
+and the worst pixels' table (:func:`omitted_because`). A browser holds the whole file as one script and every
+array decoded: measured in headless Chromium (Debian's), 2048 x 1536 shaded (157 MB of data) ready in 7.5 s,
+4096 x 4096 (755 MB) crashed the page. Writing that file was also 24 s of a 120 s run at 4096 x 4096."""
+
+
+def omitted_because(shape: tuple[int, int]) -> str | None:
+    """Why an image of ``shape`` gets no viewer data (None: it gets it)."""
+    height, width = shape
+    if height * width <= VIEWER_PIXELS_MAX:
+        return None
+    return (f"The image viewer is left out: it holds images of up to {VIEWER_PIXELS_MAX:,} pixels (a browser "
+            f"loads its per-pixel data whole), and this one has {height * width:,}. The figures below are "
+            f"drawn from every pixel; custom.exr and reference.exr hold every pixel's values.")
+
 IMAGES = ("custom", "reference")
 """(H, W, 3) linear RGB radiance; None where the scene has no shading stage."""
 PER_RAY = ("custom_t", "custom_index", "reference_t", "reference_index", "exact_t", "exact_index", "ray_class")
