@@ -11,6 +11,7 @@ import json
 import math
 import shutil
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -185,28 +186,35 @@ def write_scene_figures(scene_dir: Path, result: SceneResult) -> SceneFigures:
     started = time.perf_counter()
     scene_dir.mkdir(parents=True, exist_ok=True)
     files, extra = _write_figures(scene_dir, result)
-    files.update(write_thumbnails(scene_dir, result.maps))
     extra.update(scene_page.map_context(result))
     return SceneFigures(files, extra, time.perf_counter() - started)
 
 
 def _write_figures(scene_dir: Path, result: SceneResult) -> tuple[dict[str, str], dict]:
-    """The figures this scene's stages have, as {key: file name}, and what the scene page needs of them
-    (:func:`harness.report.scene_page.write_figures`)."""
+    """The figures this scene's stages have and its thumbnails, as {key: file name}, and what the scene page
+    needs of them (:func:`harness.report.scene_page.write_figures`). The viewer data is written on a second
+    thread meanwhile: zlib and the PNG encoder release the interpreter's lock, so on two cores the two
+    overlap (measured at 2048 x 1536: the report stage 5.5-7.2 s against 8.3-9.2 s in turn); the matplotlib
+    figures stay on this thread."""
     maps, files = result.maps, {}
 
     def out(key: str, name: str) -> Path:
         files[key] = name
         return scene_dir / name
 
-    if maps.get("custom") is not None:
-        write_srgb_png(out("custom_png", "custom.png"), Rows(maps, "custom"))
-        write_srgb_png(out("reference_png", "reference.png"), Rows(maps, "reference"))
-    if "p_value" in maps:
-        write_pvalue_map(out("p_value_png", "p_value.png"), maps["p_value"], maps["alpha_pixel"])
-    if "convergence" in maps:
-        series = {label: (list(points), list(points.values())) for label, points in maps["convergence"].items()
-                  if points}
-        plot_convergence(out("convergence_png", "convergence.png"), series)
-    extra = scene_page.write_figures(scene_dir, result, out)  # error maps, hit classes, the viewer's data
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="viewer-data") as beside:
+        extra = scene_page.write_figures(scene_dir, result, out, beside)  # error maps, hit classes, viewer data
+        if maps.get("custom") is not None:
+            write_srgb_png(out("custom_png", "custom.png"), Rows(maps, "custom"))
+            write_srgb_png(out("reference_png", "reference.png"), Rows(maps, "reference"))
+        if "p_value" in maps:
+            write_pvalue_map(out("p_value_png", "p_value.png"), maps["p_value"], maps["alpha_pixel"])
+        if "convergence" in maps:
+            series = {label: (list(points), list(points.values())) for label, points in maps["convergence"].items()
+                      if points}
+            plot_convergence(out("convergence_png", "convergence.png"), series)
+        files.update(write_thumbnails(scene_dir, maps))
+        pending = extra.pop("viewer_data", None)
+        if pending is not None:
+            pending.result()  # its error, if it failed
     return files, extra

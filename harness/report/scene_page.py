@@ -118,15 +118,24 @@ def _error_maps(maps: dict, thresholds: dict) -> Iterator[dict]:
                           f"outlined: over it; purple: another sphere than the exact one"}
 
 
-def write_figures(scene_dir: Path, result: SceneResult, out) -> dict:
+def write_figures(scene_dir: Path, result: SceneResult, out, beside=None) -> dict:
     """The scene's error maps, hit-class panels and viewer data (``out(key, name)``: the path of figure
     ``key`` named ``name``, recorded in the scene's files; no viewer data for an image past
     :data:`harness.report.viewer_data.VIEWER_PIXELS_MAX`); returns what the page template needs beyond the
-    record."""
+    record. ``beside``: an executor that writes the viewer data while this thread draws the maps (its
+    compression holds no lock; the caller waits for the future under ``"viewer_data"``)."""
     maps, thresholds = result.maps, result.thresholds
     shape = np.shape(maps["ray_class"])
     height, width = shape
     size = height * width
+    counts = {kind: traced_counts(maps, kind, size) for kind in ("shadow", "secondary")}  # for both, once
+    tests = measures(maps, thresholds, size, counts)
+    worst = worst_pixels(maps, thresholds, tests, width)
+    page = {"worst": worst, "tests": sorted(tests, key=CRITERIA.index), "viewer_omitted": omitted_because(shape)}
+    if not page["viewer_omitted"]:
+        view, extra = _viewer_inputs(maps, thresholds, tests, counts, worst, size)
+        args = (out("viewer_data_js", VIEWER_DATA), result.name, view, shape, extra)
+        page["viewer_data"] = beside.submit(write_viewer_data, *args) if beside else write_viewer_data(*args)
     figures = []
     for spec in _error_maps(maps, thresholds):
         write_error_map_rows(out(spec["key"], spec["file"]), shape, spec["rows_of"], spec["tolerance"], spec["label"],
@@ -136,21 +145,17 @@ def write_figures(scene_dir: Path, result: SceneResult, out) -> dict:
                         "top": error_scale.scale_range(spec["tolerance"])[1]})
         del spec  # not held while the next map is made
     write_class_panels(out("hit_classes_png", "hit_classes.png"), maps["ray_class"])
+    page["error_figures"] = figures
+    return page
 
-    counts = {kind: traced_counts(maps, kind, size) for kind in ("shadow", "secondary")}  # for both, once
-    tests = measures(maps, thresholds, size, counts)
-    worst = worst_pixels(maps, thresholds, tests, width)
-    page = {"error_figures": figures, "worst": worst, "tests": sorted(tests, key=CRITERIA.index),
-            "viewer_omitted": omitted_because(shape)}
-    if page["viewer_omitted"]:
-        return page
-    # The maps looked up one at a time as the viewer data is written, not copied out at once (on disk, each
-    # lookup maps its file afresh: harness.scene_maps).
+
+def _viewer_inputs(maps, thresholds: dict, tests: dict, counts: dict, worst: list, size: int):
+    """The maps the viewer data is written from (looked up one at a time as it is written, not copied out
+    at once: on disk, each lookup maps its file afresh, harness.scene_maps) and its lists and records."""
     added = {"verdict": verdict_bits(tests, size)}
     for kind, per_pixel in counts.items():
         if per_pixel is not None:
             added.update({f"{kind}_{k}": v for k, v in per_pixel.items() if kind == "shadow" or k != "blocked"})
-    view = ChainMap(added, maps)
     error_kind = "radiance" if "abs_err" in maps else "t"
     tolerance = thresholds["pixel_abs_tol"] if error_kind == "radiance" else thresholds["t_rel_err_p99_max"]
     extra = {
@@ -164,8 +169,7 @@ def write_figures(scene_dir: Path, result: SceneResult, out) -> dict:
         "error_kind": error_kind, "error_scale": error_scale.scale_record(tolerance),
         "class_colours": {str(code): colour for code, colour in CLASS_COLOURS.items()},
     }
-    write_viewer_data(out("viewer_data_js", VIEWER_DATA), result.name, view, shape, extra)
-    return page
+    return ChainMap(added, maps), extra
 
 
 TEST_NAMES = {"primary": "primary ray", "radiance": "radiance", "t": "t error", "normal": "normal",
