@@ -4,7 +4,7 @@ reference, checked as a stored one would be, and written, so that what is held i
 (:data:`harness.blocks.TILE_PIXELS`).
 
 The new file replaces the old one only once every tile is written and the whole reference passed the checks
-that ``harness run`` applies to a stored one (:class:`harness.store.ContentCheck`, then
+that ``harness run`` applies to a stored one (:class:`harness.reference_content.ContentCheck`, then
 :class:`harness.compare.hits.TrustTally`, with the whole file's counts): what Mitsuba rendered is refused as a
 stored one would be, and a refused or failed write leaves the old file as it was.
 """
@@ -20,7 +20,8 @@ from harness.errors import HarnessError
 from harness.records import Render
 from harness.reference.workflow import DiffTally, ReferenceDiff
 from harness.scene import Scene
-from harness.store import ContentCheck, RowWriter, open_stored, reference_path, render_channels
+from harness.reference_content import ContentCheck
+from harness.store import RowWriter, open_stored, reference_path, render_channels
 
 Tiles = Iterable[tuple[slice, Render, dict[str, str]]]
 """A scene's reference in row tiles, top to bottom: ``(rows, render of those rows, provenance)``."""

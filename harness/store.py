@@ -11,8 +11,8 @@ attributes ``harness.<key>`` in the header: Mitsuba version, variant,
 integrator, the layers, spp, seed, the scene's content hash, Mitsuba's
 convergence study (Monte Carlo scenes) and the harness version.
 
-A stored reference is checked when it is opened (:func:`open_reference`, which reads it a tile of rows
-at a time; :func:`load_reference` reads it whole), so
+A stored reference is checked (:mod:`harness.reference_content`) when it is opened
+(:func:`open_reference`, which reads it a tile of rows at a time; :func:`load_reference` reads it whole), so
 that a corrupt or edited file is refused with one line naming the file and the
 layer or header key, never judged: every layer the scene's stages need,
 finite radiance and variance (an infinite reference pixel would accept any
@@ -28,8 +28,6 @@ that was killed is removed by the next load or write
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import re
 import stat
@@ -43,20 +41,15 @@ import OpenEXR
 
 from harness.blocks import blocks
 from harness.errors import MissingReference, ReferenceStoreError, StaleReference
-from harness.estimators import ladder
-from harness.plan import plan_scene
 from harness.outputs import remove_stale_temps, temp_prefix
 from harness.records import Hits, Render, Surface
+from harness.reference_content import CHECKED, LAYERS, XYZ, ContentCheck, integer_key, require_layers
 from harness.scene import Scene
 
 REFERENCE_NAME = "reference.exr"
 PROVENANCE_KEYS = ("mitsuba_version", "variant", "integrator", "layers", "spp", "seed", "scene_hash",
                    "harness_version")
 _PREFIX = "harness."
-_XYZ = ("X", "Y", "Z")
-LAYERS = {"hits": ("hit.t", "hit.index") + tuple(f"hit.{v}.{a}" for v in "NP" for a in _XYZ),
-          "rgb": ("R", "G", "B"), "variance": ("var.R", "var.G", "var.B")}
-"""The channels of each layer group that ``harness.layers`` names (:attr:`harness.plan.Plan.reference_layers`)."""
 
 if hasattr(OpenEXR, "set_global_thread_count"):
     # OpenEXR (de)compresses a file's line blocks on its own thread pool, which is off (0 threads) by default:
@@ -134,7 +127,7 @@ def render_channels(render: Render, shape: tuple[int, int]) -> dict[str, np.ndar
     channels["hit.t"] = plane(render.hits.t_param)
     channels["hit.index"] = plane(render.hits.index)
     if render.surface is not None:
-        for k, axis in enumerate(_XYZ):
+        for k, axis in enumerate(XYZ):
             channels[f"hit.N.{axis}"] = plane(render.surface.n_world[:, k])
             if render.surface.p_world is not None:  # else the file lacks them, and is refused when read
                 channels[f"hit.P.{axis}"] = plane(render.surface.p_world[:, k])
@@ -292,10 +285,6 @@ def _regular_file(path: Path, fix: str) -> None:
         raise ReferenceStoreError(path, "unreadable reference: not a regular file", fix)
 
 
-def _require(path: Path, channels: dict, groups, why: str, fix: str) -> None:
-    missing = [name for group in groups for name in LAYERS[group] if name not in channels]
-    if missing:
-        raise ReferenceStoreError(path, f"missing layers {', '.join(missing)} ({why})", fix)
 
 
 def _render_of(channels: dict[str, np.ndarray], spp: int, points: bool = True) -> Render:
@@ -316,7 +305,7 @@ def _render_of(channels: dict[str, np.ndarray], spp: int, points: bool = True) -
         return stack([f"{prefix}{c}" for c in "RGB"]).reshape(shape + (3,))
 
     if not points:
-        for axis in _XYZ:
+        for axis in XYZ:
             channels.pop(f"hit.P.{axis}", None)
     index = flat("hit.index")
     # Only read_render gets here unchecked (the old file that `harness reference` replaces): no cast of NaN.
@@ -324,7 +313,7 @@ def _render_of(channels: dict[str, np.ndarray], spp: int, points: bool = True) -
     hits = Hits(flat("hit.t"), index)
     # Float32 as stored (Mitsuba's own precision): half the memory of float64, and the same values wherever
     # they meet float64 (harness.compare.hits promotes them).
-    surface = Surface(stack([f"hit.P.{a}" for a in _XYZ]) if points else None, stack([f"hit.N.{a}" for a in _XYZ]))
+    surface = Surface(stack([f"hit.P.{a}" for a in XYZ]) if points else None, stack([f"hit.N.{a}" for a in XYZ]))
     return Render(hits, surface, rgb(""), rgb("var."), spp)
 
 
@@ -345,8 +334,8 @@ def open_stored(path: str | Path, points: bool = False) -> tuple[ReferenceRows, 
     fix = "re-render it with `harness reference`"
     provenance, names, shape = _read_header(path, fix)
     layers = provenance.get("layers", "hits rgb").split()
-    _require(path, set(names), ["hits"] + [g for g in ("rgb", "variance") if g in layers], "harness.layers", fix)
-    spp = _integer(path, provenance, "spp", 1, fix, default="1")
+    require_layers(path, set(names), ["hits"] + [g for g in ("rgb", "variance") if g in layers], "harness.layers", fix)
+    spp = integer_key(path, provenance, "spp", 1, fix, default="1")
     return ReferenceRows(path, names, shape, spp, fix, points), provenance
 
 
@@ -393,9 +382,9 @@ _FLOAT = Imath.PixelType(Imath.PixelType.FLOAT)
 def open_reference(scene: Scene) -> tuple[ReferenceRows, dict[str, str]]:
     """The stored reference of ``scene``, checked against the scene: present, readable, complete, of the
     right size, rendered from this scene content, and holding values a reference can hold
-    (:func:`check_content`, tile by tile with the whole file's counts and first positions), as a reader of
-    row tiles, and its provenance. Stale temporary files of killed writes in the scene's folder are removed
-    first."""
+    (:func:`harness.reference_content.check_content`, tile by tile with the whole file's counts and first
+    positions), as a reader of row tiles, and its provenance. Stale temporary files of killed writes in the
+    scene's folder are removed first."""
     path = reference_path(scene)
     fix = f"run `{refresh_command(scene)}`"
     remove_stale_temp_files(path.parent, path.name)
@@ -411,7 +400,7 @@ def open_reference(scene: Scene) -> tuple[ReferenceRows, dict[str, str]]:
     content = ContentCheck(path, scene, fix)
     content.require(names)
     reader = ReferenceRows(path, names, (scene.camera.height, scene.camera.width), 1, fix)
-    checked = [n for n in names if n in _CHECKED]
+    checked = [n for n in names if n in CHECKED]
     for rows in blocks(scene.camera.height, block=max(1, READ_ROWS_PIXELS // scene.camera.width)):
         content.add(reader.planes(rows, checked), rows.start)
     content.finish(provenance)
@@ -423,132 +412,3 @@ def load_reference(scene: Scene) -> tuple[Render, dict[str, str]]:
     """:func:`open_reference`'s reference read whole."""
     reader, provenance = open_reference(scene)
     return reader.rows(slice(0, scene.camera.height)), provenance
-
-
-def check_reference(path: str | Path, render: Render, provenance: dict[str, str], scene: Scene, fix: str) -> None:
-    """:func:`check_content` of a reference before it is stored (``harness reference``), so that what Mitsuba
-    rendered is refused as a stored one would be."""
-    shape = (scene.camera.height, scene.camera.width)
-    check_content(Path(path), render_channels(render, shape), provenance, scene, fix)
-
-
-# --- what a reference may hold ---------------------------------------------------------------------------
-
-def _integer(path: Path, provenance: dict, key: str, minimum: int, fix: str, default: str | None = None) -> int:
-    text = provenance.get(key, default)
-    try:
-        value = int(text)
-    except (TypeError, ValueError):
-        raise ReferenceStoreError(path, f"header harness.{key}: not an integer ({text!r})", fix) from None
-    if value < minimum:
-        raise ReferenceStoreError(path, f"header harness.{key}: must be >= {minimum}, got {value}", fix)
-    return value
-
-
-def check_content(path: Path, channels: dict[str, np.ndarray], provenance: dict[str, str], scene: Scene,
-                  fix: str) -> None:
-    """Refuse, with :class:`ReferenceStoreError` naming ``path`` and the layer or header key, a reference of
-    ``scene`` that lacks a layer the scene's stages need, holds a NaN or infinite radiance or variance (or a
-    negative variance), a sphere index that is not an integer in ``[-1, M - 1]``, a hit whose ``t`` is not
-    finite and > 0, a miss whose ``t`` is not inf, a non-finite hit point or normal, or Monte Carlo metadata
-    (``harness.spp``, ``harness.convergence``) other than the scene's. These are what :mod:`harness.store`
-    and Mitsuba write; anything else is a corrupt or edited file that would otherwise be judged."""
-    content = ContentCheck(path, scene, fix)
-    content.require(channels)
-    content.add(channels, 0)
-    content.finish(provenance)
-
-
-_CHECKED = LAYERS["hits"] + LAYERS["rgb"] + LAYERS["variance"]
-
-
-class ContentCheck:
-    """:func:`check_content` over tiles of image rows: each check's count and first bad pixel (row-major) are
-    tallied over the tiles, and :meth:`finish` refuses the file on the first failing check in the order of
-    :func:`check_content`, with the whole file's count and first pixel."""
-
-    def __init__(self, path: Path, scene: Scene, fix: str):
-        self.path, self.fix, self.spheres = path, fix, len(scene.spheres)
-        self.plan = plan_scene(scene)
-        self.scene = scene
-        self.found: dict[str, list] = {}
-
-    def require(self, names) -> None:
-        plan = self.plan
-        groups = ["hits"] + (["rgb"] if plan.has("shading") else []) + (["variance"] if plan.has("monte_carlo")
-                                                                         else [])
-        _require(self.path, set(names), groups, f"the scene's stages: {' '.join(plan.stages)}", self.fix)
-
-    def _note(self, key: str, bad: np.ndarray, values: np.ndarray, first_row: int) -> None:
-        entry = self.found.setdefault(key, [0, None, None])
-        count = int(np.count_nonzero(bad))
-        entry[0] += count
-        if count and entry[1] is None:
-            k = int(np.flatnonzero(bad)[0])
-            row, col = divmod(k, bad.shape[1])
-            entry[1], entry[2] = f"row {row + first_row}, col {col}", values.reshape(-1)[k]
-
-    def add(self, channels: dict[str, np.ndarray], first_row: int) -> None:
-        """The planes of the image rows from ``first_row`` on."""
-        index = np.asarray(channels["hit.index"], dtype=np.float64)
-        with np.errstate(invalid="ignore"):
-            bad = ~np.isfinite(index) | (index != np.round(index)) | (index < -1) | (index > self.spheres - 1)
-        self._note("hit.index", bad, index, first_row)
-        hit = index >= 0
-        t = np.asarray(channels["hit.t"], dtype=np.float64)
-        with np.errstate(invalid="ignore"):
-            self._note("hit.t hits", hit & ~(np.isfinite(t) & (t > 0)), t, first_row)
-        self._note("hit.t misses", ~hit & (t != np.inf), t, first_row)
-        for name in LAYERS["hits"][2:] + LAYERS["rgb"] + LAYERS["variance"]:
-            if name not in channels:
-                continue
-            values = np.asarray(channels[name], dtype=np.float64)
-            with np.errstate(invalid="ignore"):
-                bad = ~np.isfinite(values) | ((values < 0) if name.startswith("var.") else False)
-            self._note(name, bad, values, first_row)
-
-    def finish(self, provenance: dict[str, str]) -> None:
-        """Refuse the file on the first failing check (the order of :meth:`add`), then its Monte Carlo
-        metadata."""
-        for key, (count, where, value) in self.found.items():
-            if not count:
-                continue
-            if key == "hit.index":
-                message = (f"hit.index: {count} pixels hold a value that is not a sphere index (first {value:g} "
-                           f"at {where}): an integer in -1..{self.spheres - 1} (-1 a miss; the scene has "
-                           f"{self.spheres} spheres)")
-            elif key == "hit.t hits":
-                message = f"hit.t: {count} hits have a t that is not finite and > 0 (first {value:g} at {where})"
-            elif key == "hit.t misses":
-                message = f"hit.t: {count} misses have a t other than inf (first {value:g} at {where})"
-            else:
-                what = "NaN, infinite or negative" if key.startswith("var.") else "NaN or infinite"
-                message = f"{key}: {count} pixels are {what} (first {value:g} at {where})"
-            raise ReferenceStoreError(self.path, message, self.fix)
-        _check_monte_carlo(self.path, provenance, self.scene, self.plan.has("monte_carlo"), self.fix)
-
-
-def _check_monte_carlo(path: Path, provenance: dict[str, str], scene: Scene, sampled: bool, fix: str) -> None:
-    spp = _integer(path, provenance, "spp", 1, fix)
-    _integer(path, provenance, "seed", 0, fix)
-    if sampled and spp != scene.render.reference_spp:
-        raise ReferenceStoreError(path, f"header harness.spp: {spp} differs from the scene's reference_spp = "
-                                        f"{scene.render.reference_spp}", fix)
-    text = provenance.get("convergence", "{}" if not sampled else None)
-    if text is None:
-        raise ReferenceStoreError(path, "header harness.convergence: missing (Mitsuba's convergence study of a "
-                                        "Monte Carlo scene)", fix)
-    try:
-        study = json.loads(text)
-        valid = isinstance(study, dict) and all(
-            k.isdigit() and int(k) >= 1 and isinstance(v, (int, float)) and not isinstance(v, bool)
-            and math.isfinite(v) and v >= 0 for k, v in study.items())
-    except (ValueError, RecursionError):
-        valid = False
-    if not valid:
-        raise ReferenceStoreError(path, f"header harness.convergence: not a JSON object of spp -> finite error "
-                                        f">= 0 ({text[:60]!r})", fix)
-    expected = sorted(ladder(scene.render.spp)) if sampled else []
-    if sorted(int(k) for k in study) != expected:
-        raise ReferenceStoreError(path, f"header harness.convergence: spp {sorted(int(k) for k in study)} differ "
-                                        f"from the scene's ladder {expected}", fix)

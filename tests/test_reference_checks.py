@@ -18,7 +18,7 @@ import numpy as np
 import OpenEXR
 import pytest
 
-from harness import store
+from harness import reference_content, store
 from harness.outputs import STALE_TEMP_SECONDS, TEMP_MARK
 from harness.cli import main
 from harness.compare.hits import REFERENCE_WRONG_SHARE_MAX, trusted_reference
@@ -252,16 +252,17 @@ def test_trust_uses_the_scenes_tolerances_and_the_callers_fix(tmp_path, monkeypa
     assert error.value.fix == "run `make references`" and error.value.path == str(store.reference_path(scene))
 
 
-def test_check_reference_names_the_file_and_the_fix(tmp_path):
+def test_check_content_names_the_file_and_the_fix(tmp_path):
     """What Mitsuba rendered is checked as a stored reference would be before `harness reference` stores it."""
     scene = load_scene(_copy(tmp_path, HITS_ONLY).parent / SCENE_FILE)
-    reference, provenance, _ = store.read_render(store.reference_path(scene))  # every layer, as rendered
+    reference, provenance, shape = store.read_render(store.reference_path(scene))  # every layer, as rendered
     index = reference.hits.index.copy()
     index[0] = 7  # no such sphere
     bad = Render(Hits(reference.hits.t_param, index), reference.surface, reference.radiance, reference.variance,
                  reference.spp)
     with pytest.raises(ReferenceStoreError) as error:
-        store.check_reference(tmp_path / "new.exr", bad, provenance, scene, "fix it")
+        reference_content.check_content(tmp_path / "new.exr", store.render_channels(bad, shape),
+                                        provenance, scene, "fix it")
     assert error.value.path == str(tmp_path / "new.exr") and error.value.fix == "fix it"
     assert "hit.index: 1 pixels hold a value that is not a sphere" in error.value.reason
 
@@ -386,7 +387,7 @@ def test_content_checked_in_tiles_says_what_a_whole_check_says(tmp_path, monkeyp
     fix = f"run `{store.refresh_command(scene)}`"
     provenance, channels = store._read_exr(reference, fix)
     with pytest.raises(ReferenceStoreError) as whole:
-        store.check_content(reference, channels, provenance, scene, fix)
+        reference_content.check_content(reference, channels, provenance, scene, fix)
     monkeypatch.setattr(store, "READ_ROWS_PIXELS", scene.camera.width * 3)
     with pytest.raises(ReferenceStoreError) as tiled:
         store.open_reference(scene)
