@@ -259,8 +259,8 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
     both_same = same_answer & custom.hits.hit
     t_c = np.asarray(custom.hits.t_param[both_same], dtype=np.float64)  # the rows first: no float64 copy of all
     t_r = np.asarray(reference.hits.t_param[both_same], dtype=np.float64)
-    # No errstate: a stored reference's hit t is finite and > 0 (store.check_content), so the division is by a
-    # positive number and a non-finite custom t gives inf or NaN without a warning.
+    # No errstate: a stored reference's hit t is finite and > 0 (reference_content.check_content), so the division
+    # is by a positive number and a non-finite custom t gives inf or NaN without a warning.
     tally.maximum("t_rel_err_vs_reference_max", statistic(np.max, np.abs(t_c - t_r) / np.abs(t_r)))
 
     contract = np.isin(judged_custom.label, (NONFINITE, OUT_OF_CONTRACT))
