@@ -8,22 +8,19 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 from pathlib import Path
 
 import numpy as np
 
 from harness import gate
 from harness.blocks import TILE_PIXELS, blocks, image_tiles
-from harness.compare.hits import REFERENCE_WRONG, HitTally, check_reference_trust, compare_hits
-from harness.compare.images import ImageTally, compare_images
-from harness.compare.metrics import exposure_options, lit_luminance
-from harness.compare.reach import exact_sphere_errors, limits_from_errors
-from harness.compare.sampled import Patches, sample_tiles, sampled_metrics
+from harness.compare.hits import check_reference_trust
+from harness.compare.metrics import exposure_options
+from harness.compare.reach import limits_from_errors
+from harness.compare.sampled import sample_tiles, sampled_metrics
 from harness.compare.stats import convergence_slope, expected_slope, z_test
 from harness.compare.traced import judge_traced
-from harness.custom.render import TRACE_SEED, CustomRenderer
-from harness.custom.shade import TraceLog
+from harness.custom.render import CustomRenderer
 from harness.entrants import Intersector, resolve
 from harness.errors import ReferenceStoreError, SceneError, StaleReference
 from harness.estimators import ladder, noise_corrected_rmse
@@ -33,10 +30,11 @@ from harness.plan import plan_scene
 from harness.project import Expectation
 from harness.rays import primary_rays, primary_rays_at
 from harness.results import ERROR, SceneResult, status_of
-from harness.scene import REFERENCE_PEER, OutOfReach, Scene
+from harness.scene import Scene
 from harness.scene_file import expect_reason
 from harness.scene_maps import ON_DISK_PIXELS, SceneMaps
-from harness.store import open_reference, reference_path, render_channels, write_rows
+from harness.store import open_reference, reference_path
+from harness.run_tiles import StageClock, TileJudge, judge_tiles
 
 
 # TILE_PIXELS (harness.blocks): every number is the same whatever the tiles (tests/test_run_tiles.py): per-ray
@@ -65,150 +63,87 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     sampled = plan.has("monte_carlo")
     deterministic_shading = plan.has("shading") and not sampled
     traced_stages = plan.has("shadows") or plan.has("secondary")
+    tiles = image_tiles(height, width, tile_pixels, whole=sampled)
     on_disk = out_dir if height * width > ON_DISK_PIXELS else None
-    maps, planes = SceneMaps(on_disk), SceneMaps(on_disk)  # the report's maps; custom.exr's float32 planes
-    log, trace_rng = TraceLog.for_image(scene, height * width), np.random.default_rng([TRACE_SEED])
-    hit_tally, image_tally, peer_errors = HitTally(), ImageTally(), {}
+    maps = SceneMaps(on_disk)  # the report's
     sample = sample_tiles(height, width)
-    # The sampled pixels of both images, and the luminance of the whole reference FLIP's exposures come from.
-    patches, reference_patches = Patches(sample), Patches(sample)
+    # The luminance of the whole reference, which FLIP's exposures come from.
     luminance = np.empty(shape, np.float32) if deterministic_shading and not sample.whole else None
-    # Which spheres are mirrors or glass, by sphere index (the last entry: a miss).
-    specular_sphere = np.isin(np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"]),
-                              ("mirror", "dielectric"))
-    precision = thresholds = None
-    for rows in image_tiles(height, width, tile_pixels, whole=sampled):
-        ray_rows = slice(rows.start * width, rows.stop * width)
-        with clock("rays"):
-            rays = primary_rays(scene.camera, rows)
-        with clock("custom"):
-            custom = renderer.render(scene, rays, log=log, first_pixel=ray_rows.start)
-        if precision is None:
-            precision, spp = intersector.precision_of(custom.hits.t_param), custom.spp
-            thresholds = scene.gates[precision]
-        with clock("reference"):
-            mitsuba = reference.rows(rows)
-        with clock("compare"):
-            hits = compare_hits(scene, rays, custom, mitsuba, precision=precision, thresholds=thresholds,
-                                clock=clock, first_ray=ray_rows.start)
-            hit_tally.join(hits.tally)
-            if precision in scene.reach:
-                for name, errors in _peer_errors(scene, rays, scene.reach[precision], hits.oracle, mitsuba).items():
-                    peer_errors.setdefault(name, []).append(errors)
-        _fill_hit_maps(maps, rows, hits, custom, mitsuba, shape)
+    tiled = TileJudge(scene, renderer, intersector, reference, plan, maps, sample, luminance, out_dir / "custom.exr")
+    with tiled:  # custom.exr is written as the tiles are joined, and kept only if the scene is judged
+        judge_tiles(tiled, tiles, clock)
+        precision, thresholds = tiled.precision, tiled.thresholds
+        hit_tally, image_tally, peer_errors, log = tiled.hit_tally, tiled.image_tally, tiled.peer_errors, tiled.log
+        patches, reference_patches = tiled.patches
+        rays, custom, mitsuba = tiled.last or (None, None, None)
+        tiled.last = None
+
+        metrics = {"hits": hit_tally.metrics()}
+        if metrics["hits"]["hits_exact"] == 0 and not scene.tests_misses:
+            raise no_exact_hit(scene)
+        try:
+            check_reference_trust(scene, hit_tally.counts["reference_wrong"], hit_tally.counts["trust_considered"])
+        except ReferenceStoreError as e:
+            return _reference_error(scene, intersector, precision, e)
+        reasons = {}
+        if precision in scene.reach:
+            reach = scene.reach[precision]
+            errors = {name: np.concatenate(parts) for name, parts in peer_errors.items()}
+            limits, reasons, peers = limits_from_errors(reach, {name: errors.get(name) for name in reach.peers})
+            thresholds = {**thresholds, **limits}
+            metrics["hits"].update({f"peer {metric} {name}": v for metric, by_peer in peers.items()
+                                    for name, v in by_peer.items()})
+        diagnoses = [d.record() for d in hit_tally.diagnoses()]
+        examples = hit_tally.examples("custom") + hit_tally.examples("reference")
+        traced = {}
         if traced_stages:
             with clock("traced"):
-                renderer.traced_rays(scene, rays, custom, log=log, first_pixel=ray_rows.start, rng=trace_rng)
+                tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"],
+                              "silhouette_ulps": thresholds["silhouette_ulps_max"]}
+                for kind, stage in (("shadow", "shadows"), ("secondary", "secondary")):
+                    if plan.has(stage):
+                        judged = judge_traced(log.entries[kind], kind, precision=precision, **tolerances)
+                        # The rays judged are those of every s-th pixel where they would not all fit (the log's
+                        # sample, harness.custom.shade.TraceLog), 1 where all are: said beside their count.
+                        metrics[stage] = {**judged["metrics"], f"{kind}_pixel_stride": log.strides[kind]}
+                        diagnoses += judged["diagnoses"]
+                        examples += judged["examples"]
+                        traced[kind] = {"pixels": judged["pixels"], "wrong_rays": judged["wrong_rays"]}
+        maps.put("traced", traced)
         if deterministic_shading:
+            metrics["shading"] = image_tally.metrics()
             with clock("compare"):
-                specular = specular_sphere[mitsuba.hits.index].reshape(-1, width)
-                pixels = compare_images(custom.radiance, mitsuba.radiance,
-                                        hit_disagree=(custom.hits.index != mitsuba.hits.index).reshape(-1, width),
-                                        abs_tol=thresholds["pixel_abs_tol"], rel_tol=thresholds["pixel_rel_tol"],
-                                        secondary=specular if plan.has("secondary") else None,
-                                        reference_wrong=hits.ray_class.reshape(-1, width) == REFERENCE_WRONG)
-                image_tally.join(pixels.tally)
-                patches.fill(rows, custom.radiance)
-                reference_patches.fill(rows, mitsuba.radiance)
-                if luminance is not None:
-                    luminance[rows] = lit_luminance(mitsuba.radiance)
-            for key, values in (("custom", custom.radiance), ("reference", mitsuba.radiance),
-                                ("abs_err", pixels.abs_err), ("over_tolerance", pixels.over_tolerance)):
-                maps.fill(key, rows, values, height)
-            if plan.has("secondary"):
-                maps.fill("secondary_pixels", rows, specular, height)  # their failures are the secondary stage's
-        for name, plane in render_channels(custom, (rows.stop - rows.start, width)).items():
-            planes.fill(name, rows, plane, height)
+                metrics["image metrics"] = image_metrics(patches, reference_patches, plan, sample=sample,
+                                                         flip_options=lambda: exposure_options(luminance))
+            del luminance
+        elif sampled:
+            # One tile: rays, custom and mitsuba are the whole image's.
+            clock.start("compare")
+            maps.put("custom", custom.radiance)
+            maps.put("reference", mitsuba.radiance)
+            metrics["monte_carlo"], p_value, alpha_pixel = _monte_carlo_stage(custom, mitsuba, thresholds["mc_alpha"])
+            maps.put("p_value", p_value)
+            maps.put("alpha_pixel", alpha_pixel)
+            with clock("convergence"):
+                slopes, convergence = _convergence(scene, renderer, rays, custom, mitsuba, provenance)
+            maps.put("convergence", convergence)
+            metrics["monte_carlo"].update(slopes)
+            metrics["image metrics"] = image_metrics(custom.radiance, mitsuba.radiance, plan)
+            clock.stop()
+        verdict = gate.evaluate({k: v for stage in metrics.values() for k, v in stage.items()}, thresholds, precision,
+                                reasons)
 
-    metrics = {"hits": hit_tally.metrics()}
-    if metrics["hits"]["hits_exact"] == 0 and not scene.tests_misses:
-        raise no_exact_hit(scene)
-    try:
-        check_reference_trust(scene, hit_tally.counts["reference_wrong"], hit_tally.counts["trust_considered"])
-    except ReferenceStoreError as e:
-        return _reference_error(scene, intersector, precision, e)
-    reasons = {}
-    if precision in scene.reach:
-        reach = scene.reach[precision]
-        errors = {name: np.concatenate(parts) for name, parts in peer_errors.items()}
-        limits, reasons, peers = limits_from_errors(reach, {name: errors.get(name) for name in reach.peers})
-        thresholds = {**thresholds, **limits}
-        metrics["hits"].update({f"peer {metric} {name}": v for metric, by_peer in peers.items()
-                                for name, v in by_peer.items()})
-    diagnoses = [d.record() for d in hit_tally.diagnoses()]
-    examples = hit_tally.examples("custom") + hit_tally.examples("reference")
-    traced = {}
-    if traced_stages:
-        with clock("traced"):
-            tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"],
-                          "silhouette_ulps": thresholds["silhouette_ulps_max"]}
-            for kind, stage in (("shadow", "shadows"), ("secondary", "secondary")):
-                if plan.has(stage):
-                    judged = judge_traced(log.entries[kind], kind, precision=precision, **tolerances)
-                    # The rays judged are those of every s-th pixel where they would not all fit (the log's
-                    # sample, harness.custom.shade.TraceLog), 1 where all are: said beside their count.
-                    metrics[stage] = {**judged["metrics"], f"{kind}_pixel_stride": log.strides[kind]}
-                    diagnoses += judged["diagnoses"]
-                    examples += judged["examples"]
-                    traced[kind] = {"pixels": judged["pixels"], "wrong_rays": judged["wrong_rays"]}
-    maps.put("traced", traced)
-    if deterministic_shading:
-        metrics["shading"] = image_tally.metrics()
-        with clock("compare"):
-            metrics["image metrics"] = image_metrics(patches, reference_patches, plan, sample=sample,
-                                                     flip_options=lambda: exposure_options(luminance))
-        del luminance
-    elif sampled:
-        # One tile: rays, custom and mitsuba are the whole image's.
-        clock.start("compare")
-        maps.put("custom", custom.radiance)
-        maps.put("reference", mitsuba.radiance)
-        metrics["monte_carlo"], p_value, alpha_pixel = _monte_carlo_stage(custom, mitsuba, thresholds["mc_alpha"])
-        maps.put("p_value", p_value)
-        maps.put("alpha_pixel", alpha_pixel)
-        with clock("convergence"):
-            slopes, convergence = _convergence(scene, renderer, rays, custom, mitsuba, provenance)
-        maps.put("convergence", convergence)
-        metrics["monte_carlo"].update(slopes)
-        metrics["image metrics"] = image_metrics(custom.radiance, mitsuba.radiance, plan)
-        clock.stop()
-    verdict = gate.evaluate({k: v for stage in metrics.values() for k, v in stage.items()}, thresholds, precision,
-                            reasons)
-
-    # The last tile's rays, renders and judgement leave memory before custom.exr's float32 planes are read back.
-    del rays, custom, mitsuba, hits
-    with clock("report"):
-        out_dir.mkdir(parents=True, exist_ok=True)
-        # Read back a tile of rows at a time (each lookup maps the plane's file afresh: harness.scene_maps).
-        write_rows(out_dir / "custom.exr", list(planes), shape,
-                   lambda rows: {name: planes[name][rows] for name in planes},
-                   {"intersector": intersector.name, "spp": str(spp)})
-        del planes
-        shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
-    return SceneResult(
-        scene.name, scene.description,
-        status_of(verdict.passed, expectation.verdict if expectation else scene.expected(intersector)),
-        verdict, metrics, provenance, seconds=clock.total, thresholds=thresholds, precision=precision,
-        stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples,
-        intersector=intersector.name,
-        expectation=expectation.record() if expectation else scene_expectation(scene, intersector), maps=maps)
-
-
-def _fill_hit_maps(maps: SceneMaps, rows: slice, hits, custom, mitsuba, shape: tuple[int, int]) -> None:
-    """Image rows ``rows`` of the maps the report draws of the primary hits: per pixel the hit class and the
-    relative ``t`` error, per ray each side's answer, the oracle's and the custom side's verdict and normals."""
-    height, width = shape
-    for key, values in (("ray_class", hits.ray_class), ("t_rel_err", hits.t_rel_err)):
-        maps.fill(key, rows, values.reshape(-1, width), height)
-    for key, values in (("custom_label", hits.custom.label), ("normal_err", hits.normal_err),
-                        ("custom_normal", None if custom.surface is None else custom.surface.n_world),
-                        ("custom_t", custom.hits.t_param), ("custom_index", custom.hits.index),
-                        ("reference_t", mitsuba.hits.t_param), ("reference_index", mitsuba.hits.index),
-                        ("exact_t", hits.oracle.t_float64), ("exact_index", hits.oracle.index)):
-        if values is None:
-            maps.put(key, None)
-        else:
-            maps.fill(key, slice(rows.start * width, rows.stop * width), values, height * width)
+        del rays, custom, mitsuba
+        with clock("report"):
+            tiled.commit()
+            shutil.copyfile(reference_path(scene), out_dir / "reference.exr")
+        return SceneResult(
+            scene.name, scene.description,
+            status_of(verdict.passed, expectation.verdict if expectation else scene.expected(intersector)),
+            verdict, metrics, provenance, seconds=clock.total, thresholds=thresholds, precision=precision,
+            stages=plan.stages, timings=clock.seconds, diagnoses=diagnoses, examples=examples,
+            intersector=intersector.name,
+            expectation=expectation.record() if expectation else scene_expectation(scene, intersector), maps=maps)
 
 
 def scene_expectation(scene: Scene, intersector: Intersector) -> dict | None:
@@ -295,51 +230,6 @@ def no_exact_hit(scene: Scene) -> SceneError:
     return SceneError(scene.path, "tests_misses", f"no primary ray hits a sphere (the exact oracle, on all {rays} "
                                                   "rays): the scene tests nothing; aim the camera at a sphere, or "
                                                   "declare `tests_misses = true` at the top level if it tests misses")
-
-
-def _peer_errors(scene: Scene, rays, reach: OutOfReach, oracle, reference) -> dict[str, np.ndarray]:
-    """Each peer's :func:`harness.compare.reach.exact_sphere_errors` on ``rays``: the registered formulations
-    traced now, Mitsuba's from the stored reference (``reference``: its rows of ``rays``)."""
-    query = rays.against(*scene.sphere_arrays())
-    return {name: exact_sphere_errors(reference.hits if name == REFERENCE_PEER else query.answer(resolve(name)),
-                                      oracle) for name in reach.peers}
-
-
-class StageClock:
-    """Wall time per stage of the main job (``with clock("custom"): ...``);
-    a stage measured inside another (the oracle inside ``compare``) is
-    subtracted from it, so the parts add up to the total."""
-
-    def __init__(self):
-        self.seconds: dict[str, float] = {}
-        self._stack: list[tuple[str, float]] = []
-
-    def start(self, stage: str) -> None:
-        self._stack.append((stage, time.perf_counter()))
-
-    def stop(self) -> None:
-        stage, began = self._stack.pop()
-        elapsed = time.perf_counter() - began
-        self.seconds[stage] = self.seconds.get(stage, 0.0) + elapsed
-        if self._stack:  # not the parent's own time
-            parent = self._stack[-1][0]
-            self.seconds[parent] = self.seconds.get(parent, 0.0) - elapsed
-
-    def __call__(self, stage: str):
-        clock = self
-
-        class _Span:
-            def __enter__(self):
-                clock.start(stage)
-
-            def __exit__(self, *exc):
-                clock.stop()
-
-        return _Span()
-
-    @property
-    def total(self) -> float:
-        return sum(self.seconds.values())
 
 
 def _monte_carlo_stage(custom, reference, alpha: float):

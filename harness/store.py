@@ -33,6 +33,7 @@ import re
 import stat
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import Imath
@@ -56,6 +57,22 @@ if hasattr(OpenEXR, "set_global_thread_count"):
     # on 2 cores a 4096 x 4096 render of 11 channels writes in 5.1-5.5 s against 7.6-7.7 s, reads in 3.1-3.7 s
     # against 4.7-5.4 s (measured), the same bytes.
     OpenEXR.set_global_thread_count(len(os.sched_getaffinity(0)))
+
+
+
+@contextmanager
+def exr_threads_paused():
+    """OpenEXR's thread pool stopped for the block, then started again: a process forked inside the block has
+    none of the pool's threads, and would wait for ever on work queued to them (it reads single-threaded)."""
+    count = OpenEXR.global_thread_count() if hasattr(OpenEXR, "global_thread_count") else 0
+    if count:
+        OpenEXR.set_global_thread_count(0)
+    try:
+        yield
+    finally:
+        if count:
+            OpenEXR.set_global_thread_count(count)
+
 
 _STARTED_S = time.time()
 """About when this process started (the store is imported before anything is written): a temporary file

@@ -2,12 +2,16 @@
 number, verdict, diagnosis, example, map and written file is the same as in one tile with the maps in memory,
 on shipped scenes of each kind (flat, shaded with shadows, mirrors, many spheres, a scale out of float32's
 reach, rays at the near clip, a camera inside a sphere), with a float32 entrant that errs across tiles and a
-Dr.Jit one (its shadow rays traced apart, tile after tile)."""
+Dr.Jit one (its shadow rays traced apart, tile after tile); the tiles after the first judged in this process
+and in forked workers (harness.run_tiles)."""
+
+import os
 
 import numpy as np
 import pytest
 
 import harness.run
+import harness.run_tiles
 from harness.entrants import resolve
 from harness.report.html import write_scene_figures
 from harness.run import run_scene
@@ -19,6 +23,7 @@ CASES = [("three_overlapping_spheres", "naive-f32"), ("far_small_sphere", "naive
          ("diffuse_shadows_ground", "rtg-f32"), ("mirror_ball", "naive-f32"), ("many_spheres", "rtg-f32"),
          ("huge_ground_sphere", "rtg-f32"), ("near_clip_spheres", "naive-f32"),
          ("camera_inside_sphere", "stable-f64-drjit"), ("orthographic_view", "rtg-f64")]
+CORES = len(os.sched_getaffinity(0))
 TILE_ROWS = 7
 """Rows a tile: no shipped scene's height is a multiple of it, so the last tile is short."""
 
@@ -36,14 +41,22 @@ def same_value(a, b) -> bool:
     return repr(a) == repr(b)  # repr: NaN equal to itself
 
 
+@pytest.mark.parametrize("forked", [False, True], ids=["here", "forked"])
 @pytest.mark.parametrize("name,intersector", CASES)
-def test_tiles_and_maps_on_disk_give_the_bits_of_one_tile(name, intersector, tmp_path, monkeypatch):
+def test_tiles_and_maps_on_disk_give_the_bits_of_one_tile(name, intersector, forked, tmp_path, monkeypatch):
     scene = load_scene(DEFAULT_SCENES_DIR / name / "scene.toml")
     entrant = resolve(intersector)
     whole = run_scene(scene, entrant, tmp_path / "whole" / name)
     monkeypatch.setattr(harness.run, "ON_DISK_PIXELS", 0)
+    if not forked:
+        monkeypatch.setattr(harness.run_tiles, "MIN_TILES_TO_FORK", 10**9)
+    workers, choose = [], harness.run_tiles.TileJudge.workers
+    monkeypatch.setattr(harness.run_tiles.TileJudge, "workers",
+                        lambda self, tiles: workers.append(choose(self, tiles)) or workers[-1])
     tiled = run_scene(scene, entrant, tmp_path / "tiled" / name, tile_pixels=scene.camera.width * TILE_ROWS)
-    where = f"scene {name}, {intersector}, tiles of {TILE_ROWS} rows"
+    where = f"scene {name}, {intersector}, tiles of {TILE_ROWS} rows, {workers} workers"
+    # Dr.Jit runs its kernels on every core, and is never forked.
+    assert len(workers) == 1 and (workers[0] > 1) == (forked and entrant.kind == "numpy" and CORES > 1), where
     assert isinstance(tiled.maps, SceneMaps) and tiled.maps.on_disk and not whole.maps.on_disk, where
     for field in ("status", "verdict", "metrics", "diagnoses", "examples", "thresholds", "precision"):
         assert repr(getattr(tiled, field)) == repr(getattr(whole, field)), (where, field)

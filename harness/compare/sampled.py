@@ -84,6 +84,7 @@ class Patches:
     def __init__(self, sample: Sample):
         self.sample = sample
         self._tiles: dict[tuple[int, int], np.ndarray] = {}
+        self._filled: dict[tuple[int, int], list[tuple[int, int]]] = {}  # per patch, the row spans filled
 
     def fill(self, rows: slice, values: np.ndarray) -> None:
         """``values``: the image's rows ``rows`` (rows, W, ...)."""
@@ -95,6 +96,17 @@ class Patches:
             if tile is None:
                 tile = self._tiles[top, left] = np.empty((h, w) + values.shape[2:], dtype=values.dtype)
             tile[first - top:last - top] = values[first - rows.start:last - rows.start, left:left + w]
+            self._filled.setdefault((top, left), []).append((first - top, last - top))
+
+    def join(self, other: Patches) -> None:
+        """Take the rows ``other`` (of the same sample) was filled with: a tile of the image filled apart."""
+        for key, spans in other._filled.items():
+            for first, last in spans:
+                tile = other._tiles[key]
+                if key not in self._tiles:
+                    self._tiles[key] = np.empty_like(tile)
+                self._tiles[key][first:last] = tile[first:last]
+                self._filled.setdefault(key, []).append((first, last))
 
     def __getitem__(self, key: tuple[slice, slice]) -> np.ndarray:
         return self._tiles[key[0].start, key[1].start]

@@ -173,6 +173,24 @@ class TraceLog:
                     passes[key] = [_joined(parts)]
         return {kind: [passes[key][0] for key in sorted(passes)] for kind, passes in self._passes.items()}
 
+    def part(self) -> TraceLog:
+        """An empty log of the same strides, for a tile of the image shaded apart and then :meth:`join` ed."""
+        return TraceLog(self.max_rays, self.strides)
+
+    def join(self, other: TraceLog) -> None:
+        """Add the rays of ``other`` (a :meth:`part`), whose pixels follow this log's, pass by pass; beyond
+        ``max_rays`` a kind keeps none, as :meth:`record` would not."""
+        for kind, passes in other._passes.items():
+            for key, parts in passes.items():
+                for query, hits, pixels in parts:
+                    keep = max(0, self.max_rays - self.rays(kind))
+                    if keep < len(query):
+                        query = Query(query.origins[:keep], query.directions[:keep], query.centers, query.radii,
+                                      query.tmin, query.tmax)
+                        hits, pixels = Hits(hits.t_param[:keep], hits.index[:keep]), pixels[:keep]
+                    if len(query):
+                        self._passes[kind].setdefault(key, []).append((query, hits, pixels))
+
     def rays(self, kind: str) -> int:
         return sum(len(q) for parts in self._passes[kind].values() for q, _, _ in parts)
 

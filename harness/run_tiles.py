@@ -1,0 +1,295 @@
+"""One scene's tiles of image rows rendered and judged (:class:`TileJudge`), in this process or, for a large
+image, in forked worker processes (:func:`judge_tiles`), and what the scene keeps of them joined in tile
+order: :func:`harness.run.run_scene`'s loop.
+
+Why processes: the judge is numpy code that holds the GIL between its many array operations, so that two
+threads judge a tile only 1.15 times as fast as one (measured at 2048 x 1536); Mitsuba renders the
+reference on every core. A worker is forked after the first tile (which makes the maps' files and fixes the
+entrant's precision) and writes its tiles' rows into the scene's maps on disk (:mod:`harness.scene_maps`,
+rows no other tile writes); it sends back what the scene reduces of a tile (:class:`Tile`: the tallies, the
+peers' errors, the sampled patches, the luminance rows, the traced rays), which the parent joins in tile
+order, so that every number and file is the one a sequential run gives (tests/test_run_tiles.py).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from harness.compare.hits import REFERENCE_WRONG, HitTally, compare_hits
+from harness.compare.images import ImageTally, compare_images
+from harness.compare.metrics import lit_luminance
+from harness.compare.reach import exact_sphere_errors
+from harness.compare.sampled import Patches
+from harness.custom.render import TRACE_SEED, CustomRenderer
+from harness.custom.shade import TraceLog, shade
+from harness.entrants import Intersector, resolve
+from harness.plan import Plan
+from harness.rays import primary_rays
+from harness.scene import REFERENCE_PEER, OutOfReach, Scene
+from harness.scene_maps import SceneMaps
+from harness.store import ReferenceRows, RowWriter, exr_threads_paused, render_channels
+
+MIN_TILES_TO_FORK = 3
+"""A scene of fewer tiles is judged in this process: forking costs about as much as a tile (measured: a fork
+and its first answer 0.1-0.2 s; a tile of 2^20 pixels 1.5-2.5 s), so only the tiles after the first gain."""
+
+
+@dataclass
+class Tile:
+    """What a tile's judgement leaves for the whole scene (the maps are written as it is judged)."""
+
+    rows: slice
+    hit_tally: HitTally
+    image_tally: ImageTally | None = None
+    peer_errors: dict[str, np.ndarray] = field(default_factory=dict)
+    patches: tuple[Patches, Patches] | None = None
+    """The custom and the reference radiance at the sampled pixels of these rows."""
+    luminance: np.ndarray | None = None
+    """The reference's lit luminance of these rows, where the image metrics need the whole image's."""
+    log: TraceLog | None = None
+    planes: dict[str, np.ndarray] | None = None
+    """custom.exr's float32 planes of these rows (:func:`harness.store.render_channels`)."""
+    seconds: dict[str, float] = field(default_factory=dict)
+    """Per stage, the time a worker took (empty for a tile judged in this process, whose clock is the run's)."""
+
+
+class TileJudge:
+    """A scene's tiles, each rendered by ``renderer`` and judged against ``reference`` (:meth:`judge`); the
+    scene's tallies, patches, luminance and trace log, joined from them in tile order (:meth:`join`), and the
+    custom render written to ``exr_path`` as they are (:class:`harness.store.RowWriter`: the file appears at
+    :meth:`commit`; leaving the ``with`` block without one leaves nothing)."""
+
+    def __init__(self, scene: Scene, renderer: CustomRenderer, intersector: Intersector, reference: ReferenceRows,
+                 plan: Plan, maps: SceneMaps, sample, luminance: np.ndarray | None, exr_path: Path):
+        self.scene, self.renderer, self.intersector, self.reference = scene, renderer, intersector, reference
+        self.plan, self.maps, self.exr_path, self.exr = plan, maps, exr_path, None
+        self.shape = (scene.camera.height, scene.camera.width)
+        self.deterministic_shading = plan.has("shading") and not plan.has("monte_carlo")
+        self.traced_stages = plan.has("shadows") or plan.has("secondary")
+        self.log = TraceLog.for_image(scene, self.shape[0] * self.shape[1])
+        self.trace_rng = np.random.default_rng([TRACE_SEED])  # drawn tile after tile (a sequential run's)
+        self.hit_tally, self.image_tally, self.peer_errors = HitTally(), ImageTally(), {}
+        self.sample, self.patches = sample, (Patches(sample), Patches(sample))
+        self.luminance = luminance
+        # Which spheres are mirrors or glass, by sphere index (the last entry: a miss).
+        self.specular_sphere = np.isin(
+            np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"]),
+            ("mirror", "dielectric"))
+        self.precision = self.thresholds = self.spp = None
+        self.last = None
+        """The last tile judged in this process, ``(rays, custom, mitsuba)``, where all are (a Monte Carlo
+        scene's whole image); None where workers judged the tiles."""
+
+    def judge(self, rows: slice, clock) -> Tile:
+        """Render and judge image rows ``rows``, write their maps; ``clock``: a
+        :class:`harness.run.StageClock`."""
+        scene, width, height = self.scene, self.shape[1], self.shape[0]
+        ray_rows = slice(rows.start * width, rows.stop * width)
+        log = self.log.part()
+        with clock("rays"):
+            rays = primary_rays(scene.camera, rows)
+        with clock("custom"):
+            custom = self.renderer.render(scene, rays, log=log, first_pixel=ray_rows.start)
+        if self.precision is None:
+            self.precision, self.spp = self.intersector.precision_of(custom.hits.t_param), custom.spp
+            self.thresholds = scene.gates[self.precision]
+        thresholds = self.thresholds
+        with clock("reference"):
+            mitsuba = self.reference.rows(rows)
+        tile = Tile(rows, HitTally(), log=log)
+        with clock("compare"):
+            hits = compare_hits(scene, rays, custom, mitsuba, precision=self.precision, thresholds=thresholds,
+                                clock=clock, first_ray=ray_rows.start)
+            tile.hit_tally = hits.tally
+            if self.precision in scene.reach:
+                tile.peer_errors = _peer_errors(scene, rays, scene.reach[self.precision], hits.oracle, mitsuba)
+        _fill_hit_maps(self.maps, rows, hits, custom, mitsuba, self.shape)
+        if self.traced_stages:
+            with clock("traced"):
+                tile.log = self.renderer.traced_rays(scene, rays, custom, log=log, first_pixel=ray_rows.start,
+                                                     rng=self.trace_rng)
+        if self.deterministic_shading:
+            with clock("compare"):
+                specular = self.specular_sphere[mitsuba.hits.index].reshape(-1, width)
+                pixels = compare_images(custom.radiance, mitsuba.radiance,
+                                        hit_disagree=(custom.hits.index != mitsuba.hits.index).reshape(-1, width),
+                                        abs_tol=thresholds["pixel_abs_tol"], rel_tol=thresholds["pixel_rel_tol"],
+                                        secondary=specular if self.plan.has("secondary") else None,
+                                        reference_wrong=hits.ray_class.reshape(-1, width) == REFERENCE_WRONG)
+                tile.image_tally = pixels.tally
+                tile.patches = (Patches(self.sample), Patches(self.sample))
+                tile.patches[0].fill(rows, custom.radiance)
+                tile.patches[1].fill(rows, mitsuba.radiance)
+                if self.luminance is not None:
+                    tile.luminance = lit_luminance(mitsuba.radiance)
+            for key, values in (("custom", custom.radiance), ("reference", mitsuba.radiance),
+                                ("abs_err", pixels.abs_err), ("over_tolerance", pixels.over_tolerance)):
+                self.maps.fill(key, rows, values, height)
+            if self.plan.has("secondary"):
+                self.maps.fill("secondary_pixels", rows, specular, height)  # their failures: the secondary stage's
+        tile.planes = render_channels(custom, (rows.stop - rows.start, width))
+        self.last = (rays, custom, mitsuba)
+        return tile
+
+    def join(self, tile: Tile) -> None:
+        """Add ``tile``, which follows the tiles joined so far."""
+        self.hit_tally.join(tile.hit_tally)
+        for name, errors in tile.peer_errors.items():
+            self.peer_errors.setdefault(name, []).append(errors)
+        if tile.image_tally is not None:
+            self.image_tally.join(tile.image_tally)
+        if tile.patches is not None:
+            for whole, part in zip(self.patches, tile.patches):
+                whole.join(part)
+        if tile.luminance is not None:
+            self.luminance[tile.rows] = tile.luminance
+        if tile.log is not None:
+            self.log.join(tile.log)
+        if self.exr is None:
+            self.exr = RowWriter(self.exr_path, list(tile.planes), self.shape,
+                                 {"intersector": self.intersector.name, "spp": str(self.spp)})
+        self.exr.write(tile.planes)
+        tile.planes = None
+
+    def commit(self) -> None:
+        """Make custom.exr (every tile joined)."""
+        self.exr.commit()
+
+    def __enter__(self) -> TileJudge:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.exr is not None:
+            self.exr.__exit__(*exc)
+
+    def workers(self, tiles: int) -> int:
+        """How many processes judge the tiles after the first: 1 (this one) unless the image is large and
+        forking is safe, else one per core (:mod:`harness.run_tiles`)."""
+        cores = len(os.sched_getaffinity(0))
+        if tiles < MIN_TILES_TO_FORK or cores < 2 or not self.maps.on_disk:
+            return 1
+        if self.intersector.kind != "numpy":
+            return 1  # Dr.Jit runs its kernels on every core already; a plugin's sandbox is one pipe
+        if self.traced_stages and self.renderer.shade is not shade:
+            return 1  # its traced rays draw one random stream tile after tile
+        if multiprocessing.current_process().daemon or threading.active_count() > 1:
+            return 1  # a Dask worker's process (no children), or threads a fork would not carry over
+        return min(cores, tiles - 1)
+
+
+_FORKED: TileJudge | None = None
+"""The judge a forked worker inherits (set in the parent just before the fork)."""
+
+
+def _judge_in_worker(rows: slice) -> Tile:
+    clock = StageClock()
+    tile = _FORKED.judge(rows, clock)
+    tile.seconds = clock.seconds
+    return tile
+
+
+def judge_tiles(judge: TileJudge, tiles: list[slice], clock) -> None:
+    """Judge ``tiles`` (the scene's, in order) and join them into ``judge``: the first here, the rest in
+    :meth:`TileJudge.workers` processes; the stages' times of the workers go to ``clock`` as their shares of
+    the wall time the workers took (:meth:`harness.run.StageClock.share`)."""
+    workers = judge.workers(len(tiles))
+    for rows in tiles if workers == 1 else tiles[:1]:
+        tile = judge.judge(rows, clock)
+        with clock("report"):  # custom.exr's rows
+            judge.join(tile)
+    if workers == 1:
+        return
+    judge.last = None  # not carried into the workers (a Monte Carlo scene, which needs it, is one tile)
+    global _FORKED
+    _FORKED, began, seconds = judge, time.perf_counter(), {}
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+    try:
+        with exr_threads_paused():  # the workers are forked at the first submit
+            futures = [pool.submit(_judge_in_worker, rows) for rows in tiles[1:]]
+        for future in futures:  # in tile order, whichever worker finishes first
+            tile = future.result()
+            judge.join(tile)
+            for stage, value in tile.seconds.items():
+                seconds[stage] = seconds.get(stage, 0.0) + value
+    finally:
+        _FORKED = None
+        pool.shutdown(cancel_futures=True)
+    clock.share(seconds, time.perf_counter() - began)
+
+
+class StageClock:
+    """Wall time per stage of the main job (``with clock("custom"): ...``);
+    a stage measured inside another (the oracle inside ``compare``) is
+    subtracted from it, so the parts add up to the total."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+        self._stack: list[tuple[str, float]] = []
+
+    def start(self, stage: str) -> None:
+        self._stack.append((stage, time.perf_counter()))
+
+    def stop(self) -> None:
+        stage, began = self._stack.pop()
+        elapsed = time.perf_counter() - began
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + elapsed
+        if self._stack:  # not the parent's own time
+            parent = self._stack[-1][0]
+            self.seconds[parent] = self.seconds.get(parent, 0.0) - elapsed
+
+    def share(self, seconds: dict[str, float], wall: float) -> None:
+        """Add ``seconds``, stages timed in processes that ran side by side for ``wall`` seconds, as their
+        shares of ``wall`` (each scaled by ``wall / sum(seconds)``), so that the parts still add up to the
+        total and a stage's figure is the wall time it accounts for."""
+        total = sum(seconds.values())
+        for stage, value in seconds.items():
+            self.seconds[stage] = self.seconds.get(stage, 0.0) + (value * wall / total if total > 0 else 0.0)
+
+    def __call__(self, stage: str):
+        clock = self
+
+        class _Span:
+            def __enter__(self):
+                clock.start(stage)
+
+            def __exit__(self, *exc):
+                clock.stop()
+
+        return _Span()
+
+    @property
+    def total(self) -> float:
+        return sum(self.seconds.values())
+
+
+def _fill_hit_maps(maps: SceneMaps, rows: slice, hits, custom, mitsuba, shape: tuple[int, int]) -> None:
+    """Image rows ``rows`` of the maps the report draws of the primary hits: per pixel the hit class and the
+    relative ``t`` error, per ray each side's answer, the oracle's and the custom side's verdict and normals."""
+    height, width = shape
+    for key, values in (("ray_class", hits.ray_class), ("t_rel_err", hits.t_rel_err)):
+        maps.fill(key, rows, values.reshape(-1, width), height)
+    for key, values in (("custom_label", hits.custom.label), ("normal_err", hits.normal_err),
+                        ("custom_normal", None if custom.surface is None else custom.surface.n_world),
+                        ("custom_t", custom.hits.t_param), ("custom_index", custom.hits.index),
+                        ("reference_t", mitsuba.hits.t_param), ("reference_index", mitsuba.hits.index),
+                        ("exact_t", hits.oracle.t_float64), ("exact_index", hits.oracle.index)):
+        if values is None:
+            maps.put(key, None)  # the same for every tile: the first, judged in the parent, puts it
+        else:
+            maps.fill(key, slice(rows.start * width, rows.stop * width), values, height * width)
+
+
+def _peer_errors(scene: Scene, rays, reach: OutOfReach, oracle, reference) -> dict[str, np.ndarray]:
+    """Each peer's :func:`harness.compare.reach.exact_sphere_errors` on ``rays``: the registered formulations
+    traced now, Mitsuba's from the stored reference (``reference``: its rows of ``rays``)."""
+    query = rays.against(*scene.sphere_arrays())
+    return {name: exact_sphere_errors(reference.hits if name == REFERENCE_PEER else query.answer(resolve(name)),
+                                      oracle) for name in reach.peers}
