@@ -1,24 +1,19 @@
 """One scene's tiles of image rows rendered and judged (:class:`TileJudge`), in this process or, for a large
-image, in forked worker processes (:func:`judge_tiles`), and what the scene keeps of them joined in tile
-order: :func:`harness.run.run_scene`'s loop.
+image, in forked worker processes (:func:`judge_tiles`, :mod:`harness.forked`), and what the scene keeps of
+them joined in tile order: :func:`harness.run.run_scene`'s loop.
 
-Why processes: the judge is numpy code that holds the GIL between its many array operations, so that two
-threads judge a tile only 1.15 times as fast as one (measured at 2048 x 1536); Mitsuba renders the
-reference on every core. A worker is forked after the first tile (which makes the maps' files and fixes the
-entrant's precision) and writes its tiles' rows into the scene's maps on disk (:mod:`harness.scene_maps`,
-rows no other tile writes); it sends back what the scene reduces of a tile (:class:`Tile`: the tallies, the
-peers' errors, the sampled patches, the luminance rows, the traced rays), which the parent joins in tile
+The workers are forked after the first tile, which makes the maps' files and fixes the entrant's precision;
+each writes its tiles' rows into the scene's maps on disk (:mod:`harness.scene_maps`: rows no other tile
+writes) and sends back what the scene reduces of a tile (:class:`Tile`: the tallies, the peers' errors, the
+sampled patches, the luminance rows, the traced rays, custom.exr's planes), which the parent joins in tile
 order, so that every number and file is the one a sequential run gives (tests/test_run_tiles.py).
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -31,15 +26,16 @@ from harness.compare.sampled import Patches
 from harness.custom.render import TRACE_SEED, CustomRenderer
 from harness.custom.shade import TraceLog, shade
 from harness.entrants import Intersector, resolve
+from harness.forked import Jobs, cores, fork_is_safe
 from harness.plan import Plan
 from harness.rays import primary_rays
 from harness.scene import REFERENCE_PEER, OutOfReach, Scene
 from harness.scene_maps import SceneMaps
-from harness.store import ReferenceRows, RowWriter, exr_threads_paused, render_channels
+from harness.store import ReferenceRows, RowWriter, render_channels
 
 MIN_TILES_TO_FORK = 3
-"""A scene of fewer tiles is judged in this process: forking costs about as much as a tile (measured: a fork
-and its first answer 0.1-0.2 s; a tile of 2^20 pixels 1.5-2.5 s), so only the tiles after the first gain."""
+"""A scene of fewer tiles is judged in this process: the first tile is judged here before any fork, so with two
+a single worker would judge the second while this process waits, and nothing would run side by side."""
 
 
 @dataclass
@@ -173,34 +169,30 @@ class TileJudge:
     def workers(self, tiles: int) -> int:
         """How many processes judge the tiles after the first: 1 (this one) unless the image is large and
         forking is safe, else one per core (:mod:`harness.run_tiles`)."""
-        cores = len(os.sched_getaffinity(0))
-        if tiles < MIN_TILES_TO_FORK or cores < 2 or not self.maps.on_disk:
+        if tiles < MIN_TILES_TO_FORK or not self.maps.on_disk or not fork_is_safe():
             return 1
         if self.intersector.kind != "numpy":
             return 1  # Dr.Jit runs its kernels on every core already; a plugin's sandbox is one pipe
         if self.traced_stages and self.renderer.shade is not shade:
             return 1  # its traced rays draw one random stream tile after tile
-        if multiprocessing.current_process().daemon or threading.active_count() > 1:
-            return 1  # a Dask worker's process (no children), or threads a fork would not carry over
-        return min(cores, tiles - 1)
+        return min(cores(), tiles - 1)
 
 
-_FORKED: TileJudge | None = None
-"""The judge a forked worker inherits (set in the parent just before the fork)."""
-
-
-def _judge_in_worker(rows: slice) -> Tile:
+def _judge_in_worker(judge: TileJudge, rows: slice) -> Tile:
     clock = StageClock()
-    tile = _FORKED.judge(rows, clock)
+    tile = judge.judge(rows, clock)
     tile.seconds = clock.seconds
     return tile
 
 
 def judge_tiles(judge: TileJudge, tiles: list[slice], clock) -> None:
-    """Judge ``tiles`` (the scene's, in order) and join them into ``judge``: the first here, the rest in
-    :meth:`TileJudge.workers` processes; the stages' times of the workers go to ``clock`` as their shares of
-    the wall time the workers took (:meth:`harness.run.StageClock.share`)."""
+    """Judge ``tiles`` (the scene's, in order) and join them into ``judge``, here; or, where
+    :meth:`TileJudge.workers` gives more than one, the same rows re-cut (:func:`tiles_for_workers`), the first
+    here and the rest in that many processes, the stages' times of the workers going to ``clock`` as their
+    shares of the wall time the workers took (:meth:`StageClock.share`)."""
     workers = judge.workers(len(tiles))
+    if workers > 1:
+        tiles = tiles_for_workers(tiles, workers)
     for rows in tiles if workers == 1 else tiles[:1]:
         tile = judge.judge(rows, clock)
         with clock("report"):  # custom.exr's rows
@@ -208,21 +200,32 @@ def judge_tiles(judge: TileJudge, tiles: list[slice], clock) -> None:
     if workers == 1:
         return
     judge.last = None  # not carried into the workers (a Monte Carlo scene, which needs it, is one tile)
-    global _FORKED
-    _FORKED, began, seconds = judge, time.perf_counter(), {}
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
-    try:
-        with exr_threads_paused():  # the workers are forked at the first submit
-            futures = [pool.submit(_judge_in_worker, rows) for rows in tiles[1:]]
-        for future in futures:  # in tile order, whichever worker finishes first
-            tile = future.result()
+    began, seconds = time.perf_counter(), {}
+    with Jobs([partial(_judge_in_worker, judge, rows) for rows in tiles[1:]], workers) as jobs:
+        for tile in jobs.results():  # in tile order, whichever worker finishes first
             judge.join(tile)
             for stage, value in tile.seconds.items():
                 seconds[stage] = seconds.get(stage, 0.0) + value
-    finally:
-        _FORKED = None
-        pool.shutdown(cancel_futures=True)
     clock.share(seconds, time.perf_counter() - began)
+
+
+FIRST_TILE_SHARE = 16
+"""Where workers judge the tiles, the first, judged here while they wait, is this fraction of a tile."""
+
+
+def tiles_for_workers(tiles: list[slice], workers: int) -> list[slice]:
+    """The rows of ``tiles`` cut again for ``workers`` processes: a first tile of 1/:data:`FIRST_TILE_SHARE`
+    of a tile's rows (it makes the maps' files; the workers wait for it), then the rest in a multiple of
+    ``workers`` tiles of equal rows, none larger than those of ``tiles``, so that no worker waits for the
+    last round. Every number is the same whatever the tiles (:mod:`harness.run`)."""
+    rows_per_tile = tiles[0].stop - tiles[0].start
+    height = tiles[-1].stop
+    first = max(1, rows_per_tile // FIRST_TILE_SHARE)
+    rest = height - first
+    count = -(-rest // rows_per_tile)
+    count = -(-count // workers) * workers
+    step = -(-rest // count)
+    return [slice(0, first)] + [slice(start, min(start + step, height)) for start in range(first, height, step)]
 
 
 class StageClock:

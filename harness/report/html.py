@@ -13,6 +13,7 @@ import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 from importlib import resources
 from pathlib import Path
 
@@ -20,7 +21,8 @@ import jinja2
 
 from harness import results as results_layer
 from harness.report import scene_page
-from harness.scene_maps import Rows
+from harness.forked import Jobs, cores, fork_is_safe
+from harness.scene_maps import Rows, SceneMaps
 from harness.report.figures import plot_convergence, write_pvalue_map, write_srgb_png
 from harness.report.index_figures import write_suite_chart, write_sweep_chart, write_thumbnails
 from harness.report.stability import write_stability
@@ -192,28 +194,37 @@ def write_scene_figures(scene_dir: Path, result: SceneResult) -> SceneFigures:
 
 def _write_figures(scene_dir: Path, result: SceneResult) -> tuple[dict[str, str], dict]:
     """The figures this scene's stages have and its thumbnails, as {key: file name}, and what the scene page
-    needs of them (:func:`harness.report.scene_page.write_figures`). The viewer data is written on a second
-    thread meanwhile: zlib and the PNG encoder release the interpreter's lock, so on two cores the two
-    overlap (measured at 2048 x 1536: the report stage 5.5-7.2 s against 8.3-9.2 s in turn); the matplotlib
-    figures stay on this thread."""
+    needs of them (:func:`harness.report.scene_page.page_data`). Each figure is a job that writes one file;
+    for an image whose maps are on disk the jobs run in forked processes (:mod:`harness.forked`), one per
+    core, forked before anything else starts, while this process measures the tests and writes the viewer
+    data; otherwise here, in turn, with the viewer data on a second thread meanwhile (zlib and the PNG encoder
+    release the interpreter's lock: measured at 2048 x 1536, the report stage 5.5-7.2 s against 8.3-9.2 s
+    in turn)."""
     maps, files = result.maps, {}
 
     def out(key: str, name: str) -> Path:
         files[key] = name
         return scene_dir / name
 
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="viewer-data") as beside:
-        extra = scene_page.write_figures(scene_dir, result, out, beside)  # error maps, hit classes, viewer data
-        if maps.get("custom") is not None:
-            write_srgb_png(out("custom_png", "custom.png"), Rows(maps, "custom"))
-            write_srgb_png(out("reference_png", "reference.png"), Rows(maps, "reference"))
-        if "p_value" in maps:
-            write_pvalue_map(out("p_value_png", "p_value.png"), maps["p_value"], maps["alpha_pixel"])
-        if "convergence" in maps:
-            series = {label: (list(points), list(points.values())) for label, points in maps["convergence"].items()
-                      if points}
-            plot_convergence(out("convergence_png", "convergence.png"), series)
-        files.update(write_thumbnails(scene_dir, maps))
+    jobs, error_figures = scene_page.figure_jobs(result, out)  # error maps, hit classes
+    if maps.get("custom") is not None:
+        jobs.append(partial(write_srgb_png, out("custom_png", "custom.png"), Rows(maps, "custom")))
+        jobs.append(partial(write_srgb_png, out("reference_png", "reference.png"), Rows(maps, "reference")))
+    if "p_value" in maps:
+        jobs.append(partial(write_pvalue_map, out("p_value_png", "p_value.png"), maps["p_value"],
+                            maps["alpha_pixel"]))
+    if "convergence" in maps:
+        series = {label: (list(points), list(points.values())) for label, points in maps["convergence"].items()
+                  if points}
+        jobs.append(partial(plot_convergence, out("convergence_png", "convergence.png"), series))
+    jobs.append(partial(write_thumbnails, scene_dir, maps))
+    on_disk = isinstance(maps, SceneMaps) and maps.on_disk
+    with Jobs(jobs, cores() if on_disk and fork_is_safe() else 1) as figures, \
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="viewer-data") as beside:
+        extra = scene_page.page_data(result, out, beside)  # tests, worst pixels, viewer data
+        extra["error_figures"] = error_figures
+        *_, thumbnails = figures.results()  # their errors, if any failed
+        files.update(thumbnails)
         pending = extra.pop("viewer_data", None)
         if pending is not None:
             pending.result()  # its error, if it failed

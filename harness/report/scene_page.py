@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections import ChainMap
 from collections.abc import Iterator
-from pathlib import Path
+from functools import partial
 
 import numpy as np
 
@@ -118,12 +118,29 @@ def _error_maps(maps: dict, thresholds: dict) -> Iterator[dict]:
                           f"outlined: over it; purple: another sphere than the exact one"}
 
 
-def write_figures(scene_dir: Path, result: SceneResult, out, beside=None) -> dict:
-    """The scene's error maps, hit-class panels and viewer data (``out(key, name)``: the path of figure
-    ``key`` named ``name``, recorded in the scene's files; no viewer data for an image past
-    :data:`harness.report.viewer_data.VIEWER_PIXELS_MAX`); returns what the page template needs beyond the
-    record. ``beside``: an executor that writes the viewer data while this thread draws the maps (its
-    compression holds no lock; the caller waits for the future under ``"viewer_data"``)."""
+def figure_jobs(result: SceneResult, out) -> tuple[list, list[dict]]:
+    """The scene's error maps and hit-class panels as jobs that each write one file (``out(key, name)``: the
+    path of figure ``key`` named ``name``, recorded in the scene's files), and the page's entries of the
+    error maps."""
+    maps, thresholds = result.maps, result.thresholds
+    shape = np.shape(maps["ray_class"])
+    jobs, figures = [], []
+    for spec in _error_maps(maps, thresholds):
+        jobs.append(partial(write_error_map_rows, out(spec["key"], spec["file"]), shape, spec["rows_of"],
+                            spec["tolerance"], spec["label"], named=spec["named"]))
+        figures.append({"key": spec["key"], "file": spec["file"], "caption": spec["caption"],
+                        "tolerance": spec["tolerance"], "bottom": error_scale.scale_range(spec["tolerance"])[0],
+                        "top": error_scale.scale_range(spec["tolerance"])[1]})
+    jobs.append(partial(write_class_panels, out("hit_classes_png", "hit_classes.png"), maps["ray_class"]))
+    return jobs, figures
+
+
+def page_data(result: SceneResult, out, beside=None) -> dict:
+    """What the page template needs beyond the record and the figures: the tests, the worst pixels, and the
+    viewer data, written (``out(key, name)`` as in :func:`figure_jobs`; none for an image past
+    :data:`harness.report.viewer_data.VIEWER_PIXELS_MAX`). ``beside``: an executor that writes the viewer data
+    while this thread goes on (its compression holds no lock; the caller waits for the future under
+    ``"viewer_data"``)."""
     maps, thresholds = result.maps, result.thresholds
     shape = np.shape(maps["ray_class"])
     height, width = shape
@@ -136,16 +153,6 @@ def write_figures(scene_dir: Path, result: SceneResult, out, beside=None) -> dic
         view, extra = _viewer_inputs(maps, thresholds, tests, counts, worst, size)
         args = (out("viewer_data_js", VIEWER_DATA), result.name, view, shape, extra)
         page["viewer_data"] = beside.submit(write_viewer_data, *args) if beside else write_viewer_data(*args)
-    figures = []
-    for spec in _error_maps(maps, thresholds):
-        write_error_map_rows(out(spec["key"], spec["file"]), shape, spec["rows_of"], spec["tolerance"], spec["label"],
-                             named=spec["named"])
-        figures.append({"key": spec["key"], "file": spec["file"], "caption": spec["caption"],
-                        "tolerance": spec["tolerance"], "bottom": error_scale.scale_range(spec["tolerance"])[0],
-                        "top": error_scale.scale_range(spec["tolerance"])[1]})
-        del spec  # not held while the next map is made
-    write_class_panels(out("hit_classes_png", "hit_classes.png"), maps["ray_class"])
-    page["error_figures"] = figures
     return page
 
 

@@ -1,0 +1,67 @@
+"""Independent jobs run in forked worker processes (:class:`Jobs`), for the work on a large image that numpy
+does a core at a time: the tiles of ``harness run`` (:mod:`harness.run_tiles`) and a scene's figures
+(:mod:`harness.report.html`).
+
+Why processes, not threads: numpy code holds the interpreter's lock between its many array operations, so
+two threads judge a tile only 1.15 times as fast as one (measured at 2048 x 1536); Mitsuba renders the
+reference on every core. Why fork: a worker inherits the jobs, the scene and the maps as they are in
+memory, closures included, so that nothing but a job's index and its result crosses a pipe.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import threading
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+
+from harness.store import exr_threads_paused
+
+
+def cores() -> int:
+    return len(os.sched_getaffinity(0))
+
+
+def fork_is_safe() -> bool:
+    """Whether this process may fork workers: not a daemonic process (a Dask worker's, which may have no
+    children), and no thread but this one (a fork carries none over, and what one holds would stay held in
+    the child)."""
+    return not multiprocessing.current_process().daemon and threading.active_count() == 1
+
+
+_JOBS: list[Callable[[], object]] = []
+"""The jobs a forked worker inherits (set just before the fork)."""
+
+
+def _job(k: int):
+    return _JOBS[k]()
+
+
+class Jobs:
+    """``jobs`` (callables without arguments, independent of each other), run in ``workers`` forked processes,
+    forked when this is made, or here, one by one as their results are asked for, where ``workers`` is 1.
+    :meth:`results` gives the results in the jobs' order; an exception a job raised is raised there. Use it as
+    a context manager: leaving the block cancels what has not started and waits for the workers."""
+
+    def __init__(self, jobs: list[Callable[[], object]], workers: int):
+        self.jobs, self.pool, self.futures = jobs, None, []
+        if workers > 1 and len(jobs) > 0:
+            global _JOBS
+            _JOBS = jobs
+            self.pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork"))
+            with exr_threads_paused():  # the workers are forked at the first submit
+                self.futures = [self.pool.submit(_job, k) for k in range(len(jobs))]
+
+    def results(self) -> Iterator[object]:
+        for k, job in enumerate(self.jobs):
+            yield self.futures[k].result() if self.pool else job()
+
+    def __enter__(self) -> Jobs:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        global _JOBS
+        if self.pool is not None:
+            self.pool.shutdown(cancel_futures=True)
+            _JOBS = []
