@@ -204,3 +204,17 @@ def update_readme() -> None:
 
 if __name__ == "__main__":
     sys.exit(update_readme())
+
+
+TOUCHED_MIB = 64
+
+
+def test_peak_memory_counts_forked_workers(tmp_path):
+    """A command whose parent and forked child each touch 64 MiB of their own: the peak counts both (the
+    largest process's ru_maxrss alone would count one), and no more than both with the interpreters."""
+    script = (f"import os, time\nown = bytearray({TOUCHED_MIB} << 20)\n"
+              f"if os.fork() == 0:\n    mine = bytearray({TOUCHED_MIB} << 20)\n    time.sleep(1.5)\n    os._exit(0)\n"
+              f"time.sleep(1.5)\nos.wait()\n")
+    sample = scale.timed_child([sys.executable, "-c", script], tmp_path, scale._child_env(), tmp_path / "log")
+    assert sample["exit_code"] == 0, sample
+    assert 2 * TOUCHED_MIB < sample["peak_mib"] < 2 * TOUCHED_MIB + 60, sample

@@ -6,8 +6,9 @@ folder and checked by the scene validator; a rung it refuses is recorded with th
 (:data:`harness.scene_limits.LIMITS`) and nothing is run for it. For the others, in each of ``repeats``
 rounds, ``harness reference NAME --scenes DIR`` (Mitsuba's render, ``CI`` unset: the command refuses to run
 under CI) and then ``harness run NAME --scenes DIR --no-stiff`` are timed as child processes (wall time, from
-start to exit, interpreter start and imports included), with each child's peak resident memory (``ru_maxrss``
-from :func:`os.wait4`) and the machine's 1-minute load average (:func:`os.getloadavg`) just before it. Rounds
+start to exit, interpreter start and imports included), with each child's peak memory (:func:`timed_child`:
+the larger of the largest process's ``ru_maxrss`` and the sampled peak of the process tree's summed PSS, since
+``harness run`` forks workers for a large image) and the machine's 1-minute load average (:func:`os.getloadavg`) just before it. Rounds
 take every rung in turn, so a change of load weighs on all of them alike, and the ratio run / reference of
 one rung compares two commands measured in the same run. Dr.Jit's and Mitsuba's on-disk kernel cache is
 the user's, as for any run: the first round may compile what later rounds find cached.
@@ -35,6 +36,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -266,26 +268,70 @@ def _peak_mib(usage) -> float:
     return usage.ru_maxrss / (2**20 if sys.platform == "darwin" else 2**10)
 
 
+TREE_SAMPLE_S = 0.1
+"""Seconds between two samples of a measured command's process tree."""
+
+
+def tree_pss_mib(root: int) -> float:
+    """The summed proportional set size (``Pss`` of ``/proc/PID/smaps_rollup``) of process ``root`` and its
+    descendants, in MiB: forked workers share their parent's pages, and PSS counts a shared page once, split
+    among its sharers (0 where ``/proc`` cannot tell)."""
+    children: dict[int, list[int]] = {}
+    try:
+        entries = [e.name for e in os.scandir("/proc") if e.name.isdigit()]
+    except OSError:
+        return 0.0
+    for pid in entries:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])  # the name, in parentheses, may hold spaces
+        except (OSError, ValueError, IndexError):
+            continue
+        children.setdefault(ppid, []).append(int(pid))
+    total_kib, todo = 0, [root]
+    while todo:
+        pid = todo.pop()
+        todo += children.get(pid, [])
+        try:
+            with open(f"/proc/{pid}/smaps_rollup") as f:
+                total_kib += next((int(line.split()[1]) for line in f if line.startswith("Pss:")), 0)
+        except (OSError, ValueError):
+            continue
+    return total_kib / 1024
+
+
+def _sample_tree(root: int, done: threading.Event, peak: list[float]) -> None:
+    while not done.wait(TREE_SAMPLE_S):
+        peak[0] = max(peak[0], tree_pss_mib(root))
+
+
 def timed_child(argv: list[str], cwd: Path, env: dict[str, str], log_path: Path) -> dict:
-    """Run ``argv`` (stdout and stderr into ``log_path``) and measure it: wall seconds, peak resident MiB of
-    the child (``os.wait4``), exit code, the 1-minute load average just before it, its last lines and the last
+    """Run ``argv`` (stdout and stderr into ``log_path``) and measure it: wall seconds, peak memory in MiB (the
+    larger of the largest process's ``ru_maxrss``, from ``os.wait4``, and the peak of :func:`tree_pss_mib`
+    sampled every :data:`TREE_SAMPLE_S`), exit code, the 1-minute load average just before it, its last lines and the last
     line it printed (its last error line, if any)."""
     load = os.getloadavg()
     with open(log_path, "wb") as log:
         start = time.perf_counter()
         child = subprocess.Popen(argv, cwd=cwd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                  stdin=subprocess.DEVNULL)
+        done, tree_peak = threading.Event(), [0.0]
+        sampler = threading.Thread(target=_sample_tree, args=(child.pid, done, tree_peak), daemon=True)
+        sampler.start()
         try:
             _, status, usage = os.wait4(child.pid, 0)
         except BaseException:
             child.kill()
             child.wait()
             raise
+        finally:
+            done.set()
+            sampler.join()
         seconds = time.perf_counter() - start
     child.returncode = code = os.waitstatus_to_exitcode(status)  # reaped by wait4: tell Popen
     lines = [line for line in log_path.read_text(errors="replace").splitlines() if line.strip()]
     errors = [line for line in lines if line.startswith(("error:", "internal error:"))]
-    return {"seconds": seconds, "peak_mib": _peak_mib(usage), "exit_code": code, "load_avg": list(load),
+    return {"seconds": seconds, "peak_mib": max(_peak_mib(usage), tree_peak[0]), "exit_code": code, "load_avg": list(load),
             "last_line": (errors or lines or [""])[-1], "tail": lines[-5:]}
 
 

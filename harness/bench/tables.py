@@ -180,8 +180,9 @@ def format_scale(record: dict) -> str:
                     failures.append(f"  {r['name']}: {command} exit {sample['exit_code']}: {sample['last_line']}")
     lines = [f"wall time of `harness reference` and `harness run --no-stiff` (child processes), min / median of "
              f"{cfg['repeats']}, ratio = median run / median reference; custom s: the median run's custom render "
-             "(its `custom` stage), ratio w/o custom = (median run - that) / median reference: the harness's own "
-             "cost; peak resident memory of the child; "
+             "(its `custom` stage; where forked workers judge the tiles, its share of their wall time), ratio w/o "
+             "custom = (median run - that) / median reference: the harness's own cost; peak memory of the child "
+             "(largest process's peak RSS, or its process tree's summed PSS where larger); "
              "1-minute load average before each command (median)", *_cells(rows)]
     if refusals:
         lines += ["", "refused by the scene validator (harness/scene_limits.py):", *refusals]
