@@ -174,3 +174,19 @@ def test_traced_counts_are_the_whole_images_bincounts(rng, monkeypatch):
     np.testing.assert_array_equal(counts["rays"], np.bincount(pixel[known], minlength=size))
     for key in ("wrong", "blocked"):  # the formula it replaced: weights, summed as float64
         np.testing.assert_array_equal(counts[key], np.bincount(pixel[known], weights=rays[key][known], minlength=size))
+
+
+def test_traced_counts_past_a_byte_are_kept_whole(monkeypatch):
+    """A byte a pixel while every count fits; a pixel with 300 rays (more than a uint8 holds), reached across
+    blocks, turns the counts to int32 with every count kept."""
+    monkeypatch.setattr(blocks_module, "BLOCK", 64)
+    size = 50
+    pixel = np.concatenate([np.arange(size), np.full(300, 7), np.arange(size)])
+    rays = {"pixel": pixel, "wrong": np.zeros(len(pixel), bool), "blocked": pixel == 7}
+    counts = pixels.traced_counts({"traced": {"shadow": {"pixels": rays}}}, "shadow", size)
+    np.testing.assert_array_equal(counts["rays"], np.bincount(pixel, minlength=size))
+    assert counts["rays"].dtype == np.int32 and counts["rays"][7] == 302 and counts["blocked"][7] == 302
+    assert counts["wrong"].dtype == np.uint8 and not counts["wrong"].any()
+    few = pixels.traced_counts({"traced": {"shadow": {"pixels": {k: v[:size] for k, v in rays.items()}}}},
+                               "shadow", size)
+    assert few["rays"].dtype == np.uint8 and (few["rays"] == 1).all()

@@ -162,8 +162,9 @@ def _first_largest(values: np.ndarray, k: int) -> np.ndarray:
 
 def traced_counts(maps: dict, kind: str, size: int) -> dict[str, np.ndarray] | None:
     """Per pixel, how many ``kind`` rays were traced for it, how many the judge found wrong and how many the
-    entrant found blocked (``{"rays", "wrong", "blocked"}``, int32: fewer than 2^31 rays); None where the scene
-    traced none of that kind."""
+    entrant found blocked (``{"rays", "wrong", "blocked"}``: uint8 while every count fits, a byte a pixel, as
+    a pixel has at most one such ray per light or bounce; int32 past that, fewer than 2^31 rays); None where
+    the scene traced none of that kind."""
     traced = maps.get("traced", {}).get(kind)
     if traced is None:
         return None
@@ -174,12 +175,17 @@ def traced_counts(maps: dict, kind: str, size: int) -> dict[str, np.ndarray] | N
     def count(where: np.ndarray) -> np.ndarray:
         # A block of rays at a time, each counted over the pixels it spans: rays are traced in pixel order, so
         # the counts' int64 temporary is a block's, not the image's (and the sum is the same in any order).
-        counts = np.zeros(size, dtype=np.int32)
+        counts = np.zeros(size, dtype=np.uint8)
         for block in blocks(len(pixel)):
             chosen = pixel[block][where[block]]
             if chosen.size:
                 low = int(chosen.min())
-                counts[low:int(chosen.max()) + 1] += np.bincount(chosen - low).astype(np.int32)
+                added = np.bincount(chosen - low)
+                span = counts[low:int(chosen.max()) + 1]
+                if counts.dtype == np.uint8 and int((span + added).max()) > np.iinfo(np.uint8).max:
+                    counts = counts.astype(np.int32)
+                    span = counts[low:int(chosen.max()) + 1]
+                span += added.astype(counts.dtype)
         return counts
 
     return {"rays": count(known), "wrong": count(known & np.asarray(rays["wrong"], dtype=bool)),
