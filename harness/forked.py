@@ -10,6 +10,7 @@ memory, closures included, so that nothing but a job's index and its result cros
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import threading
@@ -28,6 +29,16 @@ def fork_is_safe() -> bool:
     children), and no thread but this one (a fork carries none over, and what one holds would stay held in
     the child)."""
     return not multiprocessing.current_process().daemon and threading.active_count() == 1
+
+
+def release_free_heap() -> None:
+    """Give the C heap's free pages back to the system (glibc's ``malloc_trim``; nothing where the C library has
+    none): the freed temporaries of numpy stay in the heap otherwise (measured: 0.56 GB of the 0.68 GB a
+    process held after judging an 8192 x 4096 image, 0.12 GB after the trim), and every forked worker would
+    start with its share of them."""
+    trim = getattr(ctypes.CDLL(None), "malloc_trim", None)
+    if trim is not None:
+        trim(0)
 
 
 _JOBS: list[Callable[[], object]] = []
@@ -49,6 +60,7 @@ class Jobs:
         if workers > 1 and len(jobs) > 0:
             global _JOBS
             _JOBS = jobs
+            release_free_heap()
             self.pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork"))
             with exr_threads_paused():  # the workers are forked at the first submit
                 self.futures = [self.pool.submit(_job, k) for k in range(len(jobs))]
