@@ -211,7 +211,9 @@ TOUCHED_MIB = 64
 
 def test_peak_memory_counts_forked_workers(tmp_path):
     """A command whose parent and forked child each touch 64 MiB of their own: the peak counts both (the
-    largest process's ru_maxrss alone would count one), and no more than both with the interpreters."""
+    largest process's ru_maxrss alone would count one), and no more than both with the interpreters, however
+    much this process holds (a child's ru_maxrss starts at it)."""
+    held = bytearray(256 << 20)  # noqa: F841 (touched: more than the command's peak)
     script = (f"import os, time\nown = bytearray({TOUCHED_MIB} << 20)\n"
               f"if os.fork() == 0:\n    mine = bytearray({TOUCHED_MIB} << 20)\n    time.sleep(1.5)\n    os._exit(0)\n"
               f"time.sleep(1.5)\nos.wait()\n")

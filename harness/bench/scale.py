@@ -7,8 +7,8 @@ folder and checked by the scene validator; a rung it refuses is recorded with th
 rounds, ``harness reference NAME --scenes DIR`` (Mitsuba's render, ``CI`` unset: the command refuses to run
 under CI) and then ``harness run NAME --scenes DIR --no-stiff`` are timed as child processes (wall time, from
 start to exit, interpreter start and imports included), with each child's peak memory (:func:`timed_child`:
-the larger of the largest process's ``ru_maxrss`` and the sampled peak of the process tree's summed PSS, since
-``harness run`` forks workers for a large image) and the machine's 1-minute load average (:func:`os.getloadavg`) just before it. Rounds
+the sampled peak of its process tree's summed PSS, since ``harness run`` forks workers for a large image) and
+the machine's 1-minute load average (:func:`os.getloadavg`) just before it. Rounds
 take every rung in turn, so a change of load weighs on all of them alike, and the ratio run / reference of
 one rung compares two commands measured in the same run. Dr.Jit's and Mitsuba's on-disk kernel cache is
 the user's, as for any run: the first round may compile what later rounds find cached.
@@ -263,11 +263,6 @@ def _child_env(**changes: str | None) -> dict[str, str]:
     return env
 
 
-def _peak_mib(usage) -> float:
-    """``ru_maxrss`` in MiB: kibibytes on Linux, bytes on macOS."""
-    return usage.ru_maxrss / (2**20 if sys.platform == "darwin" else 2**10)
-
-
 TREE_SAMPLE_S = 0.1
 """Seconds between two samples of a measured command's process tree."""
 
@@ -301,14 +296,18 @@ def tree_pss_mib(root: int) -> float:
 
 
 def _sample_tree(root: int, done: threading.Event, peak: list[float]) -> None:
-    while not done.wait(TREE_SAMPLE_S):
+    while True:
         peak[0] = max(peak[0], tree_pss_mib(root))
+        if done.wait(TREE_SAMPLE_S):
+            return
 
 
 def timed_child(argv: list[str], cwd: Path, env: dict[str, str], log_path: Path) -> dict:
     """Run ``argv`` (stdout and stderr into ``log_path``) and measure it: wall seconds, peak memory in MiB (the
-    larger of the largest process's ``ru_maxrss``, from ``os.wait4``, and the peak of :func:`tree_pss_mib`
-    sampled every :data:`TREE_SAMPLE_S`), exit code, the 1-minute load average just before it, its last lines and the last
+    peak of :func:`tree_pss_mib` sampled every :data:`TREE_SAMPLE_S`; not ``ru_maxrss``, which counts one
+    process of a tree, and which Linux starts at the parent's own peak: it keeps the high-water mark of the
+    address space a child execs from, measured 511 MiB for ``python -c pass`` run from a process holding
+    500 MiB), exit code, the 1-minute load average just before it, its last lines and the last
     line it printed (its last error line, if any)."""
     load = os.getloadavg()
     with open(log_path, "wb") as log:
@@ -319,7 +318,7 @@ def timed_child(argv: list[str], cwd: Path, env: dict[str, str], log_path: Path)
         sampler = threading.Thread(target=_sample_tree, args=(child.pid, done, tree_peak), daemon=True)
         sampler.start()
         try:
-            _, status, usage = os.wait4(child.pid, 0)
+            _, status, _ = os.wait4(child.pid, 0)
         except BaseException:
             child.kill()
             child.wait()
@@ -331,7 +330,7 @@ def timed_child(argv: list[str], cwd: Path, env: dict[str, str], log_path: Path)
     child.returncode = code = os.waitstatus_to_exitcode(status)  # reaped by wait4: tell Popen
     lines = [line for line in log_path.read_text(errors="replace").splitlines() if line.strip()]
     errors = [line for line in lines if line.startswith(("error:", "internal error:"))]
-    return {"seconds": seconds, "peak_mib": max(_peak_mib(usage), tree_peak[0]), "exit_code": code, "load_avg": list(load),
+    return {"seconds": seconds, "peak_mib": tree_peak[0], "exit_code": code, "load_avg": list(load),
             "last_line": (errors or lines or [""])[-1], "tail": lines[-5:]}
 
 

@@ -182,7 +182,7 @@ def format_scale(record: dict) -> str:
              f"{cfg['repeats']}, ratio = median run / median reference; custom s: the median run's custom render "
              "(its `custom` stage; where forked workers judge the tiles, its share of their wall time), ratio w/o "
              "custom = (median run - that) / median reference: the harness's own cost; peak memory of the child "
-             "(largest process's peak RSS, or its process tree's summed PSS where larger); "
+             "(its process tree's summed PSS, sampled every 0.1 s); "
              "1-minute load average before each command (median)", *_cells(rows)]
     if refusals:
         lines += ["", "refused by the scene validator (harness/scene_limits.py):", *refusals]
