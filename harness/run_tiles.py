@@ -33,11 +33,6 @@ from harness.scene import REFERENCE_PEER, OutOfReach, Scene
 from harness.scene_maps import SceneMaps
 from harness.store import ReferenceRows, RowWriter, render_channels
 
-MIN_TILES_TO_FORK = 3
-"""A scene of fewer tiles is judged in this process: the first tile is judged here before any fork, so with two
-a single worker would judge the second while this process waits, and nothing would run side by side."""
-
-
 @dataclass
 class Tile:
     """What a tile's judgement leaves for the whole scene (the maps are written as it is judged)."""
@@ -86,7 +81,7 @@ class TileJudge:
 
     def judge(self, rows: slice, clock) -> Tile:
         """Render and judge image rows ``rows``, write their maps; ``clock``: a
-        :class:`harness.run.StageClock`."""
+        :class:`harness.run_tiles.StageClock`."""
         scene, width, height = self.scene, self.shape[1], self.shape[0]
         ray_rows = slice(rows.start * width, rows.stop * width)
         log = self.log.part()
@@ -167,15 +162,15 @@ class TileJudge:
             self.exr.__exit__(*exc)
 
     def workers(self, tiles: int) -> int:
-        """How many processes judge the tiles after the first: 1 (this one) unless the image is large and
-        forking is safe, else one per core (:mod:`harness.run_tiles`)."""
-        if tiles < MIN_TILES_TO_FORK or not self.maps.on_disk or not fork_is_safe():
+        """How many processes judge the tiles after the first: one per core where the image is more than a
+        tile (its maps on disk) and forking is safe, else 1 (this one)."""
+        if tiles < 2 or not self.maps.on_disk or not fork_is_safe():
             return 1
         if self.intersector.kind != "numpy":
             return 1  # Dr.Jit runs its kernels on every core already; a plugin's sandbox is one pipe
         if self.traced_stages and self.renderer.shade is not shade:
             return 1  # its traced rays draw one random stream tile after tile
-        return min(cores(), tiles - 1)
+        return cores()
 
 
 def _judge_in_worker(judge: TileJudge, rows: slice) -> Tile:

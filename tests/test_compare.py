@@ -284,7 +284,7 @@ def test_arbitration_of_the_two_verdicts_ray_by_ray():
 
 def test_compare_hits_judges_with_the_given_tolerances_tiles_and_clock(tmp_path, monkeypatch):
     import harness.compare.hits as hits_module
-    from harness.run import StageClock
+    from harness.run_tiles import StageClock
 
     scene = _scene(tmp_path, [([0.0, 0.0, 0.0], 1.0)])
     rays = Rays(np.float32([[0, 0, 5]]), np.float32([[0, 0, -1]]), 0.0, np.inf)

@@ -6,7 +6,6 @@ Dr.Jit one (its shadow rays traced apart, tile after tile); the tiles after the 
 and in forked workers (harness.run_tiles)."""
 
 import os
-import threading
 
 import numpy as np
 import pytest
@@ -49,17 +48,14 @@ def test_tiles_and_maps_on_disk_give_the_bits_of_one_tile(name, intersector, for
     entrant = resolve(intersector)
     whole = run_scene(scene, entrant, tmp_path / "whole" / name)
     monkeypatch.setattr(harness.run, "ON_DISK_PIXELS", 0)
-    if not forked:
-        monkeypatch.setattr(harness.run_tiles, "MIN_TILES_TO_FORK", 10**9)
-    # Earlier tests may leave idle threads behind (Dask's IO loop), which make a run judge in turn
+    # Earlier tests may leave idle threads behind (Dask's IO loop), which would make the run judge in turn
     # (harness.forked.fork_is_safe); the workers touch nothing they hold.
-    monkeypatch.setattr(harness.run_tiles, "fork_is_safe", lambda: True)
+    monkeypatch.setattr(harness.run_tiles, "fork_is_safe", lambda: forked)
     workers, choose = [], harness.run_tiles.TileJudge.workers
     monkeypatch.setattr(harness.run_tiles.TileJudge, "workers",
                         lambda self, tiles: workers.append(choose(self, tiles)) or workers[-1])
     tiled = run_scene(scene, entrant, tmp_path / "tiled" / name, tile_pixels=scene.camera.width * TILE_ROWS)
-    where = (f"scene {name}, {intersector}, tiles of {TILE_ROWS} rows, {workers} workers, threads "
-             f"{[t.name for t in threading.enumerate()]}")
+    where = f"scene {name}, {intersector}, tiles of {TILE_ROWS} rows, {workers} workers"
     # Dr.Jit runs its kernels on every core, and is never forked.
     assert len(workers) == 1 and (workers[0] > 1) == (forked and entrant.kind == "numpy" and CORES > 1), where
     assert isinstance(tiled.maps, SceneMaps) and tiled.maps.on_disk and not whole.maps.on_disk, where

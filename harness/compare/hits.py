@@ -217,7 +217,7 @@ def compare_hits(scene: Scene, rays: Rays, custom: Render, reference: Render, *,
                  first_ray: int = 0) -> HitComparison:
     """Judge both sides' hits on ``rays``: the custom side in ``precision`` with ``thresholds`` (that class's,
     the scene's overrides applied), Mitsuba in float32, :data:`TILE_RAYS` rays at a time. ``clock``: an
-    optional :class:`harness.run.StageClock` that times the oracle apart. ``first_ray``: where ``rays`` are
+    optional :class:`harness.run_tiles.StageClock` that times the oracle apart. ``first_ray``: where ``rays`` are
     a tile of the image's rays, the number of its first (examples name their rays and pixels in the image)."""
     tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"], "silhouette_ulps": thresholds["silhouette_ulps_max"]}
     query = rays.against(*scene.sphere_arrays())

@@ -131,7 +131,7 @@ def judge_in_tiles(query: Query, answers: dict[str, tuple[Hits, str]], *, band_u
                    ) -> tuple[OracleResult, dict[str, Judgement], dict[str, np.ndarray]]:
     """The oracle for ``query`` and each of ``answers`` (``{name: (hits, precision)}``) judged against it, as
     :func:`oracle_for` and :func:`judge` on the whole query give them, :data:`TILE_RAYS` rays at a time.
-    ``clock``: an optional :class:`harness.run.StageClock` that times the oracle apart. ``each_tile(rows, sub,
+    ``clock``: an optional :class:`harness.run_tiles.StageClock` that times the oracle apart. ``each_tile(rows, sub,
     oracle, judged)``: more per-ray arrays from each tile (``{name: (tile,) array}``), returned joined as the
     third value; it sees every field of the tile's judgements. ``keep``: by answer, which of :data:`FIELDS`
     its returned judgement holds for the whole query (default: all); the others are None, and never held
