@@ -34,7 +34,7 @@ from harness.scene import Scene
 from harness.scene_file import expect_reason
 from harness.scene_maps import ON_DISK_PIXELS, SceneMaps
 from harness.store import open_reference, reference_path
-from harness.run_tiles import StageClock, TileJudge, judge_tiles
+from harness.run_tiles import StageClock, TileJudge, judge_tiles, workers_for
 
 
 # TILE_PIXELS (harness.blocks): every number is the same whatever the tiles (tests/test_run_tiles.py): per-ray
@@ -64,14 +64,16 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     deterministic_shading = plan.has("shading") and not sampled
     traced_stages = plan.has("shadows") or plan.has("secondary")
     tiles = image_tiles(height, width, tile_pixels, whole=sampled)
-    on_disk = out_dir if height * width > ON_DISK_PIXELS else None
+    workers = workers_for(scene, renderer, plan)
+    # A large image's maps go to files, as do those that forked workers fill (harness.run_tiles).
+    on_disk = out_dir if height * width > ON_DISK_PIXELS or workers > 1 else None
     maps = SceneMaps(on_disk)  # the report's
     sample = sample_tiles(height, width)
     # The luminance of the whole reference, which FLIP's exposures come from.
     luminance = np.empty(shape, np.float32) if deterministic_shading and not sample.whole else None
     tiled = TileJudge(scene, renderer, intersector, reference, plan, maps, sample, luminance, out_dir / "custom.exr")
     with tiled:  # custom.exr is written as the tiles are joined, and kept only if the scene is judged
-        judge_tiles(tiled, tiles, clock)
+        judge_tiles(tiled, tiles, clock, workers)
         precision, thresholds = tiled.precision, tiled.thresholds
         hit_tally, image_tally, peer_errors, log = tiled.hit_tally, tiled.image_tally, tiled.peer_errors, tiled.log
         patches, reference_patches = tiled.patches

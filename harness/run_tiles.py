@@ -161,16 +161,27 @@ class TileJudge:
         if self.exr is not None:
             self.exr.__exit__(*exc)
 
-    def workers(self, tiles: int) -> int:
-        """How many processes judge the tiles after the first: one per core where the image is more than a
-        tile (its maps on disk) and forking is safe, else 1 (this one)."""
-        if tiles < 2 or not self.maps.on_disk or not fork_is_safe():
-            return 1
-        if self.intersector.kind != "numpy":
-            return 1  # Dr.Jit runs its kernels on every core already; a plugin's sandbox is one pipe
-        if self.traced_stages and self.renderer.shade is not shade:
-            return 1  # its traced rays draw one random stream tile after tile
-        return cores()
+
+
+FORK_PIXELS_MIN = 1 << 19
+"""Images of fewer pixels are judged in this process, whatever the cores: forking, and the maps on disk that
+workers fill, cost about what they save there. Measured on 2 cores, `harness run` in turn against forked
+(medians of 3 interleaved runs): 512 x 384 at 256 spheres 4.67 s against 4.80 s, 640 x 480 at 3 spheres 3.36 s
+against 3.57 s; 1024 x 768 at 3 spheres 4.97 s against 5.00 s, at 64 spheres 6.45 s against 5.46 s, at 256
+spheres 9.88 s against 8.26 s."""
+
+
+def workers_for(scene: Scene, renderer: CustomRenderer, plan: Plan) -> int:
+    """How many processes judge the tiles after the first (:func:`judge_tiles`): one per core for an image of
+    :data:`FORK_PIXELS_MIN` pixels or more where forking is safe, else 1 (this one)."""
+    pixels = scene.camera.width * scene.camera.height
+    if pixels < FORK_PIXELS_MIN or scene.camera.height < 2 or plan.has("monte_carlo") or not fork_is_safe():
+        return 1  # a Monte Carlo estimate draws whole-image passes: one tile
+    if renderer.intersector.kind != "numpy":
+        return 1  # Dr.Jit runs its kernels on every core already; a plugin's sandbox is one pipe
+    if (plan.has("shadows") or plan.has("secondary")) and renderer.shade is not shade:
+        return 1  # its traced rays draw one random stream tile after tile
+    return cores()
 
 
 def _judge_in_worker(judge: TileJudge, rows: slice) -> Tile:
@@ -180,12 +191,11 @@ def _judge_in_worker(judge: TileJudge, rows: slice) -> Tile:
     return tile
 
 
-def judge_tiles(judge: TileJudge, tiles: list[slice], clock) -> None:
-    """Judge ``tiles`` (the scene's, in order) and join them into ``judge``, here; or, where
-    :meth:`TileJudge.workers` gives more than one, the same rows re-cut (:func:`tiles_for_workers`), the first
-    here and the rest in that many processes, the stages' times of the workers going to ``clock`` as their
-    shares of the wall time the workers took (:meth:`StageClock.share`)."""
-    workers = judge.workers(len(tiles))
+def judge_tiles(judge: TileJudge, tiles: list[slice], clock, workers: int = 1) -> None:
+    """Judge ``tiles`` (the scene's, in order) and join them into ``judge``, here; or, for ``workers`` more
+    than one (:func:`workers_for`; the maps must be on disk), the same rows re-cut (:func:`tiles_for_workers`),
+    the first here and the rest in that many processes, the stages' times of the workers going to ``clock``
+    as their shares of the wall time the workers took (:meth:`StageClock.share`)."""
     if workers > 1:
         tiles = tiles_for_workers(tiles, workers)
     for rows in tiles if workers == 1 else tiles[:1]:
@@ -215,7 +225,7 @@ def tiles_for_workers(tiles: list[slice], workers: int) -> list[slice]:
     last round. Every number is the same whatever the tiles (:mod:`harness.run`)."""
     rows_per_tile = tiles[0].stop - tiles[0].start
     height = tiles[-1].stop
-    first = max(1, rows_per_tile // FIRST_TILE_SHARE)
+    first = min(height - 1, max(1, rows_per_tile // FIRST_TILE_SHARE))
     rest = height - first
     count = -(-rest // rows_per_tile)
     count = -(-count // workers) * workers

@@ -51,9 +51,9 @@ def test_tiles_and_maps_on_disk_give_the_bits_of_one_tile(name, intersector, for
     # Earlier tests may leave idle threads behind (Dask's IO loop), which would make the run judge in turn
     # (harness.forked.fork_is_safe); the workers touch nothing they hold.
     monkeypatch.setattr(harness.run_tiles, "fork_is_safe", lambda: forked)
-    workers, choose = [], harness.run_tiles.TileJudge.workers
-    monkeypatch.setattr(harness.run_tiles.TileJudge, "workers",
-                        lambda self, tiles: workers.append(choose(self, tiles)) or workers[-1])
+    monkeypatch.setattr(harness.run_tiles, "FORK_PIXELS_MIN", 0)
+    workers, choose = [], harness.run_tiles.workers_for
+    monkeypatch.setattr(harness.run, "workers_for", lambda *args: workers.append(choose(*args)) or workers[-1])
     tiled = run_scene(scene, entrant, tmp_path / "tiled" / name, tile_pixels=scene.camera.width * TILE_ROWS)
     where = f"scene {name}, {intersector}, tiles of {TILE_ROWS} rows, {workers} workers"
     # Dr.Jit runs its kernels on every core, and is never forked.
@@ -107,3 +107,20 @@ def test_maps_on_disk_read_as_written_and_leave_with_the_maps(tmp_path):
     del got, maps
     gc.collect()
     assert not folder.exists()
+
+
+def test_one_tile_cut_for_the_workers_gives_its_bits(tmp_path, monkeypatch):
+    """An image of one tile, judged in forked workers: cut into a thin first tile and one a worker, it gives
+    the numbers and files of the tile judged here."""
+    scene = load_scene(DEFAULT_SCENES_DIR / "diffuse_shadows_ground" / "scene.toml")
+    entrant = resolve("rtg-f32")
+    here = run_scene(scene, entrant, tmp_path / "here")
+    monkeypatch.setattr(harness.run_tiles, "fork_is_safe", lambda: True)
+    monkeypatch.setattr(harness.run_tiles, "FORK_PIXELS_MIN", 0)
+    forked = run_scene(scene, entrant, tmp_path / "forked")
+    assert forked.maps.on_disk and not here.maps.on_disk
+    for field in ("status", "verdict", "metrics", "diagnoses", "examples", "thresholds"):
+        assert repr(getattr(forked, field)) == repr(getattr(here, field)), field
+    for key in here.maps:
+        assert same_value(forked.maps[key], here.maps[key]), key
+    assert (tmp_path / "forked" / "custom.exr").read_bytes() == (tmp_path / "here" / "custom.exr").read_bytes()
