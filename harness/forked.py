@@ -13,6 +13,7 @@ from __future__ import annotations
 import ctypes
 import multiprocessing
 import os
+import signal
 import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -49,11 +50,20 @@ def _job(k: int):
     return _JOBS[k]()
 
 
+def _in_worker() -> None:
+    # Signals are the parent's to handle: SIGTERM ends a worker at once (not through the CLI's handler, which
+    # turns it into an exception), and Ctrl-C, which the whole process group receives, is left to the parent,
+    # which ends the workers as it leaves.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class Jobs:
     """``jobs`` (callables without arguments, independent of each other), run in ``workers`` forked processes,
     forked when this is made, or here, one by one as their results are asked for, where ``workers`` is 1.
     :meth:`results` gives the results in the jobs' order; an exception a job raised is raised there. Use it as
-    a context manager: leaving the block cancels what has not started and waits for the workers."""
+    a context manager: leaving the block cancels what has not started and waits for the workers, or, where it
+    is left by an exception (a job's, Ctrl-C, SIGTERM), ends them first."""
 
     def __init__(self, jobs: list[Callable[[], object]], workers: int):
         self.jobs, self.pool, self.futures = jobs, None, []
@@ -61,7 +71,8 @@ class Jobs:
             global _JOBS
             _JOBS = jobs
             release_free_heap()
-            self.pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork"))
+            self.pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork"),
+                                            initializer=_in_worker)
             with exr_threads_paused():  # the workers are forked at the first submit
                 self.futures = [self.pool.submit(_job, k) for k in range(len(jobs))]
 
@@ -72,8 +83,12 @@ class Jobs:
     def __enter__(self) -> Jobs:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, kind, *exc) -> None:
         global _JOBS
         if self.pool is not None:
+            if kind is not None:
+                # ProcessPoolExecutor has no public way to end its workers before Python 3.14.
+                for process in list(getattr(self.pool, "_processes", {}).values()):
+                    process.terminate()
             self.pool.shutdown(cancel_futures=True)
             _JOBS = []

@@ -45,3 +45,21 @@ def test_another_thread_makes_forking_unsafe():
     finally:
         release.set()
         thread.join()
+
+
+def test_leaving_by_an_exception_ends_the_workers(tmp_path):
+    """Ctrl-C (or any exception) in the parent while workers run: they are ended, not waited for (each job
+    would write its file after 30 s)."""
+    import time
+
+    def slow(k):
+        def job():
+            time.sleep(30)
+            (tmp_path / f"done-{k}").write_text("finished")
+        return job
+
+    with pytest.raises(KeyboardInterrupt):
+        with Jobs([slow(k) for k in range(2)], 2) as jobs:
+            workers = list(jobs.pool._processes.values())
+            raise KeyboardInterrupt
+    assert all(not p.is_alive() for p in workers) and not list(tmp_path.iterdir())
