@@ -209,3 +209,25 @@ def test_patches_filled_from_row_tiles_give_the_whole_images_metrics(shape, rows
                                flip_options=lambda: exposure_options(luminance))
     assert repr(tiled) == repr(whole), (shape, f"seed {SEED}")
     assert sample.whole == (shape == (48, 64))
+
+
+def test_patches_filled_apart_and_joined_are_those_filled_in_one():
+    """Each tile of rows fills its own Patches (as a forked worker does); joined in any order they hold the
+    sampled pixels of the image filled whole."""
+    from harness.compare.sampled import Patches
+
+    rng = np.random.default_rng(11)
+    image = rng.random((1500, 1200, 3)).astype(np.float32)
+    sample = sample_tiles(*image.shape[:2])
+    assert not sample.whole
+    whole = Patches(sample)
+    whole.fill(slice(0, image.shape[0]), image)
+    joined = Patches(sample)
+    for start in (700, 0, 1300, 1100):  # out of order, tiles of uneven rows
+        rows = slice(start, {700: 1100, 0: 700, 1300: 1500, 1100: 1300}[start])
+        part = Patches(sample)
+        part.fill(rows, image[rows])
+        joined.join(part)
+    for top, left, h, w in sample.tiles:
+        key = (slice(top, top + h), slice(left, left + w))
+        np.testing.assert_array_equal(joined[key], whole[key], err_msg=f"patch at {top}, {left}")

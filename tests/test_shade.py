@@ -222,3 +222,32 @@ def test_shipped_one_sided_scene_is_black_where_mitsuba_sees_a_back_side():
                                                       for n, m in scene.materials.items()})
     lit = render_custom(two_sided, INTERSECTORS["rtg-f32"]).radiance.reshape(-1, 3)[walls["one"]]
     assert (lit.max(axis=1) > 0).mean() > lit_share_min, "made two-sided, the left wall is lit"
+
+
+def test_a_trace_log_joined_from_parts_is_the_log_recorded_in_one():
+    """Parts of a log (tiles shaded apart) joined in pixel order: the passes of the log recorded in one, and
+    past max_rays a kind keeps no more."""
+    from harness.custom.shade import TraceLog
+    from harness.records import Query
+
+    rng = np.random.default_rng(5)
+    centers, radii = np.zeros((1, 3), np.float32), np.ones(1, np.float32)
+
+    def query(n):
+        return Query(rng.random((n, 3)).astype(np.float32), rng.random((n, 3)).astype(np.float32), centers, radii,
+                     1e-4, np.inf)
+
+    passes = [(key, query(10), np.arange(10) + 10 * tile) for tile in range(3) for key in ((0,), (1,))]
+    one, joined = TraceLog(max_rays=45), TraceLog(max_rays=45)
+    for tile in range(3):
+        part = joined.part()
+        for key, q, pixels in passes[2 * tile:2 * tile + 2]:
+            t = np.asarray(q.origins[:, 0], np.float64)
+            one.record("shadow", q, t, np.zeros(len(q), np.int32), pixels, key=key)
+            part.record("shadow", q, t, np.zeros(len(q), np.int32), pixels, key=key)
+        joined.join(part)
+    assert joined.rays("shadow") == one.rays("shadow") == 45
+    for (qa, ha, pa), (qb, hb, pb) in zip(one.entries["shadow"], joined.entries["shadow"], strict=True):
+        np.testing.assert_array_equal(qa.origins, qb.origins)
+        np.testing.assert_array_equal(ha.t_param, hb.t_param)
+        np.testing.assert_array_equal(pa, pb)
