@@ -50,12 +50,19 @@ def _job(k: int):
     return _JOBS[k]()
 
 
+_STOPS = {signal.SIGTERM, signal.SIGINT}
+"""The signals a worker is forked with blocked, until :func:`_in_worker` has made them its own."""
+
+
 def _in_worker() -> None:
     # Signals are the parent's to handle: SIGTERM ends a worker at once (not through the CLI's handler, which
     # turns it into an exception), and Ctrl-C, which the whole process group receives, is left to the parent,
-    # which ends the workers as it leaves.
+    # which ends the workers as it leaves. Only then are they unblocked: one that came between the fork and
+    # here would otherwise have met the parent's handler, whose exception, raised before the worker's own
+    # code, leaves the fork's frame and runs the parent's code on in the child (a second run).
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOPS)
 
 
 class Jobs:
@@ -73,8 +80,12 @@ class Jobs:
             release_free_heap()
             self.pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork"),
                                             initializer=_in_worker)
-            with exr_threads_paused():  # the workers are forked at the first submit
-                self.futures = [self.pool.submit(_job, k) for k in range(len(jobs))]
+            blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)  # in this process, held until forked
+            try:
+                with exr_threads_paused():  # the workers are forked at the first submit
+                    self.futures = [self.pool.submit(_job, k) for k in range(len(jobs))]
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
     def results(self) -> Iterator[object]:
         for k, job in enumerate(self.jobs):

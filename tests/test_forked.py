@@ -3,6 +3,7 @@ they do here; a job's exception is raised in the parent; a thread alive makes fo
 
 import os
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -63,3 +64,47 @@ def test_leaving_by_an_exception_ends_the_workers(tmp_path):
             workers = list(jobs.pool._processes.values())
             raise KeyboardInterrupt
     assert all(not p.is_alive() for p in workers) and not list(tmp_path.iterdir())
+
+
+ENDED_AT_ONCE = """
+import os, signal, sys, time
+import harness.forked
+from harness.forked import Jobs
+
+own = harness.forked._in_worker
+
+def slow_start():  # a worker slow to reach its own code: the parent's SIGTERM handler is still in place
+    time.sleep(0.5)
+    own()
+
+harness.forked._in_worker = slow_start
+
+class Terminated(BaseException):
+    pass
+
+def terminate(signum, frame):  # as the CLI's handler does
+    raise Terminated()
+
+signal.signal(signal.SIGTERM, terminate)
+try:
+    with Jobs([lambda: time.sleep(30)] * 2, 2) as jobs:
+        workers = list(jobs.pool._processes.values())
+        raise KeyboardInterrupt  # at once: the workers may not have reached their own code yet
+except KeyboardInterrupt:
+    pass
+print("left", os.getpid(), [p.exitcode for p in workers], flush=True)
+"""
+
+
+def test_workers_ended_as_they_start_do_not_run_the_parents_code(tmp_path):
+    """Workers ended right after the fork, before they have set their own signal handlers, under a SIGTERM
+    handler that raises (the CLI's): each dies of the signal (the handler's exception would end one quietly,
+    or, raised before the worker's code, run the parent's code on in it: a second "left")."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", ENDED_AT_ONCE], capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(Path(__file__).parent.parent)})
+    lines = [line for line in done.stdout.splitlines() if line.startswith("left")]
+    assert done.returncode == 0 and len(lines) == 1, done.stdout + done.stderr
+    assert lines[0].endswith("[-15, -15]"), done.stdout + done.stderr
