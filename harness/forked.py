@@ -16,7 +16,7 @@ import os
 import signal
 import threading
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, wait
 
 from harness.store import exr_threads_paused
 
@@ -42,6 +42,9 @@ def release_free_heap() -> None:
         trim(0)
 
 
+LEAVE_S = 10.0
+"""Seconds a block left by an exception waits for the jobs running (a tile or a figure takes a few)."""
+
 _JOBS: list[Callable[[], object]] = []
 """The jobs a forked worker inherits (set just before the fork)."""
 
@@ -55,11 +58,12 @@ _STOPS = {signal.SIGTERM, signal.SIGINT}
 
 
 def _in_worker() -> None:
-    # Signals are the parent's to handle: SIGTERM ends a worker at once (not through the CLI's handler, which
-    # turns it into an exception), and Ctrl-C, which the whole process group receives, is left to the parent,
-    # which ends the workers as it leaves. Only then are they unblocked: one that came between the fork and
-    # here would otherwise have met the parent's handler, whose exception, raised before the worker's own
-    # code, leaves the fork's frame and runs the parent's code on in the child (a second run).
+    # SIGTERM ends a worker at once (not through the CLI's handler, which turns it into an exception); Ctrl-C,
+    # which the whole process group receives, is the parent's: it cancels what has not started and waits for
+    # the jobs running (an exception raised in a worker as it sends its result back would leave the pool's
+    # pipe half-written, and the pool waiting for ever). Only then are they unblocked: one that came between
+    # the fork and here would otherwise have met the parent's handler, whose exception, raised before the
+    # worker's own code, leaves the fork's frame and runs the parent's code on in the child (a second run).
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOPS)
@@ -69,8 +73,8 @@ class Jobs:
     """``jobs`` (callables without arguments, independent of each other), run in ``workers`` forked processes,
     forked when this is made, or here, one by one as their results are asked for, where ``workers`` is 1.
     :meth:`results` gives the results in the jobs' order; an exception a job raised is raised there. Use it as
-    a context manager: leaving the block cancels what has not started and waits for the workers, or, where it
-    is left by an exception (a job's, Ctrl-C, SIGTERM), ends them first."""
+    a context manager: leaving the block cancels what has not started and waits for the jobs running (a tile
+    or a figure: seconds), whatever ends the block (a job's error, Ctrl-C, SIGTERM)."""
 
     def __init__(self, jobs: list[Callable[[], object]], workers: int):
         self.jobs, self.pool, self.futures = jobs, None, []
@@ -80,6 +84,9 @@ class Jobs:
             release_free_heap()
             self.pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork"),
                                             initializer=_in_worker)
+            # A worker ended early leaves the pool's pipes broken: their writes must fail, not end this process
+            # (the CLI restores SIGPIPE's default action for `harness run | head`).
+            self._sigpipe = signal.signal(signal.SIGPIPE, signal.SIG_IGN)
             blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)  # in this process, held until forked
             try:
                 with exr_threads_paused():  # the workers are forked at the first submit
@@ -98,8 +105,16 @@ class Jobs:
         global _JOBS
         if self.pool is not None:
             if kind is not None:
-                # ProcessPoolExecutor has no public way to end its workers before Python 3.14.
-                for process in list(getattr(self.pool, "_processes", {}).values()):
-                    process.terminate()
-            self.pool.shutdown(cancel_futures=True)
+                for future in self.futures:
+                    future.cancel()  # those not started
+                # The pool takes in what the workers running are sending back before it shuts down: a pool
+                # shutting down while a worker sends a result larger than a pipe holds waits for ever on
+                # Python 3.11 (seen on Ctrl-C during a 4096 x 4096 run, 3 of 3 tries). Workers still busy
+                # after LEAVE_S are killed (ProcessPoolExecutor has no public way to before Python 3.14).
+                _, busy = wait(self.futures, timeout=LEAVE_S)
+                if busy:
+                    for process in list(getattr(self.pool, "_processes", {}).values()):
+                        process.kill()
+            self.pool.shutdown(wait=kind is None, cancel_futures=True)
+            signal.signal(signal.SIGPIPE, self._sigpipe)
             _JOBS = []

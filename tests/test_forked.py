@@ -48,22 +48,22 @@ def test_another_thread_makes_forking_unsafe():
         thread.join()
 
 
-def test_leaving_by_an_exception_ends_the_workers(tmp_path):
-    """Ctrl-C (or any exception) in the parent while workers run: they are ended, not waited for (each job
-    would write its file after 30 s)."""
+def test_leaving_by_an_exception_cancels_what_has_not_started(tmp_path):
+    """Ctrl-C (or any exception) in the parent while workers run: the jobs not yet started never run, those
+    running finish (each job writes its file after 0.3 s)."""
     import time
 
-    def slow(k):
-        def job():
-            time.sleep(30)
+    def job(k):
+        def write():
+            time.sleep(0.3)
             (tmp_path / f"done-{k}").write_text("finished")
-        return job
+        return write
 
     with pytest.raises(KeyboardInterrupt):
-        with Jobs([slow(k) for k in range(2)], 2) as jobs:
-            workers = list(jobs.pool._processes.values())
+        with Jobs([job(k) for k in range(8)], 2):
             raise KeyboardInterrupt
-    assert all(not p.is_alive() for p in workers) and not list(tmp_path.iterdir())
+    done = len(list(tmp_path.iterdir()))
+    assert done <= 3, f"{done} of 8 ran: 2 workers, and one job queued ahead"
 
 
 ENDED_AT_ONCE = """
@@ -86,25 +86,30 @@ def terminate(signum, frame):  # as the CLI's handler does
     raise Terminated()
 
 signal.signal(signal.SIGTERM, terminate)
+signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # as the CLI sets it
 try:
     with Jobs([lambda: time.sleep(30)] * 2, 2) as jobs:
         workers = list(jobs.pool._processes.values())
-        raise KeyboardInterrupt  # at once: the workers may not have reached their own code yet
-except KeyboardInterrupt:
-    pass
+        for worker in workers:  # at once: the workers have not reached their own code yet
+            worker.terminate()
+        for worker in workers:
+            worker.join()
+except Exception as e:  # the pool, broken
+    print("pool", type(e).__name__, flush=True)
 print("left", os.getpid(), [p.exitcode for p in workers], flush=True)
 """
 
 
 def test_workers_ended_as_they_start_do_not_run_the_parents_code(tmp_path):
-    """Workers ended right after the fork, before they have set their own signal handlers, under a SIGTERM
-    handler that raises (the CLI's): each dies of the signal (the handler's exception would end one quietly,
-    or, raised before the worker's code, run the parent's code on in it: a second "left")."""
+    """Workers sent SIGTERM right after the fork (a kill of the process group), before they have set their own
+    signal handlers, under a SIGTERM handler that raises (the CLI's): each dies of the signal (the handler's
+    exception would end one quietly, or, raised before the worker's code, run the parent's code on in it: a
+    second "left"), and the parent leaves."""
     import subprocess
     import sys
 
     done = subprocess.run([sys.executable, "-c", ENDED_AT_ONCE], capture_output=True, text=True, timeout=120,
                           cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(Path(__file__).parent.parent)})
     lines = [line for line in done.stdout.splitlines() if line.startswith("left")]
-    assert done.returncode == 0 and len(lines) == 1, done.stdout + done.stderr
+    assert done.returncode == 0 and len(lines) == 1, done.stdout + done.stderr  # 141: killed by SIGPIPE
     assert lines[0].endswith("[-15, -15]"), done.stdout + done.stderr
