@@ -178,8 +178,9 @@ SHADED, HITS_ONLY, HITS_DISAGREE = "far_sphere", "single_flat_sphere", "far_smal
 without shading where naive-f32 and Mitsuba name different spheres."""
 
 
-def _open_viewer(browser, scene_dir):
-    """A scene page with its viewer decoded; warnings count as problems too."""
+def _watched_page(browser, scene_dir):
+    """A scene page opened, and the list its console errors and warnings, page errors and failed requests go
+    to."""
     page = browser.new_page(viewport={"width": 1300, "height": 1100})
     problems: list[str] = []
     page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}")
@@ -187,6 +188,12 @@ def _open_viewer(browser, scene_dir):
     page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
     page.on("requestfailed", lambda r: problems.append(f"request failed: {r.url}"))
     page.goto((scene_dir / "index.html").as_uri())
+    return page, problems
+
+
+def _open_viewer(browser, scene_dir):
+    """A scene page with its viewer decoded; warnings count as problems too."""
+    page, problems = _watched_page(browser, scene_dir)
     page.wait_for_selector("#viewer[data-ready]", state="attached", timeout=10_000)
     return page, problems
 

@@ -23,6 +23,7 @@ from tests.test_report_browser import (
     _inspector,
     _inspector_text,
     _open_viewer,
+    _watched_page,
     _zoom,
     browser,  # noqa: F401  (the module's browser fixture)
 )
@@ -341,13 +342,7 @@ def test_an_image_past_the_viewers_size_gets_the_page_without_the_viewer(browser
     scene_dir = (tmp_path / "latest" / FAILING).resolve()
     assert not (scene_dir / "viewer_data.js").exists()
     assert "viewer_data_js" not in _record(tmp_path / "latest", FAILING)["files"]
-    page = browser.new_page(viewport={"width": 1400, "height": 1000})
-    problems: list[str] = []
-    page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}")
-            if m.type in ("error", "warning") else None)
-    page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
-    page.on("requestfailed", lambda r: problems.append(f"request failed: {r.url}"))
-    page.goto((scene_dir / "index.html").as_uri())
+    page, problems = _watched_page(browser, scene_dir)
     page.wait_for_load_state("load")
     text = page.locator("#viewer-omitted").inner_text()
     assert f"up to {160 * 120 - 1:,} pixels" in text and f"this one has {160 * 120:,}" in text, text
