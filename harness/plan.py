@@ -38,6 +38,16 @@ class Plan:
         return stage in self.stages
 
     @property
+    def traces(self) -> bool:
+        """It judges shadow or secondary rays, which the shader traces beyond the primary rays."""
+        return self.has("shadows") or self.has("secondary")
+
+    @property
+    def deterministic_shading(self) -> bool:
+        """Its radiance is compared pixel by pixel (a shading stage without a Monte Carlo estimate)."""
+        return self.has("shading") and not self.has("monte_carlo")
+
+    @property
     def reference_layers(self) -> tuple[str, ...]:
         """Layers the stored reference holds: hit layers always, RGB with
         shading, per-pixel variance with Monte Carlo."""

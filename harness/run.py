@@ -61,8 +61,6 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     plan = plan_scene(scene)
     height, width = shape = (scene.camera.height, scene.camera.width)
     sampled = plan.has("monte_carlo")
-    deterministic_shading = plan.has("shading") and not sampled
-    traced_stages = plan.has("shadows") or plan.has("secondary")
     tiles = image_tiles(height, width, tile_pixels, whole=sampled)
     workers = workers_for(scene, renderer, plan)
     # A large image's maps go to files, as do those that forked workers fill (harness.run_tiles).
@@ -70,7 +68,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     maps = SceneMaps(on_disk)  # the report's
     sample = sample_tiles(height, width)
     # The luminance of the whole reference, which FLIP's exposures come from.
-    luminance = np.empty(shape, np.float32) if deterministic_shading and not sample.whole else None
+    luminance = np.empty(shape, np.float32) if plan.deterministic_shading and not sample.whole else None
     tiled = TileJudge(scene, renderer, intersector, reference, plan, maps, sample, luminance, out_dir / "custom.exr")
     with tiled:  # custom.exr is written as the tiles are joined, and kept only if the scene is judged
         judge_tiles(tiled, tiles, clock, workers)
@@ -98,7 +96,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
         diagnoses = [d.record() for d in hit_tally.diagnoses()]
         examples = hit_tally.examples("custom") + hit_tally.examples("reference")
         traced = {}
-        if traced_stages:
+        if plan.traces:
             with clock("traced"):
                 tolerances = {"band_ulps": thresholds["ambiguity_band_ulps"],
                               "silhouette_ulps": thresholds["silhouette_ulps_max"]}
@@ -112,7 +110,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
                         examples += judged["examples"]
                         traced[kind] = {"pixels": judged["pixels"], "wrong_rays": judged["wrong_rays"]}
         maps.put("traced", traced)
-        if deterministic_shading:
+        if plan.deterministic_shading:
             metrics["shading"] = image_tally.metrics()
             with clock("compare"):
                 metrics["image metrics"] = image_metrics(patches, reference_patches, plan, sample=sample,

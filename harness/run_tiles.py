@@ -63,8 +63,6 @@ class TileJudge:
         self.scene, self.renderer, self.intersector, self.reference = scene, renderer, intersector, reference
         self.plan, self.maps, self.exr_path, self.exr = plan, maps, exr_path, None
         self.shape = (scene.camera.height, scene.camera.width)
-        self.deterministic_shading = plan.has("shading") and not plan.has("monte_carlo")
-        self.traced_stages = plan.has("shadows") or plan.has("secondary")
         self.log = TraceLog.for_image(scene, self.shape[0] * self.shape[1])
         self.trace_rng = np.random.default_rng([TRACE_SEED])  # drawn tile after tile (a sequential run's)
         self.hit_tally, self.image_tally, self.peer_errors = HitTally(), ImageTally(), {}
@@ -103,11 +101,11 @@ class TileJudge:
             if self.precision in scene.reach:
                 tile.peer_errors = _peer_errors(scene, rays, scene.reach[self.precision], hits.oracle, mitsuba)
         _fill_hit_maps(self.maps, rows, hits, custom, mitsuba, self.shape)
-        if self.traced_stages:
+        if self.plan.traces:
             with clock("traced"):
                 tile.log = self.renderer.traced_rays(scene, rays, custom, log=log, first_pixel=ray_rows.start,
                                                      rng=self.trace_rng)
-        if self.deterministic_shading:
+        if self.plan.deterministic_shading:
             with clock("compare"):
                 specular = self.specular_sphere[mitsuba.hits.index].reshape(-1, width)
                 pixels = compare_images(custom.radiance, mitsuba.radiance,
@@ -179,7 +177,7 @@ def workers_for(scene: Scene, renderer: CustomRenderer, plan: Plan) -> int:
         return 1  # a Monte Carlo estimate draws whole-image passes: one tile
     if renderer.intersector.kind != "numpy":
         return 1  # Dr.Jit runs its kernels on every core already; a plugin's sandbox is one pipe
-    if (plan.has("shadows") or plan.has("secondary")) and renderer.shade is not shade:
+    if plan.traces and renderer.shade is not shade:
         return 1  # its traced rays draw one random stream tile after tile
     return cores()
 

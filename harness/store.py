@@ -153,31 +153,23 @@ def render_channels(render: Render, shape: tuple[int, int]) -> dict[str, np.ndar
 
 def write_render(path: str | Path, render: Render, shape: tuple[int, int],
                  provenance: dict[str, str] | None = None) -> None:
-    """Write ``render`` to ``path`` (:func:`write_rows` of its :func:`render_channels`): via a temporary file
-    in the same folder and a rename, so a reader never sees a half-written file. Stale temporary files of
-    earlier writes of ``path`` are removed first."""
+    """Write ``render`` to ``path`` (its :func:`render_channels`, through :class:`RowWriter`
+    :data:`WRITE_ROWS_PIXELS` at a time, so that a block's float32 copies are held, not the image's): via a
+    temporary file in the same folder and a rename, so a reader never sees a half-written file. Stale temporary
+    files of earlier writes of ``path`` are removed first."""
     channels = render_channels(render, shape)
-    write_rows(path, list(channels), shape, lambda rows: {name: plane[rows] for name, plane in channels.items()},
-               provenance)
+    with RowWriter(path, list(channels), shape, provenance) as out:
+        for rows in blocks(shape[0], block=max(1, WRITE_ROWS_PIXELS // max(shape[1], 1))):
+            out.write({name: plane[rows] for name, plane in channels.items()})
+        out.commit()
 
 
 WRITE_ROWS_PIXELS = 1 << 20
-"""Pixels of the rows :func:`write_rows` asks for and writes at a time."""
+"""Pixels of the rows :func:`write_render` writes at a time."""
 
 _SCANLINES = hasattr(OpenEXR, "OutputFile") and hasattr(OpenEXR, "InputFile")
 """Whether the bindings still have their scanline-range files (deprecated since OpenEXR 3.3's ``File`` API,
 which reads and writes whole images only): where they are gone, a reference is read and written whole."""
-
-
-def write_rows(path: str | Path, names: list[str], shape: tuple[int, int], rows_of,
-               provenance: dict[str, str] | None = None) -> None:
-    """Write an EXR of the float32 channels ``names`` of ``shape`` to ``path`` (:class:`RowWriter`);
-    ``rows_of(rows)``: ``{name: (rows, width) plane}`` of image rows ``rows``, asked for
-    :data:`WRITE_ROWS_PIXELS` at a time, so that only those rows are held."""
-    with RowWriter(path, names, shape, provenance) as out:
-        for rows in blocks(shape[0], block=max(1, WRITE_ROWS_PIXELS // max(shape[1], 1))):
-            out.write(rows_of(rows))
-        out.commit()
 
 
 class RowWriter:

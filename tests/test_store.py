@@ -183,12 +183,12 @@ def test_tiles_of_rows_read_and_written_as_whole_images(tmp_path, monkeypatch, s
     that drops them), where both are whole-image reads and writes."""
     from harness.scene_file import load_scene
     from harness.scene_folder import DEFAULT_SCENES_DIR
-    from harness.store import open_reference, read_render, write_rows
+    from harness.blocks import blocks
+    from harness.store import RowWriter, open_reference, read_render
 
     monkeypatch.setattr(store, "_SCANLINES", scanlines)
     scene = load_scene(DEFAULT_SCENES_DIR / "diffuse_shadows_ground" / "scene.toml")
     monkeypatch.setattr(store, "READ_ROWS_PIXELS", scene.camera.width * 7)
-    monkeypatch.setattr(store, "WRITE_ROWS_PIXELS", scene.camera.width * 5)
     reader, provenance = open_reference(scene)
     whole, _, shape = read_render(DEFAULT_SCENES_DIR / "diffuse_shadows_ground" / "reference.exr")
     rows = slice(11, 30)
@@ -199,8 +199,10 @@ def test_tiles_of_rows_read_and_written_as_whole_images(tmp_path, monkeypatch, s
     assert np.array_equal(part.surface.n_world, whole.surface.n_world[pixels]) and part.surface.p_world is None
     assert np.array_equal(part.radiance, whole.radiance[rows])
     planes = reader.planes(slice(0, shape[0]))
-    write_rows(tmp_path / "copy.exr", list(planes), shape, lambda r: {n: p[r] for n, p in planes.items()},
-               {"spp": "1"})
+    with RowWriter(tmp_path / "copy.exr", list(planes), shape, {"spp": "1"}) as out:
+        for r in blocks(shape[0], block=5):
+            out.write({n: p[r] for n, p in planes.items()})
+        out.commit()
     with OpenEXR.File(str(tmp_path / "copy.exr"), separate_channels=True) as f:
         assert str(dict(f.header())["harness.spp"]) == "1"
         copy = {name: c.pixels for name, c in f.channels().items()}
