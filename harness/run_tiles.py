@@ -29,6 +29,7 @@ from harness.entrants import Intersector, resolve
 from harness.forked import Jobs, cores, fork_is_safe
 from harness.plan import Plan
 from harness.rays import primary_rays
+from harness.report.viewer_data import VIEWER_ONLY, omitted_because
 from harness.scene import REFERENCE_PEER, OutOfReach, Scene
 from harness.scene_maps import SceneMaps
 from harness.store import ReferenceRows, RowWriter, render_channels
@@ -278,8 +279,10 @@ class StageClock:
 
 def _fill_hit_maps(maps: SceneMaps, rows: slice, hits, custom, mitsuba, shape: tuple[int, int]) -> None:
     """Image rows ``rows`` of the maps the report draws of the primary hits: per pixel the hit class and the
-    relative ``t`` error, per ray each side's answer, the oracle's and the custom side's verdict and normals."""
+    relative ``t`` error, per ray each side's answer, the oracle's and the custom side's verdict and normals
+    (those only the viewer shows, :data:`~harness.report.viewer_data.VIEWER_ONLY`, where it is drawn)."""
     height, width = shape
+    viewer = omitted_because(shape) is None
     for key, values in (("ray_class", hits.ray_class), ("t_rel_err", hits.t_rel_err)):
         maps.fill(key, rows, values.reshape(-1, width), height)
     for key, values in (("custom_label", hits.custom.label), ("normal_err", hits.normal_err),
@@ -287,6 +290,8 @@ def _fill_hit_maps(maps: SceneMaps, rows: slice, hits, custom, mitsuba, shape: t
                         ("custom_t", custom.hits.t_param), ("custom_index", custom.hits.index),
                         ("reference_t", mitsuba.hits.t_param), ("reference_index", mitsuba.hits.index),
                         ("exact_t", hits.oracle.t_float64), ("exact_index", hits.oracle.index)):
+        if key in VIEWER_ONLY and not viewer:
+            continue
         if values is None:
             maps.put(key, None)  # the same for every tile: the first, judged in the parent, puts it
         else:

@@ -124,3 +124,24 @@ def test_one_tile_cut_for_the_workers_gives_its_bits(tmp_path, monkeypatch):
     for key in here.maps:
         assert same_value(forked.maps[key], here.maps[key]), key
     assert (tmp_path / "forked" / "custom.exr").read_bytes() == (tmp_path / "here" / "custom.exr").read_bytes()
+
+
+def test_an_image_without_the_viewer_leaves_out_the_maps_only_the_viewer_reads(tmp_path, monkeypatch):
+    """Past VIEWER_PIXELS_MAX (lowered here below the scene's size) the run leaves out VIEWER_ONLY's maps, and
+    the scene's figures, tests and worst pixels are those drawn from every map."""
+    from harness.report import viewer_data
+
+    scene = load_scene(DEFAULT_SCENES_DIR / "diffuse_shadows_ground" / "scene.toml")
+    entrant = resolve("naive-f32")
+    monkeypatch.setattr(viewer_data, "VIEWER_PIXELS_MAX", scene.camera.width * scene.camera.height - 1)
+    lean = run_scene(scene, entrant, tmp_path / "lean")
+    with monkeypatch.context() as kept:
+        kept.setattr(harness.run_tiles, "omitted_because", lambda shape: None)
+        full = run_scene(scene, entrant, tmp_path / "full")
+    assert set(viewer_data.VIEWER_ONLY) <= set(full.maps)
+    assert sorted(lean.maps) == sorted(set(full.maps) - set(viewer_data.VIEWER_ONLY))
+    figures = [write_scene_figures(tmp_path / side / "report", result) for side, result in
+               (("lean", lean), ("full", full))]
+    assert figures[0].extra["viewer_omitted"] and figures[0].extra["worst"]
+    assert repr(figures[0].files) == repr(figures[1].files) and repr(figures[0].extra) == repr(figures[1].extra)
+    assert files(tmp_path / "lean" / "report") == files(tmp_path / "full" / "report")

@@ -71,6 +71,10 @@ PER_PIXEL = ("custom_label", "verdict", "shadow_rays", "shadow_wrong", "shadow_b
 for the pixel, judged wrong, and (shadow rays) found blocked by the entrant."""
 DISPLAY = {"normal_err": 1, "custom_normal": 3, "p_value": 1}
 """Float arrays shown, not judged, with their values per pixel: stored as float32 (see the docstring)."""
+VIEWER_ONLY = ("custom_t", "reference_t", "exact_t", "custom_normal")
+"""Maps that only the viewer data is written from (the figures, the tests and the worst pixels read none of
+them): the run leaves them out of an image that gets no viewer data (:func:`omitted_because`), 44 of the maps'
+119 bytes a pixel."""
 
 
 def _narrowest(values: np.ndarray) -> np.dtype:
