@@ -94,9 +94,13 @@ class Jobs:
             finally:
                 signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
+    def result(self, k: int) -> object:
+        """Job ``k``'s result, waited for (from any thread); run now where ``workers`` is 1."""
+        return self.futures[k].result() if self.pool else self.jobs[k]()
+
     def results(self) -> Iterator[object]:
-        for k, job in enumerate(self.jobs):
-            yield self.futures[k].result() if self.pool else job()
+        for k in range(len(self.jobs)):
+            yield self.result(k)
 
     def __enter__(self) -> Jobs:
         return self

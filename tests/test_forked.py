@@ -26,6 +26,18 @@ def test_results_come_in_the_jobs_order(workers):
     assert pids == {os.getpid()} if workers == 1 else os.getpid() not in pids, pids
 
 
+def test_one_jobs_result_is_waited_for_from_another_thread_in_any_order():
+    """What the report's viewer-data thread does (harness.report.html): job 3's result first, from a thread,
+    while this one takes them all in order."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    values = list(range(5))
+    with Jobs(_jobs(values), 2) as jobs, ThreadPoolExecutor(1) as beside:
+        third = beside.submit(jobs.result, 3)
+        assert [v for v, _ in jobs.results()] == values
+        assert third.result()[0] == 3
+
+
 def test_a_jobs_error_is_raised_in_the_parent():
     def fails():
         raise ValueError("job 1 failed")

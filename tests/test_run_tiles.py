@@ -145,3 +145,30 @@ def test_an_image_without_the_viewer_leaves_out_the_maps_only_the_viewer_reads(t
     assert figures[0].extra["viewer_omitted"] and figures[0].extra["worst"]
     assert repr(figures[0].files) == repr(figures[1].files) and repr(figures[0].extra) == repr(figures[1].extra)
     assert files(tmp_path / "lean" / "report") == files(tmp_path / "full" / "report")
+
+
+@pytest.mark.parametrize("name", ["diffuse_shadows_ground", "mirror_ball"])
+def test_figures_and_viewer_data_drawn_in_forked_workers_are_those_drawn_here(name, tmp_path, monkeypatch):
+    """Maps on disk: the figures drawn by forked workers, and the viewer data written from the arrays they
+    encoded, are the files drawn in this process, byte for byte."""
+    import harness.report.html
+
+    scene = load_scene(DEFAULT_SCENES_DIR / name / "scene.toml")
+    monkeypatch.setattr(harness.run, "ON_DISK_PIXELS", 0)
+    result = run_scene(scene, resolve("naive-f32"), tmp_path / "run")
+    assert result.maps.on_disk
+    written, pools, made = {}, [], harness.report.html.Jobs
+    monkeypatch.setattr(harness.report.html, "Jobs", lambda jobs, workers: pools.append((len(jobs), workers))
+                        or made(jobs, workers))
+    monkeypatch.setattr(harness.report.html, "cores", lambda: 2)
+    for side, forked in (("here", False), ("forked", True)):
+        monkeypatch.setattr(harness.report.html, "fork_is_safe", lambda: forked)
+        figures = write_scene_figures(tmp_path / side, result)
+        written[side] = (figures.files, repr(figures.extra), files(tmp_path / side))
+    # Forked, the viewer data's arrays are jobs of their own.
+    assert pools[0][1] == 1 and pools[1][1] == 2 and pools[1][0] > pools[0][0], pools
+    assert "viewer_data_js" in written["here"][0], name
+    assert written["forked"][:2] == written["here"][:2], name
+    assert written["forked"][2].keys() == written["here"][2].keys(), name
+    for path, data in written["here"][2].items():
+        assert written["forked"][2][path] == data, (name, str(path))

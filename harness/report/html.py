@@ -18,6 +18,7 @@ from importlib import resources
 from pathlib import Path
 
 import jinja2
+import numpy as np
 
 from harness import results as results_layer
 from harness.report import scene_page
@@ -26,6 +27,7 @@ from harness.scene_maps import Rows, SceneMaps
 from harness.report.figures import plot_convergence, write_pvalue_map, write_srgb_png
 from harness.report.index_figures import write_suite_chart, write_sweep_chart, write_thumbnails
 from harness.report.stability import write_stability
+from harness.report.viewer_data import map_arrays, omitted_because, record_text
 from harness.results import ERROR, SceneResult, StiffOutcome, format_fraction, format_number, worst_check, worst_text
 
 
@@ -219,9 +221,19 @@ def _write_figures(scene_dir: Path, result: SceneResult) -> tuple[dict[str, str]
         jobs.append(partial(plot_convergence, out("convergence_png", "convergence.png"), series))
     jobs.append(partial(write_thumbnails, scene_dir, maps))
     on_disk = isinstance(maps, SceneMaps) and maps.on_disk
-    with Jobs(jobs, cores() if on_disk and fork_is_safe() else 1) as figures, \
-            ThreadPoolExecutor(max_workers=1, thread_name_prefix="viewer-data") as beside:
-        extra = scene_page.page_data(result, out, beside)  # tests, worst pixels, viewer data
+    workers = cores() if on_disk and fork_is_safe() else 1
+    encoded = []
+    if workers > 1 and omitted_because(np.shape(maps["ray_class"])) is None:
+        # The viewer data's arrays of the maps, compressed by the workers first: measured at 2048 x 1536, the
+        # viewer data alone took 3 s of this process's 5.4 s report stage, beside the workers' figures.
+        encoded = [(key, partial(record_text, values, dtype))
+                   for key, values, dtype in map_arrays(maps, np.shape(maps["ray_class"]))]
+    # The thread is started after the fork (at its first submit), and the jobs are left first: a job waited
+    # for there ends when the block cancels it.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="viewer-data") as beside, \
+            Jobs([job for _, job in encoded] + jobs, workers) as figures:
+        records = {key: partial(figures.result, k) for k, (key, _) in enumerate(encoded)}
+        extra = scene_page.page_data(result, out, beside, records)  # tests, worst pixels, viewer data
         extra["error_figures"] = error_figures
         *_, thumbnails = figures.results()  # their errors, if any failed
         files.update(thumbnails)

@@ -135,12 +135,13 @@ def figure_jobs(result: SceneResult, out) -> tuple[list, list[dict]]:
     return jobs, figures
 
 
-def page_data(result: SceneResult, out, beside=None) -> dict:
+def page_data(result: SceneResult, out, beside=None, records=None) -> dict:
     """What the page template needs beyond the record and the figures: the tests, the worst pixels, and the
     viewer data, written (``out(key, name)`` as in :func:`figure_jobs`; none for an image past
     :data:`harness.report.viewer_data.VIEWER_PIXELS_MAX`). ``beside``: an executor that writes the viewer data
     while this thread goes on (its compression holds no lock; the caller waits for the future under
-    ``"viewer_data"``)."""
+    ``"viewer_data"``); ``records``: its arrays encoded elsewhere, as
+    :func:`harness.report.viewer_data.write_viewer_data` takes them."""
     maps, thresholds = result.maps, result.thresholds
     shape = np.shape(maps["ray_class"])
     height, width = shape
@@ -151,7 +152,7 @@ def page_data(result: SceneResult, out, beside=None) -> dict:
     page = {"worst": worst, "tests": sorted(tests, key=CRITERIA.index), "viewer_omitted": omitted_because(shape)}
     if not page["viewer_omitted"]:
         view, extra = _viewer_inputs(maps, thresholds, tests, counts, worst, size)
-        args = (out("viewer_data_js", VIEWER_DATA), result.name, view, shape, extra)
+        args = (out("viewer_data_js", VIEWER_DATA), result.name, view, shape, extra, records)
         page["viewer_data"] = beside.submit(write_viewer_data, *args) if beside else write_viewer_data(*args)
     return page
 

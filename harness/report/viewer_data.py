@@ -28,7 +28,7 @@ from __future__ import annotations
 import base64
 import json
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -138,6 +138,12 @@ def encode_array(values, dtype: str | None = None) -> dict:
     return {"dtype": dtype.name, "shape": list(values.shape), "data": "".join(_deflated_base64(values, dtype))}
 
 
+def record_text(values: np.ndarray, dtype: str | None) -> str:
+    """The JSON text of :func:`encode_array`'s record of ``values``, whole: what a forked worker of the report
+    encodes for :func:`write_viewer_data` (``records``)."""
+    return "".join(_record_pieces(values, dtype))
+
+
 def _record_pieces(values: np.ndarray, dtype: str | None) -> Iterator[str]:
     """The JSON text of :func:`encode_array`'s record, in pieces."""
     dtype = _dtype(values, dtype)
@@ -153,7 +159,7 @@ def decode_array(record: dict) -> np.ndarray:
     return np.frombuffer(raw, dtype=np.dtype(record["dtype"]).newbyteorder("<")).reshape(record["shape"])
 
 
-def _arrays(maps: dict, shape: tuple[int, int]) -> Iterator[tuple[str, np.ndarray, str | None]]:
+def map_arrays(maps: dict, shape: tuple[int, int]) -> Iterator[tuple[str, np.ndarray, str | None]]:
     """The arrays of ``maps`` the viewer knows that have the right size: ``(key, values, dtype)``, ``dtype``
     None for the narrowest exact type, float32 for :data:`DISPLAY`."""
     height, width = shape
@@ -187,7 +193,7 @@ def _payload(name: str, shape: tuple[int, int], arrays, extra: dict | None) -> d
 def viewer_payload(name: str, maps: dict, shape: tuple[int, int], extra: dict | None = None) -> dict:
     """What ``viewer.js`` reads: the image size, the hit classes' names and the verdict labels, every array
     of ``maps`` it knows that has the right size, and ``extra`` (the lists and records of the docstring)."""
-    arrays = {key: encode_array(values, dtype) for key, values, dtype in _arrays(maps, shape)}
+    arrays = {key: encode_array(values, dtype) for key, values, dtype in map_arrays(maps, shape)}
     return _payload(name, shape, arrays, extra)
 
 
@@ -196,10 +202,14 @@ def _json(key: str, value) -> str:
     return json.dumps({key: value}, separators=(",", ":"), allow_nan=False)[1:-1]
 
 
-def write_viewer_data(path: Path, name: str, maps: dict, shape: tuple[int, int], extra: dict | None = None) -> None:
+def write_viewer_data(path: Path, name: str, maps: dict, shape: tuple[int, int], extra: dict | None = None,
+                      records: dict[str, Callable[[], str]] | None = None) -> None:
     """``viewer_data.js``: ``json.dumps`` of :func:`viewer_payload`, written piece by piece, one array at a
     time and each a block at a time, so that neither the file's text nor an array's (the size of every array
-    compressed) is ever held whole. A write that fails leaves no file."""
+    compressed) is ever held whole; but the arrays of ``records`` (``{key: a call that gives its
+    record_text}``: encoded elsewhere, harness.report.html), whose text is written as it comes. A write that
+    fails leaves no file."""
+    records = records or {}
     payload = _payload(name, shape, _ARRAYS, extra)
     # Made first, so that a value JSON cannot hold (allow_nan=False) fails before anything is written.
     members = {key: None if value is _ARRAYS else _json(key, value) for key, value in payload.items()}
@@ -214,8 +224,11 @@ def write_viewer_data(path: Path, name: str, maps: dict, shape: tuple[int, int],
                     f.write(member)
                     continue
                 f.write(f"{json.dumps(key)}:{{")  # a str key: as json.dumps writes it in a dict
-                for j, (array_key, values, dtype) in enumerate(_arrays(maps, shape)):
+                for j, (array_key, values, dtype) in enumerate(map_arrays(maps, shape)):
                     f.write(f'{"," if j else ""}{json.dumps(array_key)}:')
+                    if array_key in records:
+                        f.write(records[array_key]())
+                        continue
                     for piece in _record_pieces(values, dtype):
                         f.write(piece)
                 f.write("}")
