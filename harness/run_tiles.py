@@ -32,7 +32,7 @@ from harness.rays import primary_rays
 from harness.report.viewer_data import VIEWER_ONLY, omitted_because
 from harness.scene import REFERENCE_PEER, OutOfReach, Scene
 from harness.scene_maps import SceneMaps
-from harness.store import ReferenceRows, RowWriter, render_channels
+from harness.store import WRITTEN, ReferenceRows, RowWriter, render_channels
 
 @dataclass
 class Tile:
@@ -145,7 +145,7 @@ class TileJudge:
             self.log.join(tile.log)
         if self.exr is None:
             self.exr = RowWriter(self.exr_path, list(tile.planes), self.shape,
-                                 {"intersector": self.intersector.name, "spp": str(self.spp)})
+                                 {"intersector": self.intersector.name, "spp": str(self.spp)}, WRITTEN)
         self.exr.write(tile.planes)
         tile.planes = None
 

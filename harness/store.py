@@ -172,8 +172,17 @@ _SCANLINES = hasattr(OpenEXR, "OutputFile") and hasattr(OpenEXR, "InputFile")
 which reads and writes whole images only): where they are gone, a reference is read and written whole."""
 
 
+STORED = "ZIP_COMPRESSION"
+"""The compression of a stored reference: lossless, and read back fastest (a run reads its reference twice: at
+4096 x 4096, 2.2 s in row ranges against PIZ's 2.7 s)."""
+WRITTEN = "PIZ_COMPRESSION"
+"""The compression of a run's custom.exr, written every run and read by people: lossless too, and at 4096 x 4096
+written in 4.7 s against ZIP's 6.5 s, 234 MB against 302 MB (measured on a run's custom.exr)."""
+
+
 class RowWriter:
-    """An EXR of the float32 channels ``names`` of ``shape`` (ZIP-compressed scanlines, ``provenance`` as
+    """An EXR of the float32 channels ``names`` of ``shape`` (scanlines compressed as ``compression``, an
+    ``OpenEXR.Compression`` name: :data:`STORED` or :data:`WRITTEN`; ``provenance`` as
     ``harness.<key>`` string attributes), written a tile of image rows at a time (:meth:`write`, top to
     bottom) into a temporary file beside ``path``, which becomes ``path`` only at :meth:`commit`, once every
     row is written: a reader never sees a half-written file, and a write left without a commit (an error, a
@@ -182,8 +191,8 @@ class RowWriter:
     the tiles are held and written whole at the commit."""
 
     def __init__(self, path: str | Path, names: list[str], shape: tuple[int, int],
-                 provenance: dict[str, str] | None = None):
-        self.path, self.names, self.shape = Path(path), list(names), shape
+                 provenance: dict[str, str] | None = None, compression: str = STORED):
+        self.path, self.names, self.shape, self.compression = Path(path), list(names), shape, compression
         self.rows_written, self._out, self._parts = 0, None, []
         self.path.parent.mkdir(parents=True, exist_ok=True)
         remove_stale_temps(self.path.parent, self.path.name)  # those of a killed write (harness.outputs.TEMP_MARK)
@@ -193,7 +202,7 @@ class RowWriter:
         if _SCANLINES:
             height, width = shape
             header = OpenEXR.Header(width, height)
-            header["compression"] = Imath.Compression(Imath.Compression.ZIP_COMPRESSION)
+            header["compression"] = Imath.Compression(getattr(Imath.Compression, compression))
             header["channels"] = {name: Imath.Channel(_FLOAT) for name in self.names}
             header.update({k: v.encode() for k, v in self._attributes.items()})
             try:
@@ -231,7 +240,7 @@ class RowWriter:
         if not _SCANLINES:
             channels = {name: np.concatenate([p[name] for p in self._parts]) for name in self.names}
             self._parts = []
-            with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+            with OpenEXR.File({"compression": getattr(OpenEXR, self.compression), "type": OpenEXR.scanlineimage,
                                **self._attributes}, channels) as f:
                 f.write(self._tmp)
         os.chmod(self._tmp, 0o644)  # mkstemp makes it private; a reference is shared data

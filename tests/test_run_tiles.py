@@ -172,3 +172,24 @@ def test_figures_and_viewer_data_drawn_in_forked_workers_are_those_drawn_here(na
     assert written["forked"][2].keys() == written["here"][2].keys(), name
     for path, data in written["here"][2].items():
         assert written["forked"][2][path] == data, (name, str(path))
+
+
+def test_custom_exr_holds_the_custom_render_losslessly_and_the_reference_stays_zip(tmp_path):
+    """custom.exr (harness.store.WRITTEN: PIZ, written every run) holds the custom side's float32 radiance, t
+    and sphere index of every pixel bit for bit; a stored reference stays ZIP (harness.store.STORED)."""
+    import OpenEXR
+
+    from harness.store import read_render, reference_path
+
+    scene = load_scene(DEFAULT_SCENES_DIR / "diffuse_shadows_ground" / "scene.toml")
+    result = run_scene(scene, resolve("naive-f32"), tmp_path)
+    compression = {}
+    for name, path in (("custom", tmp_path / "custom.exr"), ("reference", reference_path(scene))):
+        with OpenEXR.File(str(path)) as f:
+            compression[name] = dict(f.header())["compression"]
+    assert compression == {"custom": OpenEXR.PIZ_COMPRESSION, "reference": OpenEXR.ZIP_COMPRESSION}
+    back = read_render(tmp_path / "custom.exr")[0]
+    shape = (scene.camera.height, scene.camera.width)
+    assert np.array_equal(back.radiance.reshape(*shape, 3), result.maps["custom"].astype(np.float32))
+    assert np.array_equal(back.hits.index, result.maps["custom_index"])
+    assert np.array_equal(back.hits.t_param, result.maps["custom_t"].astype(np.float32))
