@@ -5,6 +5,7 @@ the file and the layer or header key. :mod:`harness.store` applies them when it 
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from pathlib import Path
@@ -61,7 +62,8 @@ def check_content(path: Path, channels: dict[str, np.ndarray], provenance: dict[
 class ContentCheck:
     """:func:`check_content` over tiles of image rows: each check's count and first bad pixel (row-major) are
     tallied over the tiles, and :meth:`finish` refuses the file on the first failing check in the order of
-    :func:`check_content`, with the whole file's count and first pixel."""
+    :func:`check_content`, with the whole file's count and first pixel. Tiles may be checked apart, each in a
+    :meth:`part`, and joined in their order (:meth:`join`): the tally is the same."""
 
     def __init__(self, path: Path, scene: Scene, fix: str):
         self.path, self.fix, self.spheres = path, fix, len(scene.spheres)
@@ -103,9 +105,37 @@ class ContentCheck:
                 bad = ~np.isfinite(values) | ((values < 0) if name.startswith("var.") else False)
             self._note(name, bad, values, first_row)
 
+    def part(self) -> ContentCheck:
+        """An empty tally of the same file, for rows checked apart (:meth:`join`)."""
+        part = copy.copy(self)
+        part.found = {}
+        return part
+
+    def join(self, part: ContentCheck) -> None:
+        """Add the tally of ``part``, whose rows follow those added so far."""
+        for key, (count, where, value) in part.found.items():
+            entry = self.found.setdefault(key, [0, None, None])
+            entry[0] += count
+            if count and entry[1] is None:
+                entry[1], entry[2] = where, value
+
+    @property
+    def clean(self) -> bool:
+        """No value added so far fails a check."""
+        return not any(count for count, _, _ in self.found.values())
+
     def finish(self, provenance: dict[str, str]) -> None:
         """Refuse the file on the first failing check (the order of :meth:`add`), then its Monte Carlo
         metadata."""
+        self.refuse_values()
+        self.check_header(provenance)
+
+    def check_header(self, provenance: dict[str, str]) -> None:
+        """Refuse the file on its Monte Carlo metadata (``harness.spp``, ``seed``, ``convergence``)."""
+        _check_monte_carlo(self.path, provenance, self.scene, self.plan.has("monte_carlo"), self.fix)
+
+    def refuse_values(self) -> None:
+        """Refuse the file on the first failing check of the values added (the order of :meth:`add`)."""
         for key, (count, where, value) in self.found.items():
             if not count:
                 continue
@@ -121,7 +151,6 @@ class ContentCheck:
                 what = "NaN, infinite or negative" if key.startswith("var.") else "NaN or infinite"
                 message = f"{key}: {count} pixels are {what} (first {value:g} at {where})"
             raise ReferenceStoreError(self.path, message, self.fix)
-        _check_monte_carlo(self.path, provenance, self.scene, self.plan.has("monte_carlo"), self.fix)
 
 
 def _check_monte_carlo(path: Path, provenance: dict[str, str], scene: Scene, sampled: bool, fix: str) -> None:

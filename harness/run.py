@@ -55,7 +55,7 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     clock = StageClock()
     try:
         with clock("reference"):
-            reference, provenance = open_reference(scene)  # checked whole, read a tile at a time
+            reference, provenance = open_reference(scene, values=False)  # its values checked tile by tile
     except ReferenceStoreError as e:
         return _reference_error(scene, intersector, intersector.precision or "f32", e)
     plan = plan_scene(scene)
@@ -72,6 +72,10 @@ def run_scene(scene: Scene, intersector: Intersector, out_dir: Path, *,
     tiled = TileJudge(scene, renderer, intersector, reference, plan, maps, sample, luminance, out_dir / "custom.exr")
     with tiled:  # custom.exr is written as the tiles are joined, and kept only if the scene is judged
         judge_tiles(tiled, tiles, clock, workers)
+        try:
+            tiled.refuse_reference()
+        except ReferenceStoreError as e:
+            return _reference_error(scene, intersector, tiled.precision or intersector.precision or "f32", e)
         precision, thresholds = tiled.precision, tiled.thresholds
         hit_tally, image_tally, peer_errors, log = tiled.hit_tally, tiled.image_tally, tiled.peer_errors, tiled.log
         patches, reference_patches = tiled.patches

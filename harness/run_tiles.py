@@ -29,6 +29,7 @@ from harness.entrants import Intersector, resolve
 from harness.forked import Jobs, cores, fork_is_safe
 from harness.plan import Plan
 from harness.rays import primary_rays
+from harness.reference_content import ContentCheck
 from harness.report.viewer_data import VIEWER_ONLY, omitted_because
 from harness.scene import REFERENCE_PEER, OutOfReach, Scene
 from harness.scene_maps import SceneMaps
@@ -49,6 +50,8 @@ class Tile:
     log: TraceLog | None = None
     planes: dict[str, np.ndarray] | None = None
     """custom.exr's float32 planes of these rows (:func:`harness.store.render_channels`)."""
+    content: ContentCheck | None = None
+    """The check of the reference's values at these rows (a tile that fails it is not judged)."""
     seconds: dict[str, float] = field(default_factory=dict)
     """Per stage, the time a worker took (empty for a tile judged in this process, whose clock is the run's)."""
 
@@ -74,6 +77,10 @@ class TileJudge:
             np.array([scene.material_of(i).type for i in range(len(scene.spheres))] + ["none"]),
             ("mirror", "dielectric"))
         self.precision = self.thresholds = self.spp = None
+        self.content = reference.content.part()
+        """The reference's values checked so far, joined in tile order: once one fails, the tiles are checked
+        and no longer judged, and the run refuses the reference with the whole file's tally
+        (:meth:`refuse_reference`)."""
         self.last = None
         """The last tile judged in this process, ``(rays, custom, mitsuba)``, where all are (a Monte Carlo
         scene's whole image); None where workers judged the tiles."""
@@ -83,6 +90,10 @@ class TileJudge:
         :class:`harness.run_tiles.StageClock`."""
         scene, width, height = self.scene, self.shape[1], self.shape[0]
         ray_rows = slice(rows.start * width, rows.stop * width)
+        with clock("reference"):
+            mitsuba, content = self.reference.checked_rows(rows)
+        if mitsuba is None or not self.content.clean:
+            return Tile(rows, HitTally(), content=content)  # a reference that will be refused: checked only
         log = self.log.part()
         with clock("rays"):
             rays = primary_rays(scene.camera, rows)
@@ -92,9 +103,7 @@ class TileJudge:
             self.precision, self.spp = self.intersector.precision_of(custom.hits.t_param), custom.spp
             self.thresholds = scene.gates[self.precision]
         thresholds = self.thresholds
-        with clock("reference"):
-            mitsuba = self.reference.rows(rows)
-        tile = Tile(rows, HitTally(), log=log)
+        tile = Tile(rows, HitTally(), log=log, content=content)
         with clock("compare"):
             hits = compare_hits(scene, rays, custom, mitsuba, precision=self.precision, thresholds=thresholds,
                                 clock=clock, first_ray=ray_rows.start)
@@ -130,7 +139,10 @@ class TileJudge:
         return tile
 
     def join(self, tile: Tile) -> None:
-        """Add ``tile``, which follows the tiles joined so far."""
+        """Add ``tile``, which follows the tiles joined so far (only its reference check, once one failed)."""
+        self.content.join(tile.content)
+        if not self.content.clean:
+            return
         self.hit_tally.join(tile.hit_tally)
         for name, errors in tile.peer_errors.items():
             self.peer_errors.setdefault(name, []).append(errors)
@@ -148,6 +160,11 @@ class TileJudge:
                                  {"intersector": self.intersector.name, "spp": str(self.spp)}, WRITTEN)
         self.exr.write(tile.planes)
         tile.planes = None
+
+    def refuse_reference(self) -> None:
+        """Raise :class:`~harness.errors.ReferenceStoreError` where a value of the reference failed its check
+        (every tile joined): the message a whole-file check gives."""
+        self.content.refuse_values()
 
     def commit(self) -> None:
         """Make custom.exr (every tile joined)."""

@@ -12,7 +12,8 @@ integrator, the layers, spp, seed, the scene's content hash, Mitsuba's
 convergence study (Monte Carlo scenes) and the harness version.
 
 A stored reference is checked (:mod:`harness.reference_content`) when it is opened
-(:func:`open_reference`, which reads it a tile of rows at a time; :func:`load_reference` reads it whole), so
+(:func:`open_reference`, which reads it a tile of rows at a time; :func:`load_reference` reads it whole; a
+run checks each tile's values as it reads them for judging, :meth:`ReferenceRows.checked_rows`), so
 that a corrupt or edited file is refused with one line naming the file and the
 layer or header key, never judged: every layer the scene's stages need,
 finite radiance and variance (an infinite reference pixel would accept any
@@ -370,6 +371,9 @@ class ReferenceRows:
                  points: bool = False):
         self.path, self.shape, self.spp, self.fix, self.points = path, shape, spp, fix, points
         self.names = [n for n in names if n in _LOADED or (points and n.startswith("hit.P."))]
+        self.checked = [n for n in names if n in CHECKED]
+        self.content: ContentCheck | None = None
+        """The check of the values, where :func:`open_reference` left it to the reader (:meth:`checked_rows`)."""
 
     def planes(self, rows: slice, names: list[str] | None = None) -> dict[str, np.ndarray]:
         """The float32 planes ``(rows, width)`` of ``names`` (default: every channel a judge reads) at ``rows``."""
@@ -391,18 +395,31 @@ class ReferenceRows:
         """The reference at image rows ``rows`` (its per-ray arrays those rows' pixels)."""
         return _render_of(self.planes(rows), self.spp, points=self.points)
 
+    def checked_rows(self, rows: slice) -> tuple[Render | None, ContentCheck]:
+        """Image rows ``rows`` read once, their values checked (:attr:`content`'s checks, in a
+        :meth:`~harness.reference_content.ContentCheck.part` of their own, for the caller to join in row
+        order) and the reference at those rows, None where a value fails a check."""
+        planes = self.planes(rows, list(dict.fromkeys(self.names + self.checked)))
+        part = self.content.part()
+        part.add(planes, rows.start)
+        if not part.clean:
+            return None, part
+        return _render_of({name: planes[name] for name in self.names}, self.spp, points=self.points), part
+
 
 _LOADED = tuple(n for n in LAYERS["hits"] if not n.startswith("hit.P.")) + LAYERS["rgb"] + LAYERS["variance"]
 """The channels a loaded reference keeps (its hit points are not read: the judge reads only normals)."""
 _FLOAT = Imath.PixelType(Imath.PixelType.FLOAT)
 
 
-def open_reference(scene: Scene) -> tuple[ReferenceRows, dict[str, str]]:
+def open_reference(scene: Scene, values: bool = True) -> tuple[ReferenceRows, dict[str, str]]:
     """The stored reference of ``scene``, checked against the scene: present, readable, complete, of the
     right size, rendered from this scene content, and holding values a reference can hold
     (:func:`harness.reference_content.check_content`, tile by tile with the whole file's counts and first
     positions), as a reader of row tiles, and its provenance. Stale temporary files of killed writes in the
-    scene's folder are removed first."""
+    scene's folder are removed first. ``values`` False: the values are left to be checked as the reader's
+    tiles are read (:meth:`ReferenceRows.checked_rows`, joined into :attr:`ReferenceRows.content`): a run
+    reads its reference once, not twice (at 4096 x 4096 the whole pass took 1.9 s before the first tile)."""
     path = reference_path(scene)
     fix = f"run `{refresh_command(scene)}`"
     remove_stale_temp_files(path.parent, path.name)
@@ -418,10 +435,13 @@ def open_reference(scene: Scene) -> tuple[ReferenceRows, dict[str, str]]:
     content = ContentCheck(path, scene, fix)
     content.require(names)
     reader = ReferenceRows(path, names, (scene.camera.height, scene.camera.width), 1, fix)
-    checked = [n for n in names if n in CHECKED]
-    for rows in blocks(scene.camera.height, block=max(1, READ_ROWS_PIXELS // scene.camera.width)):
-        content.add(reader.planes(rows, checked), rows.start)
-    content.finish(provenance)
+    if values:
+        for rows in blocks(scene.camera.height, block=max(1, READ_ROWS_PIXELS // scene.camera.width)):
+            content.add(reader.planes(rows, reader.checked), rows.start)
+        content.finish(provenance)
+    else:
+        content.check_header(provenance)
+        reader.content = content
     reader.spp = int(provenance["spp"])
     return reader, provenance
 

@@ -393,3 +393,32 @@ def test_content_checked_in_tiles_says_what_a_whole_check_says(tmp_path, monkeyp
         store.open_reference(scene)
     assert str(tiled.value) == str(whole.value)
     assert "hit.index: 2 pixels" in str(tiled.value) or change is not _several
+
+
+@pytest.mark.parametrize("forked", [False, True], ids=["here", "forked"])
+@pytest.mark.parametrize("change", [_several, _set("hit.index", 7), _set("hit.N.X", np.nan)])
+def test_a_run_checks_the_reference_as_its_tiles_read_it_and_says_what_a_whole_check_says(
+        tmp_path, monkeypatch, change, forked):
+    """`harness run` reads its reference once: each tile's rows are checked as they are read (a tile that
+    fails is not judged: an index out of range never reaches the judge), the tiles' tallies joined in order,
+    here or in forked workers, and the scene is an error with the whole-file check's message, nothing of the
+    custom render left."""
+    import harness.run
+    import harness.run_tiles
+    from harness.entrants import resolve
+    from harness.results import ERROR
+
+    reference = _copy(tmp_path, SHADED)
+    _edit(reference, change)
+    scene = load_scene(reference.parent / SCENE_FILE)
+    fix = f"run `{store.refresh_command(scene)}`"
+    provenance, channels = store._read_exr(reference, fix)
+    with pytest.raises(ReferenceStoreError) as whole:
+        reference_content.check_content(reference, channels, provenance, scene, fix)
+    monkeypatch.setattr(harness.run, "ON_DISK_PIXELS", 0)
+    monkeypatch.setattr(harness.run_tiles, "fork_is_safe", lambda: forked)
+    monkeypatch.setattr(harness.run_tiles, "FORK_PIXELS_MIN", 0)
+    out = tmp_path / "run"
+    result = harness.run.run_scene(scene, resolve("rtg-f32"), out, tile_pixels=scene.camera.width * 3)
+    assert result.status == ERROR and result.error == str(whole.value), result.error
+    assert not list(out.glob("*.exr")) and not list(out.glob(".*.tmp")), sorted(p.name for p in out.iterdir())
