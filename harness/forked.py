@@ -18,7 +18,6 @@ import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, wait
 
-from harness.store import exr_threads_paused
 
 
 def cores() -> int:
@@ -89,8 +88,9 @@ class Jobs:
             self._sigpipe = signal.signal(signal.SIGPIPE, signal.SIG_IGN)
             blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)  # in this process, held until forked
             try:
-                with exr_threads_paused():  # the workers are forked at the first submit
-                    self.futures = [self.pool.submit(_job, k) for k in range(len(jobs))]
+                # The workers are forked at the first submit (OpenEXR's threads paused across each fork:
+                # harness.store).
+                self.futures = [self.pool.submit(_job, k) for k in range(len(jobs))]
             finally:
                 signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 

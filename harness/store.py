@@ -34,7 +34,6 @@ import re
 import stat
 import tempfile
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import Imath
@@ -61,18 +60,26 @@ if hasattr(OpenEXR, "set_global_thread_count"):
 
 
 
-@contextmanager
-def exr_threads_paused():
-    """OpenEXR's thread pool stopped for the block, then started again: a process forked inside the block has
-    none of the pool's threads, and would wait for ever on work queued to them (it reads single-threaded)."""
-    count = OpenEXR.global_thread_count() if hasattr(OpenEXR, "global_thread_count") else 0
-    if count:
+_FORK_PAUSED = [0]
+"""The thread count of OpenEXR's pool while a fork is made (:func:`_pause_exr_threads`)."""
+
+
+def _pause_exr_threads() -> None:
+    """Before any fork (``os.fork``: the run's forked workers, a forked plugin, mutmut's mutants): OpenEXR's
+    thread pool stopped, so that the child has no queue waiting on threads it lacks (a child reading an EXR
+    then waited for ever on a futex: seen under mutmut, which forks a process that had read references)."""
+    _FORK_PAUSED[0] = OpenEXR.global_thread_count() if hasattr(OpenEXR, "global_thread_count") else 0
+    if _FORK_PAUSED[0]:
         OpenEXR.set_global_thread_count(0)
-    try:
-        yield
-    finally:
-        if count:
-            OpenEXR.set_global_thread_count(count)
+
+
+def _resume_exr_threads() -> None:
+    """After the fork, in the parent: the pool started again (a child reads single-threaded)."""
+    if _FORK_PAUSED[0]:
+        OpenEXR.set_global_thread_count(_FORK_PAUSED[0])
+
+
+os.register_at_fork(before=_pause_exr_threads, after_in_parent=_resume_exr_threads)
 
 
 _STARTED_S = time.time()

@@ -207,3 +207,34 @@ def test_tiles_of_rows_read_and_written_as_whole_images(tmp_path, monkeypatch, s
         assert str(dict(f.header())["harness.spp"]) == "1"
         copy = {name: c.pixels for name, c in f.channels().items()}
     assert copy.keys() == planes.keys() and all(np.array_equal(copy[n], planes[n], equal_nan=True) for n in copy)
+
+
+def test_a_forked_child_reads_an_exr_while_this_process_keeps_its_exr_threads(tmp_path, rng):
+    """OpenEXR's thread pool is stopped across every fork (harness.store's fork hooks): a child of a process
+    that has read EXRs on the pool (mutmut forks one per mutant; harness.forked its workers) reads one too,
+    instead of waiting for ever on threads it does not have; this process's pool runs again after."""
+    import os
+    import time
+
+    render = _render(rng, h=256, w=256)
+    write_render(tmp_path / "r.exr", render, (256, 256))
+    read_render(tmp_path / "r.exr")  # on the pool
+    threads = OpenEXR.global_thread_count()
+    assert threads > 0 or len(os.sched_getaffinity(0)) == 1
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into pytest
+        code = 1
+        try:
+            back = read_render(tmp_path / "r.exr")[0]
+            code = 0 if np.array_equal(back.radiance, render.radiance) else 2
+        finally:
+            os._exit(code)
+    deadline = time.monotonic() + 30
+    while (done := os.waitpid(pid, os.WNOHANG))[0] == 0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if done[0] == 0:
+        os.kill(pid, 9)
+        os.waitpid(pid, 0)
+        pytest.fail("the forked child still reading after 30 s")
+    assert os.waitstatus_to_exitcode(done[1]) == 0
+    assert OpenEXR.global_thread_count() == threads
