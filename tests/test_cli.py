@@ -3,6 +3,7 @@ nothing half-written; a bug of the harness is one line with exit 4, never a trac
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -44,6 +45,65 @@ def test_a_signal_mid_run_is_one_line_exit_130_and_no_report(tmp_path, signum):
     assert process.returncode == 130, (out, err)
     assert err.strip() == f"harness: interrupted ({name}); nothing half-written was left", err
     assert not reports.exists() or [p.name for p in reports.iterdir()] == [], list(reports.iterdir())
+
+
+@pytest.fixture(scope="module")
+def large_scene(tmp_path_factory):
+    """diffuse_shadows_ground at 1024 x 768 (past harness.run_tiles.FORK_PIXELS_MIN: judged in forked
+    workers) with its Mitsuba reference, rendered here."""
+    scenes = tmp_path_factory.mktemp("large") / "scenes"
+    text = (ROOT / "reference_scenes" / "diffuse_shadows_ground" / "scene.toml").read_text()
+    folder = scenes / "large"
+    folder.mkdir(parents=True)
+    (folder / "scene.toml").write_text(text.replace("width = 200", "width = 1024").replace("height = 150",
+                                                                                            "height = 768"))
+    env = {k: v for k, v in os.environ.items() if k != "CI"}  # CI refuses to render references
+    subprocess.run([sys.executable, "-m", "harness", "reference", "large", "--scenes", str(scenes)], env=env,
+                   check=True, capture_output=True, timeout=300)
+    return scenes
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            found += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return found
+
+
+@pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
+def test_a_signal_while_forked_workers_judge_is_one_line_exit_130_and_leaves_nothing(large_scene, tmp_path, how):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) or SIGTERM to the harness alone, while
+    its forked workers judge the tiles of a large image: exit 130 with the one line, within seconds, no
+    process of the group left, nothing in the reports (no report, no custom.exr, no maps, no temporary file)."""
+    reports = tmp_path / "reports"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    process = subprocess.Popen([sys.executable, "-m", "harness", "run", "large", "--scenes", str(large_scene),
+                                "--no-stiff", "--reports", str(reports)], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while len(_children(process.pid)) < 2 and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.05)
+    workers = _children(process.pid)
+    assert len(workers) >= 2, ("no forked workers seen", process.poll())
+    if how == "ctrl-c":
+        os.killpg(process.pid, signal.SIGINT)
+    else:
+        process.send_signal(signal.SIGTERM)
+    try:
+        out, err = process.communicate(timeout=60)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+    name = "SIGINT" if how == "ctrl-c" else "SIGTERM"
+    assert process.returncode == 130, (out, err)
+    assert err.strip() == f"harness: interrupted ({name}); nothing half-written was left", err
+    left = [pid for pid in workers if Path(f"/proc/{pid}").exists()
+            and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"]
+    assert left == [], f"workers {left} outlived the run"
+    assert not reports.exists() or [p.name for p in reports.iterdir()] == [], sorted(reports.rglob("*"))
 
 
 def test_an_internal_error_is_one_line_exit_4(monkeypatch, capsys):
