@@ -126,3 +126,26 @@ def test_ray_intersect_with_array_tmax():
     d = np.float32([[0, 0, -1], [0, 0, -1]])
     t = ray_intersect(o, d, (0, 0, 0), 1.0, 0.0, np.float32([10, 3]), formulation=FORMULATIONS["rtg"])
     assert t.tolist() == [4.0, np.inf]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_rays_taken_a_block_at_a_time_give_the_bits_of_all_at_once(name, monkeypatch):
+    """find_intersection takes RAYS_PER_BLOCK rays at a time: each ray's answer is its own, so blocks of 7 rays
+    (the last short) give the t and index of one pass over all of them, with a limit per ray too (seed 5)."""
+    import harness.custom.intersect as intersect
+
+    rng = np.random.default_rng(5)
+    n, m = 1000, 9
+    origins = rng.normal(0, 0.2, (n, 3)).astype(np.float32) + np.float32([0, 0, 8])
+    directions = (rng.normal(0, 0.15, (n, 3)) + [0, 0, -1]).astype(np.float32)
+    centers = rng.uniform(-1.5, 1.5, (m, 3)).astype(np.float32)
+    radii = rng.uniform(0.2, 0.9, m).astype(np.float32)
+    tmax = rng.uniform(4, 12, n)
+    for limit in (np.inf, tmax):
+        monkeypatch.setattr(intersect, "RAYS_PER_BLOCK", n)
+        whole = INTERSECTORS[name](origins, directions, centers, radii, 1e-3, limit)
+        monkeypatch.setattr(intersect, "RAYS_PER_BLOCK", 7)
+        blocked = INTERSECTORS[name](origins, directions, centers, radii, 1e-3, limit)
+        assert n // 10 < np.count_nonzero(whole[1] >= 0) < n, "seed 5: some rays hit, some miss"
+        for a, b in zip(whole, blocked):
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), (name, "per-ray limit" if np.ndim(limit) else "")

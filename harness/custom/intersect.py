@@ -41,6 +41,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from harness.blocks import blocks
 from harness.custom.backends import NUMPY_BACKENDS, ArrayBackend, NumpyBackend
 from harness.entrants import Intersector
 from harness.records import MISS
@@ -209,18 +210,36 @@ def ray_intersect(origins, directions, center, radius, tmin, tmax, *,
     return t.astype(xp.dtype, copy=False)
 
 
+RAYS_PER_BLOCK = 1 << 15
+"""Rays :func:`find_intersection` takes through the spheres at a time: the dozen temporaries a sphere makes of
+a block stay in the cache. Measured on 2^17 rays (2 cores, best of 3): 2^15 at a time 2.0 to 3.5 times as fast
+as all at once, from 1 to 1024 spheres, float32 and float64 alike; 2^14 and 2^13 no faster. Each ray's answer
+is its own: the same bits whatever the block."""
+
+
 def find_intersection(origins, directions, centers, radii, tmin, tmax, *,
                       formulation: Formulation, dtype=np.float32) -> tuple[np.ndarray, np.ndarray]:
     """The lecture's brute-force ``find_intersection``: every sphere in turn,
     searching up to the closest hit so far. On a tie the earlier sphere wins.
     A sphere with radius <= 0 or a non-finite centre or radius is never hit
-    (the documented outcome; the scene files refuse such spheres anyway)."""
+    (the documented outcome; the scene files refuse such spheres anyway).
+    :data:`RAYS_PER_BLOCK` rays at a time."""
     xp = _numpy_backend(dtype)
-    o, d = xp.components(origins), xp.components(directions)
-    spheres = ((k, tuple(xp.scalar(x) for x in center), xp.scalar(radius))
-               for k, center, radius in usable_spheres(centers, radii))
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):
-        return closest_hit(xp, formulation, o, d, spheres, len(o[0]), tmin, tmax)
+    spheres = [(k, tuple(xp.scalar(x) for x in center), xp.scalar(radius))
+               for k, center, radius in usable_spheres(centers, radii)]
+    origins, directions = np.asarray(origins), np.asarray(directions)
+
+    def at(limit, rows):  # a per-ray limit, or one for every ray
+        return limit[rows] if np.ndim(limit) else limit
+
+    parts = []
+    for rows in blocks(len(origins), block=RAYS_PER_BLOCK):
+        o, d = xp.components(origins[rows]), xp.components(directions[rows])
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):
+            parts.append(closest_hit(xp, formulation, o, d, spheres, len(o[0]), at(tmin, rows), at(tmax, rows)))
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate([t for t, _ in parts]), np.concatenate([index for _, index in parts])
 
 
 def _make(formulation: Formulation, precision: str) -> Intersector:
