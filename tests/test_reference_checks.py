@@ -381,6 +381,17 @@ def _several(provenance, channels):
 def test_content_checked_in_tiles_says_what_a_whole_check_says(tmp_path, monkeypatch, change):
     """open_reference checks a reference a few rows at a time (store.READ_ROWS_PIXELS), tallying each check's
     count and first pixel over the tiles: its message is the one check_content gives on the whole file."""
+    scene, whole = _whole_check(tmp_path, change)
+    monkeypatch.setattr(store, "READ_ROWS_PIXELS", scene.camera.width * 3)
+    with pytest.raises(ReferenceStoreError) as tiled:
+        store.open_reference(scene)
+    assert str(tiled.value) == whole
+    assert "hit.index: 2 pixels" in whole or change is not _several
+
+
+def _whole_check(tmp_path, change):
+    """A copy of the shaded scene with ``change`` made to its reference, and the message check_content gives
+    on the whole file."""
     reference = _copy(tmp_path, SHADED)
     _edit(reference, change)
     scene = load_scene(reference.parent / SCENE_FILE)
@@ -388,11 +399,7 @@ def test_content_checked_in_tiles_says_what_a_whole_check_says(tmp_path, monkeyp
     provenance, channels = store._read_exr(reference, fix)
     with pytest.raises(ReferenceStoreError) as whole:
         reference_content.check_content(reference, channels, provenance, scene, fix)
-    monkeypatch.setattr(store, "READ_ROWS_PIXELS", scene.camera.width * 3)
-    with pytest.raises(ReferenceStoreError) as tiled:
-        store.open_reference(scene)
-    assert str(tiled.value) == str(whole.value)
-    assert "hit.index: 2 pixels" in str(tiled.value) or change is not _several
+    return scene, str(whole.value)
 
 
 @pytest.mark.parametrize("forked", [False, True], ids=["here", "forked"])
@@ -408,17 +415,11 @@ def test_a_run_checks_the_reference_as_its_tiles_read_it_and_says_what_a_whole_c
     from harness.entrants import resolve
     from harness.results import ERROR
 
-    reference = _copy(tmp_path, SHADED)
-    _edit(reference, change)
-    scene = load_scene(reference.parent / SCENE_FILE)
-    fix = f"run `{store.refresh_command(scene)}`"
-    provenance, channels = store._read_exr(reference, fix)
-    with pytest.raises(ReferenceStoreError) as whole:
-        reference_content.check_content(reference, channels, provenance, scene, fix)
+    scene, whole = _whole_check(tmp_path, change)
     monkeypatch.setattr(harness.run, "ON_DISK_PIXELS", 0)
     monkeypatch.setattr(harness.run_tiles, "fork_is_safe", lambda: forked)
     monkeypatch.setattr(harness.run_tiles, "FORK_PIXELS_MIN", 0)
     out = tmp_path / "run"
     result = harness.run.run_scene(scene, resolve("rtg-f32"), out, tile_pixels=scene.camera.width * 3)
-    assert result.status == ERROR and result.error == str(whole.value), result.error
+    assert result.status == ERROR and result.error == whole, result.error
     assert not list(out.glob("*.exr")) and not list(out.glob(".*.tmp")), sorted(p.name for p in out.iterdir())
