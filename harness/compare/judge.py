@@ -133,7 +133,7 @@ def judge_in_tiles(query: Query, answers: dict[str, tuple[Hits, str]], *, band_u
     :func:`oracle_for` and :func:`judge` on the whole query give them, :data:`TILE_RAYS` rays at a time.
     ``clock``: an optional :class:`harness.run_tiles.StageClock` that times the oracle apart. ``each_tile(rows, sub,
     oracle, judged)``: more per-ray arrays from each tile (``{name: (tile,) array}``), returned joined as the
-    third value; it sees every field of the tile's judgements. ``keep``: by answer, which of :data:`FIELDS`
+    third value; it sees every field of the tile's judgements (their hits without the entrant's normals). ``keep``: by answer, which of :data:`FIELDS`
     its returned judgement holds for the whole query (default: all); the others are None, and never held
     whole (a caller that reduces them tile by tile in ``each_tile`` saves their memory). The oracle result
     keeps the query's rays as given (its pair queries promote the rows they read); its silhouette geometry is
@@ -149,8 +149,7 @@ def judge_in_tiles(query: Query, answers: dict[str, tuple[Hits, str]], *, band_u
             clock.stop()
         judged = {}
         for name, (hits, precision) in answers.items():
-            n_world = hits.n_world
-            mine = Hits(hits.t_param[rows], hits.index[rows], None if n_world is None else n_world[rows])
+            mine = Hits(hits.t_param[rows], hits.index[rows])  # the entrant's normals: judged apart (hits.py)
             judged[name] = judge(sub, mine, last, precision=precision, band_ulps=band_ulps,
                                  silhouette_ulps=silhouette_ulps)
             for field in kept[name]:
