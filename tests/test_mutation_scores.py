@@ -45,8 +45,44 @@ def test_the_readme_block_is_replaced_not_appended(tmp_path, monkeypatch):
     readme.write_text(f"# x\n\n## Mutation testing\n\ntext\n\n{scores.MARKER}\n\n## Next\n")
     monkeypatch.setattr(scores, "ROOT", tmp_path)
     rows = scores.score_rows({"harness.gate.x_e__mutmut_1": "killed"}, {})
-    scores.write_readme(scores.table(rows))
-    scores.write_readme(scores.table(rows))
+    scores.write_readme(rows)
+    scores.write_readme(rows)
     text = readme.read_text()
     assert text.count("| `harness.gate` | 1 | 1 |") == 1 and text.count("| all |") == 1
     assert text.index("| all |") < text.index("## Next") and "Measured " in text
+
+
+OLD_BLOCK = """Measured 2026-12-20 on commit `9035c73` (`make mutate`; a partial run):
+
+| module | mutants | killed | crashed | survived | equivalent | no tests | other | not run | score |
+| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |
+| `harness.gate` | 39 | 37 | 0 | 0 | 2 | 0 | 0 | 0 | 100% |
+| `harness.oracle.gaps` | 387 | 0 | 0 | 0 | 0 | 0 | 0 | 387 | - |
+| `harness.store` | 747 | 552 | 0 | 12 | 16 | 0 | 0 | 167 | 98% |
+| all | 1173 | 589 | 0 | 12 | 18 | 0 | 0 | 554 | 98% |
+"""
+
+
+def test_a_partial_run_replaces_the_rows_of_the_modules_it_ran_and_keeps_the_others_with_their_date(
+        tmp_path, monkeypatch):
+    """A later run of some modules only (mutmut run NAME ...): their rows are today's, each other module
+    keeps its row from the README as it was, dated with the run it came from (the old table's one date), and
+    the total is summed over the rows shown."""
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\n{scores.MARKER}\n\n{OLD_BLOCK}\n## Next\n")
+    monkeypatch.setattr(scores, "ROOT", tmp_path)
+    found = {f"harness.oracle.gaps.x_g__mutmut_{k}": "killed" for k in range(9)} | {
+        "harness.oracle.gaps.x_g__mutmut_9": "survived", "harness.store.x_s__mutmut_1": "not checked"}
+    scores.write_readme(scores.score_rows(found, {}))
+    text = readme.read_text()
+    today = f"{scores.datetime.date.today().isoformat()} `"
+    lines = {line.split(" | ")[0]: line for line in text.splitlines() if line.startswith("| ")}
+    assert lines["| `harness.oracle.gaps`"].startswith("| `harness.oracle.gaps` | 10 | 9 | 0 | 1 |")
+    assert " | 90% | " + today in lines["| `harness.oracle.gaps`"]
+    assert lines["| `harness.gate`"] == "| `harness.gate` | 39 | 37 | 0 | 0 | 2 | 0 | 0 | 0 | 100% | 2026-12-20 `9035c73` |"
+    assert lines["| `harness.store`"].endswith("| 167 | 98% | 2026-12-20 `9035c73` |"), "not run again: kept"
+    assert lines["| all"].startswith("| all | 796 | 598 | 0 | 13 | 18 |"), lines["| all"]
+    assert "keep the date and commit they were measured on" in text and text.count("| all |") == 1
+    # Written again from the same record: the kept rows keep their own dates, not the block's new one.
+    scores.write_readme(scores.score_rows(found, {}))
+    assert readme.read_text().count("2026-12-20 `9035c73` |") == 2

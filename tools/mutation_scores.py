@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import re
 import subprocess
 import sys
 import tomllib
@@ -87,15 +88,40 @@ def _row(module: str, counts: Counter) -> dict:
 def table(rows: list[dict]) -> list[str]:
     def line(r: dict, name: str) -> str:
         score = "-" if r["score"] is None else f"{r['score']:.0%}"
-        return f"| {name} | {r['mutants']} | " + " | ".join(str(r[c]) for c in COLUMNS) + f" | {score} |"
+        measured = f" {r['measured']} |" if "measured" in r else ""
+        return (f"| {name} | {r['mutants']} | " + " | ".join(str(r[c]) for c in COLUMNS) + f" | {score} |"
+                + measured)
 
     total = _row("all", sum((Counter({c: r[c] for c in COLUMNS}) for r in rows), Counter()))
-    return ["| module | mutants | " + " | ".join(COLUMNS) + " | score |",
-            "| --- | ---: | " + " | ".join("---:" for _ in COLUMNS) + " | ---: |",
+    dated = any("measured" in r for r in rows)
+    if dated:
+        total["measured"] = ""
+    return ["| module | mutants | " + " | ".join(COLUMNS) + " | score |" + (" measured |" if dated else ""),
+            "| --- | ---: | " + " | ".join("---:" for _ in COLUMNS) + " | ---: |" + (" --- |" if dated else ""),
             *(line(r, f"`{r['module']}`") for r in rows), line(total, "all")]
 
 
-def write_readme(lines: list[str], not_run: int = 0) -> None:
+def readme_rows(block: str) -> list[dict]:
+    """The module rows of the README's table ``block`` (what :func:`write_readme` wrote), each with its
+    ``measured`` (date and commit; a table without that column, the block's one "Measured DATE on commit"),
+    for the modules a later partial run leaves as they were."""
+    found = re.search(r"Measured (\d{4}-\d\d-\d\d) on commit `(\w+)`", block)
+    default = f"{found.group(1)} `{found.group(2)}`" if found else ""
+    rows = []
+    for text in block.splitlines():
+        cells = [c.strip() for c in text.strip().strip("|").split("|")]
+        if not (text.startswith("| `") and len(cells) >= 3 + len(COLUMNS)):
+            continue
+        counts = dict(zip(COLUMNS, (int(c) for c in cells[2:2 + len(COLUMNS)])))
+        row = _row(cells[0].strip("`"), Counter(counts))
+        row["measured"] = cells[3 + len(COLUMNS)] if len(cells) > 3 + len(COLUMNS) else default
+        rows.append(row)
+    return rows
+
+
+def write_readme(rows: list[dict], not_run: int = 0) -> None:
+    """Write the table of ``rows`` into README.md's block, each row dated with today and the commit; a module
+    the record ran none of keeps its row from the block, with the date and commit it was measured on."""
     readme = ROOT / "README.md"
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True, check=False).stdout.strip()
@@ -104,9 +130,14 @@ def write_readme(lines: list[str], not_run: int = 0) -> None:
     # The block runs from the marker to the table's last row; the first time there is none yet.
     last_row, section_end = rest.find("| all |"), rest.find("\n## ")
     end = rest.index("\n", last_row) if 0 <= last_row < section_end else 0
+    ran = {r["module"]: {**r, "measured": f"{today} `{commit}`"} for r in rows if r["mutants"] > r["not run"]}
+    kept = [r for r in readme_rows(rest[:end]) if r["module"] not in ran]
+    merged = sorted([*ran.values(), *kept], key=lambda r: r["module"])
     partial = (f"; a partial run: {not_run} mutants not run yet (the `not run` column), so their modules have no "
                "score or one over what ran" if not_run else "")
-    body = f"\n\nMeasured {today} on commit `{commit}` (`make mutate`{partial}):\n\n" + "\n".join(lines)
+    earlier = "; rows of modules not run again keep the date and commit they were measured on" if kept else ""
+    body = (f"\n\nMeasured {today} on commit `{commit}` (`make mutate`{partial}{earlier}):\n\n"
+            + "\n".join(table(merged)))
     readme.write_text(head + MARKER + body + rest[end:])
     print(f"wrote the scores into {readme}")
 
@@ -134,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     if low:
         print(f"under the {GOAL:.0%} goal or not wholly run: {', '.join(low)}", file=sys.stderr)
     if args.readme:
-        write_readme(lines, sum(r["not run"] for r in rows))
+        write_readme(rows, sum(r["not run"] for r in rows if r["mutants"] > r["not run"]))
     return 1 if low or stale else 0
 
 
