@@ -43,11 +43,14 @@ GLOBAL = "HARNESS_VIEWER_DATA"
 FILE_NAME = "viewer_data.js"
 FORMAT_VERSION = 2
 
-VIEWER_PIXELS_MAX = 1 << 22
-"""Images of more pixels than this (2048 x 2048) get no viewer data; their page says so, and keeps the figures
-and the worst pixels' table (:func:`omitted_because`). A browser holds the whole file as one script and every
-array decoded: measured in headless Chromium (Debian's), 2048 x 1536 shaded (157 MB of data) ready in 7.5 s,
-4096 x 4096 (755 MB) crashed the page. Writing that file was also 24 s of a 120 s run at 4096 x 4096."""
+VIEWER_PIXELS_MAX = 1920 * 1080
+"""Images of more pixels than Full HD (1920 x 1080, 2,073,600) get no viewer data; their page says so, and
+keeps the figures and the worst pixels' table (:func:`omitted_because`). A browser holds the whole file as one
+script and every array decoded: measured in headless Chromium (Debian's), 2048 x 1536 shaded (157 MB of data)
+ready in 7.5 s, 4096 x 4096 (755 MB) crashed the page. Writing it is most of a large image's report: at
+2048 x 1536 its arrays took 4.0 s to compress, one after the other, and `harness run` took 2.1 times
+Mitsuba's render with it (`harness bench --scale`, when this limit was 2^22). Full HD keeps it, at two
+thirds of that size."""
 
 
 def omitted_because(shape: tuple[int, int]) -> str | None:
