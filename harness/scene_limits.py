@@ -87,8 +87,8 @@ LIMITS = {limit.name: limit for limit in (
           "8192 x 4096, held by `harness run`'s memory: it renders, judges and reports in tiles of image rows "
           "(harness.blocks.TILE_PIXELS) but keeps for every pixel the t errors at exact hits (16 bytes a hit) and "
           "the report's 8-bit rasters, and its forked workers hold a tile or a figure each: measured peaks (the "
-          "process tree's summed PSS) 1.96 GB at 8192 x 4096 shaded, 1.42 GB at 4096 x 4096 (3.7 GB before the "
-          "tiles), 0.86 GB at 2048 x 1536, so twice this would pass the issue's 2 GB. "
+          "process tree's summed PSS) 1,814 MiB at 8192 x 4096 shaded, 1,308 MiB at 4096 x 4096 (3.7 GB before "
+          "the tiles), 801 MiB at 2048 x 1536, so twice this would pass the issue's 2 GB. "
           "`harness reference` renders Mitsuba's film cropped to the same tiles: 0.62 GB at 8192 x 4096, "
           "0.59 GB at 4096 x 4096 (3.4 GB and 6.3 GB when it rendered the whole film at once)"),
     Limit("file_bytes_max", 2**22, "4 MiB",

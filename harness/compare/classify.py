@@ -139,8 +139,8 @@ class _Side:
         radius = np.full(len(which), np.nan)
         named = which >= 0
         radius[named] = radii[which[named]]
-        with np.errstate(invalid="ignore"):
-            self.near_edge = (np.abs(self.gap) <= self.width) | (np.abs(centre_distance - radius) <= self.width)
+        # NaN where the side names no sphere: a comparison with NaN is False, and raises no flag.
+        self.near_edge = (np.abs(self.gap) <= self.width) | (np.abs(centre_distance - radius) <= self.width)
         # The silhouette's own scale keeps the distance finite for an origin at the centre (|o - c| + |o| = 0).
         self.silhouette_unit = np.maximum(self.unit, EPS[precision] * radius)
 
