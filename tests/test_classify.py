@@ -168,3 +168,33 @@ def test_a_nan_t_on_a_miss_is_non_finite():
     label = classify(np.array([np.nan, np.nan]), np.array([-1, -1]), oracle, o, d, c, r, 0.0,
                      precision="f32").label
     assert list(label) == [NONFINITE, NONFINITE], label
+
+
+def test_a_t_past_the_chords_midpoint_is_the_wrong_root_to_the_last_float32_ulp():
+    """The wrong-root rule at its boundary: an answer on the exact sphere is the far root when it lies nearer
+    the far root than the near one, that is past the chord's midpoint -b'/a, which is rational in the
+    float32 inputs: float32 answers a few ulps either side of it (seed 11), against that rule in exact
+    rational arithmetic. The judge's own arithmetic is float64 (a float32 d.d would move the midpoint by
+    about an ulp and flip some of them). Labels are int8."""
+    from fractions import Fraction
+
+    rng = np.random.default_rng(11)
+    n = 300
+    o = (rng.uniform(-0.3, 0.3, (n, 3)) + [0, 0, 6]).astype(np.float32)
+    d = (rng.uniform(-0.05, 0.05, (n, 3)) + [0, 0, -1]).astype(np.float32) * np.float32(1.3)
+    c, r = np.zeros((1, 3), np.float32), np.ones(1, np.float32)
+    midpoint = [-sum(Fraction(float(f)) * Fraction(float(x)) for f, x in zip(oi, di))
+                / sum(Fraction(float(x)) ** 2 for x in di) for oi, di in zip(o, d)]
+    m32 = np.array([float(m) for m in midpoint], dtype=np.float32)
+    for step in (-3, -1, 0, 1, 3):
+        t = m32.copy()
+        for _ in range(abs(step)):
+            t = np.nextafter(t, np.float32(np.inf if step > 0 else -np.inf))
+        classification = _judge(t, np.zeros(n, np.int32), o, d, c, r)
+        assert classification.label.dtype == np.int8
+        expected = np.array([WRONG_ROOT if Fraction(float(ti)) > m else CORRECT
+                             for ti, m in zip(t, midpoint)])
+        tie = np.array([Fraction(float(ti)) == m for ti, m in zip(t, midpoint)])
+        got = classification.label
+        assert np.array_equal(got[~tie], expected[~tie]), (step, np.flatnonzero(got[~tie] != expected[~tie])[:5])
+        assert {WRONG_ROOT, CORRECT} >= set(got.tolist())
