@@ -19,7 +19,6 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, wait
 
 
-
 def cores() -> int:
     return len(os.sched_getaffinity(0))
 

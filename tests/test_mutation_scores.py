@@ -79,7 +79,8 @@ def test_a_partial_run_replaces_the_rows_of_the_modules_it_ran_and_keeps_the_oth
     lines = {line.split(" | ")[0]: line for line in text.splitlines() if line.startswith("| ")}
     assert lines["| `harness.oracle.gaps`"].startswith("| `harness.oracle.gaps` | 10 | 9 | 0 | 1 |")
     assert " | 90% | " + today in lines["| `harness.oracle.gaps`"]
-    assert lines["| `harness.gate`"] == "| `harness.gate` | 39 | 37 | 0 | 0 | 2 | 0 | 0 | 0 | 100% | 2026-12-20 `9035c73` |"
+    assert lines["| `harness.gate`"] == ("| `harness.gate` | 39 | 37 | 0 | 0 | 2 | 0 | 0 | 0 | 100% "
+                                         "| 2026-12-20 `9035c73` |")
     assert lines["| `harness.store`"].endswith("| 167 | 98% | 2026-12-20 `9035c73` |"), "not run again: kept"
     assert lines["| all"].startswith("| all | 796 | 598 | 0 | 13 | 18 |"), lines["| all"]
     assert "keep the date and commit they were measured on" in text and text.count("| all |") == 1

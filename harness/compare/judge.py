@@ -133,11 +133,11 @@ def judge_in_tiles(query: Query, answers: dict[str, tuple[Hits, str]], *, band_u
     :func:`oracle_for` and :func:`judge` on the whole query give them, :data:`TILE_RAYS` rays at a time.
     ``clock``: an optional :class:`harness.run_tiles.StageClock` that times the oracle apart. ``each_tile(rows, sub,
     oracle, judged)``: more per-ray arrays from each tile (``{name: (tile,) array}``), returned joined as the
-    third value; it sees every field of the tile's judgements (their hits without the entrant's normals). ``keep``: by answer, which of :data:`FIELDS`
-    its returned judgement holds for the whole query (default: all); the others are None, and never held
-    whole (a caller that reduces them tile by tile in ``each_tile`` saves their memory). The oracle result
-    keeps the query's rays as given (its pair queries promote the rows they read); its silhouette geometry is
-    computed again where asked, not kept."""
+    third value; it sees every field of the tile's judgements (their hits without the entrant's normals).
+    ``keep``: by answer, which of :data:`FIELDS` its returned judgement holds for the whole query (default:
+    all); the others are None, and never held whole (a caller that reduces them tile by tile in ``each_tile``
+    saves their memory). The oracle result keeps the query's rays as given (its pair queries promote the rows
+    they read); its silhouette geometry is computed again where asked, not kept."""
     out, fallback_rays, last = _PerRay(len(query)), 0, None
     kept = {name: (keep or {}).get(name, FIELDS) for name in answers}
     for rows in blocks(len(query), block=tile_rays):

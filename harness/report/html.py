@@ -221,13 +221,11 @@ def _write_figures(scene_dir: Path, result: SceneResult) -> tuple[dict[str, str]
         jobs.append(partial(plot_convergence, out("convergence_png", "convergence.png"), series))
     jobs.append(partial(write_thumbnails, scene_dir, maps))
     on_disk = isinstance(maps, SceneMaps) and maps.on_disk
-    workers = cores() if on_disk and fork_is_safe() else 1
-    encoded = []
-    if workers > 1 and omitted_because(np.shape(maps["ray_class"])) is None:
+    workers, shape, encoded = cores() if on_disk and fork_is_safe() else 1, np.shape(maps["ray_class"]), []
+    if workers > 1 and omitted_because(shape) is None:
         # The viewer data's arrays of the maps, compressed by the workers first: measured at 2048 x 1536, the
         # viewer data alone took 3 s of this process's 5.4 s report stage, beside the workers' figures.
-        encoded = [(key, partial(record_text, values, dtype))
-                   for key, values, dtype in map_arrays(maps, np.shape(maps["ray_class"]))]
+        encoded = [(key, partial(record_text, values, dtype)) for key, values, dtype in map_arrays(maps, shape)]
     # The thread is started after the fork (at its first submit), and the jobs are left first: a job waited
     # for there ends when the block cancels it.
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="viewer-data") as beside, \
