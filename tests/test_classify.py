@@ -198,3 +198,20 @@ def test_a_t_past_the_chords_midpoint_is_the_wrong_root_to_the_last_float32_ulp(
         got = classification.label
         assert np.array_equal(got[~tie], expected[~tie]), (step, np.flatnonzero(got[~tie] != expected[~tie])[:5])
         assert {WRONG_ROOT, CORRECT} >= set(got.tolist())
+
+
+def test_a_grazing_ray_answered_with_its_far_root_is_ambiguous_and_a_deeper_one_the_wrong_root():
+    """Rays that pass k float32 ulps inside the unit sphere's silhouette, answered with their far root: within
+    a few ulps (the roots within the band of each other, so the ray in the band) ambiguous, never the wrong
+    root; deeper, the wrong root. Beside them rays with 1000-long directions, which must not change that."""
+    c, r = np.zeros((1, 3), np.float32), np.ones(1, np.float32)
+    for k, expected in ((1, AMBIGUOUS), (16, AMBIGUOUS), (64, AMBIGUOUS), (256, WRONG_ROOT), (4096, WRONG_ROOT)):
+        y = np.float32(1) - np.float32(k) * np.float32(2.0**-24)
+        o = np.float32([[-5, y, 0]] + [[0, 0, 5]] * 20)
+        d = np.float32([[1, 0, 0]] + [[0, 0, -1000]] * 20)
+        oracle = exact_intersect(o, d, c, r, 0.0, np.inf)
+        f = o.astype(np.float64)
+        a, b = (d.astype(np.float64) ** 2).sum(axis=1), (f * d).sum(axis=1)
+        far = (-2 * b / a - oracle.t_float64).astype(np.float32)  # Vieta: the far root
+        label = classify(far, np.zeros(len(o), np.int32), oracle, o, d, c, r, 0.0, precision="f32").label
+        assert label[0] == expected and (label[1:] == WRONG_ROOT).all(), (k, label[:3])

@@ -170,15 +170,16 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
     mine, exact = (_Side(which, oracle, o, r, precision, band_ulps) for which in (index, exact_index))
     if same.any():
         # The other root of the same sphere: -2 b'/a - t_near (Vieta), in float64. Nearer to it than to the
-        # exact root is the wrong root, unless the two lie within the band of each other (a grazing ray).
+        # exact root is the wrong root. A grazing ray whose two roots lie within the band of each other (2
+        # sqrt(r^2 - h^2) <= w, h the line's distance from the centre) has a silhouette gap r - h <= w (r - h
+        # = (r^2 - h^2) / (r + h) <= w^2 / 4 (r + h), and r - h <= r where r + h < w / 4): it is in the band,
+        # so ambiguous below, whichever root it names.
         rows = np.flatnonzero(same)
         k = exact_index[same]
         f = o[same] - c[k]
         centre = -np.einsum("ij,ij->i", f, d[same]) / np.einsum("ij,ij->i", d[same], d[same])
-        length = np.linalg.norm(d[same], axis=1)
         other = 2 * centre - oracle.t_float64[same]
-        wrong_root = ((np.abs(t[same] - other) < np.abs(t[same] - oracle.t_float64[same]))
-                      & (np.abs(other - oracle.t_float64[same]) * length > exact.width[rows]))
+        wrong_root = np.abs(t[same] - other) < np.abs(t[same] - oracle.t_float64[same])
         label[rows[wrong_root]] = WRONG_ROOT
     with np.errstate(invalid="ignore"):
         outside = entrant_hit & np.isfinite(t) & ~((t >= tmin) & (t <= tmax))
