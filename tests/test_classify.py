@@ -203,7 +203,8 @@ def test_a_t_past_the_chords_midpoint_is_the_wrong_root_to_the_last_float32_ulp(
 def test_a_grazing_ray_answered_with_its_far_root_is_ambiguous_and_a_deeper_one_the_wrong_root():
     """Rays that pass k float32 ulps inside the unit sphere's silhouette, answered with their far root: within
     a few ulps (the roots within the band of each other, so the ray in the band) ambiguous, never the wrong
-    root; deeper, the wrong root. Beside them rays with 1000-long directions, which must not change that."""
+    root; deeper, the wrong root; answered with the exact root, correct though in the band. Beside them rays
+    with 1000-long directions, which must not change that."""
     c, r = np.zeros((1, 3), np.float32), np.ones(1, np.float32)
     for k, expected in ((1, AMBIGUOUS), (16, AMBIGUOUS), (64, AMBIGUOUS), (256, WRONG_ROOT), (4096, WRONG_ROOT)):
         y = np.float32(1) - np.float32(k) * np.float32(2.0**-24)
@@ -215,3 +216,36 @@ def test_a_grazing_ray_answered_with_its_far_root_is_ambiguous_and_a_deeper_one_
         far = (-2 * b / a - oracle.t_float64).astype(np.float32)  # Vieta: the far root
         label = classify(far, np.zeros(len(o), np.int32), oracle, o, d, c, r, 0.0, precision="f32").label
         assert label[0] == expected and (label[1:] == WRONG_ROOT).all(), (k, label[:3])
+        right = classify(oracle.t_float32, oracle.index, oracle, o, d, c, r, 0.0, precision="f32")
+        assert (right.label == CORRECT).all() and right.in_band[0] == (expected == AMBIGUOUS), k
+
+
+def test_the_edges_of_the_rules_by_hand():
+    """Along z from z = 5 through the unit sphere at the origin (roots 4 and 6, midpoint 5, all exact): t = 5
+    at the chord's midpoint is as near one root as the other, so not the wrong root; a t equal to tmin or tmax
+    is inside the contract's closed interval."""
+    o, d = np.float32([[0, 0, 5]]), np.float32([[0, 0, -1]])
+    c, r = np.float32([[0, 0, 0]]), np.float32([1])
+    assert _judge(np.float32([5]), np.int32([0]), o, d, c, r).label.tolist() == [CORRECT]
+    for tmin, tmax in ((4.0, np.inf), (0.0, 4.0)):
+        oracle = exact_intersect(o, d, c, r, tmin, tmax)
+        label = classify(np.float32([4]), np.int32([0]), oracle, o, d, c, r, tmin, tmax, precision="f32").label
+        assert label.tolist() == [CORRECT], (tmin, tmax)
+
+
+def test_a_wrong_sphere_whose_root_ties_the_exact_one_is_ambiguous_whichever_sphere_is_first():
+    """Two unit spheres 1e-6 apart along the ray (their roots within the band of each other): an answer that
+    names the other one is ambiguous, not a wrong sphere, with the nearer sphere first or second in the scene;
+    one whose roots lie far apart stays a wrong sphere."""
+    o, d = np.float32([[0, 0, 5], [0, 0, 5]]), np.float32([[0, 0, -1], [0, 0, -1]])
+    for gap, expected in ((1e-6, AMBIGUOUS), (0.25, WRONG_SPHERE)):
+        for near, far in ((0, 1), (1, 0)):
+            c = np.zeros((2, 3), np.float32)
+            c[far, 2] = -gap
+            r = np.float32([1, 1])
+            oracle = exact_intersect(o, d, c, r, 0.0, np.inf)
+            assert oracle.index.tolist() == [near, near]
+            t_far = np.float32(4 + gap)
+            label = classify(np.float32([t_far, t_far]), np.int32([far, far]), oracle, o, d, c, r, 0.0,
+                             precision="f32").label
+            assert label.tolist() == [expected, expected], (gap, near)

@@ -181,8 +181,7 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
         other = 2 * centre - oracle.t_float64[same]
         wrong_root = np.abs(t[same] - other) < np.abs(t[same] - oracle.t_float64[same])
         label[rows[wrong_root]] = WRONG_ROOT
-    with np.errstate(invalid="ignore"):
-        outside = entrant_hit & np.isfinite(t) & ~((t >= tmin) & (t <= tmax))
+    outside = entrant_hit & np.isfinite(t) & ~((t >= tmin) & (t <= tmax))  # a comparison with NaN raises no flag
     label[outside | (~entrant_hit & (t != np.inf))] = OUT_OF_CONTRACT
     label[(entrant_hit & ~np.isfinite(t)) | np.isnan(t)] = NONFINITE
 
