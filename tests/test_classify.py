@@ -234,18 +234,32 @@ def test_the_edges_of_the_rules_by_hand():
 
 
 def test_a_wrong_sphere_whose_root_ties_the_exact_one_is_ambiguous_whichever_sphere_is_first():
-    """Two unit spheres 1e-6 apart along the ray (their roots within the band of each other): an answer that
-    names the other one is ambiguous, not a wrong sphere, with the nearer sphere first or second in the scene;
-    one whose roots lie far apart stays a wrong sphere."""
-    o, d = np.float32([[0, 0, 5], [0, 0, 5]]), np.float32([[0, 0, -1], [0, 0, -1]])
-    for gap, expected in ((1e-6, AMBIGUOUS), (0.25, WRONG_SPHERE)):
+    """Two unit spheres 5e-6 apart along 20 rays of direction length 1000 (their roots within the band of
+    each other, about 9.5e-6 in world units here, measured along each ray): an answer that names the other
+    one is ambiguous, not a wrong sphere, with the nearer sphere first or second in the scene; one whose
+    roots lie 0.01 apart stays a wrong sphere."""
+    n = 20
+    o, d = np.float32([[0, 0, 5]] * n), np.float32([[0, 0, -1000]] * n)
+    for gap, expected in ((5e-6, AMBIGUOUS), (0.01, WRONG_SPHERE)):
         for near, far in ((0, 1), (1, 0)):
             c = np.zeros((2, 3), np.float32)
             c[far, 2] = -gap
             r = np.float32([1, 1])
             oracle = exact_intersect(o, d, c, r, 0.0, np.inf)
-            assert oracle.index.tolist() == [near, near]
-            t_far = np.float32(4 + gap)
-            label = classify(np.float32([t_far, t_far]), np.int32([far, far]), oracle, o, d, c, r, 0.0,
-                             precision="f32").label
-            assert label.tolist() == [expected, expected], (gap, near)
+            assert (oracle.index == near).all()
+            t_far = np.full(n, (4 + gap) / 1000, np.float32)
+            label = classify(t_far, np.full(n, far, np.int32), oracle, o, d, c, r, 0.0, precision="f32").label
+            assert (label == expected).all(), (gap, near, label[:2])
+
+
+def test_a_root_on_an_end_of_the_interval_makes_a_disputed_answer_ambiguous():
+    """Along z from z = 5 through the unit sphere (roots 4 and 6): with tmin = 4 or tmax = 4 the exact hit
+    lies on an end of the search interval, where it tips with the last ulp, so an answer of a miss is
+    ambiguous; with the interval [0, inf) it is a false miss."""
+    o, d = np.float32([[0, 0, 5]]), np.float32([[0, 0, -1]])
+    c, r = np.float32([[0, 0, 0]]), np.float32([1])
+    for tmin, tmax, expected in ((4.0, np.inf, AMBIGUOUS), (0.0, 4.0, AMBIGUOUS), (0.0, np.inf, FALSE_MISS)):
+        oracle = exact_intersect(o, d, c, r, tmin, tmax)
+        label = classify(np.float32([np.inf]), np.int32([-1]), oracle, o, d, c, r, tmin, tmax,
+                         precision="f32").label
+        assert label.tolist() == [expected], (tmin, tmax)
