@@ -181,7 +181,7 @@ which reads and writes whole images only): where they are gone, a reference is r
 
 
 STORED = "ZIP_COMPRESSION"
-"""The compression of a stored reference: lossless, and read back fastest (a run reads its reference twice: at
+"""The compression of a stored reference: lossless, and read back fastest (every run reads it, once: at
 4096 x 4096, 2.2 s in row ranges against PIZ's 2.7 s)."""
 WRITTEN = "PIZ_COMPRESSION"
 """The compression of a run's custom.exr, written every run and read by people: lossless too, and at 4096 x 4096
