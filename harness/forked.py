@@ -119,5 +119,12 @@ class Jobs:
                     for process in list(getattr(self.pool, "_processes", {}).values()):
                         process.kill()
             self.pool.shutdown(wait=kind is None, cancel_futures=True)
+            if kind is not None:
+                # Its manager thread closes the pool's wake-up pipe as it ends; Python 3.11's exit hook writes
+                # to that pipe unlocked, and met it half-closed ("Exception ignored ... Bad file descriptor"
+                # after the one line of a Ctrl-C, seen under load). Waited for, it is closed before the exit.
+                manager = getattr(self.pool, "_executor_manager_thread", None)
+                if manager is not None:
+                    manager.join(timeout=LEAVE_S)
             signal.signal(signal.SIGPIPE, self._sigpipe)
             _JOBS = []

@@ -263,3 +263,28 @@ def test_a_root_on_an_end_of_the_interval_makes_a_disputed_answer_ambiguous():
         label = classify(np.float32([np.inf]), np.int32([-1]), oracle, o, d, c, r, tmin, tmax,
                          precision="f32").label
         assert label.tolist() == [expected], (tmin, tmax)
+
+
+def test_only_the_sphere_in_front_excuses_a_wrong_sphere():
+    """Along z from z = 5: sphere 0 at the origin, hit squarely at t = 4, and sphere 1 at (1, 0, -3), grazed
+    at t = 8 behind it. An answer of sphere 1 at t = 8 lost a robust hit: a wrong sphere, not ambiguous and
+    not a silhouette choice (the grazed sphere behind excuses nothing). With the exact sphere grazed instead
+    (sphere 0 moved to (1, 0, 0)) and sphere 1 hit squarely behind it, the same kind of answer is ambiguous:
+    the exact hit may vanish with the last ulp. And a hit claimed in front, on the sphere the ray starts on
+    (a self-hit next to the origin of a spawned ray), is excused by that sphere's own edge."""
+    o, d = np.float32([[0, 0, 5]]), np.float32([[0, 0, -1]])
+    r = np.float32([1, 1])
+    for c, answer, expected in (([[0, 0, 0], [1, 0, -3]], (8, 1), WRONG_SPHERE),
+                                ([[1, 0, 0], [0, 0, -3]], (7, 1), AMBIGUOUS)):
+        c = np.float32(c)
+        oracle = exact_intersect(o, d, c, r, 0.0, np.inf)
+        assert oracle.index.tolist() == [0], c
+        result = classify(np.float32([answer[0]]), np.int32([answer[1]]), oracle, o, d, c, r, 0.0,
+                          precision="f32")
+        assert result.label.tolist() == [expected], (c.tolist(), result.label, result.silhouette_ulps)
+    o, d = np.float32([[0, 0, 1]]), np.float32([[0, 0, 1]])  # on sphere 0's surface, outward
+    c = np.float32([[0, 0, 0], [0, 0, 5]])
+    oracle = exact_intersect(o, d, c, r, 1e-4, np.inf)
+    assert oracle.index.tolist() == [1] and oracle.t_float64.tolist() == [3.0]
+    result = classify(np.float32([2e-4]), np.int32([0]), oracle, o, d, c, r, 1e-4, precision="f32")
+    assert result.label.tolist() == [AMBIGUOUS]

@@ -195,7 +195,14 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
         t_a = sphere_roots(o[sub], d[sub], c, r, tmin, index[sub])
         t_b = sphere_roots(o[sub], d[sub], c, r, tmin, exact_index[sub])
         tie_width = np.maximum(mine.width[sub], exact.width[sub])
-        ambiguous[both] |= np.abs(t_a - t_b) * np.linalg.norm(d[sub], axis=1) <= tie_width
+        tie = np.abs(t_a - t_b) * np.linalg.norm(d[sub], axis=1) <= tie_width
+        # Only the sphere in front can be excused by its edge: a hit the entrant claims before the exact one by
+        # its own sphere's (a root next to the origin, a grazed silhouette); one behind it by the exact
+        # sphere's alone (its hit may vanish with the last ulp), and, where the line misses the entrant's
+        # sphere, by that one's too. A sphere grazed behind a sphere hit squarely excuses nothing.
+        in_front = t[sub] < t_b
+        behind = exact.near_edge[sub] & (np.isfinite(t_a) | mine.near_edge[sub])
+        ambiguous[both] = tie | np.where(in_front, mine.near_edge[sub], behind)
     ends = [e for e in (tmin, tmax) if np.isfinite(e)]
     for side in (mine, exact) if ends else ():
         which = side.which
@@ -216,7 +223,7 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
     label[disputed[ambiguous]] = AMBIGUOUS
     in_band[disputed[ambiguous]] = True
 
-    silhouette = _silhouette_ulps(label, mine, exact)
+    silhouette = _silhouette_ulps(label, mine, exact, t, oracle.t_float64)
     shallow = np.isin(label, (FALSE_HIT, FALSE_MISS, WRONG_SPHERE)) & (np.abs(silhouette) <= silhouette_ulps)
     label[shallow] = SILHOUETTE
     silhouette[~np.isin(label, (FALSE_HIT, FALSE_MISS, SILHOUETTE))] = np.nan
@@ -226,10 +233,12 @@ def classify(t, index, oracle: OracleResult, origins, directions, centers, radii
     return Classification(label, ulp, in_band, silhouette)
 
 
-def _silhouette_ulps(label, mine: _Side, exact: _Side) -> np.ndarray:
+def _silhouette_ulps(label, mine: _Side, exact: _Side, t: np.ndarray, t_exact: np.ndarray) -> np.ndarray:
     """(N,) signed distance of the exact ray from the disputed sphere's silhouette, in ulps: the entrant's
-    sphere for a false hit, the oracle's for a false miss, the nearer of the two silhouettes for a wrong
-    sphere; NaN for every other ray."""
+    sphere for a false hit, the oracle's for a false miss; for a wrong sphere, the entrant's where the hit it
+    claims lies before the exact one, else the oracle's (the hit the entrant missed), and where the line also
+    misses the entrant's sphere the farther of the two silhouettes (both errors need the excuse); NaN for
+    every other ray."""
     out = np.full(len(label), np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
         for code, side in ((FALSE_HIT, mine), (FALSE_MISS, exact)):
@@ -237,5 +246,7 @@ def _silhouette_ulps(label, mine: _Side, exact: _Side) -> np.ndarray:
             out[rows] = side.gap[rows] / side.silhouette_unit[rows]
         rows = np.flatnonzero(label == WRONG_SPHERE)
         ours, theirs = (side.gap[rows] / side.silhouette_unit[rows] for side in (mine, exact))
-        out[rows] = np.where(np.abs(ours) <= np.abs(theirs), ours, theirs)
+        # A negative gap: the line enters the sphere (harness.oracle.gaps).
+        behind = np.where(ours < 0, theirs, np.where(np.abs(ours) >= np.abs(theirs), ours, theirs))
+        out[rows] = np.where(t[rows] < t_exact[rows], ours, behind)
     return out
