@@ -150,3 +150,12 @@ def test_bench_help_defaults_are_the_workloads():
     from harness.cli import bench
 
     assert (bench.DEFAULT_SEED, bench.QUICK_RAYS) == (workload.DEFAULT_SEED, workload.QUICK_RAYS)
+
+
+def test_main_gives_back_the_callers_signal_handlers(capsys):
+    """main() handles SIGPIPE, SIGTERM and SIGINT while it runs and restores the caller's after: a test
+    process left with SIGPIPE's default was killed by a later write to a closed pipe (pytest exit 141)."""
+    before = {signum: signal.getsignal(signum) for signum in cli.HANDLED}
+    assert main(["intersectors"]) == 0
+    assert {signum: signal.getsignal(signum) for signum in cli.HANDLED} == before
+    assert "rtg-f32" in capsys.readouterr().out

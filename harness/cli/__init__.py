@@ -46,7 +46,26 @@ def _terminate(signum, frame):
     raise Terminated()
 
 
+HANDLED = (signal.SIGPIPE, signal.SIGTERM, signal.SIGINT)
+"""The signals :func:`main` handles while it runs, and gives back as they were when it returns: a caller in
+the same process (a test, a renderer's own tooling) keeps its own (one left with SIGPIPE's default was killed
+by a later write to a closed pipe: pytest ended with 141 in CI)."""
+
+
 def main(argv: list[str] | None = None) -> int:
+    previous = {signum: signal.getsignal(signum) for signum in HANDLED}
+    try:
+        return _main(argv)
+    finally:
+        try:
+            sys.stdout.flush()  # under SIGPIPE's default still: `harness run | head` ends quietly here
+        except (OSError, ValueError):
+            pass
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _main(argv: list[str] | None) -> int:
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `harness run | head` ends quietly
     signal.signal(signal.SIGTERM, _terminate)
     signal.signal(signal.SIGINT, signal.default_int_handler)  # even where the parent ignored it (`cmd &`)
