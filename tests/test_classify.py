@@ -288,3 +288,20 @@ def test_only_the_sphere_in_front_excuses_a_wrong_sphere():
     assert oracle.index.tolist() == [1] and oracle.t_float64.tolist() == [3.0]
     result = classify(np.float32([2e-4]), np.int32([0]), oracle, o, d, c, r, 1e-4, precision="f32")
     assert result.label.tolist() == [AMBIGUOUS]
+
+
+def test_a_wrong_sphere_just_inside_the_exact_spheres_silhouette_is_a_silhouette_choice():
+    """The ray passes 20 ulps (of eps32 (|o - c| + |o|)) inside sphere 0's silhouette, past the band (8) and
+    within silhouette_ulps (32); sphere 1 behind it is hit squarely. An answer of sphere 1 lost that shallow
+    hit: a silhouette choice, measured on sphere 0's silhouette (about -20 ulps)."""
+    from harness.compare.classify import DEFAULT_SILHOUETTE_ULPS, EPS
+
+    unit = 2 * EPS["f32"] * np.hypot(5.0, 1.0)  # |o - c| + |o|, the centre at the origin
+    h = np.float32(1 - 20 * unit)
+    o, d = np.float32([[0, h, 5]]), np.float32([[0, 0, -1]])
+    c, r = np.float32([[0, 0, 0], [0, 1, -3]]), np.float32([1, 1])
+    oracle = exact_intersect(o, d, c, r, 0.0, np.inf)
+    assert oracle.index.tolist() == [0]
+    result = classify(np.float32([7]), np.int32([1]), oracle, o, d, c, r, 0.0, precision="f32")
+    assert result.label.tolist() == [SILHOUETTE], result
+    assert -21 < result.silhouette_ulps[0] < -19 and DEFAULT_SILHOUETTE_ULPS >= 21
